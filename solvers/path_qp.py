@@ -162,12 +162,14 @@ class PathQP:
         n_knots: Number of knots n.
         ds: Knot spacing [m].
         weights: Cost weights (fixed per instance; the Hessian is set up once).
+        scale: Solver-variable scaling of (l, l', l'') (Apollo: 1, 10, 100).
         osqp_settings: Overrides of :data:`solvers.piecewise_jerk.DEFAULT_OSQP_SETTINGS`.
     """
 
     n_knots: int
     ds: float
     weights: PathQPWeights = field(default_factory=PathQPWeights)
+    scale: tuple[float, float, float] = (1.0, 10.0, 100.0)
     osqp_settings: dict[str, Any] = field(default_factory=dict)
     _core: PiecewiseJerkQP = field(init=False, repr=False)
 
@@ -180,7 +182,7 @@ class PathQP:
         w_dx[-1] += w.w_end_dl
         w_ddx[-1] += w.w_end_ddl
         self._core = PiecewiseJerkQP(
-            n=n, delta=float(self.ds), w_x=w_x, w_dx=w_dx, w_ddx=w_ddx, w_dddx=w.w_dddl,
+            n=n, delta=float(self.ds), w_x=w_x, w_dx=w_dx, w_ddx=w_ddx, w_dddx=w.w_dddl, scale=self.scale,
             osqp_settings=dict(self.osqp_settings),
         )
 

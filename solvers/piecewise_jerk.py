@@ -39,7 +39,9 @@ from solvers.status import SolveStatus, from_osqp_status
 
 DEFAULT_OSQP_SETTINGS: dict[str, Any] = {
     "eps_abs": 1e-4,
-    "eps_rel": 1e-4,
+    # Relative tolerance is taken against the largest row value (stations reach ~100 m), so keep it small
+    # enough that a SOLVED result violates no row by more than ~1e-3 in physical units.
+    "eps_rel": 1e-5,
     "eps_prim_inf": 1e-5,
     "eps_dual_inf": 1e-5,
     "max_iter": 4000,

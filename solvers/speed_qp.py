@@ -231,6 +231,8 @@ class SpeedQP:
         weights: Cost weights (fixed per instance).
         soft_stop_weight: ``None`` -> hard s_hi; otherwise L1 slack on s_hi with this linear weight per metre
             (moderate, e.g. 1e3; large quadratic slack weights make OSQP crawl).
+        scale: Solver-variable scaling of (s, v, a). Measured on random 81-knot problems, (1, 1, 1) converged
+            more reliably than Apollo's (1, 10, 100) at Δt = 0.1 s (no INACCURATE results at eps_rel 1e-5).
         osqp_settings: Overrides of :data:`solvers.piecewise_jerk.DEFAULT_OSQP_SETTINGS`.
     """
 
@@ -238,6 +240,7 @@ class SpeedQP:
     dt: float = 0.1
     weights: SpeedQPWeights = field(default_factory=SpeedQPWeights)
     soft_stop_weight: float | None = None
+    scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
     osqp_settings: dict[str, Any] = field(default_factory=dict)
     _core: PiecewiseJerkQP = field(init=False, repr=False)
 
@@ -253,6 +256,7 @@ class SpeedQP:
             w_ddx=np.full(n, w.w_a),
             w_dddx=w.w_j,
             soft_upper=self.soft_stop_weight is not None,
+            scale=self.scale,
             osqp_settings=dict(self.osqp_settings),
         )
 
