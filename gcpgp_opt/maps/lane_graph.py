@@ -228,9 +228,9 @@ class LaneGraph:
             for ref in (*lane.successors, *lane.predecessors):
                 if ref not in self.lanes:
                     raise ValueError(f"lane {lid}: unknown linked lane {ref!r}")
-            for ref in (lane.left_neighbor, lane.right_neighbor):
-                if ref is not None and ref not in self.lanes:
-                    raise ValueError(f"lane {lid}: unknown neighbour {ref!r}")
+            for nb in (lane.left_neighbor, lane.right_neighbor):
+                if nb is not None and nb not in self.lanes:
+                    raise ValueError(f"lane {lid}: unknown neighbour {nb!r}")
 
     # ---------------------------------------------------------------- basic lookups
     @cached_property
@@ -421,7 +421,7 @@ class LaneGraph:
 
     def concatenate_centerlines(self, lane_ids: Sequence[str]) -> FloatArray:
         """(P, 2) [m] centreline of a lane sequence (duplicate joint points removed)."""
-        parts = []
+        parts: list[FloatArray] = []
         for i, lid in enumerate(lane_ids):
             c = self.lanes[lid].centerline
             if i and np.hypot(*(c[0] - parts[-1][-1])) < 1e-6:

@@ -53,7 +53,11 @@ class Route:
 
 
 def start_lanes(
-    graph: LaneGraph, xy: Sequence[float], heading: float, max_distance: float = 3.0, max_heading_error: float = np.pi / 4
+    graph: LaneGraph,
+    xy: Sequence[float],
+    heading: float,
+    max_distance: float = 3.0,
+    max_heading_error: float = np.pi / 4,
 ) -> list[str]:
     """Lanes a pose can start from: containing lanes with heading error < max, else nearby aligned lanes."""
     out = []

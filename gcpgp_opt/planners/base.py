@@ -18,7 +18,14 @@ from dataclasses import dataclass, field
 
 from gcpgp_opt.maps.lane_graph import LaneGraph
 from gcpgp_opt.maps.route import Route
-from gcpgp_opt.types import AgentTracks, EgoStates, MissionGoal, TrafficLightStatus, Trajectory, VehicleParameters
+from gcpgp_opt.types import (
+    AgentTracks,
+    EgoStates,
+    MissionGoal,
+    TrafficLightStatus,
+    Trajectory,
+    VehicleParameters,
+)
 
 MIN_HORIZON_S = 8.0
 """[s] minimum planned horizon (nuPlan competition rule)."""

@@ -60,7 +60,8 @@ def _map_meta(graph: LaneGraph) -> dict[str, Any]:
         "map_id": graph.map_id,
         "lanes": lanes,
         "stop_lines": [
-            {"id": s.id, "kind": int(s.kind), "lane_ids": list(s.lane_ids), "wkt": s.polygon.wkt} for s in graph.stop_lines
+            {"id": s.id, "kind": int(s.kind), "lane_ids": list(s.lane_ids), "wkt": s.polygon.wkt}
+            for s in graph.stop_lines
         ],
         "crosswalks": [{"id": c.id, "wkt": c.polygon.wkt} for c in graph.crosswalks],
         "intersections": [p.wkt for p in graph.intersections],
