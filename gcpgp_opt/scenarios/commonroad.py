@@ -1,0 +1,875 @@
+"""CommonRoad 2020a reader: recorded traffic (e.g. NGSIM scenes) as :class:`LaneGraph` maps and :class:`Scenario` s.
+
+A recorded vehicle becomes the ego (its recorded track is the expert, the lanelets it drove through are its
+route, its last recorded pose is the mission goal) and every other obstacle is replayed as an agent.
+
+Map conversion (``nuplan_benchmark.md`` §7.2 semantics):
+
+* every drivable lanelet -> :class:`Lane` with id ``str(lanelet_id)``; centreline = mean of the left and right
+  boundary vertices, resampled every ``CENTERLINE_STEP_M``; successors/predecessors from both declarations
+  (made symmetric); ``adjacent_left/right`` lanelets *with the same direction* -> left/right neighbours.
+  Crosswalk lanelets become :class:`Crosswalk` polygons; sidewalk and bicycle lanelets are dropped.
+* roadblocks: connected components of same-direction adjacency, id ``rb<smallest lanelet id>``.
+* speed limits: ``MAX_SPEED`` traffic signs referenced by a lanelet (values in m/s; the smallest wins); lanelets
+  without a sign keep ``None`` (:meth:`LaneGraph.speed_limit` falls back to linked lanes). A scene without any
+  limit gets ``DEFAULT_SPEED_LIMIT_MPS`` (35 mph, a common US urban arterial limit) on every lane; the
+  ``speed_limit_source`` metadata says which applies.
+* connectors and intersections: the lanelets in the successor sets (``successorsLeft/Straight/Right``) of a
+  CommonRoad intersection's incomings are connectors; each intersection polygon is the union of its connectors.
+  Scenes without ``intersection`` elements (all NGSIM scenes) get *inferred* intersections: lanelets whose
+  surface overlaps that of an unrelated lanelet (not linked, not in the same roadblock) by more than
+  ``CROSSING_MIN_AREA_M2`` at a heading difference above ``CROSSING_MIN_ANGLE_RAD`` cross another traffic
+  stream, so they are connectors; the intersection polygons are the connected components of their union.
+  ``intersections_source`` in the metadata is ``"commonroad"``, ``"inferred"`` or ``"none"``.
+* stop lines: a lanelet's ``stopLine`` -> a 0.5 m wide :class:`StopLine` governing that lanelet
+  (``TRAFFIC_LIGHT`` kind if it refers to a light, else ``STOP_SIGN``).
+* traffic lights: a light referenced by a lanelet controls the lanelet's successors (the connectors it leads
+  into), or the lanelet itself when it has none; status per time step from the light's cycle. Lights without a
+  cycle are ignored (no status can be known).
+
+Scenario time axis (``Scenario`` docstring): 0.1 s samples; iteration 0 is ``num_history`` = 20 samples (2 s)
+after the candidate's first recorded sample. With ``F`` recorded samples after iteration 0 the split is::
+
+    num_iterations = min(150, max(F - 80, ceil(F / 2)))
+    num_future     = min(80, F - num_iterations)
+
+i.e. nuPlan's layout (8 s expert future beyond the last iteration, at most 15 s simulated) whenever the recording
+is long enough, otherwise the recorded expert future is split evenly between closed-loop iterations and the
+open-loop future (so ``num_future`` < 80 for recordings shorter than 18 s; never past the recorded expert).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+import os
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import shapely
+from shapely.geometry import LineString, Polygon
+from shapely.strtree import STRtree
+
+from gcpgp_opt.maps.lane_graph import (
+    Crosswalk,
+    Lane,
+    LaneGraph,
+    StopLine,
+    StopLineKind,
+    polyline_arclength,
+    resample_polyline,
+)
+from gcpgp_opt.maps.route import Route, RouteError, repair_route
+from gcpgp_opt.scenarios.scenario import NUM_FUTURE, NUM_HISTORY, NUM_ITERATIONS, Scenario, ScenarioType
+from gcpgp_opt.types import (
+    DT_S,
+    AgentTracks,
+    AgentType,
+    BoolArray,
+    EgoStates,
+    FloatArray,
+    MissionGoal,
+    TrafficLights,
+    TrafficLightStatus,
+    VehicleParameters,
+    wrap_angle,
+)
+
+DEFAULT_SPEED_LIMIT_MPS = 15.6464  # [m/s] 35 mph, used only when a scene has no speed-limit sign at all
+CENTERLINE_STEP_M = 1.0  # [m] centreline resampling step
+STOP_LINE_WIDTH_M = 0.5  # [m] thickness of the stop polygon built from a stop line segment
+CROSSING_MIN_AREA_M2 = 1.0  # [m^2] overlap of two unrelated lanelets that makes both connectors
+CROSSING_MIN_ANGLE_RAD = math.radians(30.0)  # [rad] heading difference of a crossing (not a merge/fork)
+ROUTE_HEADING_TOL_RAD = math.pi / 2  # [rad] max heading error of a lane the ego is assigned to
+
+_VEHICLE_TYPES = {"car", "truck", "bus", "priorityVehicle", "taxi", "motorcycle", "train", "parkedVehicle"}
+_VRU_TYPES = {"bicycle": AgentType.BICYCLE, "pedestrian": AgentType.PEDESTRIAN}
+_IGNORED_OBSTACLE_TYPES = {"roadBoundary"}  # map elements, not objects
+_NON_DRIVABLE_LANELET_TYPES = {"sidewalk", "bicycleLane", "crosswalk"}
+_LIGHT_CODES = {
+    "red": TrafficLightStatus.RED,
+    "redYellow": TrafficLightStatus.RED,
+    "yellow": TrafficLightStatus.YELLOW,
+    "green": TrafficLightStatus.GREEN,
+    "inactive": TrafficLightStatus.UNKNOWN,
+}
+
+
+class CommonRoadError(ValueError):
+    """A CommonRoad file is missing, malformed, or holds no usable content (message names the file)."""
+
+
+# ---------------------------------------------------------------------------------------------------- reports
+@dataclass(frozen=True)
+class CommonRoadFileReport:
+    """What happened to one file.
+
+    Attributes:
+        file: file name.
+        num_obstacles: dynamic + static obstacles read.
+        num_candidates: recorded vehicles long enough to be an ego.
+        num_routed: candidates for which a route was found (= scenarios built before ``max_per_file``).
+        num_selected: scenarios returned from this file (after ``max_per_file``).
+        skipped: (reason, count) pairs for candidates that gave no scenario.
+        read_time_s: [s] wall time spent on the file.
+    """
+
+    file: str
+    num_obstacles: int
+    num_candidates: int
+    num_routed: int
+    num_selected: int
+    skipped: tuple[tuple[str, int], ...] = ()
+    read_time_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class CommonRoadReport:
+    """Summary of :func:`load_commonroad_scenarios` (one entry per file, in reading order)."""
+
+    files: tuple[CommonRoadFileReport, ...]
+
+    @property
+    def num_candidates(self) -> int:
+        return sum(f.num_candidates for f in self.files)
+
+    @property
+    def num_routed(self) -> int:
+        return sum(f.num_routed for f in self.files)
+
+    @property
+    def num_selected(self) -> int:
+        return sum(f.num_selected for f in self.files)
+
+    @property
+    def route_share(self) -> float:
+        """Share of candidates with a route found (nan without candidates)."""
+        return self.num_routed / self.num_candidates if self.num_candidates else float("nan")
+
+    @property
+    def skipped(self) -> dict[str, int]:
+        """Skip reason -> count over all files."""
+        out: dict[str, int] = {}
+        for f in self.files:
+            for reason, n in f.skipped:
+                out[reason] = out.get(reason, 0) + n
+        return out
+
+
+# ---------------------------------------------------------------------------------------------------- parsing
+def _open(path: Path) -> tuple[Any, Any]:
+    """Parse a CommonRoad file (the library's stdout chatter is swallowed)."""
+    if not path.is_file():
+        raise CommonRoadError(f"{path}: no such CommonRoad file")
+    from commonroad.common.file_reader import CommonRoadFileReader
+
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            scene, problems = CommonRoadFileReader(str(path)).open()
+    except Exception as exc:  # lxml syntax errors, missing tags, wrong root element ...
+        msg = " ".join(str(exc).split())[:200]
+        raise CommonRoadError(f"{path}: not a readable CommonRoad file ({type(exc).__name__}: {msg})") from exc
+    if scene is None or not getattr(scene, "lanelet_network", None) or not scene.lanelet_network.lanelets:
+        raise CommonRoadError(f"{path}: CommonRoad file has no lanelets")
+    return scene, problems
+
+
+def _dedupe(points: np.ndarray) -> np.ndarray:
+    """Drop consecutive duplicate vertices of a (P, 2) polyline."""
+    p = np.asarray(points, np.float64)[:, :2]
+    keep = np.concatenate([[True], np.hypot(*np.diff(p, axis=0).T) > 1e-6])
+    return p[keep]
+
+
+def _enum_value(x: Any) -> str:
+    return str(getattr(x, "value", x))
+
+
+class _UnionFind:
+    def __init__(self, items: Iterable[str]) -> None:
+        self.parent = {i: i for i in items}
+
+    def find(self, a: str) -> str:
+        while self.parent[a] != a:
+            self.parent[a] = self.parent[self.parent[a]]
+            a = self.parent[a]
+        return a
+
+    def union(self, a: str, b: str) -> None:
+        ra, rb = self.find(a), self.find(b)
+        if ra != rb:
+            self.parent[max(ra, rb, key=int)] = min(ra, rb, key=int)
+
+
+def _speed_limits(network: Any) -> dict[int, float]:
+    """lanelet id -> smallest MAX_SPEED sign value [m/s] among its referenced signs."""
+    sign_limit: dict[int, float] = {}
+    for sign in network.traffic_signs:
+        for el in sign.traffic_sign_elements:
+            if getattr(el.traffic_sign_element_id, "name", "") != "MAX_SPEED" or not el.additional_values:
+                continue
+            try:
+                v = float(el.additional_values[0])
+            except (TypeError, ValueError):
+                continue
+            if np.isfinite(v) and v > 0:
+                sign_limit[sign.traffic_sign_id] = min(v, sign_limit.get(sign.traffic_sign_id, np.inf))
+    out: dict[int, float] = {}
+    for ll in network.lanelets:
+        vals = [sign_limit[s] for s in ll.traffic_signs if s in sign_limit]
+        if vals:
+            out[ll.lanelet_id] = min(vals)
+    return out
+
+
+def _infer_crossing_lanes(lanes: dict[str, Lane], roadblock_of: dict[str, str]) -> set[str]:
+    """Lanes whose surface crosses an unrelated lane's surface (see module docstring)."""
+    ids = list(lanes)
+    polys = [lanes[i].polygon for i in ids]
+    tree = STRtree(polys)
+    a_idx, b_idx = tree.query(polys, predicate="intersects")
+    out: set[str] = set()
+    for a, b in zip(a_idx, b_idx, strict=True):
+        if a >= b:
+            continue
+        la, lb = lanes[ids[a]], lanes[ids[b]]
+        if roadblock_of[la.id] == roadblock_of[lb.id]:
+            continue
+        if lb.id in la.successors or lb.id in la.predecessors:
+            continue
+        inter = polys[a].intersection(polys[b])
+        if inter.area <= CROSSING_MIN_AREA_M2:
+            continue
+        c = np.asarray(inter.centroid.coords[0])
+        ha = float(la.project(c)[2][0])
+        hb = float(lb.project(c)[2][0])
+        if abs(float(wrap_angle(ha - hb))) > CROSSING_MIN_ANGLE_RAD:
+            out.update((la.id, lb.id))
+    return out
+
+
+def _polygon_parts(geom: Any) -> list[Polygon]:
+    if geom.is_empty:
+        return []
+    if geom.geom_type == "Polygon":
+        return [geom]
+    return [g for g in getattr(geom, "geoms", []) if g.geom_type == "Polygon" and g.area > 0]
+
+
+@dataclass(frozen=True)
+class _MapBuild:
+    graph: LaneGraph
+    light_lanes: dict[int, tuple[str, ...]]  # traffic light id -> lanes it controls
+    metadata: dict[str, object]
+
+
+def _build_map(scene: Any, path: Path) -> _MapBuild:
+    network = scene.lanelet_network
+    drivable: dict[str, Any] = {}
+    crosswalks: list[Crosswalk] = []
+    for ll in network.lanelets:
+        types = {_enum_value(t) for t in ll.lanelet_type}
+        poly_ring = np.concatenate([_dedupe(ll.left_vertices), _dedupe(ll.right_vertices)[::-1]])
+        if "crosswalk" in types:
+            crosswalks.append(Crosswalk(str(ll.lanelet_id), Polygon(poly_ring).buffer(0)))
+            continue
+        if types & _NON_DRIVABLE_LANELET_TYPES:
+            continue
+        drivable[str(ll.lanelet_id)] = ll
+    if not drivable:
+        raise CommonRoadError(f"{path}: CommonRoad file has no drivable lanelets")
+
+    # symmetric topology restricted to drivable lanelets
+    edges: set[tuple[str, str]] = set()
+    for lid, ll in drivable.items():
+        edges.update((lid, str(s)) for s in ll.successor if str(s) in drivable)
+        edges.update((str(p), lid) for p in ll.predecessor if str(p) in drivable)
+    succ: dict[str, list[str]] = {lid: [] for lid in drivable}
+    pred: dict[str, list[str]] = {lid: [] for lid in drivable}
+    for a, b in sorted(edges, key=lambda e: (int(e[0]), int(e[1]))):
+        if a != b:
+            succ[a].append(b)
+            pred[b].append(a)
+
+    # same-direction neighbours (kept only when the neighbour exists) and roadblocks
+    left: dict[str, str | None] = {}
+    right: dict[str, str | None] = {}
+    uf = _UnionFind(drivable)
+    for lid, ll in drivable.items():
+        lft = str(ll.adj_left) if ll.adj_left is not None and ll.adj_left_same_direction else None
+        rgt = str(ll.adj_right) if ll.adj_right is not None and ll.adj_right_same_direction else None
+        left[lid] = lft if lft in drivable and lft != lid else None
+        right[lid] = rgt if rgt in drivable and rgt != lid else None
+        for nb in (left[lid], right[lid]):
+            if nb is not None:
+                uf.union(lid, nb)
+    roadblock_of = {lid: f"rb{uf.find(lid)}" for lid in drivable}
+
+    limits = _speed_limits(network)
+    has_limits = any(int(lid) in limits for lid in drivable)
+
+    # connectors from CommonRoad intersections
+    cr_intersections: list[set[str]] = []
+    for inter in network.intersections:
+        members: set[str] = set()
+        for inc in inter.incomings:
+            for group in (inc.outgoing_left, inc.outgoing_straight, inc.outgoing_right):
+                members.update(str(x) for x in (group or ()) if str(x) in drivable)
+        if members:
+            cr_intersections.append(members)
+
+    # traffic lights -> controlled lanes
+    light_lanes_l: dict[int, list[str]] = {}
+    for lid, ll in drivable.items():
+        for tl_id in ll.traffic_lights:
+            targets = succ[lid] or [lid]
+            lst = light_lanes_l.setdefault(int(tl_id), [])
+            lst.extend(t for t in targets if t not in lst)
+    lights_by_id = {tl.traffic_light_id: tl for tl in network.traffic_lights}
+    light_lanes = {
+        k: tuple(v)
+        for k, v in light_lanes_l.items()
+        if k in lights_by_id and getattr(lights_by_id[k], "traffic_light_cycle", None) is not None
+    }
+    lit = {lid for v in light_lanes.values() for lid in v}
+
+    def make_lanes(connectors: set[str]) -> dict[str, Lane]:
+        out: dict[str, Lane] = {}
+        for lid, ll in drivable.items():
+            lb, rb = _dedupe(ll.left_vertices), _dedupe(ll.right_vertices)
+            centre = _dedupe(np.asarray(ll.center_vertices, np.float64))
+            if len(centre) < 2 or polyline_arclength(centre)[-1] < 1e-3:
+                raise CommonRoadError(f"{path}: lanelet {lid} has a degenerate centreline")
+            centre = resample_polyline(centre, CENTERLINE_STEP_M)
+            if len(lb) < 2 or len(rb) < 2:
+                raise CommonRoadError(f"{path}: lanelet {lid} has a degenerate boundary")
+            limit = limits.get(int(lid)) if has_limits else DEFAULT_SPEED_LIMIT_MPS
+            out[lid] = Lane(
+                id=lid,
+                centerline=centre,
+                left_boundary=lb,
+                right_boundary=rb,
+                successors=tuple(succ[lid]),
+                predecessors=tuple(pred[lid]),
+                left_neighbor=left[lid],
+                right_neighbor=right[lid],
+                speed_limit_mps=limit,
+                roadblock_id=roadblock_of[lid],
+                is_connector=lid in connectors,
+                has_traffic_light=lid in lit,
+            )
+        return out
+
+    typed_intersection = {
+        lid for lid, ll in drivable.items() if "intersection" in {_enum_value(t) for t in ll.lanelet_type}
+    }
+    if cr_intersections:
+        connector_groups = cr_intersections
+        source = "commonroad"
+        lanes = make_lanes(set().union(*connector_groups) | typed_intersection)
+    else:
+        lanes = make_lanes(typed_intersection)
+        crossing = _infer_crossing_lanes(lanes, roadblock_of) | typed_intersection
+        source = "inferred" if crossing else "none"
+        if crossing:
+            lanes = make_lanes(crossing)
+        connector_groups = [crossing] if crossing else []
+    intersections: list[Polygon] = []
+    for group in connector_groups:
+        union = shapely.union_all([lanes[lid].polygon for lid in sorted(group, key=int)])
+        intersections.extend(_polygon_parts(union))
+
+    stop_lines: list[StopLine] = []
+    for lid, ll in drivable.items():
+        sl = ll.stop_line
+        if sl is None or sl.start is None or sl.end is None:
+            continue
+        seg = LineString([np.asarray(sl.start, float)[:2], np.asarray(sl.end, float)[:2]])
+        if seg.length < 1e-3:
+            continue
+        kind = StopLineKind.TRAFFIC_LIGHT if (sl.traffic_light_ref or ll.traffic_lights) else StopLineKind.STOP_SIGN
+        stop_lines.append(StopLine(f"stop{lid}", seg.buffer(STOP_LINE_WIDTH_M / 2.0, cap_style="flat"), kind, (lid,)))
+
+    graph = LaneGraph(
+        lanes=lanes,
+        stop_lines=tuple(stop_lines),
+        crosswalks=tuple(crosswalks),
+        intersections=tuple(intersections),
+        map_id=str(getattr(scene, "scenario_id", path.stem)),
+    )
+    meta: dict[str, object] = {
+        "speed_limit_source": "traffic_signs" if has_limits else f"default_{DEFAULT_SPEED_LIMIT_MPS:g}mps",
+        "intersections_source": source,
+        "num_traffic_lights": len(light_lanes),
+    }
+    return _MapBuild(graph=graph, light_lanes=light_lanes, metadata=meta)
+
+
+# ---------------------------------------------------------------------------------------------------- obstacles
+@dataclass(frozen=True)
+class _SceneTracks:
+    """All obstacles of a scene on the 0.1 s grid ``time_s = arange(T) * DT_S`` (scene start = 0 s)."""
+
+    tracks: AgentTracks  # (N, T)
+    is_dynamic: BoolArray  # (N,)
+    acceleration: FloatArray  # (N, T) recorded [m/s^2], nan where not recorded
+    speed: FloatArray  # (N, T) [m/s] signed recorded speed
+    time_s: FloatArray  # (T,)
+
+
+def _shape_box(shape: Any) -> tuple[float, float]:
+    """(length, width) [m] of a CommonRoad shape (circles -> diameter; polygons -> bounding extent)."""
+    name = type(shape).__name__
+    if hasattr(shape, "length") and hasattr(shape, "width"):
+        return float(shape.length), float(shape.width)
+    if hasattr(shape, "radius"):
+        return 2.0 * float(shape.radius), 2.0 * float(shape.radius)
+    verts = getattr(shape, "vertices", None)
+    if verts is not None:
+        v = np.asarray(verts, float)
+        ext = v.max(axis=0) - v.min(axis=0)
+        return float(max(ext[0], 0.1)), float(max(ext[1], 0.1))
+    shapes = getattr(shape, "shapes", None)
+    if shapes:
+        return _shape_box(shapes[0])
+    raise ValueError(f"unsupported obstacle shape {name}")
+
+
+def _agent_type(obstacle: Any) -> AgentType | None:
+    t = _enum_value(obstacle.obstacle_type)
+    if t in _IGNORED_OBSTACLE_TYPES:
+        return None
+    if t in _VRU_TYPES:
+        return _VRU_TYPES[t]
+    is_static = _enum_value(obstacle.obstacle_role) == "static"
+    if t in _VEHICLE_TYPES:
+        return AgentType.VEHICLE
+    return AgentType.STATIC if is_static else AgentType.VEHICLE
+
+
+def _scene_tracks(scene: Any, path: Path) -> _SceneTracks:
+    dt_scene = float(scene.dt)
+    obstacles = [o for o in (*scene.dynamic_obstacles, *scene.static_obstacles) if _agent_type(o) is not None]
+    per: list[tuple[Any, AgentType, np.ndarray, list[Any]]] = []
+    t_max = 0.0
+    for o in obstacles:
+        states = [o.initial_state]
+        pred = getattr(o, "prediction", None)
+        traj = getattr(pred, "trajectory", None)
+        if traj is not None:
+            states += list(traj.state_list)
+        steps = np.array([int(s.time_step) for s in states], float)
+        order = np.argsort(steps, kind="stable")
+        states = [states[i] for i in order]
+        t = steps[order] * dt_scene
+        per.append((o, _agent_type(o), t, states))  # type: ignore[arg-type]
+        t_max = max(t_max, float(t[-1]))
+    num_t = int(math.floor(t_max / DT_S + 1e-6)) + 1
+    grid = np.arange(num_t) * DT_S
+    n = len(per)
+    arr = {f: np.zeros((n, num_t)) for f in ("x", "y", "heading", "vx", "vy", "length", "width", "acc", "speed")}
+    valid = np.zeros((n, num_t), bool)
+    is_dyn = np.zeros(n, bool)
+    for i, (o, _, t, states) in enumerate(per):
+        pos = np.array([np.asarray(s.position, float)[:2] for s in states])
+        head = np.array([float(getattr(s, "orientation", 0.0) or 0.0) for s in states])
+        vel = np.array([float(getattr(s, "velocity", 0.0) or 0.0) for s in states])
+        vel_y = [getattr(s, "velocity_y", None) for s in states]
+        acc = np.array([np.nan if getattr(s, "acceleration", None) is None else float(s.acceleration) for s in states])
+        length, width = _shape_box(o.obstacle_shape)
+        static = _enum_value(o.obstacle_role) == "static" or len(states) == 1
+        is_dyn[i] = not static
+        if static:
+            m = np.ones(num_t, bool)
+            arr["x"][i], arr["y"][i], arr["heading"][i] = pos[0, 0], pos[0, 1], head[0]
+            arr["speed"][i] = 0.0
+            arr["acc"][i] = 0.0
+        else:
+            m = (grid >= t[0] - 1e-6) & (grid <= t[-1] + 1e-6)
+            tq = grid[m]
+            arr["x"][i, m] = np.interp(tq, t, pos[:, 0])
+            arr["y"][i, m] = np.interp(tq, t, pos[:, 1])
+            if all(v is not None for v in vel_y) and not any(hasattr(s, "orientation") for s in states):
+                vx, vy = vel, np.array(vel_y, float)
+                head = np.arctan2(vy, vx)
+                vel = np.hypot(vx, vy)
+            arr["heading"][i, m] = wrap_angle(np.interp(tq, t, np.unwrap(head)))
+            arr["speed"][i, m] = np.interp(tq, t, vel)
+            arr["acc"][i, m] = np.interp(tq, t, acc) if np.all(np.isfinite(acc)) else np.nan
+        valid[i] = m
+        arr["vx"][i] = arr["speed"][i] * np.cos(arr["heading"][i])
+        arr["vy"][i] = arr["speed"][i] * np.sin(arr["heading"][i])
+        arr["length"][i], arr["width"][i] = length, width
+    ids = np.array([int(p[0].obstacle_id) for p in per], np.int64)
+    if len(np.unique(ids)) != len(ids):
+        raise CommonRoadError(f"{path}: duplicate obstacle ids")
+    tracks = AgentTracks(
+        track_id=ids,
+        agent_type=np.array([int(p[1]) for p in per], np.int64),
+        x=arr["x"],
+        y=arr["y"],
+        heading=arr["heading"],
+        vx=arr["vx"],
+        vy=arr["vy"],
+        length=arr["length"],
+        width=arr["width"],
+        valid=valid,
+    )
+    return _SceneTracks(
+        tracks=tracks, is_dynamic=is_dyn, acceleration=arr["acc"], speed=arr["speed"], time_s=grid.astype(np.float64)
+    )
+
+
+def _light_status(scene: Any, build: _MapBuild, num_t: int) -> tuple[tuple[str, ...], np.ndarray]:
+    """Per-lane light status (L, T) on the 0.1 s grid (most restrictive light when several apply)."""
+    if not build.light_lanes:
+        return (), np.zeros((0, num_t), np.int8)
+    lights = {tl.traffic_light_id: tl for tl in scene.lanelet_network.traffic_lights}
+    steps = np.floor(np.arange(num_t) * DT_S / float(scene.dt) + 1e-6).astype(int)
+    per_lane: dict[str, np.ndarray] = {}
+    # restrictiveness by status code (GREEN=0, YELLOW=1, RED=2, UNKNOWN=3): green < unknown < yellow < red
+    rank = np.array([0, 2, 3, 1])
+    for tl_id, lane_ids in build.light_lanes.items():
+        tl = lights[tl_id]
+        states = [_enum_value(tl.get_state_at_time_step(int(k))) for k in steps]
+        codes = np.array([int(_LIGHT_CODES.get(st, TrafficLightStatus.UNKNOWN)) for st in states], np.int8)
+        if not getattr(tl, "active", True):
+            codes[:] = int(TrafficLightStatus.UNKNOWN)
+        for lid in lane_ids:
+            old = per_lane.get(lid)
+            per_lane[lid] = codes if old is None else np.where(rank[codes] > rank[old], codes, old).astype(np.int8)
+    ids = tuple(per_lane)
+    return ids, np.stack([per_lane[i] for i in ids]).astype(np.int8)
+
+
+# ---------------------------------------------------------------------------------------------------- scenes
+@dataclass(frozen=True)
+class _Scene:
+    path: Path
+    build: _MapBuild
+    tracks: _SceneTracks
+    light_ids: tuple[str, ...]
+    light_status: np.ndarray  # (L, T) int8
+    metadata: dict[str, object] = field(default_factory=dict)
+
+
+def _read_scene(path: str | os.PathLike[str]) -> _Scene:
+    p = Path(path)
+    scene, _ = _open(p)
+    try:
+        build = _build_map(scene, p)
+        tracks = _scene_tracks(scene, p)
+        light_ids, status = _light_status(scene, build, tracks.tracks.num_steps)
+    except CommonRoadError:
+        raise
+    except Exception as exc:  # inconsistent geometry or states
+        raise CommonRoadError(f"{p}: malformed CommonRoad content ({type(exc).__name__}: {exc})") from exc
+    return _Scene(path=p, build=build, tracks=tracks, light_ids=light_ids, light_status=status)
+
+
+def load_commonroad_map(path: str | os.PathLike[str]) -> LaneGraph:
+    """The lane graph of a CommonRoad file.
+
+    Raises:
+        CommonRoadError: missing or malformed file (the message names it).
+    """
+    p = Path(path)
+    scene, _ = _open(p)
+    try:
+        return _build_map(scene, p).graph
+    except CommonRoadError:
+        raise
+    except Exception as exc:
+        raise CommonRoadError(f"{p}: malformed CommonRoad lanelet network ({type(exc).__name__}: {exc})") from exc
+
+
+def _steps(seconds: float, name: str) -> int:
+    if not (np.isfinite(seconds) and seconds >= 0):
+        raise ValueError(f"{name} must be a non-negative number of seconds, got {seconds}")
+    return int(round(seconds / DT_S))
+
+
+def _candidates(scene: _Scene, min_history_s: float, min_future_s: float) -> list[int]:
+    h, f = _steps(min_history_s, "min_history_s"), _steps(min_future_s, "min_future_s")
+    tr = scene.tracks.tracks
+    counts = tr.valid.sum(axis=1)
+    ok = scene.tracks.is_dynamic & (tr.agent_type == int(AgentType.VEHICLE)) & (counts >= h + f + 1)
+    return [int(i) for i in tr.track_id[ok]]
+
+
+def ego_candidates(path: str | os.PathLike[str], min_history_s: float = 2.0, min_future_s: float = 4.0) -> list[int]:
+    """Obstacle ids of recorded vehicles with at least ``min_history_s`` + ``min_future_s`` [s] of track."""
+    return _candidates(_read_scene(path), min_history_s, min_future_s)
+
+
+def split_time_axis(num_future_samples: int) -> tuple[int, int]:
+    """(num_iterations, num_future) for ``F`` recorded samples after iteration 0 (module docstring rule)."""
+    f = int(num_future_samples)
+    it = min(NUM_ITERATIONS, max(f - NUM_FUTURE, math.ceil(f / 2)))
+    return it, min(NUM_FUTURE, f - it)
+
+
+def _driven_roadblocks(graph: LaneGraph, xy: FloatArray, heading: FloatArray) -> list[str]:
+    """Roadblocks of the lanes a recorded (M, 2) centre path drove through, in order (consecutive repeats dropped).
+
+    Per pose, the heading-aligned containing lane is chosen, preferring the previous lane, then its successors
+    and neighbours (continuity), then the least heading error.
+    """
+    containing = graph.lanes_containing_many(xy)
+    rbs: list[str] = []
+    prev: str | None = None
+    for pts, cands, h in zip(xy, containing, heading, strict=True):
+        aligned: list[tuple[float, str]] = []
+        for lid in cands:
+            _, _, lh = graph.lanes[lid].project(pts)
+            err = abs(float(wrap_angle(lh[0] - h)))
+            if err < ROUTE_HEADING_TOL_RAD:
+                aligned.append((err, lid))
+        if not aligned:
+            continue
+        ids = [lid for _, lid in aligned]
+        if prev is not None and prev in ids:
+            cur = prev
+        else:
+            linked = []
+            if prev is not None:
+                lp = graph.lanes[prev]
+                linked = [lid for lid in ids if lid in lp.successors or lid in (lp.left_neighbor, lp.right_neighbor)]
+            cur = linked[0] if linked else min(aligned)[1]
+        prev = cur
+        rb = graph.lanes[cur].roadblock_id
+        if not rbs or rbs[-1] != rb:
+            rbs.append(rb)
+    return rbs
+
+
+def _reachable(graph: LaneGraph, src: str, dst: str, max_depth: int = 30) -> bool:
+    """True if roadblock ``dst`` is ``src`` or reachable from it over <= max_depth roadblock successor links."""
+    if src == dst:
+        return True
+    frontier, seen = [src], {src}
+    for _ in range(max_depth):
+        nxt = []
+        for rb in frontier:
+            for s in graph.roadblock_successors(rb):
+                if s == dst:
+                    return True
+                if s not in seen:
+                    seen.add(s)
+                    nxt.append(s)
+        if not nxt:
+            return False
+        frontier = nxt
+    return False
+
+
+def consistent_roadblocks(graph: LaneGraph, roadblock_ids: Sequence[str]) -> tuple[list[str], int]:
+    """Drop driven roadblocks the lane graph cannot connect (a recorded path clipping a dead-end or unrelated lane).
+
+    Walks the sequence keeping each roadblock reachable from the last kept one; a roadblock reachable only from
+    the one before the last kept replaces it (the last was a clipped detour); anything else is dropped.
+    Returns the kept sequence and the number dropped.
+    """
+    out: list[str] = []
+    dropped = 0
+    for rb in roadblock_ids:
+        if not out or _reachable(graph, out[-1], rb):
+            if not out or out[-1] != rb:
+                out.append(rb)
+        elif len(out) >= 2 and _reachable(graph, out[-2], rb):
+            out[-1] = rb
+            dropped += 1
+        else:
+            dropped += 1
+    return out, dropped
+
+
+class _Skip(Exception):
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
+
+
+def _make_scenario(scene: _Scene, obstacle_id: int, min_history_s: float, min_future_s: float) -> Scenario:
+    tr = scene.tracks.tracks
+    where = np.flatnonzero(tr.track_id == obstacle_id)
+    if not len(where):
+        raise _Skip("unknown_obstacle")
+    e = int(where[0])
+    h_req, f_req = _steps(min_history_s, "min_history_s"), _steps(min_future_s, "min_future_s")
+    idx = np.flatnonzero(tr.valid[e])
+    if not scene.tracks.is_dynamic[e] or tr.agent_type[e] != int(AgentType.VEHICLE):
+        raise _Skip("not_a_recorded_vehicle")
+    i0, i1 = int(idx[0]), int(idx[-1])
+    length = i1 - i0 + 1
+    if length < h_req + f_req + 1:
+        raise _Skip("track_too_short")
+    offset = max(h_req, min(NUM_HISTORY, length - 1 - f_req))
+    num_history = min(NUM_HISTORY, offset)
+    k_now = i0 + offset  # scene grid index of iteration 0
+    num_iterations, num_future = split_time_axis(i1 - k_now)
+    if num_iterations < 2:
+        raise _Skip("track_too_short")
+    lo, hi = k_now - num_history, k_now + num_iterations + num_future  # inclusive window
+    sl = slice(lo, hi + 1)
+
+    params = VehicleParameters.from_box(float(tr.length[e, i0]), float(tr.width[e, i0]))
+    head = tr.heading[e, sl]
+    d = params.rear_axle_to_center
+    x_ra = tr.x[e, sl] - d * np.cos(head)
+    y_ra = tr.y[e, sl] - d * np.sin(head)
+    time_s = (np.arange(hi - lo + 1) - num_history) * DT_S
+    acc_rec = scene.tracks.acceleration[e, sl]
+    ego = EgoStates.from_kinematics(
+        time_s,
+        x_ra,
+        y_ra,
+        head,
+        scene.tracks.speed[e, sl],
+        acceleration=acc_rec if np.all(np.isfinite(acc_rec)) else None,
+        wheel_base=params.wheel_base,
+    )
+
+    graph = scene.build.graph
+    centre = np.stack([tr.x[e, k_now : hi + 1], tr.y[e, k_now : hi + 1]], axis=-1)
+    rbs = _driven_roadblocks(graph, centre, tr.heading[e, k_now : hi + 1])
+    if not rbs:
+        raise _Skip("off_map")
+    start_xy = (float(x_ra[num_history]), float(y_ra[num_history]))
+    rbs, dropped = consistent_roadblocks(graph, rbs)
+    try:
+        route: Route = repair_route(graph, rbs, start_xy, float(head[num_history]))
+    except RouteError:
+        raise _Skip("no_route") from None
+
+    others = np.flatnonzero((np.arange(tr.num_agents) != e) & tr.valid[:, sl].any(axis=1))
+    agents = AgentTracks(
+        track_id=tr.track_id[others],
+        agent_type=tr.agent_type[others],
+        **{f: getattr(tr, f)[others][:, sl] for f in ("x", "y", "heading", "vx", "vy", "length", "width", "valid")},
+    )
+    lights = TrafficLights(lane_ids=scene.light_ids, status=scene.light_status[:, sl].astype(np.int8))
+    name = scene.path.name
+    return Scenario(
+        scenario_id=f"{scene.path.stem}_{obstacle_id}",
+        scenario_type=ScenarioType.RECORDED,
+        source=f"commonroad:{name}",
+        map=graph,
+        agents=agents,
+        ego=ego,
+        ego_params=params,
+        route=route,
+        mission_goal=MissionGoal(float(x_ra[-1]), float(y_ra[-1]), float(head[-1])),
+        traffic_lights=lights,
+        dt=DT_S,
+        num_history=num_history,
+        num_iterations=num_iterations,
+        num_future=num_future,
+        metadata={
+            "recorded_obstacle_id": int(obstacle_id),
+            "file": name,
+            "scene_start_s": float(lo * DT_S),
+            "route_roadblocks_dropped": int(dropped),
+            "time_axis_rule": "num_iterations=min(150,max(F-80,ceil(F/2))), num_future=min(80,F-num_iterations)",
+            **scene.build.metadata,
+        },
+    )
+
+
+def load_commonroad_scenario(
+    path: str | os.PathLike[str], obstacle_id: int | None = None, min_history_s: float = 2.0, min_future_s: float = 4.0
+) -> Scenario:
+    """One scenario of a file: the given recorded obstacle as the ego, or the first candidate with a route.
+
+    Raises:
+        CommonRoadError: missing/malformed file, or the obstacle (any candidate) cannot be the ego.
+    """
+    scene = _read_scene(path)
+    ids = [int(obstacle_id)] if obstacle_id is not None else _candidates(scene, min_history_s, min_future_s)
+    reasons: list[str] = []
+    for oid in ids:
+        try:
+            return _make_scenario(scene, oid, min_history_s, min_future_s)
+        except _Skip as skip:
+            reasons.append(skip.reason)
+    what = f"obstacle {obstacle_id} cannot be the ego ({reasons[0]})" if obstacle_id is not None else "no usable ego"
+    raise CommonRoadError(f"{scene.path}: {what}")
+
+
+def _files(path_or_dir: str | os.PathLike[str] | Sequence[str | os.PathLike[str]]) -> list[Path]:
+    if isinstance(path_or_dir, (str, os.PathLike)):
+        p = Path(path_or_dir)
+        if p.is_dir():
+            files = sorted(p.glob("*.xml"))
+            if not files:
+                raise CommonRoadError(f"{p}: directory holds no CommonRoad .xml files")
+            return files
+        return [p]
+    return [Path(x) for x in path_or_dir]
+
+
+def load_commonroad_scenarios(
+    path_or_dir: str | os.PathLike[str] | Sequence[str | os.PathLike[str]],
+    min_history_s: float = 2.0,
+    min_future_s: float = 4.0,
+    max_per_file: int | None = None,
+    seed: int = 0,
+    progress: bool = False,
+) -> tuple[list[Scenario], CommonRoadReport]:
+    """Scenarios for every usable recorded vehicle of a file, a directory of ``*.xml`` files, or a file list.
+
+    Each file is parsed once. ``max_per_file`` keeps a random subset (``numpy.random.default_rng(seed)``,
+    order of the kept scenarios preserved) of the routable candidates of each file.
+
+    Raises:
+        CommonRoadError: a missing or malformed file; a single file (not a directory) with no usable ego.
+    """
+    import time
+
+    if max_per_file is not None and max_per_file < 1:
+        raise ValueError(f"max_per_file must be >= 1, got {max_per_file}")
+    files = _files(path_or_dir)
+    single = len(files) == 1 and not (isinstance(path_or_dir, (str, os.PathLike)) and Path(path_or_dir).is_dir())
+    rng = np.random.default_rng(seed)
+    out: list[Scenario] = []
+    reports: list[CommonRoadFileReport] = []
+    iterator: Iterable[Path] = files
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(files, desc="commonroad", unit="file")
+    for f in iterator:
+        t0 = time.perf_counter()
+        scene = _read_scene(f)
+        cands = _candidates(scene, min_history_s, min_future_s)
+        built: list[Scenario] = []
+        skipped: dict[str, int] = {}
+        for oid in cands:
+            try:
+                built.append(_make_scenario(scene, oid, min_history_s, min_future_s))
+            except _Skip as skip:
+                skipped[skip.reason] = skipped.get(skip.reason, 0) + 1
+        routed = len(built)
+        if max_per_file is not None and len(built) > max_per_file:
+            keep = np.sort(rng.choice(len(built), size=max_per_file, replace=False))
+            built = [built[i] for i in keep]
+        out.extend(built)
+        reports.append(
+            CommonRoadFileReport(
+                file=f.name,
+                num_obstacles=scene.tracks.tracks.num_agents,
+                num_candidates=len(cands),
+                num_routed=routed,
+                num_selected=len(built),
+                skipped=tuple(sorted(skipped.items())),
+                read_time_s=time.perf_counter() - t0,
+            )
+        )
+        if single and not built:
+            why = ", ".join(f"{k}: {v}" for k, v in sorted(skipped.items())) or "no recorded vehicle is long enough"
+            raise CommonRoadError(f"{f}: no usable ego ({why})")
+    return out, CommonRoadReport(files=tuple(reports))
