@@ -182,7 +182,13 @@ class PathQP:
         w_dx[-1] += w.w_end_dl
         w_ddx[-1] += w.w_end_ddl
         self._core = PiecewiseJerkQP(
-            n=n, delta=float(self.ds), w_x=w_x, w_dx=w_dx, w_ddx=w_ddx, w_dddx=w.w_dddl, scale=self.scale,
+            n=n,
+            delta=float(self.ds),
+            w_x=w_x,
+            w_dx=w_dx,
+            w_ddx=w_ddx,
+            w_dddx=w.w_dddl,
+            scale=self.scale,
             osqp_settings=dict(self.osqp_settings),
         )
 
@@ -220,9 +226,7 @@ class PathQP:
         return _result(self._core.solve_qpsolvers(q, lo, hi, **osqp_kw), prob.s0 + self.ds * np.arange(self.n_knots))
 
 
-def solve_path_qp(
-    prob: PathQPProblem, weights: PathQPWeights | None = None, **osqp_kw: Any
-) -> PathQPResult:
+def solve_path_qp(prob: PathQPProblem, weights: PathQPWeights | None = None, **osqp_kw: Any) -> PathQPResult:
     """Function form: solve ``prob`` once via qpsolvers ``solve_problem(..., solver="osqp")``."""
     qp = PathQP(prob.n, prob.ds, weights or PathQPWeights())
     return qp.solve_qpsolvers(prob, **osqp_kw)

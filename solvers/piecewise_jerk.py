@@ -12,7 +12,7 @@ Constraint rows (physical units, ``A_z = A_x · S⁻¹``):
 
 1. ``3n`` box rows ``lo ≤ (x, x', x'') ≤ hi`` (knot-0 rows carry the initial state, lo = hi);
 2. ``n_slack`` rows ``σ ≥ 0``;
-3. ``n − 1`` jerk rows ``Δ·j_lo ≤ x''_{i+1} − x''_i ≤ Δ·j_hi``;
+3. ``n − 1`` jerk rows ``j_lo ≤ (x''_{i+1} − x''_i)/Δ ≤ j_hi`` (in jerk units, so the tolerance is too);
 4. ``n − 1`` rows ``x'_{i+1} − x'_i − (Δ/2)(x''_i + x''_{i+1}) = 0``;
 5. ``n − 1`` rows ``x_{i+1} − x_i − Δ·x'_i − (Δ²/3)·x''_i − (Δ²/6)·x''_{i+1} = 0``;
 6. ``n_slack`` soft rows ``x_i − σ_i ≤ x_hi,i``.
@@ -214,7 +214,7 @@ class PiecewiseJerkQP:
         if ns:
             rows.append(sp.hstack([sp.csc_matrix((ns, 3 * n)), sp.identity(ns)]))
         slack_zero = sp.csc_matrix((n - 1, ns))
-        rows.append(sp.hstack([zero, zero, d1 - d0, slack_zero]))
+        rows.append(sp.hstack([zero, zero, (d1 - d0) / d, slack_zero]))
         rows.append(sp.hstack([zero, d1 - d0, -0.5 * d * (d0 + d1), slack_zero]))
         rows.append(sp.hstack([d1 - d0, -d * d0, -(d**2) / 3.0 * d0 - (d**2) / 6.0 * d1, slack_zero]))
         if ns:
@@ -250,7 +250,7 @@ class PiecewiseJerkQP:
             soft_hi: Soft upper bound on x (n,), required iff ``soft_upper``.
             slack_weight: Linear cost ρ per unit slack.
         """
-        n, d = self.n, float(self.delta)
+        n = self.n
         q_phys = np.concatenate([q_x, np.full(self.n_slack, slack_weight)])
         q = q_phys / self._z_scale
         zeros = np.zeros(n - 1)
@@ -259,8 +259,8 @@ class PiecewiseJerkQP:
         if self.n_slack:
             lo.append(np.zeros(self.n_slack))
             hi.append(np.full(self.n_slack, np.inf))
-        lo += [d * jerk_lo, zeros, zeros]
-        hi += [d * jerk_hi, zeros, zeros]
+        lo += [jerk_lo, zeros, zeros]
+        hi += [jerk_hi, zeros, zeros]
         if self.n_slack:
             if soft_hi is None:
                 raise ValueError("soft_hi is required when soft_upper=True")
@@ -282,7 +282,14 @@ class PiecewiseJerkQP:
         return None
 
     def _unpack(
-        self, status: SolveStatus, z: np.ndarray, iters: int, t_ms: float, lo: np.ndarray, hi: np.ndarray, msg: str
+        self,
+        status: SolveStatus,
+        z: np.ndarray,
+        iters: int,
+        t_ms: float,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        msg: str,
     ) -> PiecewiseJerkSolution:
         n = self.n
         xp = z / self._z_scale
@@ -334,7 +341,10 @@ class PiecewiseJerkQP:
             self.reset_warm_start()
         if not status.has_solution or res.x is None or not np.all(np.isfinite(res.x)):
             sol = _nan_solution(
-                status if not status.has_solution else SolveStatus.FAILED, self.n, self.n_slack, res.info.status
+                status if not status.has_solution else SolveStatus.FAILED,
+                self.n,
+                self.n_slack,
+                res.info.status,
             )
             return PiecewiseJerkSolution(**{**sol.__dict__, "iterations": int(res.info.iter), "solve_time_ms": t_ms})
         return self._unpack(status, np.asarray(res.x), int(res.info.iter), t_ms, lo, hi, res.info.status)
@@ -385,5 +395,7 @@ class PiecewiseJerkQP:
         info = sol.extras["info"]
         status = from_osqp_status(info.status_val)
         if not status.has_solution or sol.x is None or not np.all(np.isfinite(sol.x)):
-            return _nan_solution(status if not status.has_solution else SolveStatus.FAILED, self.n, self.n_slack, info.status)
+            return _nan_solution(
+                status if not status.has_solution else SolveStatus.FAILED, self.n, self.n_slack, info.status
+            )
         return self._unpack(status, np.asarray(sol.x), int(info.iter), t_ms, lo, hi, info.status)

@@ -126,9 +126,10 @@ def crossing_bounds(
 # ---------------------------------------------------------------------------------------------- problem
 @dataclass(frozen=True)
 class SpeedQPWeights:
-    """Cost weights (Apollo piecewise-jerk speed defaults: ref_s 1, ref_v 100 -> here 10, acc 1, jerk 3)."""
+    """Cost weights (Apollo defaults: ref_s 1, ref_v 100, acc 1, jerk 3; here w_s 0.1 and w_v 10, which
+    roughly halved OSQP iterations on random 81-knot problems with a conflicting lead bound)."""
 
-    w_s: float = 1.0
+    w_s: float = 0.1
     w_v: float = 10.0
     w_a: float = 1.0
     w_j: float = 3.0
@@ -231,8 +232,11 @@ class SpeedQP:
         weights: Cost weights (fixed per instance).
         soft_stop_weight: ``None`` -> hard s_hi; otherwise L1 slack on s_hi with this linear weight per metre
             (moderate, e.g. 1e3; large quadratic slack weights make OSQP crawl).
-        scale: Solver-variable scaling of (s, v, a). Measured on random 81-knot problems, (1, 1, 1) converged
-            more reliably than Apollo's (1, 10, 100) at Δt = 0.1 s (no INACCURATE results at eps_rel 1e-5).
+        scale: Solver-variable scaling of (s, v, a) (Apollo uses 1, 10, 100; (1, 1, 1) measured slightly
+            better here at Δt = 0.1 s). Cold solves of random 81-knot problems
+            need ~500 median / up to 4000 ADMM iterations with either (1, 10, 100) or (1, 1, 1); warm-started
+            cycles need far fewer (see ``python -m solvers.bench``). Non-converged solves are reported as
+            INACCURATE / MAX_ITER, never silently.
         osqp_settings: Overrides of :data:`solvers.piecewise_jerk.DEFAULT_OSQP_SETTINGS`.
     """
 

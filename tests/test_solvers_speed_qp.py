@@ -1,0 +1,176 @@
+"""Speed QP: random feasible problems satisfy constraints, infeasible stops are detected, no warm-start poisoning."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from solvers.speed_qp import (
+    SpeedQP,
+    SpeedQPProblem,
+    crossing_bounds,
+    curvature_speed_limit,
+    solve_speed_qp,
+    st_upper_bound,
+    stop_line_upper_bound,
+)
+from solvers.status import SolveStatus
+
+N, DT = 81, 0.1
+T = DT * np.arange(N)
+TOL = 1e-3
+
+
+def _violation(prob: SpeedQPProblem, r) -> float:
+    """Independent check from the result arrays: bounds, jerk, continuity, initial state."""
+    v = [
+        np.max(r.s - prob.s_hi),
+        np.max(prob.s_lo - r.s),
+        np.max(-r.v),
+        np.max(r.v - prob.v_max) if r.v[0] <= prob.v_max[0] else np.max(r.v[1:] - prob.v_max[1:]),
+        np.max(r.a - prob.a_max),
+        np.max(prob.a_min - r.a),
+        np.max(np.diff(r.a) / DT - prob.j_max),
+        np.max(prob.j_min - np.diff(r.a) / DT),
+        np.max(np.abs(np.diff(r.v) - 0.5 * DT * (r.a[1:] + r.a[:-1]))),
+        np.max(np.abs(np.diff(r.s) - DT * r.v[:-1] - DT**2 / 3 * r.a[:-1] - DT**2 / 6 * r.a[1:])),
+        abs(r.s[0] - prob.init[0]),
+        abs(r.v[0] - prob.init[1]),
+        abs(r.a[0] - prob.init[2]),
+    ]
+    return float(max(v))
+
+
+@st.composite
+def feasible_problems(draw):
+    """Constant speed v0 is always feasible: v_max >= v0 and a lead that is never closer than v0·t."""
+    rng = np.random.default_rng(draw(st.integers(0, 2**31)))
+    v0 = float(rng.uniform(0, 20))
+    v_max = v0 + float(rng.uniform(0, 10)) + np.where(T > rng.uniform(0, 8), float(rng.uniform(0, 5)), 0.0)
+    lead_v = v0 + float(rng.uniform(0, 5))
+    lead_s0 = 3.0 + 1.5 * lead_v + float(rng.uniform(0, 60))
+    s_hi = st_upper_bound(T, lead_s0, lead_v, 3.0, 1.5) if draw(st.booleans()) else np.full(N, np.inf)
+    v_ref = np.full(N, float(rng.uniform(0, 25)))
+    return SpeedQPProblem(
+        v_max=v_max,
+        s_hi=s_hi,
+        s_lo=np.full(N, -np.inf),
+        s_ref=np.cumsum(v_ref) * DT,
+        v_ref=v_ref,
+        init=(0.0, v0, 0.0),
+    )
+
+
+def _cruise() -> SpeedQPProblem:
+    return SpeedQPProblem(
+        v_max=np.full(N, 15.0),
+        s_hi=st_upper_bound(T, 40.0, 5.0),
+        s_lo=np.full(N, -np.inf),
+        s_ref=12.0 * T,
+        v_ref=np.full(N, 12.0),
+        init=(0.0, 10.0, 0.0),
+    )
+
+
+def _hard_stop() -> SpeedQPProblem:
+    return SpeedQPProblem(
+        v_max=np.full(N, 20.0),
+        s_hi=stop_line_upper_bound(T, 10.0, 0.0),
+        s_lo=np.full(N, -np.inf),
+        s_ref=15.0 * T,
+        v_ref=np.full(N, 15.0),
+        init=(0.0, 15.0, 0.0),
+    )
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(feasible_problems())
+def test_random_feasible_problems_satisfy_constraints(prob):
+    r = SpeedQP().solve(prob)
+    # Cold solves of hard random instances may stop at "solved inaccurate" (reported, never silent);
+    # an OPTIMAL result must satisfy every constraint within 1e-3, an INACCURATE one within 1e-2.
+    assert r.status in (SolveStatus.OPTIMAL, SolveStatus.INACCURATE), r.message
+    assert _violation(prob, r) <= (TOL if r.status is SolveStatus.OPTIMAL else 10 * TOL)
+
+
+def test_hard_stop_10m_from_15mps_is_infeasible():
+    r = SpeedQP().solve(_hard_stop())
+    assert r.status is SolveStatus.INFEASIBLE
+    assert np.all(np.isnan(r.s))
+
+
+def test_warm_start_after_infeasible_is_not_poisoned():
+    qp = SpeedQP()
+    ref = SpeedQP().solve(_cruise())
+    assert qp.solve(_cruise()).status is SolveStatus.OPTIMAL
+    assert qp.solve(_hard_stop()).status is SolveStatus.INFEASIBLE
+    r = qp.solve(_cruise())
+    assert r.status is SolveStatus.OPTIMAL
+    np.testing.assert_allclose(r.s, ref.s, atol=5e-3)
+    np.testing.assert_allclose(r.v, ref.v, atol=5e-3)
+
+
+def test_crossed_bounds_guard():
+    qp = SpeedQP()
+    assert qp.solve(_cruise()).status is SolveStatus.OPTIMAL
+    p = _cruise()
+    lo = np.full(N, -np.inf)
+    lo[30] = p.s_hi[30] + 1.0  # s_lo > s_hi
+    r = qp.solve(SpeedQPProblem(v_max=p.v_max, s_hi=p.s_hi, s_lo=lo, s_ref=p.s_ref, v_ref=p.v_ref, init=p.init))
+    assert r.status is SolveStatus.INFEASIBLE and "crossed" in r.message
+    assert np.all(np.isnan(r.v))
+
+
+def test_nan_is_invalid_input_and_shapes_raise():
+    p = _cruise()
+    vr = p.v_ref.copy()
+    vr[5] = np.nan
+    bad = SpeedQPProblem(v_max=p.v_max, s_hi=p.s_hi, s_lo=p.s_lo, s_ref=p.s_ref, v_ref=vr, init=p.init)
+    assert SpeedQP().solve(bad).status is SolveStatus.INVALID_INPUT
+    with pytest.raises(ValueError):
+        SpeedQPProblem(v_max=p.v_max, s_hi=p.s_hi[:-1], s_lo=p.s_lo, s_ref=p.s_ref, v_ref=p.v_ref)
+
+
+def test_lead_vehicle_bound_respected_and_vehicle_slows():
+    r = SpeedQP().solve(_cruise())
+    assert r.status is SolveStatus.OPTIMAL
+    assert np.all(r.s <= _cruise().s_hi + TOL)
+    assert r.v[-1] < 10.0  # slows below v0 despite v_ref = 12 (lead at 5 m/s)
+
+
+def test_soft_stop_reports_violation_instead_of_infeasible():
+    r = SpeedQP(soft_stop_weight=1e2).solve(_hard_stop())
+    assert r.status.has_solution
+    assert r.s_hi_violation > 1.0  # the stop line is overrun and that is reported, not hidden
+    assert r.slack.max() == pytest.approx(r.s_hi_violation, abs=1e-2)
+
+
+def test_persistent_and_qpsolvers_agree():
+    tight = {"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iter": 40000}
+    a = SpeedQP(osqp_settings=tight).solve(_cruise())
+    b = solve_speed_qp(_cruise(), **tight)
+    assert a.status is SolveStatus.OPTIMAL and b.status is SolveStatus.OPTIMAL
+    np.testing.assert_allclose(a.s, b.s, atol=1e-3)
+    np.testing.assert_allclose(a.v, b.v, atol=1e-3)
+
+
+def test_st_helpers():
+    hi = st_upper_bound(T, 50.0, 10.0, standstill_gap=2.0, time_gap=1.0)
+    np.testing.assert_allclose(hi, 50.0 + 10.0 * T - 2.0 - 10.0)
+    braking = st_upper_bound(T, 50.0, 10.0, 2.0, 1.0, lead_a=-5.0)
+    assert braking[-1] == pytest.approx(50.0 + 10.0 - 2.0)  # lead stopped after 2 s, 10 m later
+    lo, hi2 = crossing_bounds(T, 30.0, 35.0, 3.0, 4.0, margin=2.0, time_buffer=0.5)
+    assert np.all(np.isinf(lo))
+    assert hi2[int(3.0 / DT)] == 28.0 and np.isinf(hi2[0]) and np.isinf(hi2[-1])
+    lo3, _ = crossing_bounds(T, 30.0, 35.0, 3.0, 4.0, yield_=False)
+    assert lo3[int(3.5 / DT)] == 37.0
+
+
+def test_curvature_speed_limit():
+    path_s = np.linspace(0, 200, 201)
+    kappa = np.where(path_s > 50, 0.05, 0.0)
+    vm = curvature_speed_limit(DT, np.full(N, 10.0), path_s, kappa, 20.0, a_lat_max=2.0)
+    assert vm[0] == 20.0  # straight: the speed limit
+    assert vm[-1] == pytest.approx(np.sqrt(2.0 / 0.05))  # at s = 80 m, on the curve
