@@ -16,10 +16,11 @@ Map conversion (``nuplan_benchmark.md`` §7.2 semantics):
   ``speed_limit_source`` metadata says which applies.
 * connectors and intersections: the lanelets in the successor sets (``successorsLeft/Straight/Right``) of a
   CommonRoad intersection's incomings are connectors; each intersection polygon is the union of its connectors.
-  Scenes without ``intersection`` elements (all NGSIM scenes) get *inferred* intersections: lanelets whose
-  surface overlaps that of an unrelated lanelet (not linked, not in the same roadblock) by more than
-  ``CROSSING_MIN_AREA_M2`` at a heading difference above ``CROSSING_MIN_ANGLE_RAD`` cross another traffic
-  stream, so they are connectors; the intersection polygons are the connected components of their union.
+  Scenes without ``intersection`` elements (all NGSIM scenes) get *inferred* intersections: two unrelated
+  lanelets (not linked, not in the same roadblock) whose surfaces overlap by more than ``CROSSING_MIN_AREA_M2``
+  at a heading difference above ``CROSSING_MIN_ANGLE_RAD`` cross; the junction polygons are the convex hulls of
+  the merged (buffered) crossing overlaps, clipped to the lane surfaces; crossing lanelets lying mostly
+  (``CONNECTOR_MIN_INSIDE``) inside a junction are connectors.
   ``intersections_source`` in the metadata is ``"commonroad"``, ``"inferred"`` or ``"none"``.
 * stop lines: a lanelet's ``stopLine`` -> a 0.5 m wide :class:`StopLine` governing that lanelet
   (``TRAFFIC_LIGHT`` kind if it refers to a light, else ``STOP_SIGN``).
@@ -84,6 +85,8 @@ CENTERLINE_STEP_M = 1.0  # [m] centreline resampling step
 STOP_LINE_WIDTH_M = 0.5  # [m] thickness of the stop polygon built from a stop line segment
 CROSSING_MIN_AREA_M2 = 1.0  # [m^2] overlap of two unrelated lanelets that makes both connectors
 CROSSING_MIN_ANGLE_RAD = math.radians(30.0)  # [rad] heading difference of a crossing (not a merge/fork)
+JUNCTION_BUFFER_M = 2.0  # [m] growth of crossing overlaps before they are merged into junction polygons
+CONNECTOR_MIN_INSIDE = 0.5  # share of a crossing lanelet's centreline inside a junction that makes it a connector
 ROUTE_HEADING_TOL_RAD = math.pi / 2  # [rad] max heading error of a lane the ego is assigned to
 
 _VEHICLE_TYPES = {"car", "truck", "bus", "priorityVehicle", "taxi", "motorcycle", "train", "parkedVehicle"}
@@ -226,20 +229,24 @@ def _speed_limits(network: Any) -> dict[int, float]:
     return out
 
 
-def _infer_crossing_lanes(lanes: dict[str, Lane], roadblock_of: dict[str, str]) -> set[str]:
-    """Lanes whose surface crosses an unrelated lane's surface (see module docstring)."""
+def _infer_intersections(lanes: dict[str, Lane], roadblock_of: dict[str, str]) -> tuple[set[str], list[Polygon]]:
+    """Connectors and junction polygons inferred from crossing lanelets (module docstring).
+
+    Junction polygons: the crossing overlaps, buffered by ``JUNCTION_BUFFER_M``, merged, replaced by their convex
+    hulls and clipped to the lane surfaces. Connectors: crossing lanes with at least ``CONNECTOR_MIN_INSIDE``
+    of their centreline inside a junction polygon (long lanes that merely pass a junction stay lanes).
+    """
     ids = list(lanes)
     polys = [lanes[i].polygon for i in ids]
     tree = STRtree(polys)
     a_idx, b_idx = tree.query(polys, predicate="intersects")
-    out: set[str] = set()
+    crossing: set[str] = set()
+    overlaps: list[Any] = []
     for a, b in zip(a_idx, b_idx, strict=True):
         if a >= b:
             continue
         la, lb = lanes[ids[a]], lanes[ids[b]]
-        if roadblock_of[la.id] == roadblock_of[lb.id]:
-            continue
-        if lb.id in la.successors or lb.id in la.predecessors:
+        if roadblock_of[la.id] == roadblock_of[lb.id] or lb.id in la.successors or lb.id in la.predecessors:
             continue
         inter = polys[a].intersection(polys[b])
         if inter.area <= CROSSING_MIN_AREA_M2:
@@ -248,8 +255,21 @@ def _infer_crossing_lanes(lanes: dict[str, Lane], roadblock_of: dict[str, str]) 
         ha = float(la.project(c)[2][0])
         hb = float(lb.project(c)[2][0])
         if abs(float(wrap_angle(ha - hb))) > CROSSING_MIN_ANGLE_RAD:
-            out.update((la.id, lb.id))
-    return out
+            crossing.update((la.id, lb.id))
+            overlaps.append(inter)
+    if not overlaps:
+        return set(), []
+    surface = shapely.union_all(polys)
+    blobs = _polygon_parts(shapely.union_all([g.buffer(JUNCTION_BUFFER_M) for g in overlaps]))
+    hulls = shapely.union_all([b.convex_hull for b in blobs]).intersection(surface)
+    junctions = _polygon_parts(hulls)
+    jgeom = shapely.union_all(junctions)
+    connectors = set()
+    for lid in crossing:
+        line = LineString(lanes[lid].centerline)
+        if line.intersection(jgeom).length >= CONNECTOR_MIN_INSIDE * line.length:
+            connectors.add(lid)
+    return connectors, junctions
 
 
 def _polygon_parts(geom: Any) -> list[Polygon]:
@@ -367,21 +387,19 @@ def _build_map(scene: Any, path: Path) -> _MapBuild:
     typed_intersection = {
         lid for lid, ll in drivable.items() if "intersection" in {_enum_value(t) for t in ll.lanelet_type}
     }
+    intersections: list[Polygon] = []
     if cr_intersections:
-        connector_groups = cr_intersections
         source = "commonroad"
-        lanes = make_lanes(set().union(*connector_groups) | typed_intersection)
+        lanes = make_lanes(set().union(*cr_intersections) | typed_intersection)
+        for group in cr_intersections:
+            union = shapely.union_all([lanes[lid].polygon for lid in sorted(group, key=int)])
+            intersections.extend(_polygon_parts(union))
     else:
         lanes = make_lanes(typed_intersection)
-        crossing = _infer_crossing_lanes(lanes, roadblock_of) | typed_intersection
-        source = "inferred" if crossing else "none"
-        if crossing:
-            lanes = make_lanes(crossing)
-        connector_groups = [crossing] if crossing else []
-    intersections: list[Polygon] = []
-    for group in connector_groups:
-        union = shapely.union_all([lanes[lid].polygon for lid in sorted(group, key=int)])
-        intersections.extend(_polygon_parts(union))
+        inferred, intersections = _infer_intersections(lanes, roadblock_of)
+        source = "inferred" if intersections else "none"
+        if inferred - typed_intersection:
+            lanes = make_lanes(inferred | typed_intersection)
 
     stop_lines: list[StopLine] = []
     for lid, ll in drivable.items():
