@@ -1,4 +1,4 @@
-"""Optimisation back-end of the planner: reference path, path/speed QPs, ruckig profile (CasADi: not yet).
+"""Optimisation back-end of the planner: reference path, path/speed QPs, ruckig profile CasADi refinement.
 
 Pure numpy/scipy/osqp/qpsolvers/casadi/ruckig; never imports ``gcpgp_opt`` or torch. Importing this package
 does no work and loads no solver library: the names below are resolved lazily on first attribute access.
@@ -28,6 +28,10 @@ _EXPORTS = {
     "LongitudinalLimits": "solvers.ruckig_profile",
     "ProfileResult": "solvers.ruckig_profile",
     "FallbackLevel": "solvers.ruckig_profile",
+    "BicycleRefiner": "solvers.casadi_refine",
+    "RefineLimits": "solvers.casadi_refine",
+    "RefineWeights": "solvers.casadi_refine",
+    "RefineResult": "solvers.casadi_refine",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -1,6 +1,6 @@
 """Warm-start timing of the solver stages: ``python -m solvers.bench`` (prints median / p95 ms per stage).
 
-CasADi refinement is not benchmarked yet (``solvers/casadi_refine.py`` is not implemented).
+Includes the CasADi kinematic-bicycle refinement (IPOPT, N = 40, warm-started).
 """
 
 from __future__ import annotations
@@ -68,17 +68,28 @@ def main() -> None:
     ref = ReferencePath.from_polyline(np.column_stack([50 * np.sin(th), 50 * (1 - np.cos(th))]))
     pts = rng.uniform(0, 50, (32 * 80, 2))
 
+    # 5. CasADi bicycle refinement, N = 40, warm-started, circle reference with a perturbed start
+    from solvers.casadi_refine import BicycleRefiner
+
+    refiner = BicycleRefiner(horizon=40)
+    tk = np.arange(41) * 0.1
+    ang = 8.0 * tk / 30.0
+    circle = (30 * np.sin(ang), 30 * (1 - np.cos(ang)), ang, np.full(41, 8.0))
+
+    def casadi_step(i: int) -> object:
+        return refiner.solve([0.0, float(l0[i]), 0.0, 8.0, 0.0, 0.0], *circle)
+
     stages = {
         "path QP (41 knots, warm)": path_step,
         "speed QP (81 knots, warm)": speed_step,
         "ruckig profile (81 samples)": ruckig_step,
         "Frenet projection (2560 pts)": lambda i: ref.project(pts),
+        "CasADi refine (N=40, warm)": casadi_step,
     }
     print(f"{'stage':32s} {'median ms':>10s} {'p95 ms':>8s}")
     for name, fn in stages.items():
         med, p95 = _time(fn)
         print(f"{name:32s} {med:10.3f} {p95:8.3f}")
-    print("CasADi refine: not implemented")
 
 
 if __name__ == "__main__":
