@@ -162,9 +162,7 @@ class BicycleRefiner:
         lim, w = self.limits, self.weights
         z = ca.SX.sym("z", _NX)
         u = ca.SX.sym("u", _NU)
-        zdot = ca.vertcat(
-            z[3] * ca.cos(z[2]), z[3] * ca.sin(z[2]), z[3] * ca.tan(z[5]) / L, z[4], u[0], u[1]
-        )
+        zdot = ca.vertcat(z[3] * ca.cos(z[2]), z[3] * ca.sin(z[2]), z[3] * ca.tan(z[5]) / L, z[4], u[0], u[1])
         f = ca.Function("f", [z, u], [zdot])
         k1 = f(z, u)
         k2 = f(z + dt / 2 * k1, u)
@@ -283,7 +281,14 @@ class BicycleRefiner:
             zg[:, 0], zg[:, 1], zg[:, 2], zg[:, 3] = refs[0], refs[1], heading, np.clip(refs[3], 0, lim.v_max)
             zg[0] = z0
             w0 = np.concatenate([zg.reshape(-1), np.zeros(_NU * n)])
-        args: dict[str, Any] = {"x0": w0, "p": p, "lbx": self._lbx, "ubx": self._ubx, "lbg": self._lbg, "ubg": self._ubg}
+        args: dict[str, Any] = {
+            "x0": w0,
+            "p": p,
+            "lbx": self._lbx,
+            "ubx": self._ubx,
+            "lbg": self._lbg,
+            "ubg": self._ubg,
+        }
         if self._warm.lam_g is not None:
             args["lam_g0"] = self._warm.lam_g
             args["lam_x0"] = self._warm.lam_x
