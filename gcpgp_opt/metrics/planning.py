@@ -1,0 +1,76 @@
+"""The paper's planning metrics: ADE / FDE / miss rate at the 8 s horizon, and temporal plan instability (TPI).
+
+* ``ade_8s`` / ``fde_8s`` [m]: mean over the open-loop evaluated frames (:mod:`gcpgp_opt.metrics.open_loop`,
+  every 10th iteration, centre poses at +1 .. +8 s) of the 8 s average / final displacement.
+* ``mr_8s``: share of those frames whose maximum displacement over the 8 s horizon exceeds
+  :data:`MISS_THRESHOLD_M` = 2 m (the PGP / nuScenes miss threshold).
+* ``tpi_m`` [m] (:func:`temporal_plan_instability`): for every pair of consecutive plans (tau, tau + 1), the
+  distance between the end point of plan tau and the point of plan tau + 1 at the same absolute time
+  (relative time t_end(tau) - dt in plan tau + 1, or its end point if it ends earlier), averaged over all pairs.
+  Rear-axle positions, as the plans are given.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcpgp_opt.metrics.open_loop import PlanExpertErrors
+from gcpgp_opt.types import FloatArray, Trajectory
+
+MISS_THRESHOLD_M = 2.0
+"""[m] an 8 s plan misses when its maximum displacement from the expert exceeds this (PGP / nuScenes: 2 m)."""
+HORIZON_S = 8
+"""[s] horizon of the paper metrics (index into the 1 Hz comparison offsets)."""
+
+
+@dataclass(frozen=True)
+class DisplacementMetrics:
+    """Attributes: ade_m / fde_m [m], miss_rate in [0, 1] at the 8 s horizon, num_frames evaluated."""
+
+    ade_m: float
+    fde_m: float
+    miss_rate: float
+    num_frames: int
+
+
+def displacement_metrics_8s(errors: PlanExpertErrors) -> DisplacementMetrics:
+    """ADE / FDE / miss rate at 8 s from open-loop plan-vs-expert errors (nan without frames)."""
+    e = errors.displacement_m[:, :HORIZON_S]
+    if errors.num_frames == 0:
+        nan = float("nan")
+        return DisplacementMetrics(nan, nan, nan, 0)
+    return DisplacementMetrics(
+        ade_m=float(e.mean(axis=1).mean()),
+        fde_m=float(e[:, -1].mean()),
+        miss_rate=float(np.mean(e.max(axis=1) > MISS_THRESHOLD_M)),
+        num_frames=errors.num_frames,
+    )
+
+
+def plan_instability_steps(trajectories: Sequence[Trajectory], dt: float) -> FloatArray:
+    """(I - 1,) [m] per-step TPI distances (nan where either plan has non-finite samples)."""
+    if not dt > 0:
+        raise ValueError(f"dt must be positive, got {dt}")
+    out = np.full(max(len(trajectories) - 1, 0), np.nan)
+    for k, (a, b) in enumerate(zip(trajectories[:-1], trajectories[1:], strict=True)):
+        if not (a.is_finite() and b.is_finite()):
+            continue
+        tq = min(float(a.time_s[-1]) - dt, float(b.time_s[-1]))
+        tq = max(tq, float(b.time_s[0]))
+        bx = float(np.interp(tq, b.time_s, b.x))
+        by = float(np.interp(tq, b.time_s, b.y))
+        out[k] = float(np.hypot(a.x[-1] - bx, a.y[-1] - by))
+    return out
+
+
+def temporal_plan_instability(trajectories: Sequence[Trajectory], dt: float) -> float:
+    """[m] mean TPI over all consecutive plan pairs (module docstring); nan with fewer than 2 finite pairs' plans.
+
+    Pairs with non-finite samples are skipped (the simulator never executes such plans).
+    """
+    steps = plan_instability_steps(trajectories, dt)
+    ok = np.isfinite(steps)
+    return float(steps[ok].mean()) if ok.any() else float("nan")

@@ -1,0 +1,149 @@
+"""Ego progress along the expert route (weight 5) and ego is making progress (multiplier).
+
+``nuplan_benchmark.md`` §1.6 / §1.7:
+
+* The expert's centre route (:func:`~gcpgp_opt.metrics.route_objects.assign_route`), with consecutive repeats
+  dropped, gives a list of unique roadblocks, each paired with the baseline of the first lane / connector of the
+  entry that introduced it.
+* Per-frame progress of a pose sequence against that list (:func:`progress_along_roadblocks`): while the pose
+  stays in the current roadblock polygon, the change of its arc-length projection on the paired baseline; when
+  it leaves, the next roadblock of the list containing the pose becomes current and the frame's progress is
+  (remaining length of the previous baseline) + (progress through skipped roadblocks: for each, the projection
+  of the next baseline's start minus the projection of the previous baseline's end, on the skipped baseline) +
+  (projection of the pose on the new baseline minus the projection of the previous baseline's end point on it);
+  if no later roadblock contains the pose the frame adds 0 (the current roadblock is kept).
+* ratio = 1 if the expert route is empty; 0 if P_ego < -tau; else min(1, max(P_ego, tau) / max(P_exp, tau)),
+  tau = 2 m (the devkit config, not the docs' 0.1 m). Making progress = 1 iff ratio >= 0.2.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+
+from gcpgp_opt.maps.lane_graph import LaneGraph, project_on_polyline
+from gcpgp_opt.metrics.route_objects import RouteEntry
+from gcpgp_opt.types import FloatArray
+
+SCORE_PROGRESS_THRESHOLD_M = 2.0
+"""[m] tau of the progress ratio."""
+MIN_PROGRESS_RATIO = 0.2
+"""Making progress needs a progress ratio of at least this."""
+
+
+@dataclass(frozen=True)
+class RouteRoadblock:
+    """One entry of the expert roadblock list: a roadblock and the baseline (P, 2) [m] it is measured on."""
+
+    roadblock_id: str
+    lane_id: str
+    baseline: FloatArray
+
+
+def expert_roadblocks(graph: LaneGraph, expert_center_route: Sequence[RouteEntry]) -> list[RouteRoadblock]:
+    """Unique roadblocks (in order) of the expert's centre route, each with its first lane's baseline."""
+    out: list[RouteRoadblock] = []
+    seen: set[str] = set()
+    prev: RouteEntry | None = None
+    for entry in expert_center_route:
+        if not entry or entry == prev:
+            prev = entry
+            continue
+        prev = entry
+        lane = graph.lanes[entry[0]]
+        if lane.roadblock_id in seen:
+            continue
+        seen.add(lane.roadblock_id)
+        out.append(RouteRoadblock(lane.roadblock_id, lane.id, lane.centerline))
+    return out
+
+
+def _proj(baseline: FloatArray, pts: FloatArray) -> FloatArray:
+    return project_on_polyline(baseline, pts)[0]
+
+
+def progress_along_roadblocks(graph: LaneGraph, roadblocks: Sequence[RouteRoadblock], xy: FloatArray) -> FloatArray:
+    """(I,) [m] per-frame progress of (I, 2) points along the roadblock list (module docstring)."""
+    i_n, r_n = len(xy), len(roadblocks)
+    out = np.zeros(i_n)
+    if i_n < 2 or r_n == 0:
+        return out
+    polys = [graph.roadblock_polygons[r.roadblock_id] for r in roadblocks]
+    inside = np.stack([shapely.intersects_xy(p, xy[:, 0], xy[:, 1]) for p in polys])  # (R, I)
+    proj = np.stack([_proj(r.baseline, xy) for r in roadblocks])  # (R, I)
+    lengths = np.array([float(np.sum(np.hypot(*np.diff(r.baseline, axis=0).T))) for r in roadblocks])
+    # entry[r]: projection of the previous baseline's end on baseline r; exit[r]: of the next one's start
+    entry = np.zeros(r_n)
+    exit_ = lengths.copy()
+    for r in range(r_n):
+        if r > 0:
+            entry[r] = _proj(roadblocks[r].baseline, roadblocks[r - 1].baseline[-1:])[0]
+        if r + 1 < r_n:
+            exit_[r] = _proj(roadblocks[r].baseline, roadblocks[r + 1].baseline[:1])[0]
+    cur = 0
+    prev_s = float(proj[0, 0])
+    for i in range(1, i_n):
+        if inside[cur, i]:
+            out[i] = proj[cur, i] - prev_s
+            prev_s = float(proj[cur, i])
+            continue
+        later = np.nonzero(inside[cur + 1 :, i])[0]
+        if not len(later):
+            continue
+        nxt = cur + 1 + int(later[0])
+        p = lengths[cur] - prev_s
+        for j in range(cur + 1, nxt):
+            p += exit_[j] - entry[j]
+        p += proj[nxt, i] - entry[nxt]
+        out[i] = p
+        cur = nxt
+        prev_s = float(proj[nxt, i])
+    return out
+
+
+@dataclass(frozen=True)
+class ProgressResult:
+    """Attributes:
+    ratio: ego progress along the expert route (the weighted metric's score) in [0, 1].
+    making_progress: 1 if ratio >= 0.2 else 0.
+    ego_progress_m / expert_progress_m: [m] summed per-frame progress.
+    expert_route_empty: True when the expert never was on a lane (ratio 1 by definition).
+    """
+
+    ratio: float
+    making_progress: float
+    ego_progress_m: float
+    expert_progress_m: float
+    expert_route_empty: bool
+
+
+def progress_ratio(ego_progress_m: float, expert_progress_m: float, expert_route_empty: bool) -> float:
+    """nuPlan's progress ratio with tau = :data:`SCORE_PROGRESS_THRESHOLD_M`."""
+    if expert_route_empty:
+        return 1.0
+    tau = SCORE_PROGRESS_THRESHOLD_M
+    if ego_progress_m < -tau:
+        return 0.0
+    return float(min(1.0, max(ego_progress_m, tau) / max(expert_progress_m, tau)))
+
+
+def compute_progress(
+    graph: LaneGraph, ego_centers: FloatArray, expert_centers: FloatArray, expert_center_route: Sequence[RouteEntry]
+) -> ProgressResult:
+    """Progress of ego centres (I, 2) vs expert centres (Ie, 2) along the expert's roadblocks."""
+    rbs = expert_roadblocks(graph, expert_center_route)
+    if not rbs:
+        return ProgressResult(1.0, 1.0, 0.0, 0.0, True)
+    p_ego = float(progress_along_roadblocks(graph, rbs, ego_centers).sum())
+    p_exp = float(progress_along_roadblocks(graph, rbs, expert_centers).sum())
+    ratio = progress_ratio(p_ego, p_exp, False)
+    return ProgressResult(
+        ratio=ratio,
+        making_progress=1.0 if ratio >= MIN_PROGRESS_RATIO else 0.0,
+        ego_progress_m=p_ego,
+        expert_progress_m=p_exp,
+        expert_route_empty=False,
+    )
