@@ -1,0 +1,207 @@
+"""Constant-velocity object forecasts, red-light obstacles and vectorised oriented-box geometry.
+
+Used by the IDM/MOBIL planner (frozen obstacles) and PDM-Closed (``nuplan_benchmark.md`` §6.1 step 5):
+objects within a radius of the ego, capped per class (vehicles <= 50, pedestrians <= 25, bicycles <= 10,
+static <= 50, nearest first), move at constant speed along their heading (the heading is flipped when the
+velocity points backwards); static objects stay where they are. RED lane connectors of the route become
+static pseudo-objects: a box covering the first ``depth`` metres of the connector (the ego must stop before
+it), skipped when the ego is already inside the connector.
+
+Box geometry (corners FL, RL, RR, FR; separating-axis tests) comes from :mod:`gcpgp_opt.metrics.boxes`,
+so the planners and the evaluator share one implementation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Collection, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+import shapely
+
+from gcpgp_opt.maps.lane_graph import LaneGraph
+from gcpgp_opt.metrics.boxes import box_corners
+from gcpgp_opt.types import AgentTracks, AgentType, BoolArray, FloatArray, IntArray
+
+RED_LIGHT_TRACK_ID_BASE = -1_000_000
+"""Red-light pseudo-objects get ids ``RED_LIGHT_TRACK_ID_BASE - i`` (never clash with log track ids >= 0)."""
+
+
+# ------------------------------------------------------------------------------------------------ forecasts
+@dataclass(frozen=True)
+class ObjectForecast:
+    """O objects over K forecast times (constant velocity).
+
+    Attributes:
+        time_s: (K,) [s] times relative to now (time_s[0] == 0).
+        track_id: (O,) int64 (red-light pseudo-objects: ``<= RED_LIGHT_TRACK_ID_BASE``).
+        agent_type: (O,) int64 :class:`AgentType` (red lights are STATIC).
+        is_static: (O,) bool — static class or red light (never moves; "stopped track" in the fault rules).
+        is_red_light: (O,) bool.
+        x, y, heading: (O, K) [m, m, rad] box centre pose over time.
+        length, width: (O,) [m] box size.
+        speed: (O,) [m/s] speed along ``heading`` (>= 0; 0 for static objects).
+    """
+
+    time_s: FloatArray
+    track_id: IntArray
+    agent_type: IntArray
+    is_static: BoolArray
+    is_red_light: BoolArray
+    x: FloatArray
+    y: FloatArray
+    heading: FloatArray
+    length: FloatArray
+    width: FloatArray
+    speed: FloatArray
+
+    def __post_init__(self) -> None:
+        o, k = self.track_id.shape[0], self.time_s.shape[0]
+        for name in ("agent_type", "is_static", "is_red_light", "length", "width", "speed"):
+            if getattr(self, name).shape != (o,):
+                raise ValueError(f"ObjectForecast.{name} must be ({o},), got {getattr(self, name).shape}")
+        for name in ("x", "y", "heading"):
+            if getattr(self, name).shape != (o, k):
+                raise ValueError(f"ObjectForecast.{name} must be ({o}, {k}), got {getattr(self, name).shape}")
+        if k < 1 or abs(float(self.time_s[0])) > 1e-9:
+            raise ValueError("ObjectForecast.time_s must start at 0")
+
+    @property
+    def num_objects(self) -> int:
+        return int(self.track_id.shape[0])
+
+    def corners(self) -> FloatArray:
+        """(O, K, 4, 2) [m] box corners over time."""
+        return box_corners(self.x, self.y, self.heading, self.length[:, None], self.width[:, None])
+
+    def select(self, index: npt.ArrayLike) -> ObjectForecast:
+        idx = np.asarray(index)
+        return ObjectForecast(
+            time_s=self.time_s,
+            **{f: getattr(self, f)[idx] for f in self.__dataclass_fields__ if f != "time_s"},  # type: ignore[arg-type]
+        )
+
+    @classmethod
+    def concatenate(cls, parts: Sequence[ObjectForecast]) -> ObjectForecast:
+        t = parts[0].time_s
+        return cls(
+            time_s=t,
+            **{f: np.concatenate([getattr(p, f) for p in parts]) for f in cls.__dataclass_fields__ if f != "time_s"},  # type: ignore[arg-type]
+        )
+
+
+def constant_velocity_forecast(
+    agents: AgentTracks,
+    ego_xy: Sequence[float],
+    time_s: npt.ArrayLike,
+    *,
+    radius: float = 50.0,
+    max_vehicles: int = 50,
+    max_pedestrians: int = 25,
+    max_bicycles: int = 10,
+    max_static: int = 50,
+    exclude_ids: Collection[int] = (),
+    frozen: bool = False,
+) -> ObjectForecast:
+    """Forecast the objects observed at the **last** sample of ``agents``.
+
+    Args:
+        agents: (N, T) observed tracks; only valid objects at sample T-1 are used.
+        ego_xy: [m] ego centre (distance filter).
+        time_s: (K,) [s] forecast times (starting at 0).
+        radius: [m] keep objects whose centre is within this distance.
+        max_*: per-class caps (nearest first).
+        exclude_ids: track ids to ignore (e.g. already collided).
+        frozen: keep every object at its current pose (nuPlan IDM's frozen obstacles).
+    """
+    t = np.asarray(time_s, np.float64)
+    k = agents.num_steps - 1
+    valid = agents.valid[:, k].copy()
+    if exclude_ids:
+        valid &= ~np.isin(agents.track_id, np.fromiter(exclude_ids, np.int64))
+    x0, y0 = agents.x[:, k], agents.y[:, k]
+    dist = np.hypot(x0 - ego_xy[0], y0 - ego_xy[1])
+    valid &= dist <= radius
+    keep: list[IntArray] = []
+    caps = {
+        AgentType.VEHICLE: max_vehicles,
+        AgentType.PEDESTRIAN: max_pedestrians,
+        AgentType.BICYCLE: max_bicycles,
+        AgentType.STATIC: max_static,
+    }
+    for typ, cap in caps.items():
+        idx = np.flatnonzero(valid & (agents.agent_type == int(typ)))
+        keep.append(idx[np.argsort(dist[idx], kind="stable")][:cap])
+    sel = np.sort(np.concatenate(keep)).astype(np.int64)
+    h = agents.heading[sel, k]
+    vx, vy = agents.vx[sel, k], agents.vy[sel, k]
+    static = agents.agent_type[sel] == int(AgentType.STATIC)
+    speed = np.where(static, 0.0, np.hypot(vx, vy))
+    backwards = (vx * np.cos(h) + vy * np.sin(h)) < 0
+    h = np.where(backwards & ~static, h + np.pi, h)
+    if frozen:
+        speed_move = np.zeros_like(speed)
+    else:
+        speed_move = speed
+    xs = agents.x[sel, k][:, None] + speed_move[:, None] * np.cos(h)[:, None] * t[None]
+    ys = agents.y[sel, k][:, None] + speed_move[:, None] * np.sin(h)[:, None] * t[None]
+    return ObjectForecast(
+        time_s=t,
+        track_id=agents.track_id[sel].astype(np.int64),
+        agent_type=agents.agent_type[sel].astype(np.int64),
+        is_static=static,
+        is_red_light=np.zeros(len(sel), bool),
+        x=xs,
+        y=ys,
+        heading=np.repeat(h[:, None], len(t), axis=1),
+        length=agents.length[sel, k].astype(np.float64),
+        width=agents.width[sel, k].astype(np.float64),
+        speed=speed,
+    )
+
+
+def red_light_forecast(
+    graph: LaneGraph,
+    connector_ids: Collection[str],
+    red: Collection[str],
+    ego_xy: Sequence[float],
+    time_s: npt.ArrayLike,
+    *,
+    depth: float = 2.0,
+    radius: float = 50.0,
+) -> ObjectForecast:
+    """Static boxes covering the first ``depth`` [m] of every RED connector in ``connector_ids``.
+
+    Connectors containing ``ego_xy`` (the ego is already inside) or whose entry is farther than ``radius``
+    are skipped.
+    """
+    t = np.asarray(time_s, np.float64)
+    ids = sorted(set(connector_ids) & set(red))
+    rows: list[tuple[float, float, float, float]] = []
+    for lid in ids:
+        lane = graph.lanes[lid]
+        if lane.length < 1e-3:
+            continue
+        d = min(depth, lane.length)
+        (p,), (hh,) = lane.interpolate([d / 2.0])
+        if np.hypot(p[0] - ego_xy[0], p[1] - ego_xy[1]) > radius:
+            continue
+        if shapely.intersects_xy(lane.polygon, float(ego_xy[0]), float(ego_xy[1])):
+            continue
+        rows.append((float(p[0]), float(p[1]), float(hh), max(lane.width, 1.0)))
+    n = len(rows)
+    arr = np.asarray(rows, np.float64).reshape(n, 4)
+    return ObjectForecast(
+        time_s=t,
+        track_id=RED_LIGHT_TRACK_ID_BASE - np.arange(n, dtype=np.int64),
+        agent_type=np.full(n, int(AgentType.STATIC), np.int64),
+        is_static=np.ones(n, bool),
+        is_red_light=np.ones(n, bool),
+        x=np.repeat(arr[:, :1], len(t), axis=1),
+        y=np.repeat(arr[:, 1:2], len(t), axis=1),
+        heading=np.repeat(arr[:, 2:3], len(t), axis=1),
+        length=np.full(n, float(depth)),
+        width=arr[:, 3].copy(),
+        speed=np.zeros(n),
+    )

@@ -1,0 +1,347 @@
+"""PDM-Closed's proposal scorer (``nuplan_benchmark.md`` §6.1 step 8): gates x weighted mean, as return values.
+
+For B simulated proposals of K samples (the tracker + bicycle rollout) against an :class:`ObjectForecast`
+sampled at the same times (plus the TTC shifts):
+
+* gates (multiplied):
+  - no at-fault collision: nuPlan's classification (stopped ego / stopped track / rear / front / lateral, the
+    lateral case at fault when the ego is in multiple lanes or off the drivable area), 0 for agents
+    (vehicle, pedestrian, bicycle), 0.5 for static objects (red lights are static objects);
+  - drivable area: 0 if any footprint corner leaves the drivable area at any sample;
+  - driving direction: distance driven by the centre outside every on-route lane, summed over contiguous
+    stretches; max < 2 m -> 1, < 6 m -> 0.5, else 0;
+* weighted (5 / 5 / 2, divided by 12):
+  - progress: centreline progress of the centre (end - start, >= 0) times the gates, divided by the best
+    proposal's value when that exceeds 0.1 m (else 1 for every proposal whose gates are non-zero);
+  - TTC: 0 if the footprint shifted at constant velocity by 0 / 0.3 / 0.6 / 0.9 s overlaps an object (at the
+    shifted time) that is ahead (< 30 deg) — or not behind (<= 150 deg) when the ego is in an intersection,
+    off the route or off the drivable area; stopped ego (<= 0.005 m/s) never infringes;
+  - comfort: nuPlan's six comfort bounds on the simulated states, computed by :mod:`gcpgp_opt.metrics.comfort`
+    so planner and evaluator judge comfort identically.
+
+Hot paths are vectorised over proposals x time x objects: a circle pre-check on the full grid, then one
+separating-axis call on the surviving pairs; shapely only in batch point queries.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import shapely
+from shapely.geometry.base import BaseGeometry
+
+from gcpgp_opt.maps.lane_graph import LaneGraph
+from gcpgp_opt.metrics.boxes import FL, FR, box_corners, boxes_overlap, segment_box_overlap
+from gcpgp_opt.metrics.collisions import REAR_ANGLE_THRESHOLD_RAD, STOPPED_SPEED_THRESHOLD_MPS
+from gcpgp_opt.metrics.comfort import comfort_signals_from_arrays, is_comfortable
+from gcpgp_opt.metrics.ttc import AHEAD_ANGLE_RAD, NOT_BEHIND_ANGLE_RAD, STOPPED_EGO_SPEED_MPS
+from gcpgp_opt.planners.centerline import RoutePath
+from gcpgp_opt.planners.forecast import ObjectForecast
+from gcpgp_opt.sim.controller import BicycleRollout
+from gcpgp_opt.types import AgentType, BoolArray, FloatArray, VehicleParameters, wrap_angle
+
+
+@dataclass(frozen=True)
+class PDMScorerConfig:
+    """Scorer weights and thresholds (tuplan_garage ``pdm_scorer.py`` values)."""
+
+    weight_progress: float = 5.0  # [-]
+    weight_ttc: float = 5.0  # [-]
+    weight_comfort: float = 2.0  # [-]
+    static_collision_score: float = 0.5  # [-] gate value of an at-fault collision with a static object
+    direction_compliant_m: float = 2.0  # [m] max wrong-way distance for gate 1
+    direction_partial_m: float = 6.0  # [m] max wrong-way distance for gate 0.5
+    progress_min_m: float = 0.1  # [m] normaliser floor of the best proposal's progress
+    ttc_shifts_s: tuple[float, ...] = (0.0, 0.3, 0.6, 0.9)  # [s] constant-velocity look-ahead shifts
+
+    def __post_init__(self) -> None:
+        for name in ("weight_progress", "weight_ttc", "weight_comfort"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"PDMScorerConfig.{name} must be >= 0")
+        if self.weight_progress + self.weight_ttc + self.weight_comfort <= 0:
+            raise ValueError("PDMScorerConfig weights must not all be 0")
+        if not 0 <= self.static_collision_score <= 1:
+            raise ValueError("static_collision_score must be in [0, 1]")
+        if not 0 < self.direction_compliant_m <= self.direction_partial_m:
+            raise ValueError("need 0 < direction_compliant_m <= direction_partial_m")
+        if any(s < 0 for s in self.ttc_shifts_s):
+            raise ValueError("ttc_shifts_s must be >= 0")
+
+
+@dataclass(frozen=True)
+class ScoringContext:
+    """What the scorer needs besides the proposals and the forecast (built once per scenario).
+
+    Attributes:
+        map: lane graph (lane look-ups of lateral collisions).
+        centerline: the route centreline (progress).
+        on_route_area: union of the on-route lane polygons (prepared).
+        drivable_area: the map's drivable area (prepared).
+        ego_params: ego geometry.
+    """
+
+    map: LaneGraph
+    centerline: RoutePath
+    on_route_area: BaseGeometry
+    drivable_area: BaseGeometry
+    ego_params: VehicleParameters = field(default_factory=VehicleParameters)
+
+    @classmethod
+    def build(
+        cls, graph: LaneGraph, centerline: RoutePath, on_route_lane_ids: frozenset[str], ego_params: VehicleParameters
+    ) -> ScoringContext:
+        area = shapely.union_all([graph.lanes[lid].polygon for lid in sorted(on_route_lane_ids)])
+        shapely.prepare(area)
+        return cls(
+            map=graph,
+            centerline=centerline,
+            on_route_area=area,
+            drivable_area=graph.drivable_area,
+            ego_params=ego_params,
+        )
+
+
+@dataclass(frozen=True)
+class ProposalScores:
+    """Scores of B proposals (all (B,) arrays).
+
+    Attributes:
+        total: final score = gates x weighted mean.
+        no_collision, drivable_area, driving_direction: gate values in {0, 0.5, 1}.
+        progress_m: raw centreline progress [m] (>= 0, before gating and normalisation).
+        progress: normalised progress in [0, 1].
+        ttc: TTC term in {0, 1}.
+        comfort: comfort term in {0, 1}.
+        time_to_collision_s: [s] time of the first at-fault collision (inf: none).
+        time_to_ttc_infraction_s: [s] first sample with a TTC infraction (inf: none).
+    """
+
+    total: FloatArray
+    no_collision: FloatArray
+    drivable_area: FloatArray
+    driving_direction: FloatArray
+    progress_m: FloatArray
+    progress: FloatArray
+    ttc: FloatArray
+    comfort: FloatArray
+    time_to_collision_s: FloatArray
+    time_to_ttc_infraction_s: FloatArray
+
+    def __post_init__(self) -> None:
+        b = self.total.shape
+        for name in self.__dataclass_fields__:
+            if getattr(self, name).shape != b:
+                raise ValueError(f"ProposalScores.{name} must have shape {b}")
+
+    @property
+    def best(self) -> int:
+        """Index of the best proposal (first on ties)."""
+        return int(np.argmax(self.total))
+
+
+# ------------------------------------------------------------------------------------------------ helpers
+def _overlap_pairs(
+    ego_xy: FloatArray,
+    ego_corners: FloatArray,
+    ego_diag: float,
+    obj_xy: FloatArray,
+    obj_corners: FloatArray,
+    obj_diag: FloatArray,
+    obj_valid: BoolArray,
+) -> BoolArray:
+    """(B, K, O) overlap of ego boxes (B, K) with object boxes (O, K) at matching samples.
+
+    Circle pre-check on the full grid, then one separating-axis call on the surviving pairs.
+    """
+    b, k = ego_xy.shape[:2]
+    o = obj_xy.shape[0]
+    out = np.zeros((b, k, o), bool)
+    if o == 0:
+        return out
+    ox = np.moveaxis(obj_xy, 0, 1)  # (K, O, 2)
+    dist = np.hypot(ego_xy[:, :, None, 0] - ox[None, :, :, 0], ego_xy[:, :, None, 1] - ox[None, :, :, 1])
+    cand = (dist <= 0.5 * (ego_diag + obj_diag[None, None, :])) & obj_valid[None, None, :]
+    bi, ki, oi = np.nonzero(cand)
+    if len(bi):
+        out[bi, ki, oi] = boxes_overlap(ego_corners[bi, ki], obj_corners[oi, ki])
+    return out
+
+
+def _first_true(mask: BoolArray, axis: int) -> tuple[BoolArray, np.ndarray]:
+    """(any, index of the first True) along ``axis``."""
+    return np.asarray(mask.any(axis=axis), bool), np.argmax(mask, axis=axis)
+
+
+def _in_multiple_lanes(graph: LaneGraph, corners: FloatArray) -> bool:
+    """Ego footprint (4, 2) not inside one common lane (some corner off the lanes, or no shared lane)."""
+    sets = [set(s) for s in graph.lanes_containing_many(corners)]
+    if any(not s for s in sets):
+        return True
+    return not set.intersection(*sets)
+
+
+def _comfortable(rollout: BicycleRollout, params: VehicleParameters) -> FloatArray:
+    """(B,) 1.0 where the simulated states satisfy nuPlan's comfort bounds (the evaluator's own extraction).
+
+    The bicycle model has no lateral acceleration (devkit quirk), so 0 is passed, as the evaluator sees it.
+    """
+    signals = comfort_signals_from_arrays(
+        rollout.time_s,
+        rollout.heading,
+        rollout.acceleration,
+        np.zeros_like(rollout.acceleration),
+        rollout.yaw_rate,
+        params.rear_axle_to_center,
+    )
+    return is_comfortable(signals).astype(np.float64)
+
+
+# ------------------------------------------------------------------------------------------------ scorer
+def score_proposals(
+    rollout: BicycleRollout,
+    forecast: ObjectForecast,
+    context: ScoringContext,
+    config: PDMScorerConfig | None = None,
+    ignore_track_ids: frozenset[int] = frozenset(),
+) -> ProposalScores:
+    """Score B simulated proposals (see the module docstring).
+
+    Args:
+        rollout: (B, K) simulated rear-axle states at ``forecast.time_s[:K]`` (same step, starting now).
+        forecast: objects over at least K + max shift samples (the last sample is held beyond).
+        context: map, centreline, on-route and drivable areas, ego geometry.
+        config: weights and thresholds.
+        ignore_track_ids: objects excluded from collision and TTC checks (already collided).
+    """
+    cfg = config or PDMScorerConfig()
+    p = context.ego_params
+    b, k = rollout.x.shape
+    t = rollout.time_s - rollout.time_s[0]
+    dt = float(t[1] - t[0]) if k > 1 else 0.1
+    kf = forecast.time_s.shape[0]
+    if kf < k:
+        raise ValueError(f"forecast has {kf} samples, the rollout needs {k}")
+    d = p.rear_axle_to_center
+    h = rollout.heading
+    cx, cy = rollout.x + d * np.cos(h), rollout.y + d * np.sin(h)
+    ego_xy = np.stack([cx, cy], axis=-1)  # (B, K, 2)
+    ego_c = box_corners(cx, cy, h, p.length, p.width)  # (B, K, 4, 2)
+    ego_diag = float(np.hypot(p.length, p.width))
+    speed = rollout.velocity
+
+    # ---- drivable area / route / intersection masks (batched shapely point queries)
+    flat = ego_c.reshape(-1, 2)
+    on_drivable = np.asarray(shapely.intersects_xy(context.drivable_area, flat[:, 0], flat[:, 1]), bool)
+    corners_ok = on_drivable.reshape(b, k, 4)
+    drivable_gate = np.asarray(corners_ok.all(axis=(1, 2)), np.float64)
+    on_route = np.asarray(shapely.intersects_xy(context.on_route_area, cx.ravel(), cy.ravel()), bool).reshape(b, k)
+    in_inter = context.map.in_intersection(ego_xy.reshape(-1, 2)).reshape(b, k)
+    loose = in_inter | ~on_route | ~corners_ok.all(axis=-1)  # "not behind" instead of "ahead" for TTC
+
+    # ---- driving direction: wrong-way distance per contiguous off-route stretch
+    step = np.zeros((b, k))
+    step[:, 1:] = np.hypot(np.diff(cx, axis=1), np.diff(cy, axis=1))
+    off = ~on_route
+    step_off = np.where(off, step, 0.0)
+    cum = np.cumsum(step_off, axis=1)
+    # reset the running sum where a stretch starts: subtract the cumulative value before the stretch
+    start = off & ~np.concatenate([np.zeros((b, 1), bool), off[:, :-1]], axis=1)
+    base = np.where(start, cum - step_off, np.nan)
+    base = _ffill(base)
+    stretch = np.where(off, cum - np.nan_to_num(base), 0.0)
+    worst = stretch.max(axis=1)
+    direction_gate = np.where(
+        worst < cfg.direction_compliant_m, 1.0, np.where(worst < cfg.direction_partial_m, 0.5, 0.0)
+    )
+
+    # ---- collisions
+    obj_c_all = forecast.corners()  # (O, Kf, 4, 2)
+    obj_xy_all = np.stack([forecast.x, forecast.y], axis=-1)  # (O, Kf, 2)
+    obj_diag = np.hypot(forecast.length, forecast.width)
+    valid = ~np.isin(forecast.track_id, np.fromiter(ignore_track_ids, np.int64, len(ignore_track_ids)))
+    overlap = _overlap_pairs(ego_xy, ego_c, ego_diag, obj_xy_all[:, :k], obj_c_all[:, :k], obj_diag, valid)
+    hit_any, hit_k = _first_true(overlap, axis=1)  # (B, O)
+    static_obj = forecast.is_static | (forecast.speed <= STOPPED_SPEED_THRESHOLD_MPS)
+    collision_gate = np.ones(b)
+    t_coll = np.full(b, np.inf)
+    collided = hit_any.copy()  # any collision (at fault or not) removes the object from TTC
+    for bi, oi in zip(*np.nonzero(hit_any), strict=True):
+        kk = int(hit_k[bi, oi])
+        if speed[bi, kk] <= STOPPED_SPEED_THRESHOLD_MPS:
+            continue  # stopped ego: not at fault
+        at_fault = bool(static_obj[oi])
+        if not at_fault:
+            rel = obj_xy_all[oi, kk] - np.array([rollout.x[bi, kk], rollout.y[bi, kk]])
+            ang = abs(float(wrap_angle(np.arctan2(rel[1], rel[0]) - h[bi, kk])))
+            if ang > REAR_ANGLE_THRESHOLD_RAD:
+                continue  # hit from behind
+            front = segment_box_overlap(ego_c[bi, kk, FL], ego_c[bi, kk, FR], obj_c_all[oi, kk])
+            at_fault = bool(front) or _in_multiple_lanes(context.map, ego_c[bi, kk])
+        if not at_fault:
+            continue
+        t_coll[bi] = min(t_coll[bi], float(t[kk]))
+        is_agent = int(forecast.agent_type[oi]) != int(AgentType.STATIC)
+        collision_gate[bi] = min(collision_gate[bi], 0.0 if is_agent else cfg.static_collision_score)
+
+    # ---- TTC: constant-velocity shifted footprints against the forecast at the shifted time
+    ttc_hit = np.zeros((b, k), bool)
+    moving = speed > STOPPED_EGO_SPEED_MPS
+    for shift in cfg.ttc_shifts_s:
+        ks = int(round(shift / dt))
+        kidx = np.minimum(np.arange(k) + ks, kf - 1)
+        sx = cx + speed * shift * np.cos(h)
+        sy = cy + speed * shift * np.sin(h)
+        sc = box_corners(sx, sy, h, p.length, p.width)
+        ov = _overlap_pairs(
+            np.stack([sx, sy], axis=-1), sc, ego_diag, obj_xy_all[:, kidx], obj_c_all[:, kidx], obj_diag, valid
+        )
+        ov &= ~collided[:, None, :]
+        ov &= moving[:, :, None]
+        if not ov.any():
+            continue
+        bi, ki, oi = np.nonzero(ov)
+        rel = obj_xy_all[oi, kidx[ki]] - np.stack([rollout.x[bi, ki], rollout.y[bi, ki]], axis=-1)
+        bearing = np.abs(wrap_angle(np.arctan2(rel[:, 1], rel[:, 0]) - h[bi, ki]))
+        counts = np.where(loose[bi, ki], bearing <= NOT_BEHIND_ANGLE_RAD, bearing < AHEAD_ANGLE_RAD)
+        ttc_hit[bi[counts], ki[counts]] = True
+    ttc_any, ttc_k = _first_true(ttc_hit, axis=1)
+    ttc_term = np.where(ttc_any, 0.0, 1.0)
+    t_ttc = np.where(ttc_any, t[ttc_k], np.inf)
+
+    # ---- progress along the centreline (centre), gated and normalised by the best proposal
+    s0, _ = context.centerline.project(ego_xy[:, 0])
+    s1, _ = context.centerline.project(ego_xy[:, -1])
+    progress_m = np.maximum(s1 - s0, 0.0)
+    gates = collision_gate * drivable_gate * direction_gate
+    gated = progress_m * gates
+    best = float(gated.max()) if b else 0.0
+    if best > cfg.progress_min_m:
+        progress = gated / best
+    else:
+        progress = np.where(gates > 0, 1.0, 0.0)
+
+    comfort = _comfortable(rollout, p)
+    weighted = (cfg.weight_progress * progress + cfg.weight_ttc * ttc_term + cfg.weight_comfort * comfort) / (
+        cfg.weight_progress + cfg.weight_ttc + cfg.weight_comfort
+    )
+    return ProposalScores(
+        total=gates * weighted,
+        no_collision=collision_gate,
+        drivable_area=drivable_gate,
+        driving_direction=direction_gate,
+        progress_m=progress_m,
+        progress=progress,
+        ttc=ttc_term,
+        comfort=comfort,
+        time_to_collision_s=t_coll,
+        time_to_ttc_infraction_s=t_ttc,
+    )
+
+
+def _ffill(a: FloatArray) -> FloatArray:
+    """Forward-fill NaNs along axis 1."""
+    mask = np.isnan(a)
+    idx = np.where(~mask, np.arange(a.shape[1])[None, :], 0)
+    np.maximum.accumulate(idx, axis=1, out=idx)
+    return a[np.arange(a.shape[0])[:, None], idx]
