@@ -437,12 +437,13 @@ class MapNodeCache:
 
 
 # ============================================================================ helpers
-def to_ego_frame(xy: npt.ArrayLike, origin_xy: Sequence[float], origin_heading: float) -> FloatArray:
+def to_ego_frame(xy: npt.ArrayLike, origin_xy: npt.ArrayLike, origin_heading: float) -> FloatArray:
     """(..., 2) [m] map-frame points expressed in the frame at ``origin`` (x along ``origin_heading``)."""
     p = np.asarray(xy, np.float64)
+    o = np.asarray(origin_xy, np.float64)
     c, s = np.cos(origin_heading), np.sin(origin_heading)
-    dx = p[..., 0] - origin_xy[0]
-    dy = p[..., 1] - origin_xy[1]
+    dx = p[..., 0] - o[0]
+    dy = p[..., 1] - o[1]
     return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=-1)
 
 
