@@ -77,7 +77,8 @@ def project_on_polyline(points: FloatArray, query: FloatArray) -> tuple[FloatArr
     s = cum[j] + u[m, j] * seg_len[j]
     abj = ab[j]
     cross = abj[:, 0] * ap[m, j, 1] - abj[:, 1] * ap[m, j, 0]
-    lat = np.sign(cross) * np.sqrt(d2[m, j])
+    # |lat| is always the distance; a point on the extension past an end (cross == 0) counts as left, not 0 m
+    lat = np.where(cross >= 0.0, 1.0, -1.0) * np.sqrt(d2[m, j])
     heading = np.arctan2(abj[:, 1], abj[:, 0])
     return s, lat, heading
 
