@@ -93,14 +93,14 @@ def plan_expert_errors(history: SimulationHistory) -> PlanExpertErrors:
         traj = history.trajectories[int(i)]
         t0 = float(et[sc.num_history + int(i)])
         tq = np.minimum(offsets, traj.time_s[-1])
-        p = traj.interpolate(tq)
-        px = p.x + d * np.cos(p.heading)
-        py = p.y + d * np.sin(p.heading)
+        ph = np.interp(tq, traj.time_s, np.unwrap(traj.heading))
+        px = np.interp(tq, traj.time_s, traj.x) + d * np.cos(ph)
+        py = np.interp(tq, traj.time_s, traj.y) + d * np.sin(ph)
         qx = np.interp(t0 + tq, et, ex)
         qy = np.interp(t0 + tq, et, ey)
         qh = np.interp(t0 + tq, et, eh)
         disp[f] = np.hypot(px - qx, py - qy)
-        herr[f] = np.abs(wrap_angle(p.heading - qh))
+        herr[f] = np.abs(wrap_angle(ph - qh))
     return PlanExpertErrors(iterations=frames, displacement_m=disp, heading_error_rad=herr)
 
 

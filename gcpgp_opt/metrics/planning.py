@@ -51,12 +51,14 @@ def displacement_metrics_8s(errors: PlanExpertErrors) -> DisplacementMetrics:
 
 
 def plan_instability_steps(trajectories: Sequence[Trajectory], dt: float) -> FloatArray:
-    """(I - 1,) [m] per-step TPI distances (nan where either plan has non-finite samples)."""
+    """(I - 1,) [m] per-step TPI distances (nan where the compared positions are non-finite)."""
     if not dt > 0:
         raise ValueError(f"dt must be positive, got {dt}")
     out = np.full(max(len(trajectories) - 1, 0), np.nan)
     for k, (a, b) in enumerate(zip(trajectories[:-1], trajectories[1:], strict=True)):
-        if not (a.is_finite() and b.is_finite()):
+        if not (
+            np.isfinite(a.x[-1]) and np.isfinite(a.y[-1]) and np.all(np.isfinite(b.x)) and np.all(np.isfinite(b.y))
+        ):
             continue
         tq = min(float(a.time_s[-1]) - dt, float(b.time_s[-1]))
         tq = max(tq, float(b.time_s[0]))

@@ -3,8 +3,8 @@
 ``nuplan_benchmark.md`` §1.6 / §1.7:
 
 * The expert's centre route (:func:`~gcpgp_opt.metrics.route_objects.assign_route`), with consecutive repeats
-  dropped, gives a list of unique roadblocks, each paired with the baseline of the first lane / connector of the
-  entry that introduced it.
+  dropped, gives a list of roadblocks (consecutive repeats merged), each paired with the baseline of the first
+  lane / connector of the entry that introduced it.
 * Per-frame progress of a pose sequence against that list (:func:`progress_along_roadblocks`): while the pose
   stays in the current roadblock polygon, the change of its arc-length projection on the paired baseline; when
   it leaves, the next roadblock of the list containing the pose becomes current and the frame's progress is
@@ -44,19 +44,19 @@ class RouteRoadblock:
 
 
 def expert_roadblocks(graph: LaneGraph, expert_center_route: Sequence[RouteEntry]) -> list[RouteRoadblock]:
-    """Unique roadblocks (in order) of the expert's centre route, each with its first lane's baseline."""
+    """Roadblocks (in order, consecutive repeats merged) of the expert's centre route, each with the baseline of
+    the first lane of the entry that entered it (devkit ``get_route_baseline_roadblock_linkedlist``; empty
+    entries are skipped, so leaving and re-entering the same roadblock does not repeat it).
+    """
     out: list[RouteRoadblock] = []
-    seen: set[str] = set()
-    prev: RouteEntry | None = None
+    prev_rb: str | None = None
     for entry in expert_center_route:
-        if not entry or entry == prev:
-            prev = entry
+        if not entry:
             continue
-        prev = entry
         lane = graph.lanes[entry[0]]
-        if lane.roadblock_id in seen:
+        if lane.roadblock_id == prev_rb:
             continue
-        seen.add(lane.roadblock_id)
+        prev_rb = lane.roadblock_id
         out.append(RouteRoadblock(lane.roadblock_id, lane.id, lane.centerline))
     return out
 

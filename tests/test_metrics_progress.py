@@ -1,0 +1,74 @@
+"""Ego progress along the expert route (tau = 2 m) and ego is making progress (0.2)."""
+
+import numpy as np
+import pytest
+
+from gcpgp_opt.metrics.progress import (
+    compute_progress,
+    expert_roadblocks,
+    progress_along_roadblocks,
+    progress_ratio,
+)
+from gcpgp_opt.metrics.route_objects import assign_route
+from gcpgp_opt.metrics.synthetic import two_lane_map
+
+G = two_lane_map()
+
+
+def _xy(xs, y=0.0):
+    xs = np.asarray(xs, float)
+    return np.stack([xs, np.full_like(xs, y)], axis=-1)
+
+
+def _progress(ego_x, expert_x, ego_y=0.0):
+    exp = _xy(expert_x)
+    return compute_progress(G, _xy(ego_x, ego_y), exp, assign_route(G, exp))
+
+
+def test_expert_roadblock_list() -> None:
+    exp = _xy(np.linspace(90, 130, 41))
+    rbs = expert_roadblocks(G, assign_route(G, exp))
+    assert [r.roadblock_id for r in rbs] == ["RA", "RC", "RB"]
+    assert [r.lane_id for r in rbs] == ["A0", "C0", "B0"]
+
+
+def test_progress_across_roadblocks_is_the_travelled_distance() -> None:
+    exp = _xy(np.linspace(90, 130, 41))
+    rbs = expert_roadblocks(G, assign_route(G, exp))
+    p = progress_along_roadblocks(G, rbs, exp)
+    assert p.sum() == pytest.approx(40.0, abs=1e-9)
+    # sparse poses that jump over the connector roadblock: skipped roadblock counts in full
+    sparse = progress_along_roadblocks(G, rbs, _xy([90.0, 95.0, 130.0, 135.0]))
+    np.testing.assert_allclose(sparse, [0.0, 5.0, 35.0, 5.0], atol=1e-9)
+    # lane changes inside a roadblock keep the progress
+    lc = progress_along_roadblocks(G, rbs, np.array([[90.0, 0.0], [95.0, 1.75], [99.0, 3.5]]))
+    np.testing.assert_allclose(lc, [0.0, 5.0, 4.0], atol=1e-9)
+
+
+def test_pose_outside_every_route_roadblock_adds_nothing() -> None:
+    exp = _xy(np.linspace(10, 60, 51))
+    rbs = expert_roadblocks(G, assign_route(G, exp))
+    p = progress_along_roadblocks(G, rbs, np.array([[20.0, 0.0], [25.0, -30.0], [30.0, 0.0]]))
+    np.testing.assert_allclose(p, [0.0, 0.0, 10.0], atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("ego_m", "expert_m", "ratio"),
+    [(20.0, 40.0, 0.5), (1.0, 10.0, 0.2), (-1.9, 10.0, 0.2), (-2.1, 10.0, 0.0), (0.5, 1.0, 1.0), (50.0, 40.0, 1.0)],
+)
+def test_ratio_with_tau(ego_m: float, expert_m: float, ratio: float) -> None:
+    assert progress_ratio(ego_m, expert_m, False) == pytest.approx(ratio)
+
+
+def test_ratio_is_one_without_expert_route() -> None:
+    assert progress_ratio(0.0, 0.0, True) == 1.0
+    off_map = compute_progress(G, _xy([0.0, 1.0], -50.0), _xy([0.0, 10.0], -50.0), [(), ()])
+    assert off_map.expert_route_empty and off_map.ratio == 1.0 and off_map.making_progress == 1.0
+
+
+@pytest.mark.parametrize(("ego_m", "making"), [(7.6, 0.0), (8.4, 1.0)])
+def test_making_progress_threshold(ego_m: float, making: float) -> None:
+    r = _progress(np.linspace(10, 10 + ego_m, 30), np.linspace(10, 50, 30))
+    assert r.expert_progress_m == pytest.approx(40.0)
+    assert r.ratio == pytest.approx(ego_m / 40.0)
+    assert r.making_progress == making
