@@ -20,7 +20,7 @@ Recipe, every 0.1 s step (numbers are :class:`PDMClosedConfig` defaults):
 6. **Score** (:func:`~gcpgp_opt.planners.pdm_scorer.score_proposals`): gates x weighted mean / 12.
 7. **Select** the arg-max; **emergency brake** when its time to an at-fault collision is <= 2 s and the ego
    speed <= 5 m/s: a straight braking trajectory (P gain 10 above 0.2 m/s, PD 4 / 1 below, acceleration
-   clipped to [-4.05, 2.40]).
+   clipped to [-4.05, 2.40]; the PD part never accelerates and the stop is held).
 8. **Output** the chosen proposal's 80-step IDM unroll (8 s at 0.1 s), rear-axle poses.
 
 Step reports: ``time_ms.<stage>`` for centreline, forecast, proposals, simulate, score; ``emergency_brake``
@@ -270,13 +270,18 @@ def braking_trajectory(
     v[0] = max(speed, 0.0)
     a_prev = accel
     for k in range(n):
-        if v[k] > cfg.brake_switch_speed:
+        if v[k] <= 1e-3:
+            cmd = 0.0  # stopped: hold
+        elif v[k] > cfg.brake_switch_speed:
             cmd = -cfg.brake_gain * v[k]
         else:
-            cmd = -cfg.brake_kp * v[k] - cfg.brake_kd * a_prev
+            # PD on the speed error; a brake never accelerates (the derivative kick would push it forward)
+            cmd = min(-cfg.brake_kp * v[k] - cfg.brake_kd * a_prev, 0.0)
         cmd = float(np.clip(cmd, cfg.brake_accel_min, cfg.brake_accel_max))
+        vn = v[k] + cmd * dt
+        if vn <= 1e-3:
+            cmd, vn = (-v[k] / dt if v[k] > 0 else 0.0), 0.0
         a[k] = cmd
-        vn = max(v[k] + cmd * dt, 0.0)
         s[k + 1] = s[k] + 0.5 * (v[k] + vn) * dt
         v[k + 1] = vn
         a_prev = cmd
