@@ -668,3 +668,38 @@ def test_gt_traversal_prefers_route_nodes_over_closer_off_route_lane():
     # PGP init ignores the route, GC-PGP init keeps only the route lane
     assert {s.node_lane_ids[i] for i in np.flatnonzero(s.init_node)} == {"a", "o"}
     assert {s.node_lane_ids[i] for i in np.flatnonzero(s.init_node_on_route)} == {"a"}
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    st.lists(
+        st.tuples(st.floats(-30, 30), st.floats(-30, 30), st.floats(-np.pi, np.pi), st.floats(3.0, 45.0)),
+        min_size=2,
+        max_size=6,
+    )
+)
+def test_proximal_edges_match_brute_force(specs):
+    lanes = []
+    for i, (x, y, h, length) in enumerate(specs):
+        lanes.append(line_through(f"l{i}", (x, y), h, length / 2))
+    nodes = build_map_nodes(graph(*lanes), CFG)
+    m = nodes.num_nodes
+    succ = {tuple(e) for e in nodes.succ.tolist()}
+    prox = {tuple(e) for e in nodes.prox.tolist()}
+    pts = [nodes.xy[i][nodes.pose_valid[i]] for i in range(m)]
+    hd = [nodes.heading[i][nodes.pose_valid[i]] for i in range(m)]
+    for i in range(m):
+        for j in range(m):
+            if i == j:
+                continue
+            dmin = np.min(np.linalg.norm(pts[i][:, None] - pts[j][None], axis=-1))
+            yi = np.arctan2(np.sin(hd[i]).mean(), np.cos(hd[i]).mean())
+            yj = np.arctan2(np.sin(hd[j]).mean(), np.cos(hd[j]).mean())
+            dyaw = abs((yi - yj + np.pi) % (2 * np.pi) - np.pi)
+            dc = np.linalg.norm(pts[i].mean(0) - pts[j].mean(0))
+            related = (i, j) in succ or (j, i) in succ
+            # skip pairs within float noise of a threshold
+            if min(abs(dmin - 4.0), abs(dyaw - np.pi / 4), abs(dc - 20.0)) < 1e-6:
+                continue
+            expected = (not related) and dmin <= 4.0 and dyaw <= np.pi / 4 and dc <= 20.0
+            assert ((i, j) in prox) == expected, (i, j, dmin, dyaw, dc)

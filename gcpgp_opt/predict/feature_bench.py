@@ -1,8 +1,9 @@
 """Benchmark of one planning-step PGP feature build (``python -m gcpgp_opt.predict.feature_bench``).
 
-Scene: a procedural grid of two-lane bidirectional roads (block ``--block`` m, ``--grid`` x ``--grid`` blocks)
+Scene (default): a procedural grid of two-lane bidirectional roads (block ``--block`` m, ``--grid`` x ``--grid`` blocks)
 with straight / left / right lane connectors at every intersection, crosswalks and stop lines, and
-``--vehicles`` vehicles + ``--vrus`` pedestrians around the ego. When the synthetic scenario suite
+``--vehicles`` vehicles + ``--vrus`` pedestrians around the ego; ``--family NAME`` uses a map of
+:mod:`gcpgp_opt.scenarios.synthetic_maps` instead. When the synthetic scenario suite
 (:mod:`gcpgp_opt.scenarios.suite`) is available, ``--suite NAME`` benchmarks on generated scenarios instead.
 
 Prints the median / p90 per-step time of :func:`~gcpgp_opt.predict.features.build_sample` (features only,
@@ -163,6 +164,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--future", action="store_true", help="also build the GT traversal (training path)")
     ap.add_argument("--suite", default=None, help="benchmark on generated scenarios of this suite instead")
+    ap.add_argument(
+        "--family", default=None, help="use a synthetic map family (e.g. four_way_signal) instead of the grid"
+    )
     args = ap.parse_args(argv)
     cfg = FeatureConfig()
     rng = np.random.default_rng(args.seed)
@@ -182,7 +186,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                 counts.append((smp.node_feats.shape[0], smp.s_next.shape[1], smp.agent_feats.shape[0]))
         _summary(f"sample_from_scenario ({args.suite}, incl. GT traversal)", times, np.asarray(counts))
         return 0
-    graph = grid_map(args.grid, args.block)
+    if args.family:
+        synth = importlib.import_module("gcpgp_opt.scenarios.synthetic_maps")
+        graph = synth.build_map(np.random.default_rng(args.seed), synth.MapFamily(args.family)).graph
+    else:
+        graph = grid_map(args.grid, args.block)
     t0 = time.perf_counter()
     nodes = build_map_nodes(graph, cfg)
     print(

@@ -37,6 +37,7 @@ import numpy.typing as npt
 import shapely
 import torch
 from scipy.spatial import cKDTree
+from scipy.spatial.distance import cdist
 
 from gcpgp_opt.maps.lane_graph import LaneGraph
 from gcpgp_opt.maps.route import Route
@@ -706,11 +707,9 @@ def build_sample(
     agent_feats, agent_valid, agent_now = _agent_features(agent_history, times, hist_idx, hist_ok, ego_xy, eh, config)
     v = agent_feats.shape[0]
     if v:
-        dd = np.hypot(
-            g.xy[:, :, None, 0] - agent_now[None, None, :, 0], g.xy[:, :, None, 1] - agent_now[None, None, :, 1]
-        )
-        dd = np.where(g.valid[:, :, None], dd, np.inf)
-        agent_node_valid = np.min(dd, axis=1) <= config.agent_node_radius_m
+        # one cdist over all poses; padded poses repeat the node's last valid pose, so no masking is needed
+        d2 = cdist(g.xy.reshape(-1, 2), agent_now, "sqeuclidean").reshape(n, NUM_POSES_PER_NODE, v)
+        agent_node_valid = np.min(d2, axis=1) <= config.agent_node_radius_m**2 + 1e-9
     else:
         agent_node_valid = np.zeros((n, 0), bool)
 
