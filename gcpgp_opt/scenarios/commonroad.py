@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import logging
 import math
 import os
 from collections.abc import Iterable, Sequence
@@ -170,12 +171,18 @@ def _open(path: Path) -> tuple[Any, Any]:
         raise CommonRoadError(f"{path}: no such CommonRoad file")
     from commonroad.common.file_reader import CommonRoadFileReader
 
+    cr_logger = logging.getLogger("commonroad")
+    level = cr_logger.level
     try:
+        # commonroad-io prints and logs "deprecated format" notices for older files: silence both while reading
+        cr_logger.setLevel(logging.ERROR)
         with contextlib.redirect_stdout(io.StringIO()):
             scene, problems = CommonRoadFileReader(str(path)).open()
     except Exception as exc:  # lxml syntax errors, missing tags, wrong root element ...
         msg = " ".join(str(exc).split())[:200]
         raise CommonRoadError(f"{path}: not a readable CommonRoad file ({type(exc).__name__}: {msg})") from exc
+    finally:
+        cr_logger.setLevel(level)
     if scene is None or not getattr(scene, "lanelet_network", None) or not scene.lanelet_network.lanelets:
         raise CommonRoadError(f"{path}: CommonRoad file has no lanelets")
     return scene, problems
@@ -519,6 +526,11 @@ def _scene_tracks(scene: Any, path: Path) -> _SceneTracks:
             arr["speed"][i, m] = np.interp(tq, t, vel)
             arr["acc"][i, m] = np.interp(tq, t, acc) if np.all(np.isfinite(acc)) else np.nan
         valid[i] = m
+        # rectangles may be referenced to a point shifted along the heading (e.g. the rear axle): use the centre
+        shift = -float(getattr(o.obstacle_shape, "origin_x_shift", 0.0) or 0.0)
+        if shift:
+            arr["x"][i, m] += shift * np.cos(arr["heading"][i, m])
+            arr["y"][i, m] += shift * np.sin(arr["heading"][i, m])
         arr["vx"][i] = arr["speed"][i] * np.cos(arr["heading"][i])
         arr["vy"][i] = arr["speed"][i] * np.sin(arr["heading"][i])
         arr["length"][i], arr["width"][i] = length, width
@@ -688,21 +700,25 @@ def _reachable(graph: LaneGraph, src: str, dst: str, max_depth: int = 30) -> boo
 def consistent_roadblocks(graph: LaneGraph, roadblock_ids: Sequence[str]) -> tuple[list[str], int]:
     """Drop driven roadblocks the lane graph cannot connect (a recorded path clipping a dead-end or unrelated lane).
 
-    Walks the sequence keeping each roadblock reachable from the last kept one; a roadblock reachable only from
-    the one before the last kept replaces it (the last was a clipped detour); anything else is dropped.
+    Walks the sequence keeping each roadblock reachable from the last kept one. A roadblock that is not:
+    dropped when the roadblock after it is reachable from the last kept one (a clip); else it replaces the last
+    kept one when reachable from the one before (the last kept one was the clip); else dropped.
     Returns the kept sequence and the number dropped.
     """
     out: list[str] = []
     dropped = 0
-    for rb in roadblock_ids:
+    seq = list(roadblock_ids)
+    for i, rb in enumerate(seq):
         if not out or _reachable(graph, out[-1], rb):
             if not out or out[-1] != rb:
                 out.append(rb)
-        elif len(out) >= 2 and _reachable(graph, out[-2], rb):
+            continue
+        dropped += 1
+        nxt = seq[i + 1] if i + 1 < len(seq) else None
+        if nxt is not None and _reachable(graph, out[-1], nxt):
+            continue
+        if len(out) >= 2 and _reachable(graph, out[-2], rb):
             out[-1] = rb
-            dropped += 1
-        else:
-            dropped += 1
     return out, dropped
 
 
