@@ -14,6 +14,7 @@ from gcpgp_opt.metrics.boxes import (
     boxes_overlap,
     ego_footprint,
     footprint_polygons,
+    oriented_boxes_overlap,
     segment_box_overlap,
 )
 from gcpgp_opt.metrics.synthetic import ego_states
@@ -67,3 +68,12 @@ def test_segment_overlap_matches_shapely(b: tuple, x0: float, y0: float, x1: flo
     if 0 < shapely.distance(poly, seg) < 1e-6:
         return
     assert bool(segment_box_overlap([x0, y0], [x1, y1], c)) == bool(shapely.intersects(poly, seg))
+
+
+@settings(max_examples=300, deadline=None)
+@given(boxes, boxes)
+def test_parametric_overlap_matches_corner_sat(b1: tuple, b2: tuple) -> None:
+    c1, c2 = box_corners(*b1), box_corners(*b2)
+    if 0 < shapely.distance(footprint_polygons(c1), footprint_polygons(c2)) < 1e-6:
+        return
+    assert bool(oriented_boxes_overlap(*b1, *b2)) == bool(boxes_overlap(c1, c2))

@@ -79,6 +79,40 @@ def boxes_overlap(corners_a: npt.ArrayLike, corners_b: npt.ArrayLike) -> npt.NDA
     return np.asarray(~separated.any(axis=-1), bool)
 
 
+def oriented_boxes_overlap(
+    x1: npt.ArrayLike,
+    y1: npt.ArrayLike,
+    h1: npt.ArrayLike,
+    l1: npt.ArrayLike,
+    w1: npt.ArrayLike,
+    x2: npt.ArrayLike,
+    y2: npt.ArrayLike,
+    h2: npt.ArrayLike,
+    l2: npt.ArrayLike,
+    w2: npt.ArrayLike,
+) -> npt.NDArray[np.bool_]:
+    """Separating-axis overlap of boxes given by centre [m], heading [rad], length and width [m] (broadcasting).
+
+    Same result as :func:`boxes_overlap` on their corners, without building corner arrays: on each of the four
+    edge axes a, the boxes are separated iff |(c2 - c1) . a| > r1(a) + r2(a), r(a) = l/2 |u . a| + w/2 |v . a|.
+    """
+    dx = np.asarray(x2, np.float64) - np.asarray(x1, np.float64)
+    dy = np.asarray(y2, np.float64) - np.asarray(y1, np.float64)
+    c1, s1 = np.cos(h1), np.sin(h1)
+    c2, s2 = np.cos(h2), np.sin(h2)
+    hl1, hw1 = 0.5 * np.asarray(l1, np.float64), 0.5 * np.asarray(w1, np.float64)
+    hl2, hw2 = 0.5 * np.asarray(l2, np.float64), 0.5 * np.asarray(w2, np.float64)
+    cd = np.abs(c1 * c2 + s1 * s2)  # |u1 . u2| = |v1 . v2|
+    sd = np.abs(s2 * c1 - c2 * s1)  # |u1 . v2| = |v1 . u2|
+    # axis u1, v1 (box 1's frame)
+    sep = np.abs(dx * c1 + dy * s1) > hl1 + hl2 * cd + hw2 * sd + _EPS
+    sep |= np.abs(-dx * s1 + dy * c1) > hw1 + hl2 * sd + hw2 * cd + _EPS
+    # axis u2, v2
+    sep |= np.abs(dx * c2 + dy * s2) > hl2 + hl1 * cd + hw1 * sd + _EPS
+    sep |= np.abs(-dx * s2 + dy * c2) > hw2 + hl1 * sd + hw1 * cd + _EPS
+    return np.asarray(~sep, bool)
+
+
 def segment_box_overlap(p0: npt.ArrayLike, p1: npt.ArrayLike, corners: npt.ArrayLike) -> npt.NDArray[np.bool_]:
     """Whether segments p0 -> p1 (..., 2) intersect oriented boxes (..., 4, 2) (boundary counts; broadcasting)."""
     c = np.asarray(corners, np.float64)

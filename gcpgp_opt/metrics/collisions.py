@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcpgp_opt.metrics.boxes import FL, FR, box_corners, boxes_overlap, segment_box_overlap
+from gcpgp_opt.metrics.boxes import FL, FR, box_corners, ego_center_pose, oriented_boxes_overlap, segment_box_overlap
 from gcpgp_opt.types import (
     AgentTracks,
     AgentType,
@@ -116,23 +116,22 @@ def agent_corners(agents: AgentTracks) -> FloatArray:
     return box_corners(agents.x, agents.y, agents.heading, agents.length, agents.width)
 
 
-def overlap_grid(ego_corners: FloatArray, agents: AgentTracks, track_corners: FloatArray | None = None) -> BoolArray:
-    """(I, N) bool: ego footprint (I, 4, 2) overlaps the valid track box (circle pre-check + SAT)."""
-    i_n = ego_corners.shape[0]
-    n = agents.num_agents
+def overlap_grid(ego: EgoStates, params: VehicleParameters, agents: AgentTracks) -> BoolArray:
+    """(I, N) bool: ego footprint overlaps the valid track box (nuPlan circle pre-check, then exact SAT)."""
+    i_n, n = len(ego), agents.num_agents
     out = np.zeros((i_n, n), bool)
     if n == 0 or i_n == 0:
         return out
-    tc = agent_corners(agents) if track_corners is None else track_corners  # (N, I, 4, 2)
-    ego_c = ego_corners.mean(axis=1)  # (I, 2)
-    ego_diag = np.hypot(*(ego_corners[:, FL] - ego_corners[:, 2]).T)  # FL - RR diagonal
-    tr_c = np.stack([agents.x, agents.y], axis=-1).transpose(1, 0, 2)  # (I, N, 2)
-    tr_diag = np.hypot(agents.length, agents.width).T  # (I, N)
-    dist = np.linalg.norm(tr_c - ego_c[:, None, :], axis=-1)
-    cand = agents.valid.T & (dist <= 0.5 * (ego_diag[:, None] + tr_diag))
+    cx, cy, ch = ego_center_pose(ego, params)
+    ego_diag = float(np.hypot(params.length, params.width))
+    dist = np.hypot(agents.x.T - cx[:, None], agents.y.T - cy[:, None])  # (I, N)
+    cand = agents.valid.T & (dist <= 0.5 * (ego_diag + np.hypot(agents.length, agents.width).T))
     ii, nn = np.nonzero(cand)
     if len(ii):
-        out[ii, nn] = boxes_overlap(ego_corners[ii], tc[nn, ii])
+        out[ii, nn] = oriented_boxes_overlap(
+            cx[ii], cy[ii], ch[ii], params.length, params.width,
+            agents.x[nn, ii], agents.y[nn, ii], agents.heading[nn, ii], agents.length[nn, ii], agents.width[nn, ii],
+        )  # fmt: skip
     return out
 
 
@@ -142,7 +141,6 @@ def compute_collisions(
     agents: AgentTracks,
     single_lane: BoolArray,
     ego_corners: FloatArray,
-    track_corners: FloatArray | None = None,
 ) -> CollisionResult:
     """Collisions of driven ego states (I,) with observed tracks (N, I) (module docstring).
 
@@ -152,13 +150,11 @@ def compute_collisions(
         agents: (N, I) observed tracks.
         single_lane: (I,) ego-in-a-single-lane flags (:class:`~gcpgp_opt.metrics.route_objects.RouteObjects`).
         ego_corners: (I, 4, 2) [m] ego footprint corners (:func:`~gcpgp_opt.metrics.boxes.ego_footprint`).
-        track_corners: optional precomputed (N, I, 4, 2) track corners.
     """
     i_n, n = len(ego), agents.num_agents
     if agents.num_steps != i_n or single_lane.shape != (i_n,) or ego_corners.shape != (i_n, 4, 2):
         raise ValueError("collisions: ego, agents, single_lane and corners must share the iteration axis")
-    tc = agent_corners(agents) if track_corners is None else track_corners
-    hit = overlap_grid(ego_corners, agents, tc)
+    hit = overlap_grid(ego, params, agents)
     has = hit.any(axis=0)
     first = np.where(has, np.argmax(hit, axis=0), -1).astype(np.int64)
     ctype = np.full(n, -1, np.int64)
@@ -173,7 +169,10 @@ def compute_collisions(
         dx = agents.x[idx, k] - ego.x[k]
         dy = agents.y[idx, k] - ego.y[k]
         angle = np.abs(wrap_angle(np.arctan2(dy, dx) - ego.heading[k]))
-        front = segment_box_overlap(ego_corners[k, FL], ego_corners[k, FR], tc[idx, k])
+        tc = box_corners(
+            agents.x[idx, k], agents.y[idx, k], agents.heading[idx, k], agents.length[idx, k], agents.width[idx, k]
+        )
+        front = segment_box_overlap(ego_corners[k, FL], ego_corners[k, FR], tc)
         c = np.full(len(idx), int(CollisionType.ACTIVE_LATERAL), np.int64)
         c = np.where(front, int(CollisionType.ACTIVE_FRONT), c)
         c = np.where(angle > REAR_ANGLE_THRESHOLD_RAD, int(CollisionType.ACTIVE_REAR), c)

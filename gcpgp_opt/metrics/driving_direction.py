@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
 
 from gcpgp_opt.maps.lane_graph import LaneGraph
 from gcpgp_opt.metrics.route_objects import RouteEntry
@@ -53,7 +54,9 @@ def step_progress_along_baselines(
     s = np.full(i_n, np.nan)
     for lid in {f for f in first if f is not None}:
         idx = np.array([i for i, f in enumerate(first) if f == lid])
-        s[idx] = graph.lanes[lid].project(centers[idx])[0]
+        s[idx] = shapely.line_locate_point(
+            shapely.linestrings(graph.lanes[lid].centerline), shapely.points(centers[idx])
+        )
     prog = np.zeros(i_n)
     prev_id = first[0] if i_n else None
     prev_s: float | None = None

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-from gcpgp_opt.maps.lane_graph import LaneGraph, project_on_polyline
+from gcpgp_opt.maps.lane_graph import LaneGraph
 from gcpgp_opt.metrics.route_objects import RouteEntry
 from gcpgp_opt.types import FloatArray
 
@@ -62,7 +62,13 @@ def expert_roadblocks(graph: LaneGraph, expert_center_route: Sequence[RouteEntry
 
 
 def _proj(baseline: FloatArray, pts: FloatArray) -> FloatArray:
-    return project_on_polyline(baseline, pts)[0]
+    """(M,) [m] arc length of the nearest baseline point to each of (M, 2) points (shapely ``project``)."""
+    return arc_length_of_nearest(shapely.linestrings(baseline), pts)
+
+
+def arc_length_of_nearest(line: shapely.LineString, pts: FloatArray) -> FloatArray:
+    """(M,) [m] arc length along ``line`` of the point nearest to each of (M, 2) points."""
+    return np.asarray(shapely.line_locate_point(line, shapely.points(np.atleast_2d(pts))), np.float64)
 
 
 def progress_along_roadblocks(graph: LaneGraph, roadblocks: Sequence[RouteRoadblock], xy: FloatArray) -> FloatArray:
@@ -73,8 +79,17 @@ def progress_along_roadblocks(graph: LaneGraph, roadblocks: Sequence[RouteRoadbl
         return out
     polys = [graph.roadblock_polygons[r.roadblock_id] for r in roadblocks]
     inside = np.stack([shapely.intersects_xy(p, xy[:, 0], xy[:, 1]) for p in polys])  # (R, I)
-    proj = np.stack([_proj(r.baseline, xy) for r in roadblocks])  # (R, I)
-    lengths = np.array([float(np.sum(np.hypot(*np.diff(r.baseline, axis=0).T))) for r in roadblocks])
+    lines = [shapely.linestrings(r.baseline) for r in roadblocks]
+    pts = shapely.points(xy)
+    # projections are only read where the pose is inside the roadblock (and for the very first pose)
+    proj = np.zeros((r_n, i_n))
+    need = inside.copy()
+    need[0, 0] = True
+    for r, ln in enumerate(lines):
+        idx = np.nonzero(need[r])[0]
+        if len(idx):
+            proj[r, idx] = shapely.line_locate_point(ln, pts[idx])
+    lengths = np.array([float(ln.length) for ln in lines])
     # entry[r]: projection of the previous baseline's end on baseline r; exit[r]: of the next one's start
     entry = np.zeros(r_n)
     exit_ = lengths.copy()

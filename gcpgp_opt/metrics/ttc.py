@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcpgp_opt.metrics.boxes import box_corners, boxes_overlap, ego_center_pose
+from gcpgp_opt.metrics.boxes import ego_center_pose, oriented_boxes_overlap
 from gcpgp_opt.metrics.collisions import CollisionResult
 from gcpgp_opt.types import AgentTracks, AgentType, BoolArray, EgoStates, FloatArray, VehicleParameters, wrap_angle
 
@@ -105,43 +105,40 @@ def compute_ttc(
         ii, nn = np.nonzero(cand)
         if len(ii):
             ec, es = np.cos(ch[ii]), np.sin(ch[ii])
-            tc, tsn = np.cos(th[ii, nn]), np.sin(th[ii, nn])
+            pth = th[ii, nn]
+            tc, tsn = np.cos(pth), np.sin(pth)
             ev, tv = v[ii], ts[ii, nn]
+            ptx, pty, ptl, ptw = tx[ii, nn], ty[ii, nn], tl[ii, nn], tw[ii, nn]
             # elongated boxes covering the whole 3 s sweep
-            e_box = box_corners(
+            keep = oriented_boxes_overlap(
                 cx[ii] + 0.5 * ev * horizon * ec,
                 cy[ii] + 0.5 * ev * horizon * es,
                 ch[ii],
                 params.length + ev * horizon,
                 params.width,
+                ptx + 0.5 * tv * horizon * tc,
+                pty + 0.5 * tv * horizon * tsn,
+                pth,
+                ptl + tv * horizon,
+                ptw,
             )
-            t_box = box_corners(
-                tx[ii, nn] + 0.5 * tv * horizon * tc,
-                ty[ii, nn] + 0.5 * tv * horizon * tsn,
-                th[ii, nn],
-                tl[ii, nn] + tv * horizon,
-                tw[ii, nn],
-            )
-            keep = boxes_overlap(e_box, t_box)
-            ii, nn = ii[keep], nn[keep]
-            if len(ii):
-                ec, es, tc, tsn, ev, tv = ec[keep], es[keep], tc[keep], tsn[keep], ev[keep], tv[keep]
+            if keep.any():
+                ii = ii[keep]
+                ec, es, tc, tsn, ev, tv = (a[keep, None] for a in (ec, es, tc, tsn, ev, tv))
+                ptx, pty, pth, ptl, ptw = (a[keep, None] for a in (ptx, pty, pth, ptl, ptw))
                 t = times[None, :]  # (1, S)
-                e_corners = box_corners(
-                    cx[ii, None] + ev[:, None] * t * ec[:, None],
-                    cy[ii, None] + ev[:, None] * t * es[:, None],
+                hit = oriented_boxes_overlap(  # (P, S)
+                    cx[ii, None] + ev * t * ec,
+                    cy[ii, None] + ev * t * es,
                     ch[ii, None],
                     params.length,
                     params.width,
+                    ptx + tv * t * tc,
+                    pty + tv * t * tsn,
+                    pth,
+                    ptl,
+                    ptw,
                 )
-                t_corners = box_corners(
-                    tx[ii, nn][:, None] + tv[:, None] * t * tc[:, None],
-                    ty[ii, nn][:, None] + tv[:, None] * t * tsn[:, None],
-                    th[ii, nn][:, None],
-                    tl[ii, nn][:, None],
-                    tw[ii, nn][:, None],
-                )
-                hit = boxes_overlap(e_corners, t_corners)  # (P, S)
                 any_hit = hit.any(axis=1)
                 pair_ttc = np.where(any_hit, times[np.argmax(hit, axis=1)], np.inf)
                 np.minimum.at(ttc, ii, pair_ttc)
