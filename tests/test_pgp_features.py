@@ -703,3 +703,27 @@ def test_proximal_edges_match_brute_force(specs):
                 continue
             expected = (not related) and dmin <= 4.0 and dyaw <= np.pi / 4 and dc <= 20.0
             assert ((i, j) in prox) == expected, (i, j, dmin, dyaw, dc)
+
+
+def test_sample_from_planner_input_matches_build_sample():
+    from gcpgp_opt.planners.base import PlannerInitialization, PlannerInput
+    from gcpgp_opt.predict.features import sample_from_planner_input
+    from gcpgp_opt.types import MissionGoal, TrafficLightStatus
+
+    g = graph(
+        lane("a", (-10, 0), (30, 0), successors=("x",)),
+        lane("x", (30, 0), (45, 0), is_connector=True, has_traffic_light=True),
+    )
+    hist, _ = ego_track()
+    route = route_of(g, ["a", "x"])
+    ag = agents_at([(12, 3)])
+    init = PlannerInitialization(map=g, route=route, mission_goal=MissionGoal(40.0, 0.0))
+    inp = PlannerInput(
+        iteration=0, time_s=0.0, ego_history=hist, agent_history=ag, traffic_lights={"x": TrafficLightStatus.RED}
+    )
+    cache = MapNodeCache()
+    s = sample_from_planner_input(init, inp, CFG, cache)
+    ref = build(g, route, hist, ag, red=frozenset({"x"}))
+    np.testing.assert_array_equal(s.node_feats, ref.node_feats)
+    assert s.node_feats[nodes_of(s, "x"), 0, 7].tolist() == [1.0]
+    assert not s.future_valid.any()

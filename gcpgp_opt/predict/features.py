@@ -41,6 +41,7 @@ from scipy.spatial.distance import cdist
 
 from gcpgp_opt.maps.lane_graph import LaneGraph
 from gcpgp_opt.maps.route import Route
+from gcpgp_opt.planners.base import PlannerInitialization, PlannerInput
 from gcpgp_opt.predict.batch import (
     EDGE_NONE,
     EDGE_PROXIMAL,
@@ -855,6 +856,24 @@ def _gt_traversal(
     return node_seq, evf
 
 
+def sample_from_planner_input(
+    initialization: PlannerInitialization,
+    current_input: PlannerInput,
+    config: FeatureConfig,
+    node_cache: MapNodeCache | MapNodes | None = None,
+) -> PGPSample:
+    """Inference sample for a planner step (no future): :func:`build_sample` on the planner's inputs."""
+    return build_sample(
+        initialization.map,
+        initialization.route,
+        current_input.ego_history,
+        current_input.agent_history,
+        current_input.red_lights,
+        config,
+        node_cache=node_cache,
+    )
+
+
 def sample_from_scenario(
     scenario: Scenario, iteration: int, config: FeatureConfig, node_cache: MapNodeCache | MapNodes | None = None
 ) -> PGPSample:
@@ -1001,6 +1020,7 @@ __all__ = [
     "build_sample",
     "collate",
     "flip_sample",
+    "sample_from_planner_input",
     "sample_from_scenario",
     "to_ego_frame",
 ]
