@@ -71,6 +71,9 @@ MAX_ROUTE_LANES = 5
 AGENT_RADIUS_M = 100.0
 """[m] IDM agents farther than this from the ego centre are removed permanently."""
 
+_SIMPLIFY_TOLERANCE_M = 0.02
+"""[m] tolerance of the path simplification before buffering corridors / footprints."""
+
 _STOP_LINE_DEPTH_M = 0.5
 """[m] depth of the synthetic stop polygon used for a signalised connector without a mapped stop line."""
 
@@ -107,6 +110,33 @@ class _IDMAgent:
     width: float
     geometry: BaseGeometry  # occupancy geometry: the box at start, then the projected footprint
     active: bool = True
+    xyh: tuple[float, float, float] = (0.0, 0.0, 0.0)  # pose at ``progress`` (refreshed by ``refresh_pose``)
+    coarse: FloatArray | None = None  # simplified ``path`` (a vertex subset) for corridor geometry
+    coarse_cum: FloatArray | None = None  # arc lengths (on ``path``) of the ``coarse`` vertices
+
+    def set_path(self, path: FloatArray) -> None:
+        """Replace the path (same origin) and rebuild the simplified copy used for geometry."""
+        self.path = path
+        self.cum = polyline_arclength(path)
+        simple = np.asarray(
+            shapely.get_coordinates(
+                shapely.simplify(shapely.LineString(path), _SIMPLIFY_TOLERANCE_M, preserve_topology=False)
+            )
+        )
+        # the simplified vertices are a subset of the original ones, in order
+        keep = np.zeros(len(path), bool)
+        j = 0
+        for q in simple:
+            while j < len(path) and not (path[j, 0] == q[0] and path[j, 1] == q[1]):
+                j += 1
+            if j < len(path):
+                keep[j] = True
+        keep[0] = keep[-1] = True
+        self.coarse = path[keep]
+        self.coarse_cum = self.cum[keep]
+
+    def refresh_pose(self) -> None:
+        self.xyh = self.pose()
 
     @property
     def path_length(self) -> float:
@@ -115,11 +145,11 @@ class _IDMAgent:
     def pose(self) -> tuple[float, float, float]:
         """Centre (x, y) [m] and heading [rad] at the current progress."""
         s = min(max(self.progress, 0.0), self.path_length)
-        x = float(np.interp(s, self.cum, self.path[:, 0]))
-        y = float(np.interp(s, self.cum, self.path[:, 1]))
-        j = int(np.clip(np.searchsorted(self.cum, s, side="right") - 1, 0, len(self.cum) - 2))
-        d = self.path[j + 1] - self.path[j]
-        return x, y, float(np.arctan2(d[1], d[0]))
+        j = min(max(int(np.searchsorted(self.cum, s, side="right")) - 1, 0), len(self.cum) - 2)
+        p0 = self.path[j]
+        d = self.path[j + 1] - p0
+        w = (s - self.cum[j]) / max(self.cum[j + 1] - self.cum[j], 1e-12)
+        return float(p0[0] + w * d[0]), float(p0[1] + w * d[1]), float(np.arctan2(d[1], d[0]))
 
     def trimmed(self, s0: float, s1: float) -> FloatArray:
         """(Q >= 2, 2) path points between arc lengths s0 < s1 (clamped to the path)."""
@@ -128,10 +158,14 @@ class _IDMAgent:
         if s1 - s0 < 1e-3:
             s1 = min(s0 + 1e-3, self.path_length)
             s0 = s1 - 1e-3
-        inner = (self.cum > s0) & (self.cum < s1)
-        p0 = [np.interp(s0, self.cum, self.path[:, 0]), np.interp(s0, self.cum, self.path[:, 1])]
-        p1 = [np.interp(s1, self.cum, self.path[:, 0]), np.interp(s1, self.cum, self.path[:, 1])]
-        return np.concatenate([np.array([p0]), self.path[inner], np.array([p1])])
+        assert self.coarse is not None and self.coarse_cum is not None
+        cc = self.coarse_cum
+        i0 = int(np.searchsorted(cc, s0, side="right"))
+        i1 = int(np.searchsorted(cc, s1, side="left"))
+        ends = np.array([s0, s1])
+        px = np.interp(ends, self.cum, self.path[:, 0])
+        py = np.interp(ends, self.cum, self.path[:, 1])
+        return np.concatenate([[[px[0], py[0]]], self.coarse[i0:i1], [[px[1], py[1]]]])
 
 
 class IDMAgentsObservation(AbstractObservation):
@@ -221,7 +255,9 @@ class IDMAgentsObservation(AbstractObservation):
                 width=width,
                 geometry=shapely.Point(0, 0),
             )
-            x, y, h = agent.pose()
+            agent.set_path(lane.centerline)
+            agent.refresh_pose()
+            x, y, h = agent.xyh
             box = box_polygons(x, y, h, length, width)[0]
             if any(box.intersects(g) for g in placed):
                 self.num_dropped_overlap += 1
@@ -265,7 +301,7 @@ class IDMAgentsObservation(AbstractObservation):
         for a in self._agents:
             if not a.active:
                 continue
-            x, y, h = a.pose()
+            x, y, h = a.xyh
             r = a.row
             out["x"][r, 0], out["y"][r, 0], out["heading"][r, 0] = x, y, h
             out["vx"][r, 0], out["vy"][r, 0] = a.velocity * np.cos(h), a.velocity * np.sin(h)
@@ -296,7 +332,7 @@ class IDMAgentsObservation(AbstractObservation):
         ego_heading = float(ego_state.heading[0])
         for a in self._agents:
             if a.active:
-                x, y, _ = a.pose()
+                x, y, _ = a.xyh
                 if np.hypot(x - ego_center[0], y - ego_center[1]) > AGENT_RADIUS_M:
                     a.active = False
                     self.num_removed_far += 1
@@ -361,7 +397,7 @@ class IDMAgentsObservation(AbstractObservation):
         best_d[qi[sel]] = dist[sel]
         # leader states
         v = np.array([a.velocity for a in agents])
-        headings = np.array([a.pose()[2] for a in agents])
+        headings = np.array([a.xyh[2] for a in agents])
         gap = np.empty(n_ag)
         v_lead = np.zeros(n_ag)
         for j, a in enumerate(agents):
@@ -381,6 +417,7 @@ class IDMAgentsObservation(AbstractObservation):
         for j, a in enumerate(agents):
             a.progress = min(a.progress + v[j] * dt, a.path_length)
             a.velocity = max(float(v[j] + dt * v_dot[j]), 0.0)
+            a.refresh_pose()
         self._iteration = iteration + 1
 
     # ------------------------------------------------------------------ helpers
@@ -415,8 +452,7 @@ class IDMAgentsObservation(AbstractObservation):
             a.progress -= first_len
             changed = True
         if changed:
-            a.path = graph.concatenate_centerlines(a.route)
-            a.cum = polyline_arclength(a.path)
+            a.set_path(graph.concatenate_centerlines(a.route))
         return self._target_velocity(graph, a.route[-1])
 
     def _target_velocity(self, graph: LaneGraph, lane_id: str) -> float:
@@ -451,7 +487,7 @@ class IDMAgentsObservation(AbstractObservation):
         hw = self.params.headway
         lines = [a.trimmed(a.progress - a.length / 2.0, a.progress + a.length / 2.0 + a.velocity * hw) for a in agents]
         buffered = self._buffer_lines(lines, np.array([a.width / 2.0 for a in agents]))
-        poses = np.array([a.pose() for a in agents])
+        poses = np.array([a.xyh for a in agents])
         boxes = box_polygons(
             poses[:, 0], poses[:, 1], poses[:, 2], [a.length for a in agents], [a.width for a in agents]
         )
