@@ -660,6 +660,8 @@ def build_sample(
         nodes = node_cache.get(map, config)
     else:
         nodes = build_map_nodes(map, config)
+    if nodes.map_id != map.map_id or len(nodes.lane_ids) != len(map.lanes):
+        raise ValueError(f"node cache of map {nodes.map_id!r} does not belong to map {map.map_id!r}")
     g = _select_graph(nodes, ego_xy, eh, config)
     n = len(g.sel)
     lane_of_node = nodes.lane_index[g.sel]
