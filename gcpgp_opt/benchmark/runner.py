@@ -1,0 +1,475 @@
+"""Benchmark runner: planners x scenarios -> simulate -> score, serially, in local processes, or on Dask.
+
+One *task* is one scenario with every requested planner (the map's lazy indices are then built once per
+scenario and process). A task is a plain picklable value: the scenario travels as its ``.npz`` bytes
+(:mod:`gcpgp_opt.scenarios.io`), so the serial, process-pool and Dask paths run exactly the same code on exactly
+the same data and give identical results for the same seed (the simulator has no RNG; results are sorted by
+scenario order, then planner order).
+
+Per planner x scenario (:func:`run_task`):
+
+1. build a fresh planner by registry name (``log-replay`` gets ``scenario=``); a planner that cannot be built is
+   a failure of that scenario (score 0);
+2. :func:`gcpgp_opt.sim.simulator.simulate` in the requested mode (the simulator catches planner exceptions,
+   NaN or too-short trajectories, records them in ``history.failures`` and executes a fallback);
+3. score: closed loop -> :func:`~gcpgp_opt.metrics.aggregate.score_closed_loop`, open loop ->
+   :func:`~gcpgp_opt.metrics.aggregate.score_open_loop` (a failed history scores 0);
+4. a scenario the simulator cannot run (``history.error``) scores 0 and is listed in the summary's
+   ``errors``; it is never dropped.
+
+Aggregation and the output files are in :mod:`gcpgp_opt.benchmark.report`.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gcpgp_opt.scenarios.scenario import Scenario
+from gcpgp_opt.sim.history import SimulationHistory, SimulationMode
+
+
+class BenchmarkError(ValueError):
+    """A benchmark request that cannot run (bad option, missing optional dependency, no scenarios)."""
+
+
+@dataclass(frozen=True)
+class BenchmarkConfig:
+    """What to run.
+
+    Attributes:
+        planners: registry names, in table order.
+        mode: simulation mode.
+        suite: synthetic suite name (ignored when ``scenario_dir`` is set; then it is reported as ``commonroad``).
+        num_scenarios: number of scenarios (the first N of the suite / of the CommonRoad files).
+        seed: suite seed.
+        scenario_dir: CommonRoad file or directory instead of a synthetic suite.
+        workers: local worker processes (1 = serial in this process).
+        dask_scheduler: address of a Dask scheduler (overrides ``workers``).
+        render: number of scenarios (the first K) for which every planner writes an animated GIF.
+        max_iterations: simulate at most this many iterations per scenario.
+        cache_dir: scenario cache directory for the synthetic suite loader.
+        progress: show tqdm progress bars.
+        planner_options: per planner name, keyword options for ``build_planner``.
+    """
+
+    planners: tuple[str, ...]
+    mode: SimulationMode = SimulationMode.CLOSED_LOOP_NONREACTIVE
+    suite: str = "synthetic-intersections"
+    num_scenarios: int = 100
+    seed: int = 0
+    scenario_dir: Path | None = None
+    workers: int = 1
+    dask_scheduler: str | None = None
+    render: int = 0
+    max_iterations: int | None = None
+    cache_dir: Path | None = None
+    progress: bool = False
+    planner_options: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "mode", SimulationMode(self.mode))
+        if not self.planners:
+            raise BenchmarkError("at least one planner is needed")
+        if len(set(self.planners)) != len(self.planners):
+            raise BenchmarkError(f"duplicate planner names in {list(self.planners)}")
+        if self.num_scenarios < 1:
+            raise BenchmarkError(f"--num-scenarios must be >= 1, got {self.num_scenarios}")
+        if self.workers < 1:
+            raise BenchmarkError(f"--workers must be >= 1, got {self.workers}")
+        if self.render < 0:
+            raise BenchmarkError(f"--render must be >= 0, got {self.render}")
+        if self.max_iterations is not None and self.max_iterations < 2:
+            raise BenchmarkError(f"--max-iterations must be >= 2, got {self.max_iterations}")
+
+    @property
+    def suite_name(self) -> str:
+        return "commonroad" if self.scenario_dir is not None else self.suite
+
+
+@dataclass(frozen=True)
+class ScenarioTask:
+    """One unit of work: one scenario (as ``.npz`` bytes) with every planner.
+
+    Attributes:
+        index: scenario position in the run (results are sorted by it).
+        scenario_npz: the scenario file's bytes.
+        planners: registry names; planner_options: per-name build options.
+        mode / max_iterations: simulation settings.
+        render_dir: write one GIF per planner there (None: no rendering).
+    """
+
+    index: int
+    scenario_npz: bytes
+    planners: tuple[str, ...]
+    mode: SimulationMode
+    max_iterations: int | None = None
+    planner_options: dict[str, dict[str, Any]] = field(default_factory=dict)
+    render_dir: str | None = None
+
+
+@dataclass(frozen=True)
+class ScenarioResult:
+    """One planner on one scenario.
+
+    Attributes:
+        planner, index, scenario_id, scenario_type: identification.
+        score: scenario score in [0, 1] (0 when failed).
+        metrics: metric name -> value (``nan`` = not computable).
+        failed: the planner failed (exception / NaN / too short at some step, or could not be built) or the
+            scenario could not be simulated.
+        failure: one-line reason (None when not failed).
+        error: the simulation error when the scenario could not be simulated at all.
+        num_iterations: iterations simulated.
+        runtimes_ms: (I,) planner wall time per step [ms].
+        fallbacks: ``fallback.*`` step-report counters summed over the steps.
+        stage_ms: ``time_ms.*`` step-report stages -> per-step values [ms].
+        metrics_ms: [ms] wall time of scoring the history.
+        simulate_s: [s] wall time of the simulation.
+        render_path: written GIF, if any.
+    """
+
+    planner: str
+    index: int
+    scenario_id: str
+    scenario_type: str
+    score: float
+    metrics: dict[str, float]
+    failed: bool
+    failure: str | None
+    error: str | None
+    num_iterations: int
+    runtimes_ms: tuple[float, ...]
+    fallbacks: dict[str, float]
+    stage_ms: dict[str, tuple[float, ...]]
+    metrics_ms: float
+    simulate_s: float
+    render_path: str | None = None
+
+
+# ------------------------------------------------------------------------------------------------ loading
+def load_scenarios(config: BenchmarkConfig) -> tuple[list[Scenario], list[str]]:
+    """The scenarios of a run and the load problems worth reporting (CommonRoad skips)."""
+    notes: list[str] = []
+    if config.scenario_dir is not None:
+        from gcpgp_opt.scenarios.commonroad import load_commonroad_scenarios
+
+        path = Path(config.scenario_dir)
+        if not path.exists():
+            raise FileNotFoundError(f"--scenario-dir {path} does not exist")
+        scenarios, report = load_commonroad_scenarios(path, seed=config.seed, progress=config.progress)
+        for reason, n in sorted(report.skipped.items()):
+            notes.append(f"commonroad: {n} candidate(s) skipped: {reason}")
+        scenarios = scenarios[: config.num_scenarios]
+    else:
+        from gcpgp_opt.scenarios.suite import load_suite
+
+        scenarios = load_suite(
+            config.suite,
+            config.num_scenarios,
+            config.seed,
+            cache_dir=config.cache_dir,
+            workers=config.workers if config.dask_scheduler is None else 1,
+            progress=config.progress,
+        )
+    if not scenarios:
+        raise BenchmarkError(f"no scenarios to run from {config.scenario_dir or config.suite}")
+    return list(scenarios), notes
+
+
+def scenario_bytes(scenario: Scenario) -> bytes:
+    """The scenario's ``.npz`` file as bytes."""
+    from gcpgp_opt.scenarios.io import save_scenario
+
+    with tempfile.TemporaryDirectory(prefix="gcpgp-bench-") as tmp:
+        path = save_scenario(scenario, Path(tmp) / "scenario.npz")
+        return Path(path).read_bytes()
+
+
+def scenario_from_bytes(data: bytes) -> Scenario:
+    from gcpgp_opt.scenarios.io import load_scenario
+
+    with tempfile.TemporaryDirectory(prefix="gcpgp-bench-") as tmp:
+        path = Path(tmp) / "scenario.npz"
+        path.write_bytes(data)
+        return load_scenario(path)
+
+
+def make_tasks(config: BenchmarkConfig, scenarios: Sequence[Scenario], out_dir: Path | None) -> list[ScenarioTask]:
+    render_dir = str(out_dir / "renders") if out_dir is not None and config.render > 0 else None
+    return [
+        ScenarioTask(
+            index=i,
+            scenario_npz=scenario_bytes(sc),
+            planners=tuple(config.planners),
+            mode=config.mode,
+            max_iterations=config.max_iterations,
+            planner_options=dict(config.planner_options),
+            render_dir=render_dir if i < config.render else None,
+        )
+        for i, sc in enumerate(scenarios)
+    ]
+
+
+# ------------------------------------------------------------------------------------------------ one task
+def _one_line(exc: BaseException) -> str:
+    msg = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__
+
+
+def _nan_metrics(mode: SimulationMode) -> dict[str, float]:
+    from gcpgp_opt.metrics.aggregate import CLOSED_LOOP_KEYS, OPEN_LOOP_KEYS
+
+    keys = OPEN_LOOP_KEYS if mode == SimulationMode.OPEN_LOOP else CLOSED_LOOP_KEYS
+    return {k: float("nan") for k in keys}
+
+
+def _step_stats(history: SimulationHistory) -> tuple[dict[str, float], dict[str, tuple[float, ...]]]:
+    fallbacks: dict[str, float] = {}
+    stages: dict[str, list[float]] = {}
+    for rep in history.step_reports:
+        for key, val in rep.items():
+            v = float(val)
+            if key.startswith("fallback.") and math.isfinite(v):
+                fallbacks[key] = fallbacks.get(key, 0.0) + v
+            elif key.startswith("time_ms.") and math.isfinite(v):
+                stages.setdefault(key[len("time_ms.") :], []).append(v)
+    return dict(sorted(fallbacks.items())), {k: tuple(v) for k, v in sorted(stages.items())}
+
+
+def run_planner_on_scenario(
+    scenario: Scenario,
+    planner_name: str,
+    mode: SimulationMode,
+    *,
+    index: int = 0,
+    max_iterations: int | None = None,
+    planner_options: dict[str, Any] | None = None,
+    render_dir: str | None = None,
+) -> ScenarioResult:
+    """Build, simulate and score one planner on one scenario (never raises for planner problems)."""
+    from gcpgp_opt.metrics.aggregate import score_closed_loop, score_open_loop
+    from gcpgp_opt.planners.registry import build_planner
+    from gcpgp_opt.sim.simulator import simulate
+
+    opts = dict(planner_options or {})
+    base = dict(
+        planner=planner_name,
+        index=index,
+        scenario_id=scenario.scenario_id,
+        scenario_type=str(getattr(scenario.scenario_type, "value", scenario.scenario_type)),
+    )
+    try:
+        if planner_name == "log-replay":
+            opts["scenario"] = scenario
+        planner = build_planner(planner_name, **opts)
+    except Exception as exc:
+        return ScenarioResult(
+            **base,  # type: ignore[arg-type]
+            score=0.0,
+            metrics=_nan_metrics(mode),
+            failed=True,
+            failure=f"planner could not be built: {_one_line(exc)}",
+            error=None,
+            num_iterations=0,
+            runtimes_ms=(),
+            fallbacks={},
+            stage_ms={},
+            metrics_ms=0.0,
+            simulate_s=0.0,
+        )
+    t0 = time.perf_counter()
+    history = simulate(scenario, planner, mode, max_iterations=max_iterations)
+    t1 = time.perf_counter()
+    try:
+        result = score_open_loop(history) if mode == SimulationMode.OPEN_LOOP else score_closed_loop(history)
+        score, metrics = float(result.score), {k: float(v) for k, v in result.metrics.items()}
+        failed, failure = bool(result.failed), result.failure
+    except Exception as exc:  # a metric bug must not kill the run: score 0, reported
+        score, metrics, failed = 0.0, _nan_metrics(mode), True
+        failure = f"scoring failed: {_one_line(exc)}"
+    t2 = time.perf_counter()
+    if history.error is not None:
+        failed, score = True, 0.0
+        failure = failure or history.error
+    fallbacks, stages = _step_stats(history)
+    render_path = None
+    if render_dir is not None and history.error is None and history.num_iterations > 0:
+        try:
+            from gcpgp_opt.benchmark.report import render_history
+
+            render_path = str(render_history(history, Path(render_dir) / f"{scenario.scenario_id}__{planner_name}.gif"))
+        except Exception:  # rendering is best effort: counted, never fails the run
+            fallbacks["fallback.render_failed"] = fallbacks.get("fallback.render_failed", 0.0) + 1.0
+    return ScenarioResult(
+        **base,  # type: ignore[arg-type]
+        score=score if not failed else 0.0,
+        metrics=metrics,
+        failed=failed,
+        failure=failure if failed else None,
+        error=history.error,
+        num_iterations=history.num_iterations,
+        runtimes_ms=tuple(float(v) for v in history.runtime_ms()),
+        fallbacks=fallbacks,
+        stage_ms=stages,
+        metrics_ms=(t2 - t1) * 1e3,
+        simulate_s=t1 - t0,
+        render_path=render_path,
+    )
+
+
+def run_task(task: ScenarioTask) -> list[ScenarioResult]:
+    """Run every planner of a task on its scenario (top-level, picklable: the worker entry point)."""
+    try:
+        scenario = scenario_from_bytes(task.scenario_npz)
+    except Exception as exc:
+        reason = f"scenario could not be loaded: {_one_line(exc)}"
+        return [
+            ScenarioResult(
+                planner=p,
+                index=task.index,
+                scenario_id=f"#{task.index}",
+                scenario_type="unknown",
+                score=0.0,
+                metrics=_nan_metrics(task.mode),
+                failed=True,
+                failure=reason,
+                error=reason,
+                num_iterations=0,
+                runtimes_ms=(),
+                fallbacks={},
+                stage_ms={},
+                metrics_ms=0.0,
+                simulate_s=0.0,
+            )
+            for p in task.planners
+        ]
+    return [
+        run_planner_on_scenario(
+            scenario,
+            p,
+            task.mode,
+            index=task.index,
+            max_iterations=task.max_iterations,
+            planner_options=task.planner_options.get(p),
+            render_dir=task.render_dir,
+        )
+        for p in task.planners
+    ]
+
+
+# ------------------------------------------------------------------------------------------------ executors
+def _progress(iterable: Iterable[Any], total: int, enabled: bool) -> Iterable[Any]:
+    if not enabled:
+        return iterable
+    from tqdm import tqdm
+
+    return tqdm(iterable, total=total, desc="benchmark", unit="scenario")
+
+
+def _run_serial(tasks: Sequence[ScenarioTask], progress: bool) -> list[list[ScenarioResult]]:
+    return [run_task(t) for t in _progress(tasks, len(tasks), progress)]
+
+
+def _run_processes(tasks: Sequence[ScenarioTask], workers: int, progress: bool) -> list[list[ScenarioResult]]:
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    out: dict[int, list[ScenarioResult]] = {}
+    ctx = mp.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        futures = {pool.submit(run_task, t): t.index for t in tasks}
+        for fut in _progress(as_completed(futures), len(futures), progress):
+            out[futures[fut]] = fut.result()
+    return [out[t.index] for t in tasks]
+
+
+def _run_dask(tasks: Sequence[ScenarioTask], address: str, progress: bool) -> list[list[ScenarioResult]]:
+    try:
+        from distributed import Client, as_completed
+    except ImportError as exc:
+        raise BenchmarkError(
+            "--dask-scheduler needs dask distributed; install it with pip install 'gcpgp-opt[distributed]'"
+        ) from exc
+    out: dict[int, list[ScenarioResult]] = {}
+    with Client(address) as client:
+        futures = client.map(run_task, list(tasks), pure=False)
+        index = {f.key: t.index for f, t in zip(futures, tasks, strict=True)}
+        for fut in _progress(as_completed(futures), len(futures), progress):
+            out[index[fut.key]] = fut.result()
+    return [out[t.index] for t in tasks]
+
+
+@dataclass(frozen=True)
+class BenchmarkRun:
+    """Everything a run produced (before writing files).
+
+    Attributes:
+        config: the request.
+        results: one :class:`ScenarioResult` per scenario x planner, sorted by (scenario index, planner order).
+        notes: load problems (CommonRoad skips).
+        wall_time_s: [s] total wall time (loading excluded: ``load_time_s``).
+        load_time_s: [s] scenario loading / generation time.
+    """
+
+    config: BenchmarkConfig
+    results: list[ScenarioResult]
+    notes: list[str]
+    wall_time_s: float
+    load_time_s: float
+
+
+def run_benchmark(
+    config: BenchmarkConfig,
+    out_dir: str | os.PathLike[str] | None = None,
+    scenarios: Sequence[Scenario] | None = None,
+    on_loaded: Callable[[int], None] | None = None,
+) -> BenchmarkRun:
+    """Run the benchmark (scenarios are loaded from the config unless given).
+
+    Raises:
+        BenchmarkError / KeyError: bad request (unknown planner, no scenarios, dask missing).
+    """
+    from gcpgp_opt.planners.registry import available_planners
+
+    known = set(available_planners())
+    unknown = [p for p in config.planners if p not in known]
+    if unknown:
+        raise BenchmarkError(f"unknown planner(s) {unknown}; known planners: {', '.join(sorted(known))}")
+    t0 = time.perf_counter()
+    notes: list[str] = []
+    if scenarios is None:
+        loaded, notes = load_scenarios(config)
+    else:
+        loaded = list(scenarios)[: config.num_scenarios]
+        if not loaded:
+            raise BenchmarkError("no scenarios to run")
+    if on_loaded is not None:
+        on_loaded(len(loaded))
+    out = Path(out_dir) if out_dir is not None else None
+    tasks = make_tasks(config, loaded, out)
+    t1 = time.perf_counter()
+    if config.dask_scheduler is not None:
+        grouped = _run_dask(tasks, config.dask_scheduler, config.progress)
+    elif config.workers > 1 and len(tasks) > 1:
+        grouped = _run_processes(tasks, min(config.workers, len(tasks)), config.progress)
+    else:
+        grouped = _run_serial(tasks, config.progress)
+    t2 = time.perf_counter()
+    order = {p: i for i, p in enumerate(config.planners)}
+    results = sorted((r for g in grouped for r in g), key=lambda r: (r.index, order[r.planner]))
+    return BenchmarkRun(config=config, results=results, notes=notes, wall_time_s=t2 - t1, load_time_s=t1 - t0)
+
+
+def finite_mean(values: Iterable[float]) -> float:
+    """Mean of the finite values (nan when there are none)."""
+    arr = np.asarray([v for v in values if math.isfinite(v)], np.float64)
+    return float(arr.mean()) if arr.size else float("nan")

@@ -1,0 +1,66 @@
+"""``gcpgp-opt benchmark``: run planners closed / open loop on a scenario suite and score them.
+
+    gcpgp-opt benchmark --suite synthetic-intersections --num-scenarios 100 --seed 0 \\
+        --mode closed-loop-nonreactive --planners idm,pdm-closed,log-replay --out runs/bench [--workers 2]
+
+Writes ``OUT/summary.json``, ``OUT/timings.json``, ``OUT/scenarios.csv`` (``docs/results_schema.md``) and, with
+``--render K``, GIFs under ``OUT/renders/``; prints the paper-style table and the timing lines.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+MODES = ("open-loop", "closed-loop-nonreactive", "closed-loop-reactive")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--suite", default="synthetic-intersections", help="synthetic suite name")
+    parser.add_argument("--num-scenarios", type=int, default=100, help="number of scenarios (default 100)")
+    parser.add_argument("--seed", type=int, default=0, help="suite seed (default 0)")
+    parser.add_argument("--mode", default="closed-loop-nonreactive", choices=MODES)
+    parser.add_argument("--planners", default="idm,pdm-closed,log-replay", help="comma-separated registry names")
+    parser.add_argument("--out", required=True, help="output directory")
+    parser.add_argument("--scenario-dir", default=None, help="CommonRoad file or directory instead of --suite")
+    parser.add_argument("--workers", type=int, default=1, help="local worker processes (default 1 = serial)")
+    parser.add_argument("--dask-scheduler", default=None, metavar="ADDRESS", help="run on a Dask cluster")
+    parser.add_argument("--render", type=int, default=0, metavar="K", help="write GIFs of the first K scenarios")
+    parser.add_argument("--max-iterations", type=int, default=None, help="simulate at most N iterations")
+    parser.add_argument("--cache-dir", default=None, help="scenario cache directory of the suite loader")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    from gcpgp_opt.benchmark.report import format_table, format_timings, write_outputs
+    from gcpgp_opt.benchmark.runner import BenchmarkConfig, run_benchmark
+    from gcpgp_opt.cli import UserError
+
+    planners = tuple(p.strip() for p in args.planners.split(",") if p.strip())
+    try:
+        config = BenchmarkConfig(
+            planners=planners,
+            mode=args.mode,
+            suite=args.suite,
+            num_scenarios=args.num_scenarios,
+            seed=args.seed,
+            scenario_dir=Path(args.scenario_dir) if args.scenario_dir else None,
+            workers=args.workers,
+            dask_scheduler=args.dask_scheduler,
+            render=args.render,
+            max_iterations=args.max_iterations,
+            cache_dir=Path(args.cache_dir) if args.cache_dir else None,
+            progress=not args.no_progress,
+        )
+    except ValueError as exc:
+        raise UserError(str(exc)) from exc
+    run_ = run_benchmark(config, out_dir=args.out)
+    summary, timings = write_outputs(run_, args.out)
+    print(format_table(summary, timings))
+    print(format_timings(timings))
+    for note in summary["notes"]:
+        print(f"note: {note}")
+    if summary["errors"]:
+        print(f"{len(summary['errors'])} failed planner x scenario run(s); see {Path(args.out) / 'summary.json'}")
+    print(f"results written to {Path(args.out)}")
+    return 0

@@ -1,0 +1,188 @@
+"""Benchmark runner + report + CLI end to end on tiny hand-built scenarios (conftest's small scenario)."""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gcpgp_opt.benchmark.report import deterministic_view, format_table, format_timings, write_outputs
+from gcpgp_opt.benchmark.runner import BenchmarkConfig, BenchmarkError, run_benchmark
+from gcpgp_opt.cli import main
+from gcpgp_opt.maps.lane_graph import LaneGraph
+from gcpgp_opt.metrics.aggregate import CLOSED_LOOP_KEYS, OPEN_LOOP_KEYS
+from gcpgp_opt.planners.base import AbstractPlanner, PlannerInitialization, PlannerInput
+from gcpgp_opt.planners.registry import available_planners, register_planner
+from gcpgp_opt.scenarios.scenario import Scenario
+from gcpgp_opt.types import Trajectory
+from tests.conftest import build_small_scenario
+
+ITER = 25  # iterations per scenario (2.5 s) to keep the suite fast
+
+
+class _Raises(AbstractPlanner):
+    name = "test-raises"
+
+    def initialize(self, initialization: PlannerInitialization) -> None:
+        pass
+
+    def compute_planner_trajectory(self, current_input: PlannerInput) -> Trajectory:
+        raise RuntimeError("boom")
+
+
+class _NaN(AbstractPlanner):
+    name = "test-nan"
+
+    def initialize(self, initialization: PlannerInitialization) -> None:
+        pass
+
+    def compute_planner_trajectory(self, current_input: PlannerInput) -> Trajectory:
+        t = np.arange(81) * 0.1
+        nan = np.full(81, np.nan)
+        return Trajectory(time_s=t, x=nan, y=nan, heading=nan, velocity=nan, acceleration=nan)
+
+
+def _unbuildable() -> AbstractPlanner:
+    raise FileNotFoundError("checkpoint missing")
+
+
+@pytest.fixture(scope="module")
+def test_planners() -> None:
+    known = set(available_planners())
+    for name, factory in (("test-raises", _Raises), ("test-nan", _NaN), ("test-unbuildable", _unbuildable)):
+        if name not in known:
+            register_planner(name, factory)
+
+
+@pytest.fixture(scope="module")
+def scenarios(small_lane_graph: LaneGraph) -> list[Scenario]:
+    base = build_small_scenario(small_lane_graph, num_iterations=ITER, num_future=80)
+    return [replace(base, scenario_id=f"small_{i}") for i in range(3)]
+
+
+def _config(planners: tuple[str, ...], **kw: object) -> BenchmarkConfig:
+    return BenchmarkConfig(planners=planners, num_scenarios=3, seed=0, **kw)  # type: ignore[arg-type]
+
+
+def test_end_to_end_writes_exact_schema(tmp_path: Path, scenarios: list[Scenario]) -> None:
+    cfg = _config(("idm", "pdm-closed", "log-replay"))
+    run = run_benchmark(cfg, out_dir=tmp_path, scenarios=scenarios)
+    summary, timings = write_outputs(run, tmp_path)
+    doc = json.loads((tmp_path / "summary.json").read_text())
+    assert doc == json.loads(json.dumps(summary, allow_nan=True).replace("NaN", "null"))
+    assert {"suite", "mode", "num_scenarios", "seed", "planners"} <= set(doc)
+    assert doc["suite"] == "synthetic-intersections" and doc["mode"] == "closed-loop-nonreactive"
+    assert doc["num_scenarios"] == 3 and doc["seed"] == 0
+    assert list(doc["planners"]) == ["idm", "pdm-closed", "log-replay"]
+    for block in doc["planners"].values():
+        assert set(block["metrics"]) == set(CLOSED_LOOP_KEYS)
+        assert set(block["runtime_ms"]) == {"median", "p95"}
+        assert isinstance(block["failures"], int) and block["failures"] == 0
+        assert 0.0 <= block["score"] <= 1.0
+        assert all(0.0 <= v <= 1.0 for v in block["metrics"].values())
+    assert doc["planners"]["log-replay"]["metrics"]["ego_progress_along_expert_route"] == pytest.approx(1.0)
+    rows = list(csv.DictReader((tmp_path / "scenarios.csv").open()))
+    assert len(rows) == 3 * 3 * (len(CLOSED_LOOP_KEYS) + 1)
+    assert set(rows[0]) == {"planner", "scenario_id", "scenario_type", "metric", "value"}
+    idm_scores = [float(r["value"]) for r in rows if r["planner"] == "idm" and r["metric"] == "score"]
+    assert np.mean(idm_scores) == pytest.approx(doc["planners"]["idm"]["score"])
+    tm = json.loads((tmp_path / "timings.json").read_text())
+    assert tm["wall_time_s"] > 0 and set(tm["planners"]) == set(doc["planners"])
+    assert "stage_ms" not in json.dumps(doc)  # stage timings live in timings.json only
+    table = format_table(summary, timings)
+    assert "CLS-NR" in table and "pdm-closed" in table
+    assert "metrics ms per scenario" in format_timings(timings)
+
+
+def test_failing_planners_score_zero_and_run_goes_on(
+    tmp_path: Path, scenarios: list[Scenario], test_planners: None
+) -> None:
+    cfg = _config(("test-raises", "idm", "test-nan", "test-unbuildable"))
+    run = run_benchmark(cfg, scenarios=scenarios)
+    summary, _ = write_outputs(run, tmp_path)
+    pl = summary["planners"]
+    for name in ("test-raises", "test-nan", "test-unbuildable"):
+        assert pl[name]["failures"] == 3 and pl[name]["score"] == 0.0
+    assert pl["idm"]["failures"] == 0 and pl["idm"]["score"] > 0.5
+    reasons = {e["planner"]: e["reason"] for e in summary["errors"]}
+    assert "boom" in reasons["test-raises"] and "checkpoint missing" in reasons["test-unbuildable"]
+    assert len(summary["errors"]) == 9
+
+
+def test_unknown_planner_is_a_clear_error(scenarios: list[Scenario]) -> None:
+    with pytest.raises(BenchmarkError, match="unknown planner"):
+        run_benchmark(_config(("idm", "no-such-planner")), scenarios=scenarios)
+    with pytest.raises(BenchmarkError):
+        _config(("idm", "idm"))
+
+
+def test_determinism_two_runs_identical(scenarios: list[Scenario]) -> None:
+    cfg = _config(("idm", "pdm-closed"))
+    a, _ = write_outputs(run_benchmark(cfg, scenarios=scenarios), Path("/tmp") / "gcpgp-bench-det-a")
+    b, _ = write_outputs(run_benchmark(cfg, scenarios=scenarios), Path("/tmp") / "gcpgp-bench-det-b")
+    assert deterministic_view(a) == deterministic_view(b)
+
+
+def test_two_workers_equal_serial(scenarios: list[Scenario]) -> None:
+    serial = run_benchmark(_config(("idm",)), scenarios=scenarios)
+    par = run_benchmark(_config(("idm",), workers=2), scenarios=scenarios)
+    assert [r.scenario_id for r in par.results] == [r.scenario_id for r in serial.results]
+    assert [(r.score, r.metrics) for r in par.results] == [(r.score, r.metrics) for r in serial.results]
+
+
+def test_dask_local_cluster_equals_serial(scenarios: list[Scenario]) -> None:
+    distributed = pytest.importorskip("distributed")
+    serial = run_benchmark(_config(("idm",)), scenarios=scenarios[:2])
+    with distributed.LocalCluster(
+        processes=False, n_workers=1, threads_per_worker=1, dashboard_address=None
+    ) as cluster:
+        dask = run_benchmark(_config(("idm",), dask_scheduler=cluster.scheduler_address), scenarios=scenarios[:2])
+    assert [(r.scenario_id, r.score, r.metrics) for r in dask.results] == [
+        (r.scenario_id, r.score, r.metrics) for r in serial.results
+    ]
+
+
+def test_open_loop_keys_and_render(tmp_path: Path, scenarios: list[Scenario]) -> None:
+    cfg = _config(("idm",), mode="open-loop", render=1, max_iterations=12)
+    run = run_benchmark(cfg, out_dir=tmp_path, scenarios=scenarios[:2])
+    summary, _ = write_outputs(run, tmp_path)
+    assert set(summary["planners"]["idm"]["metrics"]) == set(OPEN_LOOP_KEYS)
+    gifs = sorted((tmp_path / "renders").glob("*.gif"))
+    assert [g.name for g in gifs] == ["small_0__idm.gif"]
+    assert "OLS" in format_table(summary)
+
+
+def test_cli_bad_input_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["benchmark", "--num-scenarios", "0", "--out", str(tmp_path)]) == 2
+    assert "num-scenarios" in capsys.readouterr().err
+    assert main(["benchmark", "--planners", "idm,nope", "--out", str(tmp_path)]) == 2
+    assert "unknown planner" in capsys.readouterr().err
+
+
+def test_cli_end_to_end_on_synthetic_suite(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("gcpgp_opt.scenarios.suite")
+    argv = [
+        "benchmark",
+        "--suite",
+        "synthetic-intersections",
+        "--num-scenarios",
+        "2",
+        "--seed",
+        "0",
+        "--planners",
+        "idm,log-replay",
+        "--max-iterations",
+        "10",
+        "--out",
+        str(tmp_path),
+        "--no-progress",
+    ]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "wall time" in out and "idm" in out
+    doc = json.loads((tmp_path / "summary.json").read_text())
+    assert doc["num_scenarios"] == 2 and set(doc["planners"]) == {"idm", "log-replay"}
