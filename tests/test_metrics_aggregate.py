@@ -107,6 +107,17 @@ def test_failed_history_scores_zero_but_reports_metrics() -> None:
     assert ol.failed and ol.score == 0.0 and set(ol.metrics) == set(OPEN_LOOP_KEYS)
 
 
+def test_history_that_could_not_be_simulated_scores_zero() -> None:
+    sc = _clean_scenario()
+    empty = sc.expert_states().slice(slice(0, 0))
+    hist = make_history(sc, empty, trajectories=[], error="scenario could not be initialised: no lane")
+    res = score_closed_loop(hist)
+    assert res.failed and res.score == 0.0 and res.failure == "scenario could not be initialised: no lane"
+    assert set(res.metrics) == set(CLOSED_LOOP_KEYS)
+    ol = score_open_loop(hist)
+    assert ol.failed and ol.score == 0.0 and np.isnan(ol.metrics["ols"])
+
+
 def test_benchmark_history_has_exact_keys() -> None:
     hist = benchmark_history(num_iterations=40, num_agents=8)
     res = score_closed_loop(hist)

@@ -1,7 +1,10 @@
 """Drivable area (0.3 m), driving direction (2 m / 6 m), speed limit (2.23 m/s) on hand-built maps."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
+from shapely.geometry import box
 
 from gcpgp_opt.metrics.boxes import ego_footprint
 from gcpgp_opt.metrics.drivable_area import compute_drivable_area
@@ -33,13 +36,16 @@ def test_drivable_area_corner_threshold(outside_m: float, score: float) -> None:
     assert r.max_outside_distance_m == pytest.approx(outside_m, abs=1e-6)
 
 
-def test_drivable_area_counts_intersection_polygon_as_drivable() -> None:
-    g = two_lane_map()
-    # the intersection box extends 0 m beyond the connectors here; a corner inside it is fine
-    ego = ego_states(np.array([0.0]), 108.0, 0.0, 0.0, 0.0)
-    corners = ego_footprint(ego, P)
-    route = compute_route_objects(g, ego.center_xy(P), corners)
-    assert compute_drivable_area(g, corners, route).score == 1.0
+def test_drivable_area_layer_beyond_the_lanes_counts_as_drivable() -> None:
+    # right corners 1 m beyond lane A0: violation on the bare map, fine with a shoulder polygon there
+    y = -LANE_WIDTH_M / 2 - 1.0 + P.width / 2
+    ego = ego_states(np.array([0.0]), 50.0, y, 0.0, 0.0)
+    _, corners, route = _route(ego)
+    assert route.corner_off_lane[0].tolist() == [False, False, True, True]
+    assert compute_drivable_area(G, corners, route).score == 0.0
+    shoulder = replace(G, extra_drivable=(box(30.0, -4.0, 70.0, -LANE_WIDTH_M / 2),))
+    r = compute_drivable_area(shoulder, corners, compute_route_objects(shoulder, ego.center_xy(P), corners))
+    assert r.score == 1.0 and r.max_outside_distance_m == 0.0
 
 
 # ------------------------------------------------------------------ driving direction
