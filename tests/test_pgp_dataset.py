@@ -223,24 +223,38 @@ def test_make_loader_is_seeded_and_collates(scenarios):
     assert int(b.s_next.max()) < 2 * n and bool(b.edge_on_route[:, :, -1].all())
 
 
-@pytest.mark.skipif(importlib.util.find_spec("gcpgp_opt.scenarios.suite") is None, reason="suite not available")
+def _generated_scenarios() -> list[Scenario]:
+    """Two procedural scenarios: via the suite API when it exists, else the scenario generator directly."""
+    if importlib.util.find_spec("gcpgp_opt.scenarios.suite") is not None:
+        suite = importlib.import_module("gcpgp_opt.scenarios.suite")
+        names = getattr(suite, "SUITES", None)
+        if names:
+            name = next(iter(names))
+            return [suite.generate_scenario(name, 0, i) for i in range(2)]
+    synthetic = importlib.import_module("gcpgp_opt.scenarios.synthetic")
+    return [
+        synthetic.generate(ScenarioType.TRAVERSING_INTERSECTION, np.random.SeedSequence(0), "gen-junction"),
+        synthetic.generate(ScenarioType.FOLLOWING_LANE, np.random.SeedSequence(1), "gen-road"),
+    ]
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
 def test_end_to_end_generated_scenarios(tmp_path):
-    suite = importlib.import_module("gcpgp_opt.scenarios.suite")
-    names = getattr(suite, "SUITES", None) or getattr(suite, "SUITE_NAMES", None)
-    name = next(iter(names)) if names else "val14"
-    scs = [suite.generate_scenario(name, 0, i) for i in range(2)]
-    d = PGPDataset(scs, CFG, every=50, cache_dir=tmp_path)
+    scs = _generated_scenarios()
+    d = PGPDataset(scs, CFG, every=50, cache_dir=tmp_path, transform=RandomFlip(p=0.5, seed=0))
     assert len(d) + len(d.skipped) == sum(len(sample_iterations(s, 50)) for s in scs)
-    assert len(d) > 0
+    assert len(d) >= 4
     batch = next(iter(make_loader(d, 4, True, 0)))
-    assert torch.isfinite(batch.node_feats).all() and batch.init_node_on_route.sum(1).allclose(
-        torch.ones(batch.batch_size)
-    )
-    on_route_fraction = []
+    assert batch.batch_size == 4
+    assert torch.isfinite(batch.node_feats).all() and torch.isfinite(batch.agent_feats).all()
+    torch.testing.assert_close(batch.init_node_on_route.sum(1), torch.ones(4))
+    transitions = with_edge = 0
     for i in range(len(d)):
         s = d[i]
         n = len(s.node_lane_ids)
-        assert s.future_valid.any() and s.evf_gt[:, -1].sum() == 1
-        assert np.all(s.node_seq_gt < 2 * n)
-        on_route_fraction.append(np.mean(s.node_on_route[s.node_seq_gt[s.node_seq_gt < n]]))
-    assert np.mean(on_route_fraction) > 0.9  # GT traversal is route-restricted (fallbacks are rare)
+        seq = s.node_seq_gt[s.node_seq_gt < n]
+        assert s.future_valid.all() and s.evf_gt[:, -1].sum() == 1 and np.all(s.node_seq_gt < 2 * n)
+        assert np.all(s.node_on_route[seq])  # GT traversal restricted to route nodes
+        transitions += len(seq) - 1
+        with_edge += int(s.evf_gt[:, :-1].sum())
+    assert transitions > 0 and with_edge >= 0.9 * transitions  # the expert moves along graph edges
