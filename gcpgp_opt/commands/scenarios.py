@@ -21,7 +21,11 @@ import time
 from collections.abc import Mapping
 from pathlib import Path
 
-from gcpgp_opt.cli import UserError
+from gcpgp_opt.cli import UserError as _CliUserError
+
+
+class UserError(_CliUserError, ValueError):
+    """Bad command-line input (also a ValueError, so ``python -m gcpgp_opt.cli`` reports it as one line too)."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
