@@ -111,11 +111,6 @@ class CollisionResult:
             raise ValueError(f"collision score {self.score} outside [0, 1]")
 
 
-def agent_corners(agents: AgentTracks) -> FloatArray:
-    """(N, I, 4, 2) [m] box corners of every track sample."""
-    return box_corners(agents.x, agents.y, agents.heading, agents.length, agents.width)
-
-
 def overlap_grid(ego: EgoStates, params: VehicleParameters, agents: AgentTracks) -> BoolArray:
     """(I, N) bool: ego footprint overlaps the valid track box (nuPlan circle pre-check, then exact SAT)."""
     i_n, n = len(ego), agents.num_agents

@@ -241,14 +241,15 @@ def benchmark_history(num_iterations: int = 150, num_agents: int = 30, seed: int
     t_total = num_iterations + 80 + 1
     t = np.arange(t_total) * 0.1
     expert = straight_ego(t, 5.0, 0.0, 10.0, accel=0.3)
-    lane_y = rng.integers(0, 2, num_agents) * LANE_WIDTH_M
-    x0 = rng.uniform(-30.0, 250.0, num_agents)
-    v = rng.uniform(0.0, 14.0, num_agents)
+    types = rng.choice([int(AgentType.VEHICLE)] * 6 + [int(AgentType.PEDESTRIAN), int(AgentType.STATIC)], num_agents)
+    # ego lane (y = 0): faster vehicles ahead of the ego (TTC candidates, no collision); the rest in the left lane
+    in_ego_lane = (types == AgentType.VEHICLE) & (rng.random(num_agents) < 0.4)
+    lane_y = np.where(in_ego_lane, 0.0, LANE_WIDTH_M)
+    x0 = np.where(in_ego_lane, rng.uniform(30.0, 250.0, num_agents), rng.uniform(-30.0, 250.0, num_agents))
+    v = np.where(in_ego_lane, rng.uniform(15.0, 18.0, num_agents), rng.uniform(0.0, 14.0, num_agents))
+    v = np.where(types == AgentType.STATIC, 0.0, v)
     x = x0[:, None] + v[:, None] * t[None, :]
     y = lane_y[:, None] + 0.3 * np.sin(0.2 * t[None, :] + rng.uniform(0, 6, num_agents)[:, None])
-    types = rng.choice([int(AgentType.VEHICLE)] * 6 + [int(AgentType.PEDESTRIAN), int(AgentType.STATIC)], num_agents)
-    v = np.where(types == AgentType.STATIC, 0.0, v)
-    x = np.where(types[:, None] == AgentType.STATIC, x0[:, None], x)
     agents = tracks(x, y, 0.0, v, 0.0, agent_type=types.tolist())
     sc = make_scenario(graph, expert, agents, num_history=0, num_future=80)
     drive_t = t[:num_iterations]
