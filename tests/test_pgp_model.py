@@ -22,6 +22,15 @@ from gcpgp_opt.predict.clustering import batched_kmeans, cluster_modes, rank_pro
 from gcpgp_opt.predict.model import NEG_FILL, PGPConfig, PGPModel, count_parameters, sample_traversals
 
 
+@pytest.fixture(autouse=True)
+def _one_thread():  # type: ignore[no-untyped-def]
+    """One torch thread: fast on the shared 2-core machine and bitwise reproducible (resume test)."""
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)
+
+
 def random_batch(
     seed: int = 0,
     batch_size: int = 3,

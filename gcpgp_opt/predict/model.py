@@ -495,6 +495,8 @@ class PGPModel(nn.Module):
         mode = self.config.route_conditioning if route_conditioning is None else route_conditioning
         if mode not in ROUTE_CONDITIONING_MODES:
             raise ValueError(f"route_conditioning must be one of {ROUTE_CONDITIONING_MODES}, got {mode!r}")
+        if mode == "soft" and self.policy.soft_beta is None:
+            raise ValueError("route_conditioning 'soft' needs a model trained with the soft mask (no beta)")
         if mode == "hard-train":
             return "hard"
         if mode == "hard":

@@ -18,7 +18,7 @@ import csv
 import dataclasses
 import math
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -187,7 +187,7 @@ def fit(
     out_dir: str | Path,
     meta: CheckpointMeta,
     resume: bool = False,
-    extra_val: dict[str, Callable[[], Iterable[PGPBatch]]] | None = None,
+    extra_val: Mapping[str, Callable[[], Iterable[PGPBatch]]] | None = None,
     log: Callable[[str], None] = print,
     progress: bool = False,
 ) -> TrainResult:
