@@ -54,7 +54,7 @@ def curved_graph(radius: float = 40.0) -> LaneGraph:
     return LaneGraph(link_lanes(lanes), map_id="curve")
 
 
-def intersection_graph(signalised: bool = True) -> LaneGraph:
+def intersection_graph(signalised: bool = True, stop_line: bool = True) -> LaneGraph:
     """West-east road through an intersection at x in [0, 20]: lane 'in' -> connectors 'straight' / 'left' -> out.
 
     'straight' (to 'out_e') carries a traffic light when ``signalised``; 'left' turns north into 'out_n'.
@@ -95,7 +95,7 @@ def intersection_graph(signalised: bool = True) -> LaneGraph:
     from shapely.geometry import box
 
     stop = StopLine("stop_in", box(-0.5, -1.75, 0.0, 1.75), StopLineKind.TRAFFIC_LIGHT, ("straight", "left"))
-    return LaneGraph(link_lanes(lanes), stop_lines=(stop,) if signalised else (), map_id="intersection")
+    return LaneGraph(link_lanes(lanes), stop_lines=(stop,) if signalised and stop_line else (), map_id="intersection")
 
 
 def expert_along(graph: LaneGraph, lane_path: Sequence[str], s0: float, speeds: np.ndarray, t: np.ndarray) -> EgoStates:

@@ -123,6 +123,11 @@ class ReferenceProfiles:
         return int(self.ref_x.shape[0])
 
     @cached_property
+    def vel_curv(self) -> FloatArray:
+        """(2 B, M) stacked velocity and curvature profiles."""
+        return np.concatenate([self.velocity, self.curvature], axis=0)
+
+    @cached_property
     def ref_pose(self) -> FloatArray:
         """(3 B, K) stacked x, y, unwrapped heading (one interpolation for all three)."""
         return np.concatenate([self.ref_x, self.ref_y, self.ref_heading], axis=0)
@@ -212,9 +217,9 @@ class LQRTracker:
             raise TrackerInputError(
                 f"reference poses must be (B, {k}); got x {xs.shape}, y {ys.shape}, heading {hs.shape}"
             )
-        if not all(np.isfinite(a).all() for a in (t, xs, ys, hs)):
+        if not np.isfinite(t.sum() + xs.sum() + ys.sum() + hs.sum()):
             raise TrackerInputError("reference has non-finite values")
-        if np.any(np.diff(t) <= 0):
+        if (t[1:] <= t[:-1]).any():
             raise TrackerInputError("reference time stamps must be strictly increasing")
         # grid as the devkit: arange(start, end, dt) in integer microseconds (end excluded)
         span_us = int(round((t[-1] - t[0]) * 1e6))
@@ -225,16 +230,18 @@ class LQRTracker:
                 f"reference spans {t[-1] - t[0]:.3f} s, needs more than one step of {dt} s to fit a profile"
             )
         grid = t[0] + np.arange(n_poses) * dt
-        h_unwrapped = np.unwrap(hs, axis=1)
+        dh = hs[:, 1:] - hs[:, :-1]
+        dh -= 2.0 * np.pi * np.round(dh / (2.0 * np.pi))  # unwrap along K
+        h_unwrapped = np.concatenate([hs[:, :1], hs[:, :1] + np.cumsum(dh, axis=1)], axis=1)
         b = xs.shape[0]
-        if k >= n_poses and np.allclose(t[:n_poses], grid, rtol=0.0, atol=1e-9):
+        if k >= n_poses and np.abs(t[:n_poses] - grid).max() <= 1e-9:
             px, py, ph = xs[:, :n_poses], ys[:, :n_poses], h_unwrapped[:, :n_poses]  # already on the grid
         else:
             stacked = _interp_rows(grid, t, np.concatenate([xs, ys, h_unwrapped], axis=0))
             px, py, ph = stacked[:b], stacked[b : 2 * b], stacked[2 * b :]
         m = n_poses - 1
-        dx = np.diff(px, axis=1)
-        dy = np.diff(py, axis=1)
+        dx = px[:, 1:] - px[:, :-1]
+        dy = py[:, 1:] - py[:, :-1]
         heading_prof = ph[:, :-1]
         # --- speed fit (heading-independent normal matrix, cached)
         d = np.cos(heading_prof) * dx + np.sin(heading_prof) * dy  # (B, M)
@@ -245,7 +252,7 @@ class LQRTracker:
         # --- curvature fit (batched dense solve). The design matrix is A = diag(v dt^2) L S with L the lower
         # triangle of ones and S = diag(1/dt, 1, ..., 1), so A'A = S (L' W L) S with (L' W L)_ij = sum_{k >=
         # max(i, j)} W_k, W = (v dt^2)^2, and A'y = S L' (v dt^2 y): built by reverse cumulative sums.
-        dtheta = wrap_angle(np.diff(ph, axis=1))  # (B, M)
+        dtheta = wrap_angle(ph[:, 1:] - ph[:, :-1])  # (B, M)
         wv = velocity * dt * dt  # (B, M)
         rev_w = np.cumsum((wv * wv)[:, ::-1], axis=1)[:, ::-1]
         normal = rev_w[:, _max_index(m)]  # (B, M, M)
@@ -297,10 +304,12 @@ class LQRTracker:
         steer = st.steering_angle
         v0 = st.velocity
         # reference speed 1 s ahead, curvature profile over the horizon
-        v_ref = _interp_rows(np.array([now_s + n * dt]), profiles.grid_time_s, profiles.velocity)[:, 0]
-        kappa = _interp_rows(
-            float(now_s) + np.arange(n, dtype=np.float64) * dt, profiles.grid_time_s, profiles.curvature
-        )  # (B, N)
+        # one interpolation of the stacked (2B, M) profiles at now + {0..N} dt: speed at N, curvature at 0..N-1
+        prof = _interp_rows(
+            float(now_s) + np.arange(n + 1, dtype=np.float64) * dt, profiles.grid_time_s, profiles.vel_curv
+        )
+        v_ref = prof[:b, n]
+        kappa = prof[b:, :n]  # (B, N)
         # longitudinal one-step LQR: v_N = v0 + (N dt) a
         b_lon = n * dt
         accel = -(b_lon * p.q_longitudinal / (b_lon * p.q_longitudinal * b_lon + p.r_longitudinal)) * (v0 - v_ref)
