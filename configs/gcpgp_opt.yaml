@@ -1,0 +1,126 @@
+# gcpgp-opt planner: GC-PGP candidates + rule-based fallbacks -> cost-based selector -> path QP -> speed QP
+# -> (CasADi) -> ruckig. Loaded into gcpgp_opt.opt.config.GCPGPOptConfig (unknown keys / bad ranges -> ConfigError).
+# Weights were tuned on seed 7 only (never on the seed-0 measurement suite).
+
+horizon_s: 8.0               # [s] output horizon (nuPlan needs >= 8 s)
+dt_s: 0.1                    # [s] output step (81 samples)
+reference_ds_m: 0.5          # [m] route reference-path resampling
+
+predictor:
+  enabled: true              # GC-PGP modes as candidates (load failure -> rule-based proposals only, counted)
+  variant: gcpgp             # predictor registry name (hard route mask)
+  checkpoint: ""             # weights path; "" = checkpoints/<variant>/model.pt
+  use_agent_forecasts: false # [bool] predictor agent predictions instead of constant velocity
+  probability_floor: 0.001   # [-] floor of mode probabilities in the log-probability term
+  rule_based_probability: 0.1  # [-] probability given to non-predictor candidates
+
+forecast:
+  radius_m: 60.0             # [m] objects considered around the ego centre
+  max_vehicles: 50           # [-]
+  max_pedestrians: 25        # [-]
+  max_bicycles: 10           # [-]
+  max_static: 50             # [-]
+  red_light_depth_m: 2.0     # [m] red-light box length at the connector entry
+
+candidates:
+  lateral_offsets_m: [-1.0, 0.0, 1.0]          # [m] centreline offsets (left +)
+  speed_fractions: [0.2, 0.4, 0.6, 0.8, 1.0]   # [-] IDM target speed / speed limit
+  default_speed_limit_mps: 15.0                # [m/s] lanes without a limit
+  idm_min_gap_m: 1.0                           # [m] IDM s0
+  idm_headway_s: 1.5                           # [s] IDM T
+  idm_accel_max_mps2: 1.5                      # [m/s^2] IDM a_max
+  idm_decel_max_mps2: 3.0                      # [m/s^2] IDM b
+  idm_exponent: 10.0                           # [-] IDM delta (PDM)
+  previous_plan: true                          # [bool] previous executed plan shifted to now
+  previous_blend_s: 2.0                        # [s] pose offset of the shifted plan decays over this
+  emergency_decel_mps2: 3.5                    # [m/s^2] emergency-stop candidate deceleration
+  window_roadblocks: 30                        # [-] centreline search window
+  path_step_m: 0.5                             # [m] centreline vertex spacing
+
+gates:
+  collision_margin_m: 0.3       # [m] ego box inflated by this for the margin gate
+  margin_horizon_s: 3.0         # [s] look-ahead of the margin gate
+  static_collision_score: 0.5   # [-] gate value of an at-fault hit on a static object
+  direction_compliant_m: 2.0    # [m] wrong-way distance for gate 1
+  direction_partial_m: 6.0      # [m] wrong-way distance for gate 0.5
+
+cost:
+  weights:                      # [-] each term is a cost in [0, 1]
+    progress: 5.0
+    ttc: 5.0
+    comfort: 2.0
+    speed_limit: 4.0
+    route_deviation: 1.0
+    mode_probability: 0.5
+    consistency: 2.0
+  ttc_shifts_s: [0.0, 0.3, 0.6, 0.9]  # [s] constant-velocity look-ahead of the TTC term
+  progress_min_m: 0.1                 # [m] best progress below this -> full progress for all
+  speed_tolerance_mps: 2.23           # [m/s] overspeed normaliser (nuPlan)
+  route_deviation_scale_m: 2.0        # [m] mean |lateral offset| saturating the term
+  consistency_scale_m: 3.0            # [m] mean distance to the previous plan saturating the term
+  consistency_horizon_s: 4.0          # [s] compared part of the previous plan
+
+selector:
+  rollout_steps: 40             # [-] 0.1 s steps of the controller rollout that is scored (4 s)
+  hysteresis: 0.03              # [-] score margin needed to leave the previous plan
+  emergency_ttc_s: 2.0          # [s] brake when the selection hits (at fault) within this ...
+  emergency_max_speed_mps: 5.0  # [m/s] ... at or below this ego speed
+
+limits:                         # executed-plan limits checked by violations.* every step
+  v_max_mps: 25.0               # [m/s]
+  a_max_mps2: 2.0               # [m/s^2]
+  a_min_mps2: -4.0              # [m/s^2]
+  j_max_mps3: 4.0               # [m/s^3]
+  lat_accel_max_mps2: 4.0       # [m/s^2]
+  curvature_max_1pm: 0.3        # [1/m]
+  tolerance: 0.001              # [-] relative slack of the checks
+
+path_qp:
+  enabled: true
+  n_knots: 41                   # [-]
+  ds_options_m: [0.5, 1.0, 2.0, 3.0]  # [m] knot spacings, one persistent QP each
+  clearance_m: 0.2              # [m] corridor shrink beyond half the ego width
+  static_speed_mps: 0.5         # [m/s] slower objects shape the corridor
+  max_steer_rad: 0.6            # [rad] road-wheel angle limit -> curvature tan(d)/L
+  max_steer_rate_radps: 0.5     # [rad/s] road-wheel rate limit -> |l'''| bound
+  dl_max: 1.0                   # [-] |dl/ds|
+  w_l: 1.0                      # [1/m^2]
+  w_dl: 20.0                    # [-]
+  w_ddl: 1000.0                 # [m^2]
+  w_dddl: 50000.0               # [m^4]
+  w_ref: 100.0                  # [1/m^2] pull to the selected candidate's offset
+  max_violation: 0.01           # [row units] accepted constraint violation
+
+speed_qp:
+  enabled: true
+  w_s: 0.5                      # [1/m^2] pull to the candidate's station
+  w_v: 10.0                     # [s^2/m^2] pull to the candidate's speed
+  w_a: 1.0                      # [s^4/m^2]
+  w_j: 3.0                      # [s^6/m^2]
+  a_min_mps2: -3.0              # [m/s^2]
+  a_max_mps2: 1.6               # [m/s^2]
+  j_max_mps3: 3.0               # [m/s^3]
+  a_lat_max_mps2: 2.5           # [m/s^2] curvature speed limit
+  v_curve_min_mps: 2.0          # [m/s] floor of the curvature limit
+  standstill_gap_m: 2.0         # [m] gap to a stopped lead
+  time_gap_s: 1.0               # [s] gap per lead speed
+  stop_margin_m: 1.0            # [m] before red-light stop lines / path end
+  crossing_margin_m: 2.0        # [m] before a crossing agent's occupied stretch
+  crossing_time_buffer_s: 0.5   # [s] crossing window widening
+  corridor_margin_m: 0.3        # [m] lateral margin for "on the path"
+  soft_stop_weight: 1000.0      # [1/m] L1 slack weight of the station upper bound (0 = hard)
+  max_violation: 0.01           # [row units] accepted constraint violation
+
+ruckig:
+  knot_times_s: [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]  # [s] tracked speed-QP knots
+  limit_slack: 0.1              # [-] ruckig limits = QP limits x 1.1 (capped by limits)
+  st_tolerance_m: 0.5           # [m] allowed excess over the ST upper bound
+
+casadi:
+  enabled: false                # [bool] optional kinematic-bicycle refinement
+  max_cpu_time_s: 0.03          # [s] solver cap
+  horizon_steps: 40             # [-] refined 0.1 s steps
+
+initial_state:
+  replan_velocity_deviation_mps: 1.0  # [m/s] |planned - measured| above this -> start from the measurement
+  replan_position_deviation_m: 1.5    # [m] pose deviation above this -> start from the measurement

@@ -1,0 +1,421 @@
+"""Validated configuration of the gcpgp-opt planner (``configs/gcpgp_opt.yaml``).
+
+Every section is a frozen dataclass whose ``__post_init__`` checks ranges and cross-field consistency; the
+YAML is loaded with :func:`gcpgp_opt.config.load_config`, which turns unknown keys, wrong types and failed
+checks into a one-line :class:`~gcpgp_opt.config.ConfigError`. Units are in the field comments (and in the
+YAML). Limits come in three nested layers, checked against each other:
+
+* ``limits`` — the executed-plan limits that the per-step ``violations.*`` counters check (the contract);
+* ``ruckig`` — the jerk-limited profile is planned with these (must lie inside ``limits``);
+* ``speed_qp`` — the speed QP plans with tighter bounds (``ruckig`` = QP × (1 + slack), so that a segment
+  through the QP's knots always exists).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from gcpgp_opt.config import CONFIG_DIR, config_from_dict, load_config
+
+DEFAULT_CONFIG_PATH = CONFIG_DIR / "gcpgp_opt.yaml"
+
+
+def _positive(obj: object, *names: str) -> None:
+    for n in names:
+        v = getattr(obj, n)
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"{type(obj).__name__}.{n} must be positive and finite, got {v}")
+
+
+def _non_negative(obj: object, *names: str) -> None:
+    for n in names:
+        v = getattr(obj, n)
+        if not (math.isfinite(v) and v >= 0):
+            raise ValueError(f"{type(obj).__name__}.{n} must be >= 0 and finite, got {v}")
+
+
+@dataclass(frozen=True)
+class PredictorConfig:
+    """GC-PGP proposals.
+
+    Attributes:
+        enabled: use the learned predictor's modes as candidates (failure -> rule-based proposals only).
+        variant: registry name of the predictor planner (``gcpgp`` = hard route mask).
+        checkpoint: path of the weights; empty = the predictor's default (``checkpoints/<variant>/model.pt``).
+        use_agent_forecasts: use the predictor's agent predictions instead of constant velocity (when it
+            provides them).
+        probability_floor: [-] floor of mode probabilities in the log-probability cost.
+        rule_based_probability: [-] probability assigned to candidates that are not predictor modes.
+    """
+
+    enabled: bool = True
+    variant: str = "gcpgp"
+    checkpoint: str = ""
+    use_agent_forecasts: bool = False
+    probability_floor: float = 1e-3
+    rule_based_probability: float = 0.1
+
+    def __post_init__(self) -> None:
+        if not 0 < self.probability_floor < 1:
+            raise ValueError("PredictorConfig.probability_floor must be in (0, 1)")
+        if not 0 < self.rule_based_probability <= 1:
+            raise ValueError("PredictorConfig.rule_based_probability must be in (0, 1]")
+
+
+@dataclass(frozen=True)
+class ForecastConfig:
+    """Object forecasts (constant velocity) and red-light pseudo-objects."""
+
+    radius_m: float = 60.0  # [m] objects within this distance of the ego centre
+    max_vehicles: int = 50  # [-]
+    max_pedestrians: int = 25  # [-]
+    max_bicycles: int = 10  # [-]
+    max_static: int = 50  # [-]
+    red_light_depth_m: float = 2.0  # [m] length of the red-light box at a connector entry
+
+    def __post_init__(self) -> None:
+        _positive(self, "radius_m", "red_light_depth_m")
+        if min(self.max_vehicles, self.max_pedestrians, self.max_bicycles, self.max_static) < 0:
+            raise ValueError("ForecastConfig caps must be >= 0")
+
+
+@dataclass(frozen=True)
+class CandidateConfig:
+    """Candidate set: predictor modes, previous plan, PDM proposals (offsets x IDM speeds), emergency stop."""
+
+    lateral_offsets_m: tuple[float, ...] = (-1.0, 0.0, 1.0)  # [m] centreline offsets (left +)
+    speed_fractions: tuple[float, ...] = (0.2, 0.4, 0.6, 0.8, 1.0)  # [-] IDM target speed / speed limit
+    default_speed_limit_mps: float = 15.0  # [m/s] when the lane has none
+    idm_min_gap_m: float = 1.0  # [m] s0
+    idm_headway_s: float = 1.5  # [s] T
+    idm_accel_max_mps2: float = 1.5  # [m/s^2]
+    idm_decel_max_mps2: float = 3.0  # [m/s^2]
+    idm_exponent: float = 10.0  # [-]
+    previous_plan: bool = True  # add the previous executed plan, shifted to now
+    previous_blend_s: float = 2.0  # [s] the offset of the shifted plan to the current pose decays over this
+    emergency_decel_mps2: float = 3.5  # [m/s^2] emergency-stop candidate deceleration (positive)
+    window_roadblocks: int = 30  # [-] route centreline search window
+    path_step_m: float = 0.5  # [m] centreline vertex spacing
+
+    def __post_init__(self) -> None:
+        if not self.lateral_offsets_m or not self.speed_fractions:
+            raise ValueError("CandidateConfig needs at least one offset and one speed fraction")
+        if any(not 0 < f <= 1.5 for f in self.speed_fractions):
+            raise ValueError("CandidateConfig.speed_fractions must be in (0, 1.5]")
+        if any(abs(o) > 3.0 for o in self.lateral_offsets_m):
+            raise ValueError("CandidateConfig.lateral_offsets_m must be within +-3 m")
+        _positive(
+            self,
+            "default_speed_limit_mps",
+            "idm_min_gap_m",
+            "idm_headway_s",
+            "idm_accel_max_mps2",
+            "idm_decel_max_mps2",
+            "idm_exponent",
+            "previous_blend_s",
+            "emergency_decel_mps2",
+            "path_step_m",
+        )
+        if self.window_roadblocks < 1:
+            raise ValueError("CandidateConfig.window_roadblocks must be >= 1")
+
+
+@dataclass(frozen=True)
+class GateConfig:
+    """Hard gates (multipliers of the score)."""
+
+    collision_margin_m: float = 0.3  # [m] the ego box is inflated by this on every side for the margin gate
+    margin_horizon_s: float = 3.0  # [s] the margin gate looks this far ahead
+    static_collision_score: float = 0.5  # [-] at-fault gate value of a hit on a static object (nuPlan)
+    direction_compliant_m: float = 2.0  # [m] wrong-way distance for gate 1
+    direction_partial_m: float = 6.0  # [m] wrong-way distance for gate 0.5
+
+    def __post_init__(self) -> None:
+        _non_negative(self, "collision_margin_m")
+        _positive(self, "margin_horizon_s", "direction_compliant_m")
+        if not 0 <= self.static_collision_score <= 1:
+            raise ValueError("GateConfig.static_collision_score must be in [0, 1]")
+        if self.direction_partial_m < self.direction_compliant_m:
+            raise ValueError("GateConfig.direction_partial_m must be >= direction_compliant_m")
+
+
+@dataclass(frozen=True)
+class CostWeights:
+    """Weights [-] of the soft terms (each term is a cost in [0, 1]; the score is gates x (1 - weighted mean))."""
+
+    progress: float = 5.0
+    ttc: float = 5.0
+    comfort: float = 2.0
+    speed_limit: float = 4.0
+    route_deviation: float = 1.0
+    mode_probability: float = 0.5
+    consistency: float = 2.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            _non_negative(self, f.name)
+        if sum(getattr(self, f.name) for f in fields(self)) <= 0:
+            raise ValueError("CostWeights must not all be 0")
+
+
+@dataclass(frozen=True)
+class CostConfig:
+    """Soft-term settings."""
+
+    weights: CostWeights = field(default_factory=CostWeights)
+    ttc_shifts_s: tuple[float, ...] = (0.0, 0.3, 0.6, 0.9)  # [s] constant-velocity look-ahead of the TTC term
+    progress_min_m: float = 0.1  # [m] below this best progress every candidate gets full progress
+    speed_tolerance_mps: float = 2.23  # [m/s] overspeed normaliser (nuPlan)
+    route_deviation_scale_m: float = 2.0  # [m] mean |lateral offset| at which the term saturates
+    consistency_scale_m: float = 3.0  # [m] mean distance to the previous plan at which the term saturates
+    consistency_horizon_s: float = 4.0  # [s] compared part of the previous plan
+
+    def __post_init__(self) -> None:
+        _positive(self, "progress_min_m", "speed_tolerance_mps", "route_deviation_scale_m", "consistency_scale_m")
+        _positive(self, "consistency_horizon_s")
+        if any(s < 0 for s in self.ttc_shifts_s):
+            raise ValueError("CostConfig.ttc_shifts_s must be >= 0")
+
+
+@dataclass(frozen=True)
+class SelectorConfig:
+    """Selection with hysteresis and emergency brake."""
+
+    rollout_steps: int = 40  # [-] candidates are simulated through the controller for this many 0.1 s steps
+    hysteresis: float = 0.03  # [-] another candidate replaces the previous plan only if it scores this much more
+    emergency_ttc_s: float = 2.0  # [s] brake when the selected candidate hits (at fault) within this ...
+    emergency_max_speed_mps: float = 5.0  # [m/s] ... and the ego is not faster than this (PDM)
+
+    def __post_init__(self) -> None:
+        if not 5 <= self.rollout_steps <= 80:
+            raise ValueError("SelectorConfig.rollout_steps must be in [5, 80]")
+        if not 0 <= self.hysteresis < 1:
+            raise ValueError("SelectorConfig.hysteresis must be in [0, 1)")
+        _positive(self, "emergency_ttc_s")
+        _non_negative(self, "emergency_max_speed_mps")
+
+
+@dataclass(frozen=True)
+class LimitsConfig:
+    """Executed-plan limits: the ``violations.*`` counters check every returned trajectory against these."""
+
+    v_max_mps: float = 25.0  # [m/s]
+    a_max_mps2: float = 2.0  # [m/s^2] longitudinal acceleration (nuPlan comfort: 2.40)
+    a_min_mps2: float = -4.0  # [m/s^2] longitudinal deceleration (nuPlan comfort: -4.05)
+    j_max_mps3: float = 4.0  # [m/s^3] |longitudinal jerk| (nuPlan comfort: 4.13)
+    lat_accel_max_mps2: float = 4.0  # [m/s^2] |v^2 kappa| (nuPlan comfort: 4.89)
+    curvature_max_1pm: float = 0.3  # [1/m] |kappa| of the executed path
+    tolerance: float = 1e-3  # [-] relative slack of the checks (floating point)
+
+    def __post_init__(self) -> None:
+        _positive(self, "v_max_mps", "a_max_mps2", "j_max_mps3", "lat_accel_max_mps2", "curvature_max_1pm")
+        if not (math.isfinite(self.a_min_mps2) and self.a_min_mps2 < 0):
+            raise ValueError("LimitsConfig.a_min_mps2 must be negative")
+        _non_negative(self, "tolerance")
+
+
+@dataclass(frozen=True)
+class PathQPConfig:
+    """Lateral piecewise-jerk QP l(s) along the route reference path."""
+
+    enabled: bool = True
+    n_knots: int = 41  # [-]
+    ds_options_m: tuple[float, ...] = (0.5, 1.0, 2.0, 3.0)  # [m] knot spacings (one persistent QP each)
+    clearance_m: float = 0.2  # [m] corridor = lane area minus half ego width minus this
+    static_speed_mps: float = 0.5  # [m/s] slower objects are static obstacles of the corridor
+    max_steer_rad: float = 0.6  # [rad] road-wheel angle -> curvature limit tan(d)/L
+    max_steer_rate_radps: float = 0.5  # [rad/s] road-wheel rate -> |l'''| limit
+    dl_max: float = 1.0  # [-] |dl/ds|
+    w_l: float = 1.0
+    w_dl: float = 20.0
+    w_ddl: float = 1000.0
+    w_dddl: float = 50000.0
+    w_ref: float = 100.0
+    max_violation: float = 1e-2  # [row units] accept INACCURATE solutions up to this violation
+
+    def __post_init__(self) -> None:
+        if self.n_knots < 5:
+            raise ValueError("PathQPConfig.n_knots must be >= 5")
+        if not self.ds_options_m or any(not d > 0 for d in self.ds_options_m):
+            raise ValueError("PathQPConfig.ds_options_m must be positive")
+        if list(self.ds_options_m) != sorted(self.ds_options_m):
+            raise ValueError("PathQPConfig.ds_options_m must be increasing")
+        _positive(self, "max_steer_rad", "max_steer_rate_radps", "dl_max", "max_violation")
+        _non_negative(self, "clearance_m", "static_speed_mps", "w_l", "w_dl", "w_ddl", "w_dddl", "w_ref")
+        if self.max_steer_rad >= 1.2:
+            raise ValueError("PathQPConfig.max_steer_rad must be < 1.2 rad")
+
+
+@dataclass(frozen=True)
+class SpeedQPConfig:
+    """Longitudinal piecewise-jerk QP s(t) (81 knots at 0.1 s over the 8 s horizon)."""
+
+    enabled: bool = True
+    w_s: float = 0.5
+    w_v: float = 10.0
+    w_a: float = 1.0
+    w_j: float = 3.0
+    a_min_mps2: float = -3.0  # [m/s^2]
+    a_max_mps2: float = 1.6  # [m/s^2]
+    j_max_mps3: float = 3.0  # [m/s^3] symmetric
+    a_lat_max_mps2: float = 2.5  # [m/s^2] curvature speed limit sqrt(a_lat / |kappa|)
+    v_curve_min_mps: float = 2.0  # [m/s] floor of the curvature limit
+    standstill_gap_m: float = 2.0  # [m] bumper gap to a stopped lead
+    time_gap_s: float = 1.0  # [s] extra gap per lead speed
+    stop_margin_m: float = 1.0  # [m] stop this far before a red-light stop line / path end
+    crossing_margin_m: float = 2.0  # [m] yield this far before a crossing agent's occupied stretch
+    crossing_time_buffer_s: float = 0.5  # [s] the crossing window is widened by this
+    corridor_margin_m: float = 0.3  # [m] objects this close laterally to the path count as on it
+    soft_stop_weight: float = 1000.0  # [1/m] L1 slack weight of the station upper bound (0 = hard bound)
+    max_violation: float = 1e-2  # [row units] accept INACCURATE solutions up to this violation
+
+    def __post_init__(self) -> None:
+        _non_negative(self, "w_s", "w_v", "w_a", "w_j", "corridor_margin_m", "soft_stop_weight")
+        if not (self.a_min_mps2 < 0 < self.a_max_mps2):
+            raise ValueError("SpeedQPConfig needs a_min_mps2 < 0 < a_max_mps2")
+        _positive(self, "j_max_mps3", "a_lat_max_mps2", "v_curve_min_mps", "max_violation")
+        _non_negative(self, "standstill_gap_m", "time_gap_s", "stop_margin_m", "crossing_margin_m")
+        _non_negative(self, "crossing_time_buffer_s")
+
+
+@dataclass(frozen=True)
+class RuckigConfig:
+    """Executed jerk-limited profile (ruckig) through the speed QP's knots."""
+
+    knot_times_s: tuple[float, ...] = (1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0)  # [s]
+    limit_slack: float = 0.1  # [-] ruckig limits = QP limits x (1 + slack), capped by ``limits``
+    st_tolerance_m: float = 0.5  # [m] allowed excess of the profile over the ST upper bound
+
+    def __post_init__(self) -> None:
+        if not self.knot_times_s or any(t <= 0 for t in self.knot_times_s):
+            raise ValueError("RuckigConfig.knot_times_s must be positive")
+        if list(self.knot_times_s) != sorted(set(self.knot_times_s)):
+            raise ValueError("RuckigConfig.knot_times_s must be strictly increasing")
+        _non_negative(self, "limit_slack", "st_tolerance_m")
+
+
+@dataclass(frozen=True)
+class CasadiConfig:
+    """Optional CasADi kinematic-bicycle refinement (``solvers.casadi_refine``)."""
+
+    enabled: bool = False
+    max_cpu_time_s: float = 0.03  # [s] solver time cap
+    horizon_steps: int = 40  # [-] refined samples (0.1 s each)
+
+    def __post_init__(self) -> None:
+        _positive(self, "max_cpu_time_s")
+        if not 5 <= self.horizon_steps <= 80:
+            raise ValueError("CasadiConfig.horizon_steps must be in [5, 80]")
+
+
+@dataclass(frozen=True)
+class InitialStateConfig:
+    """Autoware's initial-state rule: start from the previous plan unless it deviates from the measurement."""
+
+    replan_velocity_deviation_mps: float = 1.0  # [m/s]
+    replan_position_deviation_m: float = 1.5  # [m]
+
+    def __post_init__(self) -> None:
+        _positive(self, "replan_velocity_deviation_mps", "replan_position_deviation_m")
+
+
+@dataclass(frozen=True)
+class GCPGPOptConfig:
+    """The whole planner configuration."""
+
+    horizon_s: float = 8.0  # [s] output horizon
+    dt_s: float = 0.1  # [s] output step
+    reference_ds_m: float = 0.5  # [m] reference-path resampling
+    predictor: PredictorConfig = field(default_factory=PredictorConfig)
+    forecast: ForecastConfig = field(default_factory=ForecastConfig)
+    candidates: CandidateConfig = field(default_factory=CandidateConfig)
+    gates: GateConfig = field(default_factory=GateConfig)
+    cost: CostConfig = field(default_factory=CostConfig)
+    selector: SelectorConfig = field(default_factory=SelectorConfig)
+    limits: LimitsConfig = field(default_factory=LimitsConfig)
+    path_qp: PathQPConfig = field(default_factory=PathQPConfig)
+    speed_qp: SpeedQPConfig = field(default_factory=SpeedQPConfig)
+    ruckig: RuckigConfig = field(default_factory=RuckigConfig)
+    casadi: CasadiConfig = field(default_factory=CasadiConfig)
+    initial_state: InitialStateConfig = field(default_factory=InitialStateConfig)
+
+    def __post_init__(self) -> None:
+        if self.horizon_s < 8.0 - 1e-9:
+            raise ValueError("GCPGPOptConfig.horizon_s must be >= 8 s (nuPlan rule)")
+        if not 0 < self.dt_s <= 0.5:
+            raise ValueError("GCPGPOptConfig.dt_s must be in (0, 0.5]")
+        n = self.horizon_s / self.dt_s
+        if abs(n - round(n)) > 1e-6:
+            raise ValueError("GCPGPOptConfig.horizon_s must be a multiple of dt_s")
+        _positive(self, "reference_ds_m")
+        if self.ruckig.knot_times_s[-1] > self.horizon_s + 1e-9:
+            raise ValueError("ruckig.knot_times_s must lie within the horizon")
+        if self.selector.rollout_steps > self.num_steps:
+            raise ValueError("selector.rollout_steps must not exceed the horizon")
+        lim, qp = self.limits, self.speed_qp
+        rk = self.ruckig_limits()
+        if rk["a_max"] > lim.a_max_mps2 + 1e-9 or rk["a_min"] < lim.a_min_mps2 - 1e-9 or rk["j_max"] > lim.j_max_mps3:
+            raise ValueError("speed_qp bounds x (1 + ruckig.limit_slack) must lie within limits")
+        if qp.a_lat_max_mps2 > lim.lat_accel_max_mps2:
+            raise ValueError("speed_qp.a_lat_max_mps2 must be <= limits.lat_accel_max_mps2")
+        kappa = math.tan(self.path_qp.max_steer_rad) / 3.089
+        if kappa > lim.curvature_max_1pm * 1.5:
+            raise ValueError("path_qp.max_steer_rad allows curvatures far above limits.curvature_max_1pm")
+
+    @property
+    def num_steps(self) -> int:
+        """Output steps (80 for 8 s at 0.1 s); the trajectory has num_steps + 1 samples."""
+        return int(round(self.horizon_s / self.dt_s))
+
+    def ruckig_limits(self) -> dict[str, float]:
+        """Limits the ruckig profile is planned with (QP bounds loosened by the slack, capped by ``limits``)."""
+        f = 1.0 + self.ruckig.limit_slack
+        qp, lim = self.speed_qp, self.limits
+        return {
+            "a_max": min(qp.a_max_mps2 * f, lim.a_max_mps2),
+            "a_min": max(qp.a_min_mps2 * f, lim.a_min_mps2),
+            "j_max": min(qp.j_max_mps3 * f, lim.j_max_mps3),
+        }
+
+
+SECTIONS = tuple(f.name for f in fields(GCPGPOptConfig))
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def load_opt_config(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> GCPGPOptConfig:
+    """Load ``path`` (default ``configs/gcpgp_opt.yaml``) and apply nested ``overrides``.
+
+    Override keys may be dotted (``{"casadi.enabled": True}``) or nested mappings.
+
+    Raises:
+        ConfigError: missing file, unknown key, wrong type or failed range check (one line).
+    """
+    import yaml
+
+    from gcpgp_opt.config import ConfigError
+
+    p = Path(path) if path is not None else DEFAULT_CONFIG_PATH
+    if not overrides:
+        return load_config(GCPGPOptConfig, p)
+    load_config(GCPGPOptConfig, p)  # validates the file itself first (clear error location)
+    data = yaml.safe_load(p.read_text()) or {}
+    nested: dict[str, Any] = {}
+    for key, value in overrides.items():
+        parts = key.split(".")
+        cur = nested
+        for part in parts[:-1]:
+            nxt = cur.setdefault(part, {})
+            if not isinstance(nxt, dict):
+                raise ConfigError(f"{p}: override {key!r} conflicts with another override")
+            cur = nxt
+        cur[parts[-1]] = value
+    return config_from_dict(GCPGPOptConfig, _merge(data, nested), where=f"{p} (with overrides)")

@@ -1,0 +1,288 @@
+"""Candidate cost: hard gates x weighted soft terms, vectorised over candidates x time x objects.
+
+Evaluated on what the controller will execute (the candidates rolled through the simulator's LQR tracker +
+kinematic bicycle, (K, S) samples) against the object forecast at the same times.
+
+Gates (multiplied; values in {0, 0.5, 1}):
+
+* ``at_fault`` / ``drivable`` / ``direction`` — the benchmark's own logic, computed by PDM-Closed's scorer
+  (:func:`gcpgp_opt.planners.pdm_scorer.score_proposals`: nuPlan's at-fault classification, corners in the
+  drivable area, wrong-way distance);
+* ``margin`` — :func:`margin_collision_gate`: the ego box inflated by ``collision_margin_m`` on every side must
+  not touch an object (ahead of or beside the ego, not behind) while the ego moves, within ``margin_horizon_s``.
+
+Soft terms (each a cost in [0, 1], 0 = best):
+
+* ``progress`` — 1 − progress / best gated progress (centre progress along the route centreline);
+* ``ttc`` — 1 if a constant-velocity shifted footprint overlaps an object ahead (nuPlan TTC < 0.95 s rule);
+* ``comfort`` — 1 if nuPlan's six comfort signals leave their bounds;
+* ``speed_limit`` — nuPlan's overspeed integral / (tolerance × duration), clipped;
+* ``route_deviation`` — mean |lateral offset| from the route centreline / scale, clipped;
+* ``mode_probability`` — log(p) / log(floor), clipped (p = 1 -> 0, p <= floor -> 1);
+* ``consistency`` — mean distance to the previous plan at the same absolute times / scale, clipped.
+
+``score = gates x (1 − Σ w_i c_i / Σ w_i)``; ``cost = 1 − score`` is what the selector minimises.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from gcpgp_opt.metrics.boxes import box_corners, boxes_overlap
+from gcpgp_opt.metrics.collisions import REAR_ANGLE_THRESHOLD_RAD, STOPPED_SPEED_THRESHOLD_MPS
+from gcpgp_opt.opt.config import CostConfig, GateConfig, PredictorConfig
+from gcpgp_opt.planners.forecast import ObjectForecast
+from gcpgp_opt.planners.pdm_scorer import PDMScorerConfig, ScoringContext, score_proposals
+from gcpgp_opt.sim.controller import BicycleRollout
+from gcpgp_opt.types import BoolArray, FloatArray, VehicleParameters, wrap_angle
+
+TERMS = ("progress", "ttc", "comfort", "speed_limit", "route_deviation", "mode_probability", "consistency")
+GATES = ("at_fault", "margin", "drivable", "direction")
+
+
+@dataclass(frozen=True)
+class CandidateScores:
+    """Scores of K candidates (every array (K,)).
+
+    Attributes:
+        score: gates x (1 − weighted cost) in [0, 1] (higher is better).
+        cost: 1 − score.
+        gate: product of the gates.
+        gates: gate name -> (K,) values in {0, 0.5, 1} (see :data:`GATES`).
+        terms: term name -> (K,) costs in [0, 1] (see :data:`TERMS`).
+        progress_m: [m] centre progress along the centreline over the rollout.
+        time_to_collision_s: [s] first at-fault collision (inf: none).
+    """
+
+    score: FloatArray
+    cost: FloatArray
+    gate: FloatArray
+    gates: Mapping[str, FloatArray]
+    terms: Mapping[str, FloatArray]
+    progress_m: FloatArray
+    time_to_collision_s: FloatArray
+
+    def __post_init__(self) -> None:
+        k = self.score.shape
+        for name in ("cost", "gate", "progress_m", "time_to_collision_s"):
+            if getattr(self, name).shape != k:
+                raise ValueError(f"CandidateScores.{name} must have shape {k}")
+        for d in (self.gates, self.terms):
+            for name, arr in d.items():
+                if arr.shape != k:
+                    raise ValueError(f"CandidateScores {name} must have shape {k}")
+
+
+def margin_collision_gate(
+    x: FloatArray,
+    y: FloatArray,
+    heading: FloatArray,
+    velocity: FloatArray,
+    params: VehicleParameters,
+    forecast: ObjectForecast,
+    margin_m: float,
+    num_samples: int,
+    ignore: BoolArray | None = None,
+) -> tuple[FloatArray, FloatArray]:
+    """Ego boxes inflated by ``margin_m`` vs object boxes at matching samples.
+
+    Args:
+        x, y, heading, velocity: (K, S) rear-axle states at ``forecast.time_s[:S]``.
+        params: ego geometry (centre box).
+        forecast: O objects over >= S samples.
+        margin_m: [m] inflation on every side.
+        num_samples: only the first n samples are checked.
+        ignore: (O,) objects to skip (e.g. already collided).
+
+    A touch counts unless the ego stands still (<= 0.05 m/s) or the object is behind it (bearing from the
+    rear axle > 150 deg, nuPlan's "active rear"). Returns (gate (K,) in {0, 1}, index of the first touch
+    (K,), -1 when none) — a candidate passing 0.29 m from an object fails a 0.3 m margin, 0.31 m passes.
+    """
+    k, s = x.shape
+    n = min(num_samples, s, forecast.time_s.shape[0])
+    o = forecast.num_objects
+    gate = np.ones(k)
+    first = np.full(k, -1.0)
+    if o == 0 or n == 0:
+        return gate, first
+    d = params.rear_axle_to_center
+    hx, hy, hh, hv = x[:, :n], y[:, :n], heading[:, :n], velocity[:, :n]
+    cx, cy = hx + d * np.cos(hh), hy + d * np.sin(hh)
+    ln, wd = params.length + 2.0 * margin_m, params.width + 2.0 * margin_m
+    ox, oy = forecast.x[:, :n], forecast.y[:, :n]  # (O, n)
+    # circle pre-check on the full (K, n, O) grid, then SAT on the survivors
+    diag_e = float(np.hypot(ln, wd))
+    diag_o = np.hypot(forecast.length, forecast.width)
+    dist = np.hypot(cx[:, :, None] - ox.T[None], cy[:, :, None] - oy.T[None])
+    cand = dist <= 0.5 * (diag_e + diag_o)[None, None, :] + 1e-9
+    cand &= (hv > STOPPED_SPEED_THRESHOLD_MPS)[:, :, None]
+    if ignore is not None:
+        cand &= ~ignore[None, None, :]
+    bi, ti, oi = np.nonzero(cand)
+    if bi.size == 0:
+        return gate, first
+    bearing = np.abs(wrap_angle(np.arctan2(oy[oi, ti] - hy[bi, ti], ox[oi, ti] - hx[bi, ti]) - hh[bi, ti]))
+    keep = bearing <= REAR_ANGLE_THRESHOLD_RAD
+    bi, ti, oi = bi[keep], ti[keep], oi[keep]
+    if bi.size == 0:
+        return gate, first
+    ego_c = box_corners(cx[bi, ti], cy[bi, ti], hh[bi, ti], ln, wd)
+    obj_c = box_corners(ox[oi, ti], oy[oi, ti], forecast.heading[oi, ti], forecast.length[oi], forecast.width[oi])
+    hit = boxes_overlap(ego_c, obj_c)
+    if not hit.any():
+        return gate, first
+    bh, th = bi[hit], ti[hit]
+    gate[bh] = 0.0
+    first_idx = np.full(k, np.iinfo(np.int64).max)
+    np.minimum.at(first_idx, bh, th)
+    first = np.where(first_idx < np.iinfo(np.int64).max, first_idx, -1).astype(np.float64)
+    return gate, first
+
+
+def progress_cost(progress_m: FloatArray, gate: FloatArray, progress_min_m: float) -> FloatArray:
+    """1 − gated progress / best gated progress (0 for every gated-in candidate when the best is tiny)."""
+    gated = np.maximum(progress_m, 0.0) * gate
+    best = float(gated.max()) if gated.size else 0.0
+    if best > progress_min_m:
+        return np.asarray(1.0 - np.clip(gated / best, 0.0, 1.0))
+    return np.where(gate > 0, 0.0, 1.0)
+
+
+def speed_limit_cost(velocity: FloatArray, speed_limit: FloatArray, dt: float, tolerance_mps: float) -> FloatArray:
+    """nuPlan's overspeed ratio as a cost: min(1, Σ max(0, v − limit) dt / (tolerance × duration)).
+
+    ``speed_limit`` (K, S) [m/s] may hold inf where there is none.
+    """
+    over = np.maximum(velocity - speed_limit, 0.0)
+    over = np.where(np.isfinite(over), over, 0.0)
+    duration = max((velocity.shape[1] - 1) * dt, dt)
+    return np.asarray(np.clip(over.sum(axis=1) * dt / (tolerance_mps * duration), 0.0, 1.0))
+
+
+def route_deviation_cost(lateral_m: FloatArray, scale_m: float) -> FloatArray:
+    """min(1, mean |lateral offset| / scale) over the samples (K, S)."""
+    return np.asarray(np.clip(np.mean(np.abs(lateral_m), axis=1) / scale_m, 0.0, 1.0))
+
+
+def mode_probability_cost(probability: FloatArray, floor: float) -> FloatArray:
+    """log(p) / log(floor) clipped to [0, 1]: p = 1 costs 0, p <= floor costs 1."""
+    p = np.clip(probability, floor, 1.0)
+    return np.asarray(np.clip(np.log(p) / np.log(floor), 0.0, 1.0))
+
+
+def consistency_cost(x: FloatArray, y: FloatArray, previous_xy: FloatArray | None, scale_m: float) -> FloatArray:
+    """min(1, mean distance to the previous plan / scale) over samples where the previous plan is defined.
+
+    ``previous_xy`` is (S, 2) at the same absolute times (nan where undefined) or None (-> 0 for all).
+    """
+    k = x.shape[0]
+    if previous_xy is None:
+        return np.zeros(k)
+    ok = np.all(np.isfinite(previous_xy), axis=1)
+    if not ok.any():
+        return np.zeros(k)
+    d = np.hypot(x[:, ok] - previous_xy[ok, 0][None], y[:, ok] - previous_xy[ok, 1][None])
+    return np.asarray(np.clip(d.mean(axis=1) / scale_m, 0.0, 1.0))
+
+
+def combine(
+    gates: Mapping[str, FloatArray], terms: Mapping[str, FloatArray], weights: Mapping[str, float]
+) -> tuple[FloatArray, FloatArray]:
+    """(gate product, score) = (Π gates, Π gates × (1 − Σ w c / Σ w))."""
+    names = [n for n in terms if weights.get(n, 0.0) > 0]
+    wsum = sum(weights[n] for n in names)
+    k = next(iter(terms.values())).shape[0]
+    weighted = np.zeros(k)
+    for n in names:
+        weighted += weights[n] * terms[n]
+    weighted = weighted / wsum if wsum > 0 else weighted
+    gate = np.ones(k)
+    for g in gates.values():
+        gate = gate * g
+    return gate, gate * np.clip(1.0 - weighted, 0.0, 1.0)
+
+
+def score_candidates(
+    rollout: BicycleRollout,
+    probability: npt.ArrayLike,
+    forecast: ObjectForecast,
+    context: ScoringContext,
+    speed_limit: FloatArray,
+    lateral_m: FloatArray,
+    previous_xy: FloatArray | None,
+    gates_cfg: GateConfig,
+    cost_cfg: CostConfig,
+    predictor_cfg: PredictorConfig,
+    ignore_track_ids: frozenset[int] = frozenset(),
+) -> CandidateScores:
+    """Score K simulated candidates (module docstring).
+
+    Args:
+        rollout: (K, S) simulated rear-axle states starting now, at the forecast's step.
+        probability: (K,) [-] mode probabilities.
+        forecast: objects over >= S + max TTC shift samples.
+        context: PDM scoring context (map, centreline, on-route and drivable areas, ego geometry).
+        speed_limit: (K, S) [m/s] speed limit at the rollout samples (inf = none).
+        lateral_m: (K, S) [m] lateral offsets of the rollout from the route centreline.
+        previous_xy: (S, 2) previous plan at the rollout times (nan where undefined) or None.
+        gates_cfg, cost_cfg, predictor_cfg: configuration.
+        ignore_track_ids: objects excluded (already collided).
+    """
+    p = context.ego_params
+    pdm_cfg = PDMScorerConfig(
+        weight_progress=1.0,
+        weight_ttc=1.0,
+        weight_comfort=1.0,
+        static_collision_score=gates_cfg.static_collision_score,
+        direction_compliant_m=gates_cfg.direction_compliant_m,
+        direction_partial_m=gates_cfg.direction_partial_m,
+        progress_min_m=cost_cfg.progress_min_m,
+        ttc_shifts_s=cost_cfg.ttc_shifts_s,
+    )
+    base = score_proposals(rollout, forecast, context, pdm_cfg, ignore_track_ids)
+    dt = float(rollout.time_s[1] - rollout.time_s[0])
+    n_margin = int(round(gates_cfg.margin_horizon_s / dt)) + 1
+    ignore = np.isin(forecast.track_id, np.fromiter(ignore_track_ids, np.int64, len(ignore_track_ids)))
+    margin_gate, _ = margin_collision_gate(
+        rollout.x,
+        rollout.y,
+        rollout.heading,
+        rollout.velocity,
+        p,
+        forecast,
+        gates_cfg.collision_margin_m,
+        n_margin,
+        ignore,
+    )
+    gates = {
+        "at_fault": base.no_collision,
+        "margin": margin_gate,
+        "drivable": base.drivable_area,
+        "direction": base.driving_direction,
+    }
+    gate_all = base.no_collision * margin_gate * base.drivable_area * base.driving_direction
+    terms = {
+        "progress": progress_cost(base.progress_m, gate_all, cost_cfg.progress_min_m),
+        "ttc": 1.0 - base.ttc,
+        "comfort": 1.0 - base.comfort,
+        "speed_limit": speed_limit_cost(rollout.velocity, speed_limit, dt, cost_cfg.speed_tolerance_mps),
+        "route_deviation": route_deviation_cost(lateral_m, cost_cfg.route_deviation_scale_m),
+        "mode_probability": mode_probability_cost(np.asarray(probability, np.float64), predictor_cfg.probability_floor),
+        "consistency": consistency_cost(rollout.x, rollout.y, previous_xy, cost_cfg.consistency_scale_m),
+    }
+    w = cost_cfg.weights
+    weights = {n: float(getattr(w, n)) for n in TERMS}
+    gate, score = combine(gates, terms, weights)
+    return CandidateScores(
+        score=score,
+        cost=1.0 - score,
+        gate=gate,
+        gates=gates,
+        terms=terms,
+        progress_m=base.progress_m,
+        time_to_collision_s=base.time_to_collision_s,
+    )

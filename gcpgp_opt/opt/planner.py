@@ -1,0 +1,544 @@
+"""gcpgp-opt: GC-PGP candidates + rule-based fallbacks -> cost-based selector -> path QP -> speed QP -> ruckig.
+
+Recipe, every 0.1 s step (numbers are ``configs/gcpgp_opt.yaml`` defaults):
+
+1. **Features** — (first step, or when the ego leaves it) the route centreline (PDM's Dijkstra over on-route
+   lanes), its spline reference path, lane corridor and speed limits (:class:`~gcpgp_opt.opt.smoothing.RouteFrame`);
+   every step the object forecast (constant velocity, 8 s at 0.1 s) plus RED on-route connectors as static
+   boxes, and the ego's Frenet state.
+2. **GC-PGP** — the predictor's ego modes (hard route mask). Any predictor failure (not installed, no
+   checkpoint, exception, bad output) -> rule-based candidates only, ``fallback.predictor = 1``.
+3. **Candidates** — modes + the previous executed plan shifted to now + PDM proposals (centreline ±1 m × IDM
+   speed targets) + an emergency stop (:mod:`gcpgp_opt.opt.candidates`).
+4. **Selection** — every candidate is rolled through the simulator's own LQR tracker + kinematic bicycle
+   for 4 s and scored on that rollout: hard gates (at-fault collision, collision margin, drivable area,
+   driving direction) × weighted terms (progress, TTC, comfort, speed limit, route deviation, mode
+   probability, consistency with the previous plan) (:mod:`gcpgp_opt.opt.cost`); arg-max with hysteresis
+   towards the previous plan, PDM's emergency brake (:mod:`gcpgp_opt.opt.selector`).
+5. **Initial state** — (v, a) from the previous plan at the current time unless it deviates from the
+   measurement by more than the thresholds (Autoware's rule), else the measured speed.
+6. **Path QP** — l(s) along the reference path towards the selected candidate's offset inside the lane
+   corridor, curvature and steering-rate limits; failure -> raw candidate path (``fallback.path_qp``).
+7. **Speed QP** — s(t) under speed and curvature limits, lead / crossing / red-light / path-end station
+   bounds, towards the candidate's s(t), v(t); failure -> ruckig cruise / stop (``fallback.speed_qp``).
+8. **Ruckig** — the executed jerk-limited profile through the QP's 1 s knots (or cruise / stop / emergency);
+   ruckig errors end in a safe stop (``fallback.ruckig``).
+9. **Compose** — s(t) with l(s) to Cartesian rear-axle poses: an 8 s trajectory at 0.1 s from the current
+   state; **CasADi** (optional, ``casadi.enabled``) refines it, failure keeps the QP result
+   (``fallback.casadi``); executed-plan limit checks (``violations.*``).
+
+:meth:`GCPGPOptPlanner.step_report` returns ``time_ms.<stage>``, ``fallback.<stage>`` (1 when that stage
+fell back this step), ``violations.<limit>`` (1 when the returned plan breaks a configured limit) and a few
+diagnostics (selected kind, score, number of candidates).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gcpgp_opt.metrics.boxes import box_corners, boxes_overlap
+from gcpgp_opt.opt.candidates import (
+    CandidateKind,
+    CandidateSet,
+    emergency_candidate,
+    predictor_candidates,
+    previous_plan_candidate,
+    rule_based_candidates,
+    sample_trajectory,
+)
+from gcpgp_opt.opt.config import GCPGPOptConfig, load_opt_config
+from gcpgp_opt.opt.cost import CandidateScores, score_candidates
+from gcpgp_opt.opt.selector import Selection, select_candidate
+from gcpgp_opt.opt.smoothing import (
+    CasadiStage,
+    ComposedPlan,
+    ObjectsInFrame,
+    Refiner,
+    RouteFrame,
+    Smoother,
+    compose,
+)
+from gcpgp_opt.planners.base import AbstractPlanner, PlannerInitialization, PlannerInput
+from gcpgp_opt.planners.centerline import CenterlineError, RoutePath, route_centerline
+from gcpgp_opt.planners.forecast import ObjectForecast, constant_velocity_forecast, red_light_forecast
+from gcpgp_opt.planners.pdm_closed import PDMClosedConfig, braking_trajectory
+from gcpgp_opt.planners.pdm_scorer import ScoringContext
+from gcpgp_opt.sim.bicycle import BicycleState, KinematicBicycle
+from gcpgp_opt.sim.controller import TwoStageController
+from gcpgp_opt.sim.tracker import LQRTracker
+from gcpgp_opt.types import FloatArray, Trajectory, wrap_angle
+
+FALLBACK_STAGES = ("predictor", "path_qp", "speed_qp", "casadi", "ruckig", "ruckig_st", "emergency_stop", "exception")
+VIOLATIONS = ("lon_accel", "jerk", "lat_accel", "curvature")
+_REBUILD_LATERAL_M = 5.0  # [m] rebuild the centreline when the ego is this far off it
+_REBUILD_REMAINING_M = 40.0  # [m] ... or when less than this is left ahead of it (and more route exists)
+
+
+def executed_violations(plan: ComposedPlan, cfg: GCPGPOptConfig) -> dict[str, float]:
+    """1.0 per limit that the executed plan breaks anywhere (configured ``limits`` with relative tolerance)."""
+    lim = cfg.limits
+    tol = 1.0 + lim.tolerance
+    a = plan.acceleration
+    jerk = np.diff(a) / np.diff(plan.t)
+    moving = plan.velocity > 0.1
+    lat = plan.velocity**2 * np.abs(plan.curvature)
+    return {
+        "lon_accel": float(np.any(a > lim.a_max_mps2 * tol) or np.any(a < lim.a_min_mps2 * tol)),
+        "jerk": float(np.any(np.abs(jerk) > lim.j_max_mps3 * tol)),
+        "lat_accel": float(np.any(lat > lim.lat_accel_max_mps2 * tol)),
+        "curvature": float(np.any(np.abs(plan.curvature[moving]) > lim.curvature_max_1pm * tol)),
+    }
+
+
+class GCPGPOptPlanner(AbstractPlanner):
+    """The headline planner (see the module docstring).
+
+    Args:
+        config: validated configuration (default: ``configs/gcpgp_opt.yaml``).
+        predictor: an object with ``initialize(PlannerInitialization)`` (optional) and
+            ``predict_modes(PlannerInput) -> (modes_xy (M, P, 2), probs (M,), times (P,))``; None builds the
+            configured variant from the registry when ``predictor.enabled``.
+        refiner: optional refinement stage (:class:`~gcpgp_opt.opt.smoothing.Refiner`); None builds the CasADi
+            stage when ``casadi.enabled`` (its absence is a counted fallback).
+    """
+
+    name = "gcpgp-opt"
+
+    def __init__(
+        self, config: GCPGPOptConfig | None = None, predictor: Any = None, refiner: Refiner | None = None
+    ) -> None:
+        self.config = config if config is not None else load_opt_config()
+        self._injected_predictor = predictor
+        self._injected_refiner = refiner
+        self._init: PlannerInitialization | None = None
+        self._report: dict[str, float] = {}
+        self.last_error: str | None = None
+        self.last_scores: CandidateScores | None = None
+        self.last_candidates: CandidateSet | None = None
+        self.last_selection: Selection | None = None
+        self._reset()
+
+    def _reset(self) -> None:
+        self._centerline: RoutePath | None = None
+        self._paths: list[RoutePath] = []
+        self._frame: RouteFrame | None = None
+        self._context: ScoringContext | None = None
+        self._collided: set[int] = set()
+        self._prev_traj: Trajectory | None = None
+        self._prev_time: float = 0.0
+        self._prev_probability: float = self.config.predictor.rule_based_probability
+        self._predictor: Any = None
+        self._predictor_error: str | None = None
+        self._refiner: Refiner | None = None
+        self._refiner_error: str | None = None
+
+    # -------------------------------------------------------------------------------------------- API
+    def initialize(self, initialization: PlannerInitialization) -> None:
+        self._init = initialization
+        self._reset()
+        cfg = self.config
+        params = initialization.ego_params
+        self._controller = TwoStageController(LQRTracker(vehicle=params), KinematicBicycle(params))
+        self._smoother = Smoother(cfg, params)
+        if self._injected_predictor is not None:
+            self._predictor = self._injected_predictor
+        elif cfg.predictor.enabled:
+            self._predictor = self._build_predictor()
+        if self._predictor is not None and hasattr(self._predictor, "initialize"):
+            try:
+                self._predictor.initialize(initialization)
+            except Exception as exc:  # a broken predictor must not stop the planner: counted fallback
+                self._predictor_error = f"predictor initialize failed: {exc}"
+                self._predictor = None
+        if self._injected_refiner is not None:
+            self._refiner = self._injected_refiner
+        elif cfg.casadi.enabled:
+            try:
+                self._refiner = CasadiStage(cfg.casadi.horizon_steps, cfg.dt_s, params, cfg)
+            except Exception as exc:  # module missing or build failure: counted fallback every step
+                self._refiner_error = f"CasADi stage unavailable: {exc}"
+
+    def _build_predictor(self) -> Any:
+        from gcpgp_opt.planners.registry import build_planner
+
+        pc = self.config.predictor
+        try:
+            opts: dict[str, Any] = {"checkpoint": pc.checkpoint} if pc.checkpoint else {}
+            pred = build_planner(pc.variant, **opts)
+        except Exception as exc:
+            self._predictor_error = f"predictor {pc.variant!r} unavailable: {exc}"
+            return None
+        if not hasattr(pred, "predict_modes"):
+            self._predictor_error = f"predictor {pc.variant!r} has no predict_modes"
+            return None
+        return pred
+
+    def step_report(self) -> dict[str, float]:
+        return dict(self._report)
+
+    def compute_planner_trajectory(self, current_input: PlannerInput) -> Trajectory:
+        if self._init is None:
+            raise RuntimeError("GCPGPOptPlanner.initialize must be called before planning")
+        try:
+            return self._plan(current_input)
+        except CenterlineError as exc:
+            return self._brake(current_input, f"no centreline: {exc}")
+        except Exception as exc:  # never crash mid-simulation: brake and count it
+            return self._brake(current_input, f"{type(exc).__name__}: {exc}")
+
+    # -------------------------------------------------------------------------------------------- pipeline
+    def _plan(self, current_input: PlannerInput) -> Trajectory:
+        assert self._init is not None
+        cfg = self.config
+        params = self._init.ego_params
+        ego = current_input.ego_state
+        x, y, h = float(ego.x[0]), float(ego.y[0]), float(ego.heading[0])
+        v, a_meas = float(ego.velocity[0]), float(ego.acceleration[0])
+        now = float(current_input.time_s)
+        d = params.rear_axle_to_center
+        centre = (x + d * np.cos(h), y + d * np.sin(h))
+        t_grid = np.arange(cfg.num_steps + 1, dtype=np.float64) * cfg.dt_s
+        rep: dict[str, float] = {f"fallback.{k}": 0.0 for k in FALLBACK_STAGES}
+        tm: dict[str, float] = {}
+        t0 = time.perf_counter()
+
+        # 1. features: centreline / frame, forecast, ego Frenet state
+        frame = self._ensure_frame(x, y, h)
+        assert self._centerline is not None and self._context is not None
+        forecast = self._forecast(current_input, centre, h, t_grid)
+        s0, l0 = (float(q[0]) for q in frame.ref.project(np.array([[x, y]])))
+        objects = ObjectsInFrame.build(frame.ref, forecast, cfg.num_steps + 1)
+        t1 = time.perf_counter()
+        tm["features"] = t1 - t0
+
+        # 2. GC-PGP modes
+        parts: list[CandidateSet] = []
+        modes = self._predict(current_input, (x, y, h), v, t_grid)
+        if modes is None:
+            rep["fallback.predictor"] = 1.0
+        else:
+            parts.append(modes)
+        t2 = time.perf_counter()
+        tm["predictor"] = t2 - t1
+
+        # 3. candidates: previous plan, PDM proposals, emergency stop
+        pc = cfg.predictor
+        if cfg.candidates.previous_plan and self._prev_traj is not None:
+            parts.append(
+                previous_plan_candidate(
+                    self._prev_traj,
+                    now - self._prev_time,
+                    (x, y, h),
+                    t_grid,
+                    cfg.candidates.previous_blend_s,
+                    self._prev_probability,
+                )
+            )
+        s_c = float(self._centerline.project(np.array([x, y]))[0])
+        limit = float(frame.speed_limit_at(np.array([s_c]))[0])
+        parts.append(
+            rule_based_candidates(
+                self._centerline,
+                self._paths,
+                forecast,
+                (x, y),
+                v,
+                limit,
+                cfg.candidates,
+                params,
+                cfg.num_steps,
+                cfg.dt_s,
+                pc.rule_based_probability,
+            )
+        )
+        parts.append(
+            emergency_candidate(
+                self._centerline, (x, y, h), v, cfg.candidates.emergency_decel_mps2, t_grid, pc.rule_based_probability
+            )
+        )
+        cands = CandidateSet.concatenate(parts)
+        t3 = time.perf_counter()
+        tm["candidates"] = t3 - t2
+
+        # 4. selection on the controller rollout
+        rollout = self._controller.simulate_batch(
+            BicycleState.from_ego_states(ego),
+            t_grid,
+            cands.x,
+            cands.y,
+            cands.heading,
+            cfg.selector.rollout_steps,
+            cfg.dt_s,
+        )
+        t4 = time.perf_counter()
+        tm["rollout"] = t4 - t3
+        rs, rl = frame.ref.project(np.stack([rollout.x.ravel(), rollout.y.ravel()], axis=-1))
+        shape = rollout.x.shape
+        speed_limit = frame.speed_limit_at(rs).reshape(shape)
+        prev_xy = self._previous_xy(now, rollout.time_s - rollout.time_s[0])
+        scores = score_candidates(
+            rollout,
+            cands.probability,
+            forecast,
+            self._context,
+            speed_limit,
+            rl.reshape(shape),
+            prev_xy,
+            cfg.gates,
+            cfg.cost,
+            pc,
+            frozenset(self._collided),
+        )
+        sel = select_candidate(scores, cands.kind, v, cfg.selector)
+        idx = sel.index if sel.index >= 0 else int(np.flatnonzero(cands.kind == int(CandidateKind.EMERGENCY))[0])
+        if sel.emergency:
+            rep["fallback.emergency_stop"] = 1.0
+        t5 = time.perf_counter()
+        tm["scoring"] = t5 - t4
+
+        # 5. initial (v, a): Autoware's rule
+        v_init, a_init, replanned = self._initial_state(now, x, y, v, a_meas)
+
+        # 6. path QP on the selected candidate
+        cs, cl = frame.ref.project(np.stack([cands.x[idx], cands.y[idx]], axis=-1))
+        cs = np.maximum.accumulate(cs)
+        dl0 = float(np.tan(wrap_angle(h - frame.ref.interpolate(np.array([s0]))[2][0])))
+        path, fb_path = self._smoother.plan_path(frame, s0, (l0, dl0, 0.0), cs, cl, objects, v_init)
+        rep["fallback.path_qp"] = float(fb_path)
+        t6 = time.perf_counter()
+        tm["path_qp"] = t6 - t5
+
+        # 7. speed QP, 8. ruckig
+        if sel.emergency:
+            prof, flags = self._smoother.emergency_profile((v_init, a_init))
+            t7 = time.perf_counter()
+        else:
+            cand_v = np.gradient(cs, cfg.dt_s)
+            bounds = self._smoother.speed_bounds(
+                frame, path, s0, v_init, cs, np.maximum(cand_v, 0.0), objects, current_input.red_lights
+            )
+            splan, fb_speed = self._smoother.plan_speed(bounds, (v_init, a_init))
+            rep["fallback.speed_qp"] = float(fb_speed)
+            t7 = time.perf_counter()
+            prof, flags = self._smoother.profile(splan, (v_init, a_init))
+        tm["speed_qp"] = t7 - t6
+        rep["fallback.ruckig"] = flags["ruckig"]
+        rep["fallback.ruckig_st"] = flags["ruckig_st"]
+        t8 = time.perf_counter()
+        tm["ruckig"] = t8 - t7
+
+        # 9. compose, optional CasADi, limit checks
+        plan = compose(frame, path, s0, prof)
+        t9 = time.perf_counter()
+        tm["compose"] = t9 - t8
+        plan, fb_casadi = self._refine(plan, ego)
+        rep["fallback.casadi"] = float(fb_casadi)
+        t10 = time.perf_counter()
+        tm["casadi"] = t10 - t9
+        traj = Trajectory(
+            time_s=plan.t.copy(),
+            x=plan.x,
+            y=plan.y,
+            heading=wrap_angle(plan.heading),
+            velocity=plan.velocity,
+            acceleration=plan.acceleration,
+        )
+        for k, val in executed_violations(plan, cfg).items():
+            rep[f"violations.{k}"] = val
+        self._prev_traj, self._prev_time = traj, now
+        self._prev_probability = float(cands.probability[idx])
+        for k, val in tm.items():
+            rep[f"time_ms.{k}"] = val * 1e3
+        rep["time_ms.total"] = (time.perf_counter() - t0) * 1e3
+        rep.update(
+            {
+                "selected.kind": float(cands.kind[idx]),
+                "selected.score": float(scores.score[idx]),
+                "selected.kept_previous": float(sel.kept_previous),
+                "num_candidates": float(cands.num),
+                "num_objects": float(forecast.num_objects),
+                "init.replanned": float(replanned),
+            }
+        )
+        self._report = rep
+        self.last_scores, self.last_candidates, self.last_selection = scores, cands, sel
+        self.last_error = None
+        return traj
+
+    # -------------------------------------------------------------------------------------------- stages
+    def _ensure_frame(self, x: float, y: float, h: float) -> RouteFrame:
+        assert self._init is not None
+        cfg = self.config
+        if self._frame is not None and self._centerline is not None:
+            s, lat = (float(q) for q in self._centerline.project(np.array([x, y])))
+            remaining = self._centerline.length - s
+            last_rb = self._init.map.lanes[self._centerline.lane_ids[-1]].roadblock_id
+            more_route = last_rb != self._init.route.roadblock_ids[-1]
+            if abs(lat) < _REBUILD_LATERAL_M and not (remaining < _REBUILD_REMAINING_M and more_route):
+                return self._frame
+        init = self._init
+        self._centerline = route_centerline(
+            init.map,
+            init.route,
+            (x, y),
+            h,
+            window_roadblocks=cfg.candidates.window_roadblocks,
+            step=cfg.candidates.path_step_m,
+        )
+        self._paths = [self._centerline.offset(o) for o in cfg.candidates.lateral_offsets_m]
+        self._context = ScoringContext.build(init.map, self._centerline, init.route.on_route_lane_ids, init.ego_params)
+        self._frame = RouteFrame.build(
+            init.map,
+            self._centerline,
+            init.route.on_route_lane_ids,
+            cfg.reference_ds_m,
+            cfg.candidates.default_speed_limit_mps,
+            init.route.roadblock_ids[-1],
+        )
+        return self._frame
+
+    def _forecast(
+        self, current_input: PlannerInput, centre: tuple[float, float], heading: float, times: FloatArray
+    ) -> ObjectForecast:
+        assert self._init is not None
+        fc = self.config.forecast
+        params = self._init.ego_params
+        agents = current_input.agent_history
+        k = agents.num_steps - 1
+        if agents.num_agents:
+            ego_c = box_corners(centre[0], centre[1], heading, params.length, params.width)
+            ag_c = box_corners(
+                agents.x[:, k], agents.y[:, k], agents.heading[:, k], agents.length[:, k], agents.width[:, k]
+            )
+            hit = boxes_overlap(ego_c[None], ag_c) & agents.valid[:, k]
+            self._collided.update(int(i) for i in agents.track_id[hit])
+        objects = constant_velocity_forecast(
+            agents,
+            centre,
+            times,
+            radius=fc.radius_m,
+            max_vehicles=fc.max_vehicles,
+            max_pedestrians=fc.max_pedestrians,
+            max_bicycles=fc.max_bicycles,
+            max_static=fc.max_static,
+            exclude_ids=self._collided,
+        )
+        connectors = [lid for lid in sorted(self._init.route.on_route_lane_ids) if graph.lanes[lid].is_connector]
+        red = red_light_forecast(
+            graph, connectors, current_input.red_lights, centre, times, depth=fc.red_light_depth_m, radius=fc.radius_m
+        )
+        return ObjectForecast.concatenate([objects, red])
+
+    def _predict(
+        self, current_input: PlannerInput, pose: tuple[float, float, float], speed: float, t_grid: FloatArray
+    ) -> CandidateSet | None:
+        if self._predictor is None:
+            return None
+        try:
+            modes_xy, probs, times = self._predictor.predict_modes(current_input)
+            return predictor_candidates(np.asarray(modes_xy), np.asarray(probs), np.asarray(times), pose, speed, t_grid)
+        except Exception as exc:  # counted fallback: rule-based candidates only
+            self._predictor_error = f"predict_modes failed: {type(exc).__name__}: {exc}"
+            return None
+
+    def _previous_xy(self, now: float, t_rel: FloatArray) -> FloatArray | None:
+        prev = self._prev_traj
+        if prev is None:
+            return None
+        tq = now - self._prev_time + t_rel
+        ok = (tq <= prev.time_s[-1]) & (t_rel <= self.config.cost.consistency_horizon_s)
+        out = np.full((t_rel.shape[0], 2), np.nan)
+        if ok.any():
+            p = sample_trajectory(prev, tq[ok])
+            out[ok, 0], out[ok, 1] = p["x"], p["y"]
+        return out
+
+    def _initial_state(self, now: float, x: float, y: float, v: float, a: float) -> tuple[float, float, bool]:
+        """(v0, a0, replanned): the previous plan at now unless it deviates (Autoware), else measured."""
+        ic = self.config.initial_state
+        prev = self._prev_traj
+        if prev is None or not (0.0 <= now - self._prev_time <= float(prev.time_s[-1])):
+            return max(v, 0.0), a, False
+        p = sample_trajectory(prev, [now - self._prev_time])
+        dev_v = abs(float(p["velocity"][0]) - v)
+        dev_p = float(np.hypot(float(p["x"][0]) - x, float(p["y"][0]) - y))
+        if dev_v > ic.replan_velocity_deviation_mps or dev_p > ic.replan_position_deviation_m:
+            return max(v, 0.0), float(p["acceleration"][0]), True
+        return max(float(p["velocity"][0]), 0.0), float(p["acceleration"][0]), False
+
+    def _refine(self, plan: ComposedPlan, ego: Any) -> tuple[ComposedPlan, bool]:
+        """Optional CasADi stage; returns (plan, fell_back). Disabled -> (plan, False)."""
+        if not self.config.casadi.enabled and self._injected_refiner is None:
+            return plan, False
+        ref = self._refiner
+        if ref is None:
+            return plan, True
+        state = (
+            float(plan.x[0]),
+            float(plan.y[0]),
+            float(plan.heading[0]),
+            float(plan.velocity[0]),
+            float(plan.acceleration[0]),
+            float(ego.steering_angle[0]),
+        )
+        try:
+            ok, rx, ry, rh, rv, ra, _ = ref.refine(state, plan.x, plan.y, plan.heading, plan.velocity)
+        except Exception:
+            return plan, True
+        n = int(ref.horizon) + 1
+        if not ok or not all(np.all(np.isfinite(q[:n])) for q in (rx, ry, rh, rv, ra)):
+            return plan, True
+        x, y, h = plan.x.copy(), plan.y.copy(), plan.heading.copy()
+        v, a = plan.velocity.copy(), plan.acceleration.copy()
+        dx, dy = rx[n - 1] - x[n - 1], ry[n - 1] - y[n - 1]
+        x[:n], y[:n], h[:n], v[:n], a[:n] = rx[:n], ry[:n], rh[:n], np.maximum(rv[:n], 0.0), ra[:n]
+        x[n:] += dx
+        y[n:] += dy
+        return ComposedPlan(plan.t, x, y, h, plan.curvature, v, a, plan.s), False
+
+    def _brake(self, current_input: PlannerInput, reason: str) -> Trajectory:
+        """Straight braking trajectory after an unexpected error (counted as ``fallback.exception``)."""
+        ego = current_input.ego_state
+        self.last_error = reason
+        rep = {f"fallback.{k}": 0.0 for k in FALLBACK_STAGES}
+        rep["fallback.exception"] = 1.0
+        rep["fallback.emergency_stop"] = 1.0
+        self._report = rep
+        pdm = PDMClosedConfig(brake_accel_min=self.config.limits.a_min_mps2)
+        traj = braking_trajectory(
+            float(ego.x[0]),
+            float(ego.y[0]),
+            float(ego.heading[0]),
+            float(ego.velocity[0]),
+            float(ego.acceleration[0]),
+            pdm,
+        )
+        self._prev_traj, self._prev_time = traj, float(current_input.time_s)
+        return traj
+
+
+def make_gcpgp_opt(**options: Any) -> GCPGPOptPlanner:
+    """Registry factory (``"gcpgp-opt"``).
+
+    Options:
+        config: a :class:`GCPGPOptConfig`, or a YAML path (``config_path`` is an alias).
+        predictor / refiner: injected stages (see :class:`GCPGPOptPlanner`).
+        any other key: a config override, dotted (``"casadi.enabled": True``) or a section mapping
+        (``casadi={"enabled": True}``).
+    """
+    cfg_opt = options.pop("config", None)
+    path = options.pop("config_path", None)
+    predictor = options.pop("predictor", None)
+    refiner = options.pop("refiner", None)
+    if isinstance(cfg_opt, GCPGPOptConfig):
+        if options:
+            raise ValueError("make_gcpgp_opt: pass overrides or a config object, not both")
+        return GCPGPOptPlanner(cfg_opt, predictor=predictor, refiner=refiner)
+    if isinstance(cfg_opt, str | Path):
+        path = cfg_opt
+    cfg = load_opt_config(path, overrides=options or None)
+    return GCPGPOptPlanner(cfg, predictor=predictor, refiner=refiner)

@@ -1,0 +1,671 @@
+"""Glue from a selected candidate to the solvers: reference path, corridor, ST bounds, QPs, ruckig, CasADi.
+
+Everything is expressed in the Frenet frame of the route reference path (:class:`RouteFrame`; station s
+[m] of the rear axle, lateral offset l [m], left +):
+
+1. **Path** (:meth:`Smoother.plan_path`): the Apollo piecewise-jerk QP l(s) on ``n_knots`` knots from the
+   ego's station; the knot spacing is the smallest configured one covering the candidate's reach (one
+   persistent QP per spacing, warm-started). Corridor = lane area around the path (the path's lanes and their
+   on-route neighbours) minus half the ego width and the clearance, narrowed around static objects on the side
+   the candidate passes them; curvature bounds from the steering-angle limit, |l'''| from the steering-rate
+   limit. ``l_ref`` = the candidate's offset. Failure -> the raw candidate path (counted).
+2. **Speed** (:meth:`Smoother.plan_speed`): the piecewise-jerk QP s(t) on the 81-knot grid with
+   ``v <= min(speed limit, sqrt(a_lat / |kappa|))`` along the smoothed path, station upper bounds from lead
+   objects (gap + time gap), crossing objects (yield windows, unless the candidate clears the conflict
+   before), RED connectors on the path (stop before the stop line when that is still possible) and the path
+   end; ``s_ref`` / ``v_ref`` from the candidate. Failure -> ruckig cruise / stop (counted).
+3. **Profile** (:meth:`Smoother.profile`): ruckig tracks the QP knots (``track``) or, after a speed-QP
+   failure, cruises / stops; a profile that overruns the ST upper bound is replaced by a stop before it.
+   ruckig's own error chain ends in an emergency stop with the configured limits (counted).
+4. **Compose** (:func:`compose`): s(t) with l(s) -> Cartesian poses, curvature, speed and acceleration.
+5. **CasADi** (optional, :class:`CasadiStage`): kinematic-bicycle refinement of the composed trajectory;
+   any failure keeps the QP result (counted).
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+from collections.abc import Collection
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+import shapely
+
+from gcpgp_opt.maps.lane_graph import LaneGraph
+from gcpgp_opt.opt.config import GCPGPOptConfig
+from gcpgp_opt.planners.centerline import RoutePath
+from gcpgp_opt.planners.forecast import ObjectForecast
+from gcpgp_opt.types import FloatArray, VehicleParameters, wrap_angle
+from solvers.path_qp import PathQP, PathQPProblem, PathQPResult, PathQPWeights, lateral_jerk_limit
+from solvers.reference_path import ReferencePath
+from solvers.ruckig_profile import LongitudinalLimits, ProfileResult, RuckigProfiler
+from solvers.speed_qp import SpeedQP, SpeedQPProblem, SpeedQPResult, SpeedQPWeights, curvature_speed_limit
+from solvers.status import SolveStatus
+
+_CORRIDOR_STEP_M = 1.0  # [m] station spacing of the precomputed lane corridor
+_CORRIDOR_HALF_SPAN_M = 10.0  # [m] normals are cast this far to each side
+_DEFAULT_HALF_LANE_M = 1.75  # [m] corridor half width where no lane polygon is found
+
+
+# ------------------------------------------------------------------------------------------------ frame
+@dataclass(frozen=True)
+class RouteFrame:
+    """Route reference path and static per-station data (built once per centreline).
+
+    Attributes:
+        ref: spline reference path (s from 0 at the centreline start).
+        centerline: the route centreline it was built from.
+        grid_s: (G,) [m] stations of the corridor samples.
+        left_l, right_l: (G,) [m] lateral extent of the lane area (left +) at ``grid_s``.
+        lane_end_s: (L,) [m] station where each centreline lane ends.
+        speed_limit: (L,) [m/s] speed limit of each centreline lane (inf when unknown).
+        connectors: ((lane id, s_start [m], s_end [m]), ...) lane connectors along the path.
+        route_end: the path ends where the route ends (the ego must stop before it).
+    """
+
+    ref: ReferencePath
+    centerline: RoutePath
+    grid_s: FloatArray
+    left_l: FloatArray
+    right_l: FloatArray
+    lane_end_s: FloatArray
+    speed_limit: FloatArray
+    connectors: tuple[tuple[str, float, float], ...]
+    route_end: bool
+
+    def __post_init__(self) -> None:
+        g = self.grid_s.shape
+        if self.left_l.shape != g or self.right_l.shape != g:
+            raise ValueError("RouteFrame corridor arrays must match grid_s")
+        if self.lane_end_s.shape != self.speed_limit.shape:
+            raise ValueError("RouteFrame lane_end_s and speed_limit must match")
+
+    @classmethod
+    def build(
+        cls,
+        graph: LaneGraph,
+        centerline: RoutePath,
+        on_route: Collection[str],
+        ds: float,
+        default_speed_limit: float,
+        route_last_roadblock: str | None = None,
+    ) -> RouteFrame:
+        """Reference path (spline at ``ds``), lane corridor, speed limits and connector spans of a centreline."""
+        ref = ReferencePath.from_polyline(centerline.points, ds)
+        on = set(on_route)
+        lanes = set(centerline.lane_ids)
+        for lid in centerline.lane_ids:
+            lane = graph.lanes[lid]
+            for nb in (lane.left_neighbor, lane.right_neighbor):
+                if nb is not None and nb in on:
+                    lanes.add(nb)
+        area = shapely.union_all([graph.lanes[lid].polygon for lid in sorted(lanes)])
+        grid = np.arange(0.0, ref.length + 1e-9, _CORRIDOR_STEP_M)
+        left, right = _corridor_extent(ref, area, grid)
+        ends = centerline.lane_end_s(graph) * (ref.length / max(centerline.length, 1e-9))
+        limits = np.array(
+            [
+                lim if (lim := graph.speed_limit(lid)) is not None else default_speed_limit
+                for lid in centerline.lane_ids
+            ],
+            np.float64,
+        )
+        starts = np.concatenate([[0.0], ends[:-1]])
+        conns = tuple(
+            (lid, float(s0), float(s1))
+            for lid, s0, s1 in zip(centerline.lane_ids, starts, ends, strict=True)
+            if graph.lanes[lid].is_connector
+        )
+        last = centerline.lane_ids[-1]
+        route_end = route_last_roadblock is not None and graph.lanes[last].roadblock_id == route_last_roadblock
+        return cls(ref, centerline, grid, left, right, ends, limits, conns, bool(route_end))
+
+    def speed_limit_at(self, s: FloatArray) -> FloatArray:
+        """[m/s] speed limit at stations s (the last lane's beyond the end)."""
+        i = np.minimum(np.searchsorted(self.lane_end_s, s, side="right"), len(self.lane_end_s) - 1)
+        return np.asarray(self.speed_limit[i])
+
+    def corridor_at(self, s: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(right_l, left_l) [m] lane extent at stations s."""
+        return np.interp(s, self.grid_s, self.right_l), np.interp(s, self.grid_s, self.left_l)
+
+
+def _corridor_extent(ref: ReferencePath, area: Any, grid: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Lateral extent (left +) of ``area`` along normals of the reference at stations ``grid``."""
+    x, y, h, _ = ref.interpolate(grid)
+    nx, ny = -np.sin(h), np.cos(h)
+    span = _CORRIDOR_HALF_SPAN_M
+    lines = shapely.linestrings(
+        np.stack([np.stack([x - span * nx, y - span * ny], -1), np.stack([x + span * nx, y + span * ny], -1)], axis=1)
+    )
+    cut = shapely.intersection(lines, area)
+    left = np.full(grid.shape, _DEFAULT_HALF_LANE_M)
+    right = np.full(grid.shape, -_DEFAULT_HALF_LANE_M)
+    for i, geom in enumerate(cut):
+        if geom is None or geom.is_empty:
+            continue
+        parts = getattr(geom, "geoms", [geom])
+        best: tuple[float, float, float] | None = None
+        for part in parts:
+            c = np.asarray(part.coords) if part.geom_type == "LineString" else np.zeros((0, 2))
+            if c.shape[0] < 2:
+                continue
+            t = (c[:, 0] - x[i]) * nx[i] + (c[:, 1] - y[i]) * ny[i]
+            lo, hi = float(t.min()), float(t.max())
+            gap = 0.0 if lo <= 0.0 <= hi else min(abs(lo), abs(hi))
+            if best is None or gap < best[0]:
+                best = (gap, lo, hi)
+        if best is not None:
+            right[i], left[i] = min(best[1], -0.5), max(best[2], 0.5)
+    return left, right
+
+
+# ------------------------------------------------------------------------------------------------ plans
+@dataclass(frozen=True)
+class PathPlan:
+    """Lateral plan l(s) on knots (n,) [m]; ``qp`` holds the QP solution (None for a raw candidate path)."""
+
+    s: FloatArray
+    l: FloatArray
+    dl: FloatArray
+    ddl: FloatArray
+    qp: PathQPResult | None = None
+
+    def sample(self, s_query: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(l, dl, ddl) at stations ``s_query`` (held constant beyond the knots)."""
+        sq = np.asarray(s_query, np.float64)
+        if self.qp is not None:
+            sc = np.clip(sq, self.s[0], self.s[-1])
+            l, dl, ddl = self.qp.sample(sc)
+            beyond = sq > self.s[-1]
+            return l, np.where(beyond, 0.0, dl), np.where(beyond, 0.0, ddl)
+        return np.interp(sq, self.s, self.l), np.interp(sq, self.s, self.dl), np.interp(sq, self.s, self.ddl)
+
+
+@dataclass(frozen=True)
+class SpeedPlan:
+    """Speed QP inputs/outputs on the output grid (T,).
+
+    Attributes:
+        t: (T,) [s]; v_max: (T,) [m/s]; s_hi: (T,) [m] station upper bound relative to s0 (inf = none);
+        s_hard: (T,) [m] the part of s_hi from objects and red lights (for the profile check);
+        result: the QP solution (None when the QP was disabled or failed);
+        v_ref: (T,) [m/s] candidate speed; s_ref: (T,) [m] candidate station relative to s0.
+    """
+
+    t: FloatArray
+    v_max: FloatArray
+    s_hi: FloatArray
+    s_hard: FloatArray
+    v_ref: FloatArray
+    s_ref: FloatArray
+    result: SpeedQPResult | None
+
+
+@dataclass(frozen=True)
+class ObjectsInFrame:
+    """Forecast objects in the reference frame, (O, T) arrays: station, lateral offset, half extents along /
+    across the path, speed along the path [m/s]; ``is_red_light`` / ``is_static`` (O,)."""
+
+    s: FloatArray
+    l: FloatArray
+    half_lon: FloatArray
+    half_lat: FloatArray
+    v_along: FloatArray
+    dheading: FloatArray
+    is_red_light: np.ndarray
+    is_static: np.ndarray
+
+    @classmethod
+    def build(cls, ref: ReferencePath, forecast: ObjectForecast, num_samples: int) -> ObjectsInFrame:
+        o = forecast.num_objects
+        n = min(num_samples, forecast.time_s.shape[0])
+        if o == 0:
+            z = np.zeros((0, n))
+            return cls(z, z, z, z, z, z, np.zeros(0, bool), np.zeros(0, bool))
+        xy = np.stack([forecast.x[:, :n], forecast.y[:, :n]], axis=-1).reshape(-1, 2)
+        s, l = ref.project(xy)
+        s, l = s.reshape(o, n), l.reshape(o, n)
+        _, _, hr, _ = ref.interpolate(s)
+        dh = wrap_angle(forecast.heading[:, :n] - hr)
+        c, sn = np.abs(np.cos(dh)), np.abs(np.sin(dh))
+        ln, wd = forecast.length[:, None], forecast.width[:, None]
+        half_lon = 0.5 * ln * c + 0.5 * wd * sn
+        half_lat = 0.5 * ln * sn + 0.5 * wd * c
+        v_along = np.where(forecast.is_static[:, None], 0.0, forecast.speed[:, None] * np.cos(dh))
+        return cls(s, l, half_lon, half_lat, v_along, dh, forecast.is_red_light.copy(), forecast.is_static.copy())
+
+
+class Refiner(Protocol):
+    """Optional refinement stage: returns (ok, x, y, heading, v, a) over its N + 1 samples, or ok = False."""
+
+    horizon: int
+
+    def refine(
+        self,
+        state: tuple[float, float, float, float, float, float],
+        x: FloatArray,
+        y: FloatArray,
+        heading: FloatArray,
+        v: FloatArray,
+    ) -> tuple[bool, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, str]: ...
+
+
+class CasadiStage:
+    """Adapter of :class:`solvers.casadi_refine.BicycleRefiner` (imported only when the stage is enabled)."""
+
+    def __init__(self, horizon: int, dt: float, params: VehicleParameters, cfg: GCPGPOptConfig) -> None:
+        mod = importlib.import_module("solvers.casadi_refine")
+        lim = cfg.limits
+        rk = cfg.ruckig_limits()
+        limits = mod.RefineLimits(
+            v_max=lim.v_max_mps,
+            a_min=rk["a_min"],
+            a_max=rk["a_max"],
+            jerk_max=rk["j_max"],
+            steer_max=cfg.path_qp.max_steer_rad,
+            steer_rate_max=cfg.path_qp.max_steer_rate_radps,
+            a_lat_max=cfg.speed_qp.a_lat_max_mps2,
+        )
+        self.horizon = int(horizon)
+        self._solver = mod.BicycleRefiner(
+            horizon=self.horizon,
+            dt=dt,
+            wheel_base=params.wheel_base,
+            limits=limits,
+            max_cpu_time_s=cfg.casadi.max_cpu_time_s,
+        )
+
+    def refine(
+        self,
+        state: tuple[float, float, float, float, float, float],
+        x: FloatArray,
+        y: FloatArray,
+        heading: FloatArray,
+        v: FloatArray,
+    ) -> tuple[bool, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, str]:
+        n = self.horizon + 1
+        res = self._solver.solve(np.asarray(state), x[:n], y[:n], heading[:n], v[:n])
+        ok = bool(res.status.has_solution) and bool(np.all(np.isfinite(res.x)))
+        return ok, res.x, res.y, res.heading, res.v, res.a, str(res.message)
+
+
+# ------------------------------------------------------------------------------------------------ smoother
+@dataclass
+class Smoother:
+    """Persistent solvers (one path QP per knot spacing, one speed QP, one ruckig profiler) and their glue."""
+
+    cfg: GCPGPOptConfig
+    params: VehicleParameters
+    _path_qps: dict[float, PathQP] = field(default_factory=dict, init=False, repr=False)
+    _speed_qp: SpeedQP = field(init=False, repr=False)
+    _profiler: RuckigProfiler = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        c = self.cfg
+        sq = c.speed_qp
+        self._speed_qp = SpeedQP(
+            n_knots=c.num_steps + 1,
+            dt=c.dt_s,
+            weights=SpeedQPWeights(w_s=sq.w_s, w_v=sq.w_v, w_a=sq.w_a, w_j=sq.w_j),
+            soft_stop_weight=sq.soft_stop_weight if sq.soft_stop_weight > 0 else None,
+        )
+        rk = c.ruckig_limits()
+        lim = c.limits
+        self._profiler = RuckigProfiler(
+            limits=LongitudinalLimits(v_max=lim.v_max_mps, a_max=rk["a_max"], a_min=rk["a_min"], j_max=rk["j_max"]),
+            emergency_limits=LongitudinalLimits(
+                v_max=max(lim.v_max_mps, 40.0), a_max=lim.a_max_mps2, a_min=lim.a_min_mps2, j_max=lim.j_max_mps3
+            ),
+            dt=c.dt_s,
+            n_samples=c.num_steps + 1,
+        )
+
+    @property
+    def t(self) -> FloatArray:
+        return self._speed_qp.t
+
+    def _path_qp(self, ds: float) -> PathQP:
+        qp = self._path_qps.get(ds)
+        if qp is None:
+            p = self.cfg.path_qp
+            w = PathQPWeights(w_l=p.w_l, w_dl=p.w_dl, w_ddl=p.w_ddl, w_dddl=p.w_dddl, w_ref=p.w_ref)
+            qp = PathQP(p.n_knots, ds, w)
+            self._path_qps[ds] = qp
+        return qp
+
+    # -------------------------------------------------------------------------------------------- 1. path
+    def plan_path(
+        self,
+        frame: RouteFrame,
+        s0: float,
+        init: tuple[float, float, float],
+        cand_s: FloatArray,
+        cand_l: FloatArray,
+        objects: ObjectsInFrame,
+        speed: float,
+    ) -> tuple[PathPlan, bool]:
+        """Lateral plan from the ego's station ``s0`` (returns (plan, fell_back))."""
+        p = self.cfg.path_qp
+        n = p.n_knots
+        reach = max(float(cand_s[-1]) - s0, speed * self.cfg.horizon_s, 10.0) + 5.0
+        ds = next((d for d in p.ds_options_m if (n - 1) * d >= reach), p.ds_options_m[-1])
+        s_k: FloatArray = s0 + ds * np.arange(n, dtype=np.float64)
+        order = np.argsort(cand_s, kind="stable")
+        l_ref = np.interp(s_k, cand_s[order], cand_l[order])
+        raw = _raw_path(s_k, l_ref, init)
+        if not p.enabled:
+            return raw, False
+        half = 0.5 * self.params.width + p.clearance_m
+        right, left = frame.corridor_at(s_k)
+        lo, hi = right + half, left - half
+        lo, hi = _nudge_static(s_k, lo, hi, l_ref, objects, half, self.params, p.static_speed_mps)
+        lo = np.minimum(lo, l_ref - 0.05)
+        hi = np.maximum(hi, l_ref + 0.05)
+        _, _, _, kappa_ref = frame.ref.interpolate(s_k)
+        kappa_max = math.tan(p.max_steer_rad) / self.params.wheel_base
+        dddl = lateral_jerk_limit(p.max_steer_rate_radps, self.params.wheel_base, speed, min_speed=2.0)
+        init_c = (float(init[0]), float(np.clip(init[1], -p.dl_max, p.dl_max)), float(init[2]))
+        ddl_lo, ddl_hi = -kappa_max - kappa_ref[0], kappa_max - kappa_ref[0]
+        init_c = (init_c[0], init_c[1], float(np.clip(init_c[2], ddl_lo, ddl_hi)))
+        prob = PathQPProblem(
+            ds=ds,
+            l_lo=lo,
+            l_hi=hi,
+            kappa_ref=kappa_ref,
+            l_ref=l_ref,
+            init=init_c,
+            kappa_max=kappa_max,
+            dddl_max=dddl,
+            dl_max=p.dl_max,
+            end_state=(float(l_ref[-1]), 0.0, 0.0),
+            s0=s0,
+        )
+        res = self._path_qp(ds).solve(prob)
+        if res.status.has_solution and res.max_violation <= p.max_violation and np.all(np.isfinite(res.l)):
+            return PathPlan(res.s, res.l, res.dl, res.ddl, res), False
+        return raw, True
+
+    # -------------------------------------------------------------------------------------------- 2. speed
+    def speed_bounds(
+        self,
+        frame: RouteFrame,
+        path: PathPlan,
+        s0: float,
+        v0: float,
+        cand_s: FloatArray,
+        cand_v: FloatArray,
+        objects: ObjectsInFrame,
+        red_connectors: Collection[str],
+    ) -> SpeedPlan:
+        """v_max, s_hi and references on the output grid (step 2 of the module recipe)."""
+        c = self.cfg
+        sq = c.speed_qp
+        t = self.t
+        prm = self.params
+        v_ref = np.clip(cand_v, 0.0, c.limits.v_max_mps)
+        s_ref = np.maximum.accumulate(cand_s) - s0
+        # speed limit along the smoothed path (curvature of the composed path)
+        ps = s0 + np.arange(0.0, max(float(s_ref[-1]), v0 * c.horizon_s, 10.0) + 10.0, 1.0)
+        l, dl, ddl = path.sample(ps)
+        _, _, _, kappa = frame.ref.frenet_to_cartesian(ps, l, dl, ddl)
+        vmax = curvature_speed_limit(
+            c.dt_s, v_ref, ps - s0, kappa, frame.speed_limit_at(ps), sq.a_lat_max_mps2, sq.v_curve_min_mps, 0.0
+        )
+        vmax = np.minimum(vmax, c.limits.v_max_mps)
+        # never ask for more braking than the QP can deliver (Apollo's retry with v <= max(limit, v0))
+        vmax = np.maximum(vmax, v0 + 0.8 * sq.a_min_mps2 * t)
+        v_ref = np.minimum(v_ref, vmax)
+        s_hard = np.full(t.shape, np.inf)
+        a_brake = -c.ruckig_limits()["a_min"]
+        # red lights: stop before the connector entry while that is still possible
+        for lid, cs0, _ in frame.connectors:
+            if lid not in red_connectors:
+                continue
+            d = cs0 - s0 - prm.front_length - sq.stop_margin_m
+            if d < -0.5 or v0 * v0 / (2.0 * max(d, 1e-3)) > a_brake:
+                continue  # already past the line, or it cannot be stopped for any more (go through)
+            s_hard = np.minimum(s_hard, d)
+        # objects on the path
+        n = min(objects.s.shape[1], t.shape[0])
+        if objects.s.shape[0]:
+            s_hard = np.minimum(s_hard, self._object_bounds(path, s0, v0, cand_s, objects, n, a_brake))
+        s_hi = s_hard.copy()
+        if frame.route_end:
+            s_hi = np.minimum(s_hi, frame.ref.length - s0 - prm.front_length - sq.stop_margin_m)
+        s_hi = np.maximum(s_hi, 0.0)
+        s_hi[0] = max(s_hi[0], 0.0)
+        return SpeedPlan(t, vmax, s_hi, s_hard, v_ref, s_ref, None)
+
+    def _object_bounds(
+        self,
+        path: PathPlan,
+        s0: float,
+        v0: float,
+        cand_s: FloatArray,
+        obj: ObjectsInFrame,
+        n: int,
+        a_brake: float,
+    ) -> FloatArray:
+        sq = self.cfg.speed_qp
+        prm = self.params
+        t = self.t
+        out = np.full(t.shape, np.inf)
+        s, l, hl, hw, va = (a[:, :n] for a in (obj.s, obj.l, obj.half_lon, obj.half_lat, obj.v_along))
+        l_path, _, _ = path.sample(s.ravel())
+        l_path = l_path.reshape(s.shape)
+        on_path = np.abs(l - l_path) - hw <= 0.5 * prm.width + sq.corridor_margin_m
+        rear = s - hl - s0  # object's rear edge relative to the ego rear axle
+        ahead = rear > prm.front_length - 0.5
+        relevant = on_path & ahead & ~obj.is_red_light[:, None]
+        stop_dist = v0 * v0 / (2.0 * a_brake)
+        for o in np.flatnonzero(relevant.any(axis=1)):
+            mask = relevant[o]
+            is_lead = bool(mask[0]) and (obj.is_static[o] or abs(float(obj.dheading[o, 0])) < np.pi / 3)
+            if is_lead:
+                gap = sq.standstill_gap_m + sq.time_gap_s * np.maximum(va[o], 0.0)
+                bound = np.where(mask, rear[o] - prm.front_length - gap, np.inf)
+                out[:n] = np.minimum(out[:n], bound)
+                continue
+            # crossing / merging object: yield over its occupancy window unless the candidate clears it first
+            ti = np.flatnonzero(mask)
+            t_enter, t_exit = float(t[ti[0]]), float(t[ti[-1]])
+            s_enter = float(np.min(rear[o, ti]))
+            s_exit = float(np.max(s[o, ti] + hl[o, ti] - s0))
+            k_enter = int(np.clip(round((t_enter - sq.crossing_time_buffer_s) / self.cfg.dt_s), 0, len(cand_s) - 1))
+            if cand_s[k_enter] - s0 - prm.rear_length > s_exit + sq.crossing_margin_m:
+                continue  # passes before the object arrives
+            stop = s_enter - prm.front_length - sq.crossing_margin_m
+            if stop < stop_dist:
+                continue  # cannot yield any more: the gates of the selection decide
+            window = (t >= t_enter - sq.crossing_time_buffer_s) & (t <= t_exit + sq.crossing_time_buffer_s)
+            out = np.where(window, np.minimum(out, stop), out)
+        return out
+
+    def plan_speed(self, plan: SpeedPlan, init: tuple[float, float]) -> tuple[SpeedPlan, bool]:
+        """Solve the speed QP on ``plan``'s bounds (returns (plan with result, fell_back))."""
+        sq = self.cfg.speed_qp
+        if not sq.enabled:
+            return plan, False
+        v0 = max(float(init[0]), 0.0)
+        a0 = float(np.clip(init[1], sq.a_min_mps2, sq.a_max_mps2))
+        prob = SpeedQPProblem(
+            v_max=np.maximum(plan.v_max, 0.0),
+            s_hi=plan.s_hi,
+            s_lo=np.full(plan.t.shape, -np.inf),
+            s_ref=plan.s_ref,
+            v_ref=plan.v_ref,
+            init=(0.0, v0, a0),
+            a_min=sq.a_min_mps2,
+            a_max=sq.a_max_mps2,
+            j_min=-sq.j_max_mps3,
+            j_max=sq.j_max_mps3,
+        )
+        res = self._speed_qp.solve(prob)
+        ok = (
+            res.status.has_solution
+            and res.max_violation <= sq.max_violation
+            and bool(np.all(np.isfinite(res.s)))
+            and bool(np.all(res.v >= -0.05))
+        )
+        if not ok:
+            return plan, True
+        return SpeedPlan(plan.t, plan.v_max, plan.s_hi, plan.s_hard, plan.v_ref, plan.s_ref, res), False
+
+    # -------------------------------------------------------------------------------------------- 3. profile
+    def profile(self, plan: SpeedPlan, init: tuple[float, float]) -> tuple[ProfileResult, dict[str, float]]:
+        """Executed jerk-limited profile (relative stations from 0); returns (profile, fallback flags)."""
+        c = self.cfg
+        rk = c.ruckig_limits()
+        v0 = max(float(init[0]), 0.0)
+        a0 = float(np.clip(init[1], rk["a_min"], rk["a_max"]))
+        v_cap = float(max(np.max(plan.v_max), 0.5))
+        self._profiler.limits = LongitudinalLimits(
+            v_max=v_cap,
+            a_max=rk["a_max"],
+            a_min=rk["a_min"],
+            j_max=rk["j_max"],
+        )
+        flags = {"ruckig": 0.0, "ruckig_st": 0.0}
+        s_stop = float(np.min(plan.s_hi))
+        if plan.result is not None:
+            kt = np.asarray(c.ruckig.knot_times_s)
+            s_k, v_k, a_k = plan.result.sample(kt)
+            prof = self._profiler.track(v0, a0, kt, s_k, np.maximum(v_k, 0.0), a_k)
+        elif np.isfinite(s_stop) and s_stop < float(plan.s_ref[-1]) + 1.0:
+            prof = self._profiler.stop_at(v0, a0, max(s_stop, 0.0))
+        else:
+            prof = self._profiler.cruise(v0, a0, float(min(plan.v_ref[min(30, len(plan.v_ref) - 1)], v_cap)))
+        if prof.status is SolveStatus.INVALID_INPUT or not np.all(np.isfinite(prof.s)):
+            flags["ruckig"] = 1.0
+            return self._safe_profile(v0), flags
+        if prof.status is SolveStatus.FALLBACK:
+            flags["ruckig"] = 1.0
+        # ruckig knows no obstacles: a profile overrunning a hard ST bound is replaced by a stop before it
+        limit = np.maximum(plan.s_hard, plan.result.s if plan.result is not None else 0.0) + c.ruckig.st_tolerance_m
+        if np.any(prof.s > limit):
+            flags["ruckig_st"] = 1.0
+            stop = float(max(np.min(plan.s_hard), 0.0))
+            prof2 = self._profiler.stop_at(v0, a0, stop)
+            if prof2.status is SolveStatus.INVALID_INPUT or not np.all(np.isfinite(prof2.s)):
+                flags["ruckig"] = 1.0
+                return self._safe_profile(v0), flags
+            if prof2.status is SolveStatus.FALLBACK:
+                flags["ruckig"] = 1.0
+            prof = prof2
+        return prof, flags
+
+    def emergency_profile(self, init: tuple[float, float]) -> tuple[ProfileResult, dict[str, float]]:
+        """Stop as fast as the configured limits allow (velocity interface to 0 with ``limits``)."""
+        lim = self.cfg.limits
+        v0 = max(float(init[0]), 0.0)
+        a0 = float(np.clip(init[1], lim.a_min_mps2, lim.a_max_mps2))
+        self._profiler.limits = LongitudinalLimits(
+            v_max=max(v0, 0.5), a_max=lim.a_max_mps2, a_min=lim.a_min_mps2, j_max=lim.j_max_mps3
+        )
+        prof = self._profiler.cruise(v0, a0, 0.0)
+        flags = {"ruckig": 0.0, "ruckig_st": 0.0}
+        if prof.status is SolveStatus.INVALID_INPUT or not np.all(np.isfinite(prof.s)):
+            flags["ruckig"] = 1.0
+            return self._safe_profile(v0), flags
+        if prof.status is SolveStatus.FALLBACK:
+            flags["ruckig"] = 1.0
+        return prof, flags
+
+    def _safe_profile(self, v0: float) -> ProfileResult:
+        """Closed-form stop at the configured deceleration (the last resort when ruckig itself failed)."""
+        lim = self.cfg.limits
+        t = self.t
+        dec = -lim.a_min_mps2
+        ts = v0 / dec
+        tc = np.minimum(t, ts)
+        v = np.maximum(v0 - dec * tc, 0.0)
+        s = v0 * tc - 0.5 * dec * tc**2
+        a = np.where(t < ts, -dec, 0.0)
+        from solvers.ruckig_profile import FallbackLevel
+
+        return ProfileResult(
+            SolveStatus.FALLBACK,
+            FallbackLevel.CONSTANT_DECEL,
+            t,
+            s,
+            v,
+            a,
+            np.zeros_like(t),
+            self._profiler.emergency_limits,
+            ts,
+            int(np.searchsorted(t, ts)) if ts < t[-1] else -1,
+            "safe profile",
+        )
+
+
+def _raw_path(s_k: FloatArray, l_ref: FloatArray, init: tuple[float, float, float]) -> PathPlan:
+    """The candidate's own offsets as a path (finite-difference derivatives); starts at the ego's offset."""
+    l = l_ref.copy()
+    # blend from the ego's offset into the candidate over the first knots so the path starts at the ego
+    w = np.clip(1.0 - (s_k - s_k[0]) / max(10.0, s_k[-1] - s_k[0]) * 4.0, 0.0, 1.0)
+    l = l + w * (init[0] - l[0])
+    dl = np.gradient(l, s_k)
+    ddl = np.gradient(dl, s_k)
+    return PathPlan(s_k, l, dl, ddl, None)
+
+
+def _nudge_static(
+    s_k: FloatArray,
+    lo: FloatArray,
+    hi: FloatArray,
+    l_ref: FloatArray,
+    obj: ObjectsInFrame,
+    half: float,
+    params: VehicleParameters,
+    static_speed: float,
+) -> tuple[FloatArray, FloatArray]:
+    """Narrow the corridor around static objects on the side the candidate passes them (skip if blocking)."""
+    if obj.s.shape[0] == 0:
+        return lo, hi
+    lo, hi = lo.copy(), hi.copy()
+    s0, l0, hl0, hw0 = obj.s[:, 0], obj.l[:, 0], obj.half_lon[:, 0], obj.half_lat[:, 0]
+    static = (obj.is_static | (np.abs(obj.v_along[:, 0]) < static_speed)) & ~obj.is_red_light
+    for o in np.flatnonzero(static):
+        span = (s_k >= s0[o] - hl0[o] - params.front_length) & (s_k <= s0[o] + hl0[o] + params.rear_length)
+        if not span.any():
+            continue
+        side = float(np.mean(l_ref[span])) - l0[o]
+        if side >= 0:
+            new_lo = np.where(span, np.maximum(lo, l0[o] + hw0[o] + half), lo)
+            if np.all(new_lo <= hi):
+                lo = new_lo
+        else:
+            new_hi = np.where(span, np.minimum(hi, l0[o] - hw0[o] - half), hi)
+            if np.all(lo <= new_hi):
+                hi = new_hi
+    return lo, hi
+
+
+# ------------------------------------------------------------------------------------------------ compose
+@dataclass(frozen=True)
+class ComposedPlan:
+    """The executed plan on the output grid (T,): rear-axle poses, curvature [1/m], speed, acceleration."""
+
+    t: FloatArray
+    x: FloatArray
+    y: FloatArray
+    heading: FloatArray
+    curvature: FloatArray
+    velocity: FloatArray
+    acceleration: FloatArray
+    s: FloatArray
+
+
+def compose(frame: RouteFrame, path: PathPlan, s0: float, profile: ProfileResult) -> ComposedPlan:
+    """s(t) (relative to ``s0``) with l(s) -> Cartesian (Frenet -> Cartesian of the reference path)."""
+    s = s0 + profile.s
+    l, dl, ddl = path.sample(s)
+    x, y, h, kappa = frame.ref.frenet_to_cartesian(s, l, dl, ddl)
+    _, _, _, kr = frame.ref.interpolate(s)
+    factor = np.sqrt((1.0 - kr * l) ** 2 + dl**2)
+    v = np.maximum(profile.v * factor, 0.0)
+    a = profile.a * factor
+    return ComposedPlan(profile.t, x, y, h, kappa, v, a, s)
