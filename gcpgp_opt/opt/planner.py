@@ -427,6 +427,7 @@ class GCPGPOptPlanner(AbstractPlanner):
             max_static=fc.max_static,
             exclude_ids=self._collided,
         )
+        graph = self._init.map
         connectors = [lid for lid in sorted(self._init.route.on_route_lane_ids) if graph.lanes[lid].is_connector]
         red = red_light_forecast(
             graph, connectors, current_input.red_lights, centre, times, depth=fc.red_light_depth_m, radius=fc.radius_m
