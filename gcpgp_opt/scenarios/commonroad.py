@@ -28,6 +28,12 @@ Map conversion (``nuplan_benchmark.md`` §7.2 semantics):
   into), or the lanelet itself when it has none; status per time step from the light's cycle. Lights without a
   cycle are ignored (no status can be known).
 
+Route of a recorded ego: per recorded centre pose from iteration 0 on, the heading-aligned lane containing it
+(continuity first); their roadblocks in driving order; roadblocks the graph cannot connect (a path clipping a
+dead-end or unrelated lanelet) dropped by :func:`consistent_roadblocks` (count in ``route_roadblocks_dropped``);
+then :func:`~gcpgp_opt.maps.route.repair_route` from the rear-axle pose at iteration 0. No route -> the candidate
+is skipped with reason ``no_route`` (no lane containing any pose: ``off_map``).
+
 Scenario time axis (``Scenario`` docstring): 0.1 s samples; iteration 0 is ``num_history`` = 20 samples (2 s)
 after the candidate's first recorded sample. With ``F`` recorded samples after iteration 0 the split is::
 
@@ -506,7 +512,7 @@ def _scene_tracks(scene: Any, path: Path) -> _SceneTracks:
         vel_y = [getattr(s, "velocity_y", None) for s in states]
         acc = np.array([np.nan if getattr(s, "acceleration", None) is None else float(s.acceleration) for s in states])
         length, width = _shape_box(o.obstacle_shape)
-        static = _enum_value(o.obstacle_role) == "static" or len(states) == 1
+        static = _enum_value(o.obstacle_role) == "static"  # a dynamic obstacle seen once is valid once
         is_dyn[i] = not static
         if static:
             m = np.ones(num_t, bool)
