@@ -467,22 +467,22 @@ def _finite_diff(
     Central difference where both neighbours are valid, one-sided where one is, 0 where none is.
     """
     t_len = values.shape[1]
-    out = np.zeros((values.shape[0], len(idx)))
-    num = np.zeros_like(out)
-    for step in (-1, 1):
-        nb = idx + step
-        ok_col = (nb >= 0) & (nb < t_len)
-        nbc = np.clip(nb, 0, t_len - 1)
-        dt = (times[nbc] - times[idx]) * step
-        ok = valid[:, idx] & valid[:, nbc] & ok_col[None, :] & (dt[None, :] > 1e-6)
-        dv = (values[:, nbc] - values[:, idx]) * step
-        if angular:
-            dv = wrap_angle(dv)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            d = np.where(ok, dv / np.where(dt > 1e-6, dt, 1.0)[None, :], 0.0)
-        out += d
-        num += ok
-    return np.where(num > 0, out / np.maximum(num, 1), 0.0)
+    if t_len < 2:
+        return np.zeros((values.shape[0], len(idx)))
+    dt = np.diff(times)
+    dt_ok = dt > 1e-6
+    dv = np.diff(values, axis=1)
+    if angular:
+        dv = wrap_angle(dv)
+    ok = valid[:, 1:] & valid[:, :-1] & dt_ok[None, :]
+    rate = np.where(ok, dv / np.where(dt_ok, dt, 1.0)[None, :], 0.0)  # (V, T-1) between k and k+1
+    back = np.clip(idx - 1, 0, t_len - 2)
+    fwd = np.clip(idx, 0, t_len - 2)
+    ok_b = ok[:, back] & (idx >= 1)[None, :]
+    ok_f = ok[:, fwd] & (idx <= t_len - 2)[None, :]
+    num = ok_b.astype(np.float64) + ok_f
+    total = np.where(ok_b, rate[:, back], 0.0) + np.where(ok_f, rate[:, fwd], 0.0)
+    return np.where(num > 0, total / np.maximum(num, 1.0), 0.0)
 
 
 def _nearest_pose(
