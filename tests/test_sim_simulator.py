@@ -226,3 +226,18 @@ def test_braking_trajectory_and_checks() -> None:
     assert check_trajectory(almost) is None  # within the 1e-6 s tolerance
     too_short = Trajectory(b.time_s * (8.0 - 1e-5) / 8.0, b.x, b.y, b.heading, b.velocity, b.acceleration)
     assert "shorter" in str(check_trajectory(too_short))
+
+
+def test_planner_sees_current_traffic_lights() -> None:
+    from test_sim_fixtures import time_axis
+    from test_sim_idm_agents import _intersection_scenario
+
+    from gcpgp_opt.types import TrafficLightStatus
+
+    t = time_axis(150)
+    status = np.where(t < 2.0, TrafficLightStatus.GREEN, TrafficLightStatus.RED)
+    sc = _intersection_scenario(status, []).with_iterations(40)
+    planner = RecordingPlanner(sc)
+    simulate(sc, planner, SimulationMode.CLOSED_LOOP_NONREACTIVE)
+    assert planner.inputs[19].traffic_lights == {"straight": TrafficLightStatus.GREEN, "left": TrafficLightStatus.GREEN}
+    assert planner.inputs[20].red_lights == frozenset({"straight", "left"})
