@@ -266,28 +266,28 @@ def score_proposals(
     collision_gate = np.ones(b)
     t_coll = np.full(b, np.inf)
     collided = hit_any.copy()  # any collision (at fault or not) removes the object from TTC
-    for bi, oi in zip(*np.nonzero(hit_any), strict=True):
-        kk = int(hit_k[bi, oi])
-        if speed[bi, kk] <= STOPPED_SPEED_THRESHOLD_MPS:
-            continue  # stopped ego: not at fault
-        at_fault = bool(static_obj[oi])
-        if not at_fault:
-            rel = obj_xy_all[oi, kk] - np.array([rollout.x[bi, kk], rollout.y[bi, kk]])
-            ang = abs(float(wrap_angle(np.arctan2(rel[1], rel[0]) - h[bi, kk])))
-            if ang > REAR_ANGLE_THRESHOLD_RAD:
-                continue  # hit from behind
-            front = segment_box_overlap(ego_c[bi, kk, FL], ego_c[bi, kk, FR], obj_c_all[oi, kk])
-            at_fault = bool(front) or _in_multiple_lanes(context.map, ego_c[bi, kk])
-        if not at_fault:
-            continue
-        t_coll[bi] = min(t_coll[bi], float(t[kk]))
-        is_agent = int(forecast.agent_type[oi]) != int(AgentType.STATIC)
-        collision_gate[bi] = min(collision_gate[bi], 0.0 if is_agent else cfg.static_collision_score)
+    bi, oi = np.nonzero(hit_any)  # first collision of every (proposal, object) pair, classified at once
+    ki = hit_k[bi, oi]
+    moving_ego = speed[bi, ki] > STOPPED_SPEED_THRESHOLD_MPS
+    rel = obj_xy_all[oi, ki] - np.stack([rollout.x[bi, ki], rollout.y[bi, ki]], axis=-1)
+    bearing = np.abs(wrap_angle(np.arctan2(rel[:, 1], rel[:, 0]) - h[bi, ki]))
+    rear = bearing > REAR_ANGLE_THRESHOLD_RAD
+    front = segment_box_overlap(ego_c[bi, ki, FL], ego_c[bi, ki, FR], obj_c_all[oi, ki])
+    at_fault = moving_ego & (static_obj[oi] | (~rear & front))
+    lateral = np.flatnonzero(moving_ego & ~static_obj[oi] & ~rear & ~front)
+    for j in lateral:  # rare: lane look-ups only for lateral hits
+        at_fault[j] = _in_multiple_lanes(context.map, ego_c[bi[j], ki[j]])
+    for j in np.flatnonzero(at_fault):
+        t_coll[bi[j]] = min(t_coll[bi[j]], float(t[ki[j]]))
+        is_agent = int(forecast.agent_type[oi[j]]) != int(AgentType.STATIC)
+        collision_gate[bi[j]] = min(collision_gate[bi[j]], 0.0 if is_agent else cfg.static_collision_score)
 
     # ---- TTC: constant-velocity shifted footprints against the forecast at the shifted time
     ttc_hit = np.zeros((b, k), bool)
     moving = speed > STOPPED_EGO_SPEED_MPS
     for shift in cfg.ttc_shifts_s:
+        if shift <= 0.0:
+            continue  # an overlap at shift 0 is a collision, and collided objects are excluded from TTC
         ks = int(round(shift / dt))
         kidx = np.minimum(np.arange(k) + ks, kf - 1)
         sx = cx + speed * shift * np.cos(h)
