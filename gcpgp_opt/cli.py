@@ -23,8 +23,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-class UserError(Exception):
-    """An error caused by the user's input: printed as one line, exit status 2."""
+from gcpgp_opt.errors import UserError  # noqa: E402  (re-exported: ``from gcpgp_opt.cli import UserError``)
+
+__all__ = ["COMMANDS", "UserError", "main"]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
