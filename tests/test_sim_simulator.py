@@ -211,7 +211,16 @@ def test_log_replay_planner() -> None:
     np.testing.assert_array_equal(last.velocity, sc.ego.velocity[k : k + 81])
     assert last.time_s[0] == 0.0
     with pytest.raises(ValueError):
-        LogReplayPlanner(scenario=sc, horizon_s=9.0)
+        LogReplayPlanner(scenario=sc, horizon_s=0.0)
+    # a horizon beyond the recorded future continues the last recorded state at constant speed and heading
+    longer = LogReplayPlanner(scenario=sc, horizon_s=9.0)
+    hist9 = simulate(sc, longer, SimulationMode.OPEN_LOOP)
+    plan = hist9.trajectories[-1]
+    assert plan.duration_s == pytest.approx(9.0)
+    np.testing.assert_array_equal(plan.x[:81], sc.ego.x[k : k + 81])
+    step = np.hypot(np.diff(plan.x[80:]), np.diff(plan.y[80:]))
+    np.testing.assert_allclose(step, max(sc.ego.velocity[-1], 0.0) * sc.dt, atol=1e-9)
+    np.testing.assert_allclose(plan.heading[80:], sc.ego.heading[-1])
     with pytest.raises(TypeError):
         LogReplayPlanner(scenario=None)  # type: ignore[arg-type]
 
