@@ -218,9 +218,10 @@ def test_log_replay_planner() -> None:
     plan = hist9.trajectories[-1]
     assert plan.duration_s == pytest.approx(9.0)
     np.testing.assert_array_equal(plan.x[:81], sc.ego.x[k : k + 81])
-    step = np.hypot(np.diff(plan.x[80:]), np.diff(plan.y[80:]))
+    rec = len(sc.ego) - k  # samples of the plan that are recorded
+    step = np.hypot(np.diff(plan.x[rec - 1 :]), np.diff(plan.y[rec - 1 :]))
     np.testing.assert_allclose(step, max(sc.ego.velocity[-1], 0.0) * sc.dt, atol=1e-9)
-    np.testing.assert_allclose(plan.heading[80:], sc.ego.heading[-1])
+    np.testing.assert_allclose(plan.heading[rec - 1 :], sc.ego.heading[-1])
     with pytest.raises(TypeError):
         LogReplayPlanner(scenario=None)  # type: ignore[arg-type]
 
