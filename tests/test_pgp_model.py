@@ -19,7 +19,14 @@ from gcpgp_opt.predict.batch import (
     PGPBatch,
 )
 from gcpgp_opt.predict.clustering import batched_kmeans, cluster_modes, rank_probabilities, ward_ranks
-from gcpgp_opt.predict.model import NEG_FILL, PGPConfig, PGPModel, count_parameters, sample_traversals
+from gcpgp_opt.predict.model import (
+    NEG_FILL,
+    PGPConfig,
+    PGPModel,
+    count_parameters,
+    sample_traversals,
+    unique_rows,
+)
 
 
 @pytest.fixture(autouse=True)
@@ -408,3 +415,12 @@ def test_cluster_modes_are_member_means_sorted_by_rank() -> None:
     assert (res.probs[:, :-1] >= res.probs[:, 1:]).all()
     res.modes.sum().backward()  # differentiable with respect to the samples
     assert samples.grad is not None and torch.isfinite(samples.grad).all()
+
+
+@settings(max_examples=20, deadline=None)
+@given(rows=st.integers(1, 300), cols=st.integers(1, 6), high=st.integers(1, 5), seed=st.integers(0, 1000))
+def test_unique_rows_matches_torch_unique(rows: int, cols: int, high: int, seed: int) -> None:
+    x = torch.randint(0, high, (rows, cols), generator=torch.Generator().manual_seed(seed))
+    u, inv = unique_rows(x)
+    u_ref, inv_ref = torch.unique(x, dim=0, return_inverse=True)
+    assert torch.equal(u, u_ref) and torch.equal(inv, inv_ref)

@@ -427,37 +427,57 @@ class TraversalEncoder(nn.Module):
         ck = wk @ self.key_emb.bias + bk
         mv = wv @ self.val_emb.weight
         cv = wv @ self.val_emb.bias + bv
-        q = (self.query_emb(h_agent) @ wq.T + bq).reshape(b, heads, a // heads)  # (B, heads, hd)
+        hd = a // heads
+        scale = 1.0 / math.sqrt(hd)
+        q = (self.query_emb(h_agent) @ wq.T + bq).reshape(b, heads, hd)  # (B, Z, hd)
         pe_inv = self.inv_freq
         assert isinstance(pe_inv, torch.Tensor)
         pe = sinusoidal_table(h, e, pe_inv)  # (H, e)
         enc2 = torch.cat([node_enc, node_enc.new_zeros(b, n, e)], dim=1)  # goal states -> zero vectors
-        node_k = enc2 @ mk.T + ck  # (B, 2N, a)
-        node_v = enc2 @ mv.T + cv
-        pe_k = pe @ mk.T  # (H, a)
-        pe_v = pe @ mv.T
+        # The query depends only on the batch element, so a traversal's logits are gathers of per-node and
+        # per-position logits: q.(k_node + k_pe) = q.k_node + q.k_pe (no per-traversal key tensor).
+        node_k = (enc2 @ mk.T + ck).reshape(b, 2 * n, heads, hd)
+        node_logit = torch.einsum("bnzd,bzd->bnz", node_k, q).reshape(b * 2 * n, heads) * scale
+        pe_logit = torch.einsum("tzd,bzd->btz", (pe @ mk.T).reshape(h, heads, hd), q) * scale  # (B, H, Z)
+        node_v = (enc2 @ mv.T + cv).reshape(b * 2 * n, a)
+        pe_v = (pe @ mv.T).reshape(h, heads, hd)
 
-        # Batch-wide unique traversals (exact; torch.unique is deterministic).
+        # Batch-wide unique traversals (exact and deterministic).
         bidx = torch.arange(b, device=traversals.device)[:, None, None].expand(b, k, 1)
-        keyed = torch.cat([bidx, traversals], dim=-1).reshape(b * k, h + 1)
-        uniq, inverse = torch.unique(keyed, dim=0, return_inverse=True)
+        uniq, inverse = unique_rows(torch.cat([bidx, traversals], dim=-1).reshape(b * k, h + 1))
         ub = uniq[:, 0]
         useq = uniq[:, 1:]  # (U, H)
-        keys = node_k[ub[:, None], useq] + pe_k[None]  # (U, H, a)
-        vals = node_v[ub[:, None], useq] + pe_v[None]
+        u = useq.shape[0]
+        flat = ub[:, None] * (2 * n) + useq  # (U, H) rows of the per-node tables
         valid = useq < n
         valid[:, 0] = True  # the first position is always a real node
-        u = useq.shape[0]
-        hd = a // heads
-        qh = q[ub]  # (U, heads, hd)
-        kh = keys.reshape(u, h, heads, hd).transpose(1, 2)  # (U, heads, H, hd)
-        vh = vals.reshape(u, h, heads, hd).transpose(1, 2)
-        logits = torch.matmul(kh, qh.unsqueeze(-1)).squeeze(-1) / math.sqrt(hd)  # (U, heads, H)
-        logits = logits.masked_fill(~valid[:, None, :], float("-inf"))
-        w_att = torch.softmax(logits, dim=-1)
-        ctx = torch.matmul(w_att.unsqueeze(2), vh).reshape(u, a)
-        out = self.mha.out_proj(ctx)  # (U, a)
+        logits = node_logit[flat] + pe_logit[ub]  # (U, H, Z)
+        logits = logits.masked_fill(~valid[:, :, None], float("-inf"))
+        w_att = torch.softmax(logits, dim=1)  # over the H positions
+        vals = node_v[flat].reshape(u, h, heads, hd)
+        ctx = (w_att.unsqueeze(-1) * vals).sum(dim=1) + torch.einsum("utz,tzd->uzd", w_att, pe_v)
+        out = self.mha.out_proj(ctx.reshape(u, a))  # (U, a)
         return out[inverse].reshape(b, k, a)
+
+
+def unique_rows(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Unique rows of a (M, L) int64 tensor in lexicographic order, and the (M,) inverse index.
+
+    Same result as ``torch.unique(x, dim=0, return_inverse=True)`` but via L stable argsorts (a radix-style
+    lexsort), which is much faster on CPU.
+    """
+    m = x.shape[0]
+    order = torch.arange(m, device=x.device)
+    for col in range(x.shape[1] - 1, -1, -1):
+        order = order[torch.sort(x[order, col], stable=True).indices]
+    xs = x[order]
+    new = torch.ones(m, dtype=torch.bool, device=x.device)
+    if m > 1:
+        new[1:] = (xs[1:] != xs[:-1]).any(dim=1)
+    group = new.cumsum(0) - 1
+    inverse = torch.empty_like(group)
+    inverse[order] = group
+    return xs[new], inverse
 
 
 class LVMDecoder(nn.Module):
