@@ -1,0 +1,538 @@
+"""Assemble one procedural scenario of a given type: map, traffic, ego expert, route, goal, validation.
+
+Every generated scenario is checked against the expert invariants below; a scenario that violates one (or
+does not show its type's defining situation) is *not* emitted: the generator retries with the next sub-seed
+and records the rejected attempts (``metadata["attempts"]``, ``metadata["rejections"]``).
+
+Expert invariants (:func:`expert_violations`):
+
+* no collision: the ego box (Pacifica, placed at the rear axle) never overlaps a valid agent box;
+* drivable: all four ego corners lie in the drivable area at every step;
+* lights: the ego's front bumper never crosses the stop line of a connector while it is red;
+* speed: rear-axle speed <= speed limit of the lane under the ego centre + 1 m/s;
+* comfort: the six nuPlan comfort signals (``nuplan_benchmark.md`` §1.10) stay strictly inside their bounds,
+  over the scenario iterations and over the whole time axis.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from scipy.signal import savgol_filter
+
+from gcpgp_opt.maps.lane_graph import LaneGraph
+from gcpgp_opt.maps.route import route_from_lane_path
+from gcpgp_opt.scenarios.scenario import NUM_FUTURE, NUM_HISTORY, NUM_ITERATIONS, Scenario, ScenarioType
+from gcpgp_opt.scenarios.synthetic_maps import (
+    ConnectorInfo,
+    MapFamily,
+    SyntheticMap,
+    Turn,
+    build_map,
+    conflict_table,
+)
+from gcpgp_opt.scenarios.synthetic_traffic import (
+    EGO_PARAMS,
+    DriverStyle,
+    EgoPlan,
+    PathTable,
+    SimResult,
+    TrafficSpec,
+    simulate,
+)
+from gcpgp_opt.types import (
+    DT_S,
+    AgentTracks,
+    EgoStates,
+    FloatArray,
+    MissionGoal,
+    TrafficLights,
+    VehicleParameters,
+)
+
+GENERATOR_VERSION = "synth-1.0"
+"""Bumped whenever generated scenarios change (part of suite cache keys)."""
+
+MAX_ATTEMPTS = 40
+WARMUP_STEPS = 40  # 4 s of traffic simulation before the recorded window
+
+FAMILIES: dict[ScenarioType, tuple[MapFamily, ...]] = {
+    ScenarioType.TRAVERSING_INTERSECTION: (
+        MapFamily.FOUR_WAY_SIGNAL,
+        MapFamily.FOUR_WAY_STOP,
+        MapFamily.T_SIGNAL,
+        MapFamily.T_YIELD,
+    ),
+    ScenarioType.STARTING_UNPROTECTED_NONCROSS_TURN: (MapFamily.FOUR_WAY_STOP, MapFamily.T_YIELD),
+    ScenarioType.STARTING_PROTECTED_CROSS_TURN: (MapFamily.FOUR_WAY_SIGNAL, MapFamily.T_SIGNAL),
+    ScenarioType.STARTING_RIGHT_TURN: (MapFamily.FOUR_WAY_SIGNAL, MapFamily.T_SIGNAL),
+    ScenarioType.STATIONARY_AT_RED_LIGHT: (MapFamily.FOUR_WAY_SIGNAL, MapFamily.T_SIGNAL),
+    ScenarioType.FOLLOWING_LANE: (MapFamily.STRAIGHT_ROAD, MapFamily.CURVED_ROAD),
+    ScenarioType.CHANGING_LANE: (MapFamily.STRAIGHT_ROAD, MapFamily.CURVED_ROAD),
+}
+
+# nuPlan comfort bounds (open intervals)
+COMFORT_BOUNDS: dict[str, tuple[float, float]] = {
+    "lon_acceleration": (-4.05, 2.40),
+    "lat_acceleration": (-4.89, 4.89),
+    "jerk": (-8.37, 8.37),
+    "lon_jerk": (-4.13, 4.13),
+    "yaw_rate": (-0.95, 0.95),
+    "yaw_acceleration": (-1.93, 1.93),
+}
+
+
+class GenerationError(RuntimeError):
+    """No valid scenario after MAX_ATTEMPTS sub-seeds (a generator bug, never expected in practice)."""
+
+
+class _Reject(Exception):
+    """An attempt is discarded (the reason is counted in the metadata)."""
+
+
+# ---------------------------------------------------------------------------------------------- checks
+def comfort_signals(ego: EgoStates, params: VehicleParameters = EGO_PARAMS) -> dict[str, FloatArray]:
+    """nuPlan's six comfort signals of an ego trajectory (``nuplan_benchmark.md`` §1.10, SciPy savgol)."""
+    t = ego.time_s
+    n = len(t)
+    dt = float(np.mean(np.diff(t)))
+    h = np.unwrap(ego.heading)
+    yaw_acc_state = np.gradient(ego.yaw_rate, t)
+    d = params.rear_axle_to_center
+    center_ax = ego.acceleration + d * (ego.yaw_rate**2 + yaw_acc_state)
+
+    def sg(y: FloatArray, w: int, p: int, deriv: int = 0) -> FloatArray:
+        w = min(w, n)
+        return savgol_filter(y, window_length=w, polyorder=p, deriv=deriv, delta=dt)
+
+    lon = np.round(sg(center_ax, 8, 2), 8)
+    lat = np.round(sg(ego.lateral_acceleration, 8, 2), 8)
+    mag = np.round(sg(np.hypot(ego.acceleration, ego.lateral_acceleration), 8, 2), 8)
+    return {
+        "lon_acceleration": lon,
+        "lat_acceleration": lat,
+        "jerk": np.round(sg(mag, 15, 2, 1), 8),
+        "lon_jerk": np.round(sg(lon, 15, 2, 1), 8),
+        "yaw_rate": np.round(sg(h, 5, 2, 1), 8),
+        "yaw_acceleration": np.round(sg(h, 5, 3, 2), 8),
+    }
+
+
+def comfort_violations(ego: EgoStates, params: VehicleParameters = EGO_PARAMS, margin: float = 1.0) -> list[str]:
+    """Names of comfort signals leaving their (open) bounds scaled by ``margin``."""
+    out = []
+    for name, sig in comfort_signals(ego, params).items():
+        lo, hi = COMFORT_BOUNDS[name]
+        if not (np.all(sig > lo * margin) and np.all(sig < hi * margin)):
+            out.append(name)
+    return out
+
+
+def ego_corners(ego: EgoStates, params: VehicleParameters) -> FloatArray:
+    """(T, 4, 2) [m] ego footprint corners FL, RL, RR, FR from rear-axle poses."""
+    c, s = np.cos(ego.heading), np.sin(ego.heading)
+    fwd = np.stack([c, s], -1)
+    left = np.stack([-s, c], -1)
+    p = np.stack([ego.x, ego.y], -1)
+    hw = params.width / 2
+    return np.stack(
+        [
+            p + params.front_length * fwd + hw * left,
+            p - params.rear_length * fwd + hw * left,
+            p - params.rear_length * fwd - hw * left,
+            p + params.front_length * fwd - hw * left,
+        ],
+        axis=1,
+    )
+
+
+def box_overlap(
+    c1: FloatArray, h1: FloatArray, l1: FloatArray, w1: FloatArray, c2: FloatArray, h2: FloatArray, l2: FloatArray,
+    w2: FloatArray,
+) -> np.ndarray:
+    """Oriented-box overlap by the separating-axis theorem (broadcasting over leading dims).
+
+    c: (..., 2) centres [m], h: headings [rad], l/w: full lengths/widths [m].
+    """
+    d = c2 - c1
+    axes1 = (np.stack([np.cos(h1), np.sin(h1)], -1), np.stack([-np.sin(h1), np.cos(h1)], -1))
+    axes2 = (np.stack([np.cos(h2), np.sin(h2)], -1), np.stack([-np.sin(h2), np.cos(h2)], -1))
+    sep = np.zeros(np.broadcast(d[..., 0], h1, h2).shape, bool)
+    for ax in (*axes1, *axes2):
+        r1 = 0.5 * l1 * np.abs(np.sum(axes1[0] * ax, -1)) + 0.5 * w1 * np.abs(np.sum(axes1[1] * ax, -1))
+        r2 = 0.5 * l2 * np.abs(np.sum(axes2[0] * ax, -1)) + 0.5 * w2 * np.abs(np.sum(axes2[1] * ax, -1))
+        sep |= np.abs(np.sum(d * ax, -1)) > r1 + r2
+    return ~sep
+
+
+def expert_violations(scenario: Scenario, margin_m: float = 0.0) -> list[str]:
+    """Invariants of the synthetic expert (module docstring) that the scenario violates (empty if none)."""
+    ego, p, ag, g = scenario.ego, scenario.ego_params, scenario.agents, scenario.map
+    out: list[str] = []
+    # collisions
+    if ag.num_agents:
+        d = p.rear_axle_to_center
+        ec = np.stack([ego.x + d * np.cos(ego.heading), ego.y + d * np.sin(ego.heading)], -1)
+        ov = box_overlap(
+            ec[None], ego.heading[None], p.length + 2 * margin_m, p.width + 2 * margin_m,
+            np.stack([ag.x, ag.y], -1), ag.heading, ag.length, ag.width,
+        )
+        if np.any(ov & ag.valid):
+            out.append("collision")
+    corners = ego_corners(ego, p).reshape(-1, 2)
+    if not np.all(g.in_drivable_area(corners)):
+        out.append("drivable_area")
+    # lights: front bumper crossing the end of a route lane whose successor on the route is red
+    lanes = scenario.route.lane_ids
+    tl_ids = {lid: i for i, lid in enumerate(scenario.traffic_lights.lane_ids)}
+    fx = ego.x + p.front_length * np.cos(ego.heading)
+    fy = ego.y + p.front_length * np.sin(ego.heading)
+    for a, b in zip(lanes[:-1], lanes[1:], strict=True):
+        if b not in tl_ids:
+            continue
+        cl = g.lanes[b].centerline
+        t0 = cl[1] - cl[0]
+        t0 = t0 / np.hypot(*t0)
+        past = (fx - cl[0, 0]) * t0[0] + (fy - cl[0, 1]) * t0[1] >= 0.0
+        near = np.hypot(fx - cl[0, 0], fy - cl[0, 1]) < 6.0
+        cross = np.nonzero(past[1:] & ~past[:-1] & near[1:])[0] + 1
+        if np.any(scenario.traffic_lights.status[tl_ids[b], cross] == 2):
+            out.append("red_light")
+    # speed limit under the ego centre (route lanes first)
+    d = p.rear_axle_to_center
+    cxy = np.stack([ego.x + d * np.cos(ego.heading), ego.y + d * np.sin(ego.heading)], -1)
+    containing = g.lanes_containing_many(cxy)
+    route_set = set(lanes)
+    lims = np.full(len(ego), np.inf)
+    for k, lids in enumerate(containing):
+        on = [lid for lid in lids if lid in route_set] or lids
+        vals = [g.speed_limit(lid) for lid in on]
+        vals_f = [v for v in vals if v is not None]
+        if vals_f:
+            lims[k] = min(vals_f)
+    if np.any(ego.speed > lims + 1.0):
+        out.append("speed_limit")
+    k0 = scenario.num_history
+    it = ego.slice(slice(k0, k0 + scenario.num_iterations))
+    if comfort_violations(it, p) or comfort_violations(ego, p):
+        out.append("comfort")
+    return out
+
+
+# ---------------------------------------------------------------------------------------------- assembly
+def _weighted(rng: np.random.Generator, items: Sequence[object], weights: Sequence[float]) -> object:
+    w = np.asarray(weights, np.float64)
+    return items[int(rng.choice(len(items), p=w / w.sum()))]
+
+
+def _ego_connector(
+    rng: np.random.Generator, smap: SyntheticMap, stype: ScenarioType, turn: Turn | None
+) -> ConnectorInfo:
+    cons = list(smap.connectors)
+    if stype is ScenarioType.STARTING_PROTECTED_CROSS_TURN:
+        cands = [c for c in cons if c.turn is Turn.LEFT and c.protected]
+    elif stype is ScenarioType.STARTING_UNPROTECTED_NONCROSS_TURN:
+        cands = [c for c in cons if c.turn is Turn.RIGHT and c.stop_kind is not None]
+    elif stype is ScenarioType.STARTING_RIGHT_TURN:
+        cands = [c for c in cons if c.turn is Turn.RIGHT]
+    else:
+        cands = [c for c in cons if turn is None or c.turn is turn] or cons
+    if not cands:
+        raise _Reject("no_connector")
+    return cands[int(rng.integers(len(cands)))]
+
+
+def _chain_to(smap: SyntheticMap, lane_id: str) -> tuple[str, ...]:
+    for ch in smap.entry_chains:
+        if ch[-1] == lane_id:
+            return ch
+    raise _Reject("no_entry_chain")
+
+
+def _signal_offset(
+    rng: np.random.Generator, smap: SyntheticMap, conn: int, stype: ScenarioType, t_arrive: float
+) -> float:
+    """A plan offset that creates the type's light situation for the ego connector."""
+    sig = smap.signal
+    if sig is None:
+        return 0.0
+    cyc = sig.cycle_s
+    offs = np.arange(0.0, cyc, 0.25)
+    times = np.arange(-6.0, 25.0, 0.25)
+    st = np.stack([sig.status(len(smap.connectors), times, o)[conn] for o in offs])  # (O, K)
+    red = st == 2
+    green = st == 0
+
+    def win(a: float, b: float) -> np.ndarray:
+        return (times >= a) & (times <= b)
+
+    if stype is ScenarioType.STATIONARY_AT_RED_LIGHT:
+        ok = np.all(red[:, win(-4.0, 7.0)], axis=1)
+    elif stype is ScenarioType.STARTING_PROTECTED_CROSS_TURN:
+        onset = float(rng.uniform(0.5, 6.0))
+        ok = np.all(red[:, win(-4.0, onset - 0.3)], axis=1) & np.all(green[:, win(onset, onset + 4.0)], axis=1)
+    else:
+        if rng.random() < 0.3:
+            return float(rng.uniform(0.0, cyc))
+        ok = np.all(green[:, win(t_arrive - 2.0, t_arrive + 4.0)], axis=1)
+    idx = np.nonzero(ok)[0]
+    if len(idx) == 0:
+        raise _Reject("no_signal_offset")
+    return float(offs[int(rng.choice(idx))])
+
+
+def _plan_junction(
+    rng: np.random.Generator, stype: ScenarioType, style: DriverStyle
+) -> tuple[SyntheticMap, EgoPlan, float, ConnectorInfo]:
+    family = MapFamily(str(_weighted(rng, [f.value for f in FAMILIES[stype]], [1.0] * len(FAMILIES[stype]))))
+    pocket_arm = None
+    if stype is ScenarioType.STARTING_PROTECTED_CROSS_TURN:
+        pocket_arm = 2 if family is MapFamily.T_SIGNAL else int(rng.integers(4))
+    smap = build_map(rng, family, require_left_pocket_on=pocket_arm)
+    turn = None
+    if stype in (ScenarioType.TRAVERSING_INTERSECTION, ScenarioType.STATIONARY_AT_RED_LIGHT):
+        turn = _weighted(rng, [Turn.STRAIGHT, Turn.LEFT, Turn.RIGHT], [0.5, 0.25, 0.25])  # type: ignore[assignment]
+    conn = _ego_connector(rng, smap, stype, turn)  # type: ignore[arg-type]
+    entry = _chain_to(smap, conn.src_lane)
+    lanes = (*entry, conn.lane_id, *smap.exit_chains[conn.dst_lane])
+    g = smap.graph
+    s_line = float(sum(g.lanes[lid].length for lid in entry))
+    limit = float(g.lanes[entry[-1]].speed_limit_mps or 12.0)
+    lead_s = (WARMUP_STEPS + NUM_HISTORY) * DT_S  # [s] from simulation start to iteration 0
+    if stype is ScenarioType.TRAVERSING_INTERSECTION:
+        v0 = float(rng.uniform(0.55, 0.95)) * limit * style.speed_factor
+        d0 = float(rng.uniform(5.0, 50.0))  # [m] front bumper to stop line at iteration 0 (free driving)
+        t_arr = d0 / max(v0, 1.0)
+        s0 = s_line - EGO_PARAMS.front_length - d0 - v0 * lead_s
+    elif stype is ScenarioType.STATIONARY_AT_RED_LIGHT:
+        d_start = float(rng.uniform(4.0, 30.0))  # [m] at simulation start; stopped well before iteration 0
+        v0 = min(float(np.sqrt(2.0 * 0.8 * max(d_start - 4.0, 0.0))), 5.0)
+        t_arr = 0.0
+        s0 = s_line - EGO_PARAMS.front_length - d_start
+    else:
+        # nuPlan's "starting_*" windows begin ~3 s before the turn starts
+        v0 = float(rng.uniform(0.25, 0.7)) * limit * style.speed_factor
+        t_arr = float(rng.uniform(1.5, 5.0))
+        d0 = max(2.0, v0 * t_arr)
+        s0 = s_line - EGO_PARAMS.front_length - d0 - v0 * lead_s
+    if s0 < 10.0:
+        raise _Reject("start_off_map")
+    return smap, EgoPlan(lanes=lanes, s0=s0, v0=v0, style=style), t_arr, conn
+
+
+def _plan_road(rng: np.random.Generator, stype: ScenarioType, style: DriverStyle) -> tuple[SyntheticMap, EgoPlan]:
+    family = MapFamily(str(_weighted(rng, [f.value for f in FAMILIES[stype]], [1.0, 1.0])))
+    need = 2 if stype is ScenarioType.CHANGING_LANE else 1
+    smap = build_map(rng, family, min_lanes=need)
+    fwd = [ch for ch in smap.entry_chains if ch[0].startswith("rf")]
+    g = smap.graph
+    lc_to = None
+    if stype is ScenarioType.CHANGING_LANE:
+        j = int(rng.integers(len(fwd)))
+        first = g.lanes[fwd[j][0]]
+        nbs = [nb for nb in (first.left_neighbor, first.right_neighbor) if nb is not None]
+        target = nbs[int(rng.integers(len(nbs)))]
+        lc_to = next(ch for ch in fwd if ch[0] == target)
+        chain = fwd[j]
+    else:
+        chain = fwd[int(rng.integers(len(fwd)))]
+    limit = float(g.lanes[chain[0]].speed_limit_mps or 12.0)
+    v0 = float(rng.uniform(0.6, 1.0)) * limit * style.speed_factor
+    s0 = float(rng.uniform(15.0, 60.0))
+    return smap, EgoPlan(
+        lanes=chain, s0=s0, v0=v0, style=style, lane_change_to=lc_to, lane_change_after_s=float(rng.uniform(0.5, 5.0))
+    )
+
+
+def _ego_states(sim: SimResult) -> EgoStates:
+    T = len(sim.ego_s)
+    t = (np.arange(T) - NUM_HISTORY) * DT_S
+    return EgoStates.from_kinematics(t, sim.ego_x, sim.ego_y, sim.ego_heading, sim.ego_v, sim.ego_a, EGO_PARAMS.wheel_base)
+
+
+def _route_lanes(sim: SimResult, g: LaneGraph) -> tuple[str, ...]:
+    paths: PathTable = sim.paths
+    pid0 = int(sim.ego_pid[0])
+    lane0, _ = paths.lane_at(np.array([pid0]), np.array([sim.ego_s[0]]))
+    first = paths.graph.lane_ids[int(lane0[0])]
+    before = sim.ego_path_lanes[0]
+    lanes = list(before[before.index(first) :])
+    if len(sim.ego_path_lanes) > 1 and sim.ego_lane_change_k >= 0:
+        k = sim.ego_lane_change_k
+        pid_src = int(sim.ego_pid[max(k - 1, 0)])
+        lane_src, _ = paths.lane_at(np.array([pid_src]), np.array([sim.ego_s[max(k - 1, 0)]]))
+        src = paths.graph.lane_ids[int(lane_src[0])]
+        after = sim.ego_path_lanes[1]
+        nb = [x for x in (g.lanes[src].left_neighbor, g.lanes[src].right_neighbor) if x in after]
+        if not nb:
+            raise _Reject("lane_change_route")
+        cut = lanes.index(src) if src in lanes else 0
+        lanes = lanes[: cut + 1] + list(after[after.index(nb[0]) :])
+    return tuple(lanes)
+
+
+def _agents(sim: SimResult) -> AgentTracks:
+    n, T = sim.agent_x.shape
+    valid = sim.agent_valid
+    z = lambda a: np.where(valid, a, 0.0)  # noqa: E731
+    return AgentTracks(
+        track_id=np.arange(1, n + 1, dtype=np.int64),
+        agent_type=sim.agent_type.astype(np.int64),
+        x=z(sim.agent_x),
+        y=z(sim.agent_y),
+        heading=z(sim.agent_heading),
+        vx=z(sim.agent_v * np.cos(sim.agent_heading)),
+        vy=z(sim.agent_v * np.sin(sim.agent_heading)),
+        length=z(sim.agent_length),
+        width=z(sim.agent_width),
+        valid=valid.copy(),
+    ) if n else AgentTracks.empty(T)
+
+
+def _type_condition(stype: ScenarioType, scen: Scenario, sim: SimResult, conn: ConnectorInfo | None) -> str | None:
+    """None if the scenario shows its type's defining situation, else a rejection reason."""
+    k0, k1 = scen.num_history, scen.num_history + scen.num_iterations
+    ego = scen.ego
+    if conn is not None:
+        lane = scen.map.lanes[conn.lane_id]
+        cl = lane.centerline
+        fx = ego.x + EGO_PARAMS.front_length * np.cos(ego.heading)
+        fy = ego.y + EGO_PARAMS.front_length * np.sin(ego.heading)
+        t0 = (cl[1] - cl[0]) / np.hypot(*(cl[1] - cl[0]))
+        past = (fx - cl[0, 0]) * t0[0] + (fy - cl[0, 1]) * t0[1] >= 0.0
+        k_enter = int(np.argmax(past)) if np.any(past) else -1
+        end = cl[-1]
+        te = (cl[-1] - cl[-2]) / np.hypot(*(cl[-1] - cl[-2]))
+        rx = ego.x - EGO_PARAMS.rear_length * np.cos(ego.heading)
+        ry = ego.y - EGO_PARAMS.rear_length * np.sin(ego.heading)
+        out = (rx - end[0]) * te[0] + (ry - end[1]) * te[1] >= 0.0
+        k_exit = int(np.argmax(out)) if np.any(out) else -1
+    if stype is ScenarioType.TRAVERSING_INTERSECTION:
+        if not (k_enter >= 0 and k_enter < k1 - 10 and (k_exit < 0 or k_exit > k0)):
+            return "type_not_traversing"
+    elif stype in (
+        ScenarioType.STARTING_UNPROTECTED_NONCROSS_TURN,
+        ScenarioType.STARTING_PROTECTED_CROSS_TURN,
+        ScenarioType.STARTING_RIGHT_TURN,
+    ):
+        if not (k0 <= k_enter < k0 + 100 and (k_exit < 0 or k_exit < k1 + NUM_FUTURE)):
+            return "type_turn_not_started"
+    elif stype is ScenarioType.STATIONARY_AT_RED_LIGHT:
+        ci = scen.traffic_lights.lane_ids.index(conn.lane_id) if conn is not None else -1
+        red = scen.traffic_lights.status[ci, k0:k1] == 2
+        still = ego.speed[k0:k1] < 0.3
+        if not (still[0] and np.sum(red & still) >= 40 and (k_enter < 0 or k_enter > k0 + 40)):
+            return "type_not_stationary_at_red"
+    elif stype is ScenarioType.FOLLOWING_LANE:
+        if np.mean(sim.ego_leader_gap[k0:k1] < 80.0) < 0.6:
+            return "type_no_leader"
+    elif stype is ScenarioType.CHANGING_LANE:
+        if not (k0 <= sim.ego_lane_change_k < k0 + 110):
+            return "type_no_lane_change"
+    return None
+
+
+def _attempt(stype: ScenarioType, rng: np.random.Generator, scenario_id: str) -> tuple[Scenario, dict[str, object]]:
+    style = DriverStyle.sample_ego(rng)
+    conn: ConnectorInfo | None = None
+    if stype in FAMILIES and FAMILIES[stype][0].is_junction:
+        smap, plan, t_arr, conn = _plan_junction(rng, stype, style)
+        conflicts = conflict_table(smap)
+        offset = _signal_offset(rng, smap, smap.connector_index[conn.lane_id], stype, t_arr)
+        n_ped = int(rng.integers(0, 7)) if smap.signal is not None else int(rng.integers(0, 4))
+    elif stype in FAMILIES:
+        smap, plan = _plan_road(rng, stype, style)
+        conflicts, offset, n_ped = None, 0.0, 0
+    else:
+        raise ValueError(f"no synthetic generator for scenario type {stype.value!r}")
+    spec = TrafficSpec(
+        density_per_m=float(rng.uniform(1 / 90.0, 1 / 35.0)),
+        inflow_per_s=float(rng.uniform(0.03, 0.12)),
+        num_pedestrians=n_ped,
+        signal_offset_s=offset,
+        warmup_steps=WARMUP_STEPS,
+        num_steps=NUM_HISTORY + NUM_ITERATIONS + NUM_FUTURE + 1,
+        num_history=NUM_HISTORY,
+        lead_vehicle=stype is ScenarioType.FOLLOWING_LANE,
+    )
+    sim = simulate(smap, conflicts, plan, spec, rng)
+    g = smap.graph
+    # the ego must stay on its path (the map is long enough by construction; checked anyway)
+    paths = sim.paths
+    if np.any(sim.ego_s + EGO_PARAMS.front_length > paths.length[sim.ego_pid] - 1.0):
+        raise _Reject("ego_off_map_end")
+    ego = _ego_states(sim)
+    route = route_from_lane_path(g, _route_lanes(sim, g))
+    # mission goal: on the final path, 15-50 m beyond the expert's last pose
+    pid_end = np.array([sim.ego_pid[-1]])
+    s_goal = min(float(sim.ego_s[-1]) + float(rng.uniform(15.0, 50.0)), float(paths.length[pid_end[0]]) - 2.0)
+    gx = float(paths.sample(pid_end, np.array([s_goal]), paths.x)[0])
+    gy = float(paths.sample(pid_end, np.array([s_goal]), paths.y)[0])
+    gh = float(paths.sample(pid_end, np.array([s_goal]), paths.h)[0])
+    goal = MissionGoal(gx, gy, float(np.arctan2(np.sin(gh), np.cos(gh))))
+    if smap.signal is not None:
+        tl = TrafficLights(tuple(c.lane_id for c in smap.connectors), sim.tl_status.astype(np.int8))
+    else:
+        tl = TrafficLights.none(len(ego))
+    meta: dict[str, object] = {
+        "generator_version": GENERATOR_VERSION,
+        "map_family": smap.family.value,
+        "control": smap.control.value,
+        "map_params": smap.params,
+        "driver_style": style.to_dict(),
+        "ego_turn": conn.turn.value if conn is not None else ("lane_change" if plan.lane_change_to else "lane_follow"),
+        "ego_connector": conn.lane_id if conn is not None else None,
+        "signal_offset_s": round(offset, 3),
+        "num_pedestrians": n_ped,
+        "sim_counters": sim.counters,
+    }
+    scen = Scenario(
+        scenario_id=scenario_id,
+        scenario_type=stype,
+        source="synthetic",
+        map=g,
+        agents=_agents(sim),
+        ego=ego,
+        ego_params=EGO_PARAMS,
+        route=route,
+        mission_goal=goal,
+        traffic_lights=tl,
+        dt=DT_S,
+        num_history=NUM_HISTORY,
+        num_iterations=NUM_ITERATIONS,
+        num_future=NUM_FUTURE,
+        metadata=meta,
+    )
+    bad = expert_violations(scen, margin_m=0.05)
+    if bad:
+        raise _Reject("invariant_" + "+".join(bad))
+    reason = _type_condition(stype, scen, sim, conn)
+    if reason is not None:
+        raise _Reject(reason)
+    return scen, meta
+
+
+def generate(
+    stype: ScenarioType, seed_seq: np.random.SeedSequence, scenario_id: str, extra_meta: dict[str, object] | None = None
+) -> Scenario:
+    """One valid scenario of type ``stype``; attempt ``a`` uses ``SeedSequence(entropy, spawn_key + (a,))``.
+
+    Raises:
+        GenerationError: no valid scenario within MAX_ATTEMPTS sub-seeds.
+    """
+    rejections: dict[str, int] = {}
+    for attempt in range(MAX_ATTEMPTS):
+        ss = np.random.SeedSequence(seed_seq.entropy, spawn_key=(*seed_seq.spawn_key, attempt))
+        rng = np.random.default_rng(ss)
+        try:
+            scen, meta = _attempt(stype, rng, scenario_id)
+        except _Reject as rej:
+            key = str(rej)
+            rejections[key] = rejections.get(key, 0) + 1
+            continue
+        meta.update(extra_meta or {})
+        meta["attempts"] = attempt + 1
+        meta["rejections"] = rejections
+        return scen
+    raise GenerationError(f"{scenario_id}: no valid {stype.value} scenario in {MAX_ATTEMPTS} attempts: {rejections}")

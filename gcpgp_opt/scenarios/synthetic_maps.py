@@ -1,0 +1,795 @@
+"""Procedural map families for the synthetic scenario suites.
+
+Families (:class:`MapFamily`): signalised and unsignalised 4-way junctions, signalised T junctions and
+yield/stop-controlled T junctions, straight and curved multi-lane roads. Conventions (nuPlan-like, US
+right-hand traffic, ``nuplan_benchmark.md`` §7.2):
+
+* every approach lane group (one arm, one direction, one segment) is a roadblock; the connectors from
+  approach A to exit B form one roadblock (a nuPlan lane-group connector) ``rbc-a<A>-a<B>``;
+* lane index 0 of a lane group is the lane next to the road centre (leftmost in driving direction);
+  ``left_neighbor`` / ``right_neighbor`` link same-direction lanes of one roadblock;
+* approach lanes end at the stop line, connectors start there, cross the crosswalk and the junction box and
+  end at the exit lane start (beyond the exit crosswalk); approaches may carry dedicated left / right turn
+  lanes (only connected to turn connectors);
+* connectors are quintic Bezier curves whose first and last three control points are collinear, so their
+  curvature is 0 at both ends and matches the straight lanes they join (curvature-continuous: the yaw
+  acceleration stays bounded at connector entry); the control length is chosen per connector to minimise
+  the peak curvature.
+
+Geometry is in metres in a map frame centred on the junction (roads: starting at the origin).
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+import shapely
+from shapely.geometry import LineString, Polygon
+
+from gcpgp_opt.maps.builders import lane_from_centerline, link_lanes, offset_polyline, straight
+from gcpgp_opt.maps.lane_graph import (
+    Crosswalk,
+    Lane,
+    LaneGraph,
+    StopLine,
+    StopLineKind,
+    polyline_arclength,
+    project_on_polyline,
+    resample_polyline,
+)
+from gcpgp_opt.types import FloatArray, wrap_angle
+
+CONNECTOR_STEP_M = 0.5
+"""[m] vertex spacing of connector centrelines (lanes use 1 m)."""
+
+
+class MapFamily(str, enum.Enum):
+    FOUR_WAY_SIGNAL = "four_way_signal"
+    FOUR_WAY_STOP = "four_way_stop"
+    T_SIGNAL = "t_signal"
+    T_YIELD = "t_yield"
+    STRAIGHT_ROAD = "straight_road"
+    CURVED_ROAD = "curved_road"
+
+    @property
+    def is_junction(self) -> bool:
+        return self not in (MapFamily.STRAIGHT_ROAD, MapFamily.CURVED_ROAD)
+
+    @property
+    def is_signalised(self) -> bool:
+        return self in (MapFamily.FOUR_WAY_SIGNAL, MapFamily.T_SIGNAL)
+
+
+class Control(str, enum.Enum):
+    """Junction control."""
+
+    SIGNAL = "signal"
+    ALL_WAY_STOP = "all_way_stop"
+    MINOR_STOP = "minor_stop"  # T: stem approach has a stop sign, major road has priority
+    MINOR_YIELD = "minor_yield"  # T: stem approach has a yield sign
+    NONE = "none"
+
+
+class Turn(str, enum.Enum):
+    LEFT = "left"
+    STRAIGHT = "straight"
+    RIGHT = "right"
+
+
+@dataclass(frozen=True)
+class ConnectorInfo:
+    """A junction lane connector.
+
+    Attributes:
+        lane_id: connector lane id.
+        from_arm / to_arm: approach and exit arm indices.
+        turn: manoeuvre.
+        src_lane / dst_lane: approach lane (ends at the stop line) and exit lane ids.
+        rank: static priority (higher goes first; equal ranks: first come first served).
+        protected: True for a protected (conflict-free) signal movement.
+        stop_kind: the stop polygon governing this connector (None: no stop line, e.g. major road of a T).
+    """
+
+    lane_id: str
+    from_arm: int
+    to_arm: int
+    turn: Turn
+    src_lane: str
+    dst_lane: str
+    rank: int
+    protected: bool
+    stop_kind: StopLineKind | None
+
+
+@dataclass(frozen=True)
+class CrosswalkInfo:
+    """A crosswalk across one arm; pedestrians walk from ``p0`` to ``p1`` (or back), curb to curb.
+
+    Attributes:
+        id: crosswalk id (as in the lane graph).
+        arm: arm index it crosses.
+        p0, p1: (2,) [m] curb end points of the walking line (outside the road by 1 m).
+        width: [m] crosswalk width (along the arm).
+    """
+
+    id: str
+    arm: int
+    p0: FloatArray
+    p1: FloatArray
+    width: float
+
+    @property
+    def length(self) -> float:
+        return float(np.hypot(*(self.p1 - self.p0)))
+
+
+@dataclass(frozen=True)
+class SignalPlan:
+    """Fixed-time signal plan: phases run in order, each followed by yellow then all-red.
+
+    Attributes:
+        phases: per phase, the connector indices (into ``SyntheticMap.connectors``) that are green.
+        green_s: (n_phases,) [s] green durations.
+        yellow_s: [s] yellow duration (every phase).
+        all_red_s: [s] all-red clearance after each yellow.
+        walk: per phase, the crosswalk indices whose pedestrians may start walking during that phase's green.
+    """
+
+    phases: tuple[tuple[int, ...], ...]
+    green_s: FloatArray
+    yellow_s: float
+    all_red_s: float
+    walk: tuple[tuple[int, ...], ...]
+
+    def __post_init__(self) -> None:
+        if len(self.phases) == 0 or len(self.phases) != len(self.green_s) or len(self.walk) != len(self.phases):
+            raise ValueError("SignalPlan: phases, green_s and walk must have the same non-zero length")
+        if np.any(self.green_s <= 0) or self.yellow_s <= 0 or self.all_red_s < 0:
+            raise ValueError("SignalPlan: durations must be positive")
+
+    @property
+    def cycle_s(self) -> float:
+        return float(np.sum(self.green_s) + len(self.phases) * (self.yellow_s + self.all_red_s))
+
+    def phase_starts(self) -> FloatArray:
+        """(n_phases,) [s] cycle time at which each phase's green begins."""
+        per = self.green_s + self.yellow_s + self.all_red_s
+        return np.concatenate([[0.0], np.cumsum(per)[:-1]])
+
+    def status(self, num_connectors: int, times_s: FloatArray, offset_s: float) -> np.ndarray:
+        """(C, K) int8 TrafficLightStatus codes of every connector at times ``times_s`` [s].
+
+        Cycle time = (t + offset) mod cycle. Connectors green in no phase stay red.
+        """
+        ct = np.mod(np.asarray(times_s, np.float64) + offset_s, self.cycle_s)
+        out = np.full((num_connectors, len(ct)), 2, np.int8)
+        for start, g, conns in zip(self.phase_starts(), self.green_s, self.phases, strict=True):
+            tau = ct - start
+            green = (tau >= 0) & (tau < g)
+            yellow = (tau >= g) & (tau < g + self.yellow_s)
+            idx = np.asarray(conns, np.int64)
+            if len(idx):
+                out[idx[:, None], np.nonzero(green)[0][None, :]] = 0
+                out[idx[:, None], np.nonzero(yellow)[0][None, :]] = 1
+        return out
+
+    def walk_allowed(self, num_crosswalks: int, times_s: FloatArray, offset_s: float) -> np.ndarray:
+        """(W, K) bool: pedestrians may *start* crossing (first 55 % of the green of a walk phase)."""
+        ct = np.mod(np.asarray(times_s, np.float64) + offset_s, self.cycle_s)
+        out = np.zeros((num_crosswalks, len(ct)), bool)
+        for start, g, cws in zip(self.phase_starts(), self.green_s, self.walk, strict=True):
+            tau = ct - start
+            ok = (tau >= 0) & (tau < 0.55 * g)
+            for w in cws:
+                out[w] |= ok
+        return out
+
+
+@dataclass(frozen=True)
+class SyntheticMap:
+    """A generated map with the structure the traffic simulator needs besides the lane graph.
+
+    Attributes:
+        graph: the lane graph.
+        family: map family.
+        control: junction control.
+        connectors: junction connectors (index = connector index used by the simulator / signal plan).
+        entry_chains: lane chains on which traffic enters the map (from the map boundary to the stop line
+            for approaches, whole roads for road maps), each a tuple of lane ids.
+        exit_chains: first exit lane id -> chain of lanes to the map boundary (roads: lane -> rest of road).
+        crosswalks: crosswalks (pedestrian crossing lines).
+        signal: the signal plan (signalised families) or None.
+        speed_limits: lane id -> [m/s].
+        params: generation parameters (JSON-serialisable, for metadata).
+    """
+
+    graph: LaneGraph
+    family: MapFamily
+    control: Control
+    connectors: tuple[ConnectorInfo, ...]
+    entry_chains: tuple[tuple[str, ...], ...]
+    exit_chains: dict[str, tuple[str, ...]]
+    crosswalks: tuple[CrosswalkInfo, ...]
+    signal: SignalPlan | None
+    params: dict[str, object] = field(default_factory=dict)
+
+    @cached_property
+    def connector_index(self) -> dict[str, int]:
+        return {c.lane_id: i for i, c in enumerate(self.connectors)}
+
+
+# ---------------------------------------------------------------------------------------------- geometry
+def _bezier5(ctrl: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Quintic Bezier points, first and second derivatives for (..., 6, 2) control points at t (K,)."""
+    from math import comb
+
+    n = 5
+    tt = t[:, None]
+    b = np.stack([comb(n, k) * (1 - tt) ** (n - k) * tt**k for k in range(n + 1)], axis=-2)[..., 0]  # (K, 6)
+    d1c = n * (ctrl[..., 1:, :] - ctrl[..., :-1, :])  # (..., 5, 2)
+    d2c = (n - 1) * (d1c[..., 1:, :] - d1c[..., :-1, :])  # (..., 4, 2)
+    b1 = np.stack([comb(n - 1, k) * (1 - tt) ** (n - 1 - k) * tt**k for k in range(n)], axis=-2)[..., 0]
+    b2 = np.stack([comb(n - 2, k) * (1 - tt) ** (n - 2 - k) * tt**k for k in range(n - 1)], axis=-2)[..., 0]
+    p = np.einsum("kj,...jd->...kd", b, ctrl)
+    d1 = np.einsum("kj,...jd->...kd", b1, d1c)
+    d2 = np.einsum("kj,...jd->...kd", b2, d2c)
+    return p, d1, d2
+
+
+def smooth_connector(p0: FloatArray, h0: float, p1: FloatArray, h1: float, step: float = CONNECTOR_STEP_M) -> FloatArray:
+    """(P, 2) curvature-continuous connector from pose (p0, h0) to (p1, h1) [m, rad].
+
+    Quintic Bezier with control points p0, p0 + a t0, p0 + 2a t0, p1 - 2a t1, p1 - a t1, p1 (zero curvature at
+    both ends); the control length a is chosen from a grid to minimise the peak |curvature|.
+    """
+    p0 = np.asarray(p0, np.float64)
+    p1 = np.asarray(p1, np.float64)
+    t0 = np.array([np.cos(h0), np.sin(h0)])
+    t1 = np.array([np.cos(h1), np.sin(h1)])
+    chord = float(np.hypot(*(p1 - p0)))
+    lam = np.linspace(0.08, 0.34, 14)[:, None, None] * chord  # (G, 1, 1)
+    ctrl = np.stack(
+        [
+            np.broadcast_to(p0, (len(lam), 2)),
+            p0 + lam[:, 0] * t0,
+            p0 + 2 * lam[:, 0] * t0,
+            p1 - 2 * lam[:, 0] * t1,
+            p1 - lam[:, 0] * t1,
+            np.broadcast_to(p1, (len(lam), 2)),
+        ],
+        axis=1,
+    )  # (G, 6, 2)
+    t = np.linspace(0.0, 1.0, 60)
+    _, d1, d2 = _bezier5(ctrl, t)
+    sp = np.hypot(d1[..., 0], d1[..., 1])
+    kappa = (d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]) / np.maximum(sp, 1e-9) ** 3
+    # peak curvature plus a penalty on its rate (yaw acceleration) per unit length
+    ds = sp * (t[1] - t[0])
+    dk = np.abs(np.diff(kappa, axis=1)) / np.maximum(ds[:, 1:], 1e-6)
+    cost = np.max(np.abs(kappa), axis=1) + 2.0 * np.max(dk, axis=1)
+    best = int(np.argmin(cost))
+    tf = np.linspace(0.0, 1.0, max(int(chord * 8), 50))
+    pts, _, _ = _bezier5(ctrl[best], tf)
+    return resample_polyline(pts, step)
+
+
+def _quintic(sigma: FloatArray) -> FloatArray:
+    s = np.clip(sigma, 0.0, 1.0)
+    return s**3 * (10 - 15 * s + 6 * s**2)
+
+
+# ---------------------------------------------------------------------------------------------- junctions
+@dataclass(frozen=True)
+class _Arm:
+    angle: float
+    n_left: int
+    n_through: int
+    n_right: int
+    n_out: int
+    speed: float
+    major: bool
+
+    @property
+    def n_in(self) -> int:
+        return self.n_left + self.n_through + self.n_right
+
+
+def _turn_of(a_angle: float, b_angle: float) -> Turn | None:
+    d = float(wrap_angle(b_angle - (a_angle + np.pi)))
+    if abs(d) < np.pi / 4:
+        return Turn.STRAIGHT
+    if np.pi / 4 <= d <= 3 * np.pi / 4:
+        return Turn.LEFT
+    if -3 * np.pi / 4 <= d <= -np.pi / 4:
+        return Turn.RIGHT
+    return None  # U-turn
+
+
+def build_junction(
+    rng: np.random.Generator,
+    family: MapFamily,
+    *,
+    require_left_pocket_on: int | None = None,
+    min_exit_length: float = 0.0,
+) -> SyntheticMap:
+    """A random 4-way or T junction of ``family``.
+
+    Args:
+        rng: random generator (all geometry and control parameters are drawn from it).
+        family: a junction family.
+        require_left_pocket_on: arm index that must have a dedicated left-turn lane (protected-left phase).
+        min_exit_length: [m] minimum length of every exit arm (the ego must stay on the map for 25 s).
+    """
+    if not family.is_junction:
+        raise ValueError(f"{family.value} is not a junction family")
+    four = family in (MapFamily.FOUR_WAY_SIGNAL, MapFamily.FOUR_WAY_STOP)
+    rot = float(rng.uniform(-np.pi, np.pi))
+    w = float(np.round(rng.uniform(3.0, 3.8), 2))  # [m] lane width
+    if four:
+        base = np.array([0.0, 0.5, 1.0, 1.5]) * np.pi
+        majors = [True, False, True, False]
+    else:
+        base = np.array([0.0, 0.5, 1.0]) * np.pi
+        majors = [True, False, True]
+    jitter = rng.uniform(-0.08, 0.08, len(base))
+    angles = wrap_angle(base + rot + jitter)
+    v_major = float(np.round(rng.uniform(10.0, 17.0), 1))
+    v_minor = float(np.round(rng.uniform(8.0, min(v_major, 13.5)), 1))
+    signal = family.is_signalised
+    n_major = int(rng.choice([1, 2, 3], p=[0.3, 0.5, 0.2]))
+    n_minor = int(rng.choice([1, 2], p=[0.6, 0.4]))
+    if not signal:
+        n_major = min(n_major, 2)
+        n_minor = 1
+    arms: list[_Arm] = []
+    for a, ang in enumerate(angles):
+        major = majors[a]
+        n_th = n_major if major else n_minor
+        if not four and a == 1:  # T stem: left/right only
+            n_left = 0
+            n_th = 0
+            n_right = 0
+        else:
+            want_left = signal and (require_left_pocket_on == a or rng.random() < 0.55)
+            n_left = (2 if (n_th >= 3 and rng.random() < 0.4) else 1) if want_left else 0
+            n_right = 1 if (signal and rng.random() < 0.3) else 0
+        arms.append(_Arm(float(ang), n_left, n_th, n_right, 0, v_major if major else v_minor, major))
+    if not four:  # stem approach lanes: 1 or 2 lanes (left-most turns left, right-most turns right)
+        arms[1] = _Arm(arms[1].angle, 0, n_minor, 0, 0, v_minor, False)
+    # exit lanes: enough for straight traffic from the opposite arm and for dual lefts
+    na = len(arms)
+    outs = []
+    for b in range(na):
+        need = 1
+        for a in range(na):
+            if a == b:
+                continue
+            t = _turn_of(arms[a].angle, arms[b].angle)
+            if t is Turn.STRAIGHT:
+                need = max(need, arms[a].n_through)
+            elif t is Turn.LEFT:
+                need = max(need, arms[a].n_left, 1)
+        if not four and b == 1:
+            need = max(need, n_minor)
+        outs.append(need)
+    arms = [_Arm(ar.angle, ar.n_left, ar.n_through, ar.n_right, outs[i], ar.speed, ar.major) for i, ar in enumerate(arms)]
+
+    # stop-line distances from the centre: clear the crossing roads, the corner radius and the crosswalk
+    cw = float(rng.uniform(3.0, 4.0))  # [m] crosswalk width
+    corner = float(rng.uniform(3.0, 6.0))  # [m] curb corner allowance
+    dist = np.zeros(na)
+    for a in range(na):
+        ext = 0.0
+        for b in range(na):
+            if b == a:
+                continue
+            rel = float(wrap_angle(arms[b].angle - arms[a].angle))
+            if abs(rel) > 3 * np.pi / 4:
+                continue
+            side_w = (arms[b].n_out if rel > 0 else arms[b].n_in) * w  # the side of road b facing arm a
+            ext = max(ext, side_w / max(np.sin(abs(rel)), 0.7))
+        for_t = (not four) and a != 1
+        if for_t:  # major arms of a T: clear the stem's width too
+            ext = max(ext, max(arms[1].n_in, arms[1].n_out) * w)
+        dist[a] = ext + corner + cw + 1.3
+    # T: the side of the major road away from the stem has no crossing road; keep symmetric boxes anyway
+
+    l_in = 170.0  # [m] approach length
+    l_out = max(min_exit_length, 26.0 * max(ar.speed for ar in arms) + 60.0)
+    lanes: dict[str, Lane] = {}
+    seg_in = [l_in - 60.0, 60.0]  # far, near segment lengths
+    n_seg_out = max(int(np.ceil(l_out / 90.0)), 2)
+    seg_out = np.full(n_seg_out, l_out / n_seg_out)
+    kinds: dict[str, str] = {}
+    entry_chains: list[tuple[str, ...]] = []
+    exit_chains: dict[str, tuple[str, ...]] = {}
+    in_lane_last: dict[tuple[int, int], str] = {}
+    out_lane_first: dict[tuple[int, int], str] = {}
+    in_pose: dict[tuple[int, int], tuple[FloatArray, float]] = {}
+    out_pose: dict[tuple[int, int], tuple[FloatArray, float]] = {}
+    arm_frames = []
+    for a, ar in enumerate(arms):
+        u = np.array([np.cos(ar.angle), np.sin(ar.angle)])
+        n = np.array([-u[1], u[0]])
+        arm_frames.append((u, n))
+        d0 = dist[a]
+        # incoming lanes (towards the centre): offset +n*(j+0.5)w, j = 0 next to the centre line
+        for j in range(ar.n_in):
+            y = (j + 0.5) * w
+            kind = "left" if j < ar.n_left else ("through" if j < ar.n_left + ar.n_through else "right")
+            chain = []
+            u_start = d0 + l_in
+            for k, L in enumerate(seg_in):
+                p_start = u * u_start + n * y
+                p_end = u * (u_start - L) + n * y
+                lid = f"a{a}i{k}.{j}"
+                chain.append(lid)
+                kinds[lid] = kind
+                lanes[lid] = lane_from_centerline(
+                    lid,
+                    straight(p_start, p_end, step=5.0),
+                    w,
+                    resample_m=None,
+                    roadblock_id=f"rb-a{a}i{k}",
+                    speed_limit_mps=ar.speed,
+                    left_neighbor=f"a{a}i{k}.{j - 1}" if j > 0 else None,
+                    right_neighbor=f"a{a}i{k}.{j + 1}" if j + 1 < ar.n_in else None,
+                    successors=(f"a{a}i{k + 1}.{j}",) if k + 1 < len(seg_in) else (),
+                )
+                u_start -= L
+            entry_chains.append(tuple(chain))
+            in_lane_last[(a, j)] = chain[-1]
+            in_pose[(a, j)] = (u * d0 + n * y, float(ar.angle + np.pi))
+        # outgoing lanes: offset -n*(j+0.5)w
+        for j in range(ar.n_out):
+            y = -(j + 0.5) * w
+            chain = []
+            u_start = d0
+            for k, L in enumerate(seg_out):
+                lid = f"a{a}o{k}.{j}"
+                chain.append(lid)
+                lanes[lid] = lane_from_centerline(
+                    lid,
+                    straight(u * u_start + n * y, u * (u_start + L) + n * y, step=5.0),
+                    w,
+                    resample_m=None,
+                    roadblock_id=f"rb-a{a}o{k}",
+                    speed_limit_mps=ar.speed,
+                    left_neighbor=f"a{a}o{k}.{j - 1}" if j > 0 else None,
+                    right_neighbor=f"a{a}o{k}.{j + 1}" if j + 1 < ar.n_out else None,
+                    successors=(f"a{a}o{k + 1}.{j}",) if k + 1 < len(seg_out) else (),
+                )
+                u_start += L
+            for k in range(len(chain)):
+                exit_chains[chain[k]] = tuple(chain[k:])
+            out_lane_first[(a, j)] = chain[0]
+            out_pose[(a, j)] = (u * d0 + n * y, float(ar.angle))
+
+    control = {
+        MapFamily.FOUR_WAY_SIGNAL: Control.SIGNAL,
+        MapFamily.T_SIGNAL: Control.SIGNAL,
+        MapFamily.FOUR_WAY_STOP: Control.ALL_WAY_STOP,
+        MapFamily.T_YIELD: Control.MINOR_STOP if rng.random() < 0.5 else Control.MINOR_YIELD,
+    }[family]
+
+    # connectors
+    conns: list[ConnectorInfo] = []
+    succ_add: dict[str, list[str]] = {}
+    for a, ar in enumerate(arms):
+        for b, br in enumerate(arms):
+            if a == b:
+                continue
+            turn = _turn_of(ar.angle, br.angle)
+            if turn is None:
+                continue
+            pairs: list[tuple[int, int]] = []
+            if turn is Turn.STRAIGHT:
+                pairs = [(ar.n_left + j, j) for j in range(min(ar.n_through, br.n_out))]
+            elif turn is Turn.LEFT:
+                if ar.n_left:
+                    pairs = [(j, j) for j in range(min(ar.n_left, br.n_out))]
+                elif ar.n_through:
+                    pairs = [(0, 0)]
+            else:
+                src = ar.n_in - 1
+                pairs = [(src, br.n_out - 1)] if ar.n_in else []
+            for ja, jb in pairs:
+                p0, h0 = in_pose[(a, ja)]
+                p1, h1 = out_pose[(b, jb)]
+                cid = f"c{a}.{ja}-{b}.{jb}"
+                src_lane = in_lane_last[(a, ja)]
+                dst_lane = out_lane_first[(b, jb)]
+                protected = False
+                if control is Control.SIGNAL:
+                    if turn is Turn.LEFT and ar.n_left:
+                        rank, protected = 2, True
+                    elif turn is Turn.LEFT and not (not four and a == 1):
+                        rank = 1  # permitted left: yields to opposing traffic
+                    else:
+                        rank = 2
+                    stop_kind: StopLineKind | None = StopLineKind.TRAFFIC_LIGHT
+                elif control is Control.ALL_WAY_STOP:
+                    rank, stop_kind = 1, StopLineKind.STOP_SIGN
+                else:
+                    if a == 1:
+                        rank = 1
+                        stop_kind = StopLineKind.STOP_SIGN if control is Control.MINOR_STOP else StopLineKind.YIELD
+                    else:
+                        rank = 2 if turn is Turn.LEFT else 3
+                        stop_kind = None
+                lanes[cid] = lane_from_centerline(
+                    cid,
+                    smooth_connector(p0, h0, p1, h1),
+                    w,
+                    resample_m=None,
+                    roadblock_id=f"rbc-a{a}-a{b}",
+                    speed_limit_mps=min(ar.speed, br.speed),
+                    successors=(dst_lane,),
+                    is_connector=True,
+                    has_traffic_light=control is Control.SIGNAL,
+                )
+                succ_add.setdefault(src_lane, []).append(cid)
+                conns.append(ConnectorInfo(cid, a, b, turn, src_lane, dst_lane, rank, protected, stop_kind))
+    from dataclasses import replace
+
+    for lid, extra in succ_add.items():
+        lanes[lid] = replace(lanes[lid], successors=tuple(lanes[lid].successors) + tuple(extra))
+    lanes = link_lanes(lanes)
+
+    # stop lines (0.5 m strip upstream of each approach's end), crosswalks, intersection polygon
+    stop_lines: list[StopLine] = []
+    crosswalks: list[CrosswalkInfo] = []
+    cw_polys: list[Crosswalk] = []
+    box_pts = []
+    for a, ar in enumerate(arms):
+        u, n = arm_frames[a]
+        d0 = dist[a]
+        ymin, ymax = -ar.n_out * w, ar.n_in * w
+        box_pts += [u * d0 + n * ymin, u * d0 + n * ymax]
+        kinds_here = {c.stop_kind for c in conns if c.from_arm == a}
+        kind = next(iter(kinds_here)) if len(kinds_here) == 1 else None
+        if kind is not None and ar.n_in:
+            poly = Polygon([u * d0, u * d0 + n * ymax, u * (d0 + 0.5) + n * ymax, u * (d0 + 0.5)])
+            stop_lines.append(
+                StopLine(f"stop-a{a}", poly, kind, tuple(c.lane_id for c in conns if c.from_arm == a))
+            )
+        c_hi, c_lo = d0 - 0.8, d0 - 0.8 - cw
+        cid = f"cw-a{a}"
+        poly = Polygon([u * c_lo + n * (ymin - 0.5), u * c_hi + n * (ymin - 0.5), u * c_hi + n * (ymax + 0.5), u * c_lo + n * (ymax + 0.5)])
+        cw_polys.append(Crosswalk(cid, poly))
+        um = 0.5 * (c_hi + c_lo)
+        crosswalks.append(CrosswalkInfo(cid, a, u * um + n * (ymin - 1.5), u * um + n * (ymax + 1.5), cw))
+    box = shapely.convex_hull(shapely.MultiPoint(np.array(box_pts)))
+    # connectors may bulge slightly outside the hull of the arm mouths: include them
+    conn_union = shapely.union_all([lanes[c.lane_id].polygon for c in conns])
+    inter_poly = shapely.convex_hull(shapely.union_all([box, conn_union]))
+
+    sig = _signal_plan(rng, arms, conns, crosswalks, four) if control is Control.SIGNAL else None
+    graph = LaneGraph(
+        lanes=lanes,
+        stop_lines=tuple(stop_lines),
+        crosswalks=tuple(cw_polys),
+        intersections=(inter_poly,),
+        map_id=f"{family.value}",
+    )
+    params = {
+        "lane_width_m": w,
+        "rotation_rad": round(rot, 4),
+        "arms": [
+            {"angle": round(ar.angle, 4), "left": ar.n_left, "through": ar.n_through, "right": ar.n_right, "out": ar.n_out, "speed_limit_mps": ar.speed}
+            for ar in arms
+        ],
+        "control": control.value,
+    }
+    del kinds
+    return SyntheticMap(
+        graph=graph,
+        family=family,
+        control=control,
+        connectors=tuple(conns),
+        entry_chains=tuple(entry_chains),
+        exit_chains=exit_chains,
+        crosswalks=tuple(crosswalks),
+        signal=sig,
+        params=params,
+    )
+
+
+def _signal_plan(
+    rng: np.random.Generator, arms: list[_Arm], conns: list[ConnectorInfo], crosswalks: list[CrosswalkInfo], four: bool
+) -> SignalPlan:
+    """Per axis: an optional protected-left phase (turn pockets), then a through phase (straight, right and
+    permitted lefts). Pedestrians cross the arms of the *other* axes during a through phase."""
+    axes = [(0, 2), (1, 3)] if four else [(0, 2), (1,)]
+    phases: list[tuple[int, ...]] = []
+    greens: list[float] = []
+    walks: list[tuple[int, ...]] = []
+    for axis in axes:
+        prot = tuple(i for i, c in enumerate(conns) if c.from_arm in axis and c.protected)
+        if prot:
+            phases.append(prot)
+            greens.append(float(rng.uniform(6.0, 10.0)))
+            walks.append(())
+        thr = tuple(i for i, c in enumerate(conns) if c.from_arm in axis and not c.protected)
+        phases.append(thr)
+        greens.append(float(rng.uniform(12.0, 22.0)))
+        walks.append(tuple(k for k, cw in enumerate(crosswalks) if cw.arm not in axis))
+    return SignalPlan(
+        phases=tuple(phases),
+        green_s=np.asarray(greens),
+        yellow_s=float(rng.uniform(3.5, 4.0)),
+        all_red_s=float(rng.uniform(1.5, 2.5)),
+        walk=tuple(walks),
+    )
+
+
+# ---------------------------------------------------------------------------------------------- roads
+def build_road(rng: np.random.Generator, curved: bool, *, min_lanes: int = 1, min_length: float = 0.0) -> SyntheticMap:
+    """A straight or curved two-way road with 1-3 lanes per direction, split into ~100 m roadblocks.
+
+    Curved roads follow a smooth curvature profile (sum of raised-cosine bumps, |radius| >= 120 m), so the
+    curvature is continuous everywhere.
+    """
+    w = float(np.round(rng.uniform(3.0, 3.8), 2))
+    n_fwd = int(rng.integers(max(min_lanes, 1), 4))
+    n_bwd = int(rng.integers(1, 3))
+    v = float(np.round(rng.uniform(8.0, 17.0), 1))
+    length = max(min_length, 27.0 * v + 140.0)
+    ds = 1.0
+    s = np.arange(0.0, length + ds, ds)
+    kappa = np.zeros_like(s)
+    if curved:
+        n_b = int(rng.integers(1, 4))
+        for _ in range(n_b):
+            c = rng.uniform(0.1, 0.9) * length
+            half = rng.uniform(60.0, 150.0)
+            k_peak = rng.choice([-1.0, 1.0]) * rng.uniform(1 / 400.0, 1 / 120.0)
+            m = np.abs(s - c) < half
+            kappa[m] += k_peak * 0.5 * (1 + np.cos(np.pi * (s[m] - c) / half))
+        kappa = np.clip(kappa, -1 / 120.0, 1 / 120.0)
+    rot = float(rng.uniform(-np.pi, np.pi))
+    heading = rot + np.concatenate([[0.0], np.cumsum(0.5 * (kappa[1:] + kappa[:-1]) * ds)])
+    xy = np.zeros((len(s), 2))
+    xy[1:, 0] = np.cumsum(0.5 * (np.cos(heading[1:]) + np.cos(heading[:-1])) * ds)
+    xy[1:, 1] = np.cumsum(0.5 * (np.sin(heading[1:]) + np.sin(heading[:-1])) * ds)
+    n_seg = max(int(np.round(length / 100.0)), 2)
+    cuts = np.linspace(0, len(s) - 1, n_seg + 1).astype(int)
+    lanes: dict[str, Lane] = {}
+    chains: list[tuple[str, ...]] = []
+    exit_chains: dict[str, tuple[str, ...]] = {}
+    for direction, n_l in (("f", n_fwd), ("b", n_bwd)):
+        for j in range(n_l):
+            # forward lanes on the right of the reference line (offset -), backward lanes on the left
+            off = -(j + 0.5) * w if direction == "f" else (j + 0.5) * w
+            ref = offset_polyline(xy, off)
+            if direction == "b":
+                ref = ref[::-1]
+            chain = []
+            for k in range(n_seg):
+                lo, hi = cuts[k], cuts[k + 1]
+                pts = ref[lo : hi + 1]
+                lid = f"r{direction}{k}.{j}"
+                chain.append(lid)
+                lanes[lid] = lane_from_centerline(
+                    lid,
+                    pts,
+                    w,
+                    resample_m=None,
+                    roadblock_id=f"rb-r{direction}{k}",
+                    speed_limit_mps=v,
+                    left_neighbor=f"r{direction}{k}.{j - 1}" if j > 0 else None,
+                    right_neighbor=f"r{direction}{k}.{j + 1}" if j + 1 < n_l else None,
+                    successors=(f"r{direction}{k + 1}.{j}",) if k + 1 < n_seg else (),
+                )
+            chains.append(tuple(chain))
+            for k in range(len(chain)):
+                exit_chains[chain[k]] = tuple(chain[k:])
+    lanes = link_lanes(lanes)
+    family = MapFamily.CURVED_ROAD if curved else MapFamily.STRAIGHT_ROAD
+    graph = LaneGraph(lanes=lanes, map_id=family.value)
+    params = {"lane_width_m": w, "lanes_forward": n_fwd, "lanes_backward": n_bwd, "speed_limit_mps": v, "length_m": round(length, 1)}
+    return SyntheticMap(
+        graph=graph,
+        family=family,
+        control=Control.NONE,
+        connectors=(),
+        entry_chains=tuple(chains),
+        exit_chains=exit_chains,
+        crosswalks=(),
+        signal=None,
+        params=params,
+    )
+
+
+def build_map(rng: np.random.Generator, family: MapFamily, **kwargs: object) -> SyntheticMap:
+    """Dispatch to :func:`build_junction` / :func:`build_road`."""
+    if family.is_junction:
+        return build_junction(rng, family, **kwargs)  # type: ignore[arg-type]
+    return build_road(rng, family is MapFamily.CURVED_ROAD, **kwargs)  # type: ignore[arg-type]
+
+
+# ---------------------------------------------------------------------------------------------- conflicts
+@dataclass(frozen=True)
+class ConflictTable:
+    """Pairwise connector conflict zones and connector/crosswalk zones (connector-local arc lengths).
+
+    Attributes:
+        c_in, c_out: (C, C) [m] arc-length interval on connector a (row) overlapped by connector b's swept
+            strip (NaN: no conflict).
+        kind: (C, C) int8: 0 crossing, 1 same direction (merge), 2 diverge (same source lane), -1 none.
+        w_in, w_out: (C, W) [m] interval on connector c where a vehicle is on crosswalk w (NaN: none).
+        w_lo, w_hi: (C, W) [m] interval along the crosswalk walking line (from p0) covered by connector c.
+    """
+
+    c_in: FloatArray
+    c_out: FloatArray
+    kind: np.ndarray
+    w_in: FloatArray
+    w_out: FloatArray
+    w_lo: FloatArray
+    w_hi: FloatArray
+
+
+def conflict_table(smap: SyntheticMap, half_width: float = 1.4, ped_margin: float = 1.6) -> ConflictTable:
+    """Conflict zones of a junction map (vectorised with shapely)."""
+    cons = smap.connectors
+    nc, nw = len(cons), len(smap.crosswalks)
+    c_in = np.full((nc, nc), np.nan)
+    c_out = np.full((nc, nc), np.nan)
+    kind = np.full((nc, nc), -1, np.int8)
+    w_in = np.full((nc, nw), np.nan)
+    w_out = np.full((nc, nw), np.nan)
+    w_lo = np.full((nc, nw), np.nan)
+    w_hi = np.full((nc, nw), np.nan)
+    if nc == 0:
+        return ConflictTable(c_in, c_out, kind, w_in, w_out, w_lo, w_hi)
+    lines = [smap.graph.lanes[c.lane_id].centerline for c in cons]
+    strips = shapely.buffer(np.array([LineString(c) for c in lines], dtype=object), half_width, cap_style="flat")
+    hit = shapely.intersects(strips[:, None], strips[None, :])
+    ii, jj = np.nonzero(np.triu(hit, 1))
+    if len(ii):
+        inter = shapely.intersection(strips[ii], strips[jj])
+        for a, b, g in zip(ii, jj, inter, strict=True):
+            if g.is_empty or g.area < 0.05:
+                continue
+            pts = shapely.get_coordinates(g.boundary)
+            for p, q in ((a, b), (b, a)):
+                s, _, _ = project_on_polyline(lines[p], pts)
+                c_in[p, q], c_out[p, q] = float(s.min()), float(s.max())
+            if cons[a].src_lane == cons[b].src_lane:
+                k = 2
+            else:
+                # heading difference in the middle of the zone
+                sa = 0.5 * (c_in[a, b] + c_out[a, b])
+                sb = 0.5 * (c_in[b, a] + c_out[b, a])
+                ha = _heading_at(lines[a], sa)
+                hb = _heading_at(lines[b], sb)
+                k = 1 if abs(float(wrap_angle(ha - hb))) < np.pi / 5 else 0
+            kind[a, b] = kind[b, a] = k
+    for wi, cw in enumerate(smap.crosswalks):
+        axis = cw.p1 - cw.p0
+        length = float(np.hypot(*axis))
+        ax = axis / length
+        nrm = np.array([-ax[1], ax[0]])
+        for ci, line in enumerate(lines):
+            rel = line - cw.p0
+            along = rel @ ax
+            across = rel @ nrm
+            m = np.abs(across) <= 0.5 * cw.width + ped_margin
+            if not np.any(m):
+                continue
+            s = polyline_arclength(line)
+            w_in[ci, wi], w_out[ci, wi] = float(s[m].min()), float(s[m].max())
+            w_lo[ci, wi] = float(along[m].min()) - half_width - 0.6
+            w_hi[ci, wi] = float(along[m].max()) + half_width + 0.6
+    return ConflictTable(c_in, c_out, kind, w_in, w_out, w_lo, w_hi)
+
+
+def _heading_at(line: FloatArray, s: float) -> float:
+    cum = polyline_arclength(line)
+    i = int(np.clip(np.searchsorted(cum, s) - 1, 0, len(line) - 2))
+    d = line[i + 1] - line[i]
+    return float(np.arctan2(d[1], d[0]))
