@@ -89,6 +89,7 @@ path_qp:
   w_ddl: 1000.0                 # [m^2]
   w_dddl: 50000.0               # [m^4]
   w_ref: 100.0                  # [1/m^2] pull to the selected candidate's offset
+  osqp_max_iter: 2000           # [-] ADMM iteration cap per solve
   max_violation: 0.01           # [row units] accepted constraint violation
 
 speed_qp:
@@ -109,6 +110,7 @@ speed_qp:
   crossing_time_buffer_s: 0.5   # [s] crossing window widening
   corridor_margin_m: 0.3        # [m] lateral margin for "on the path"
   soft_stop_weight: 1000.0      # [1/m] L1 slack weight of the station upper bound (0 = hard)
+  osqp_max_iter: 2000           # [-] ADMM iteration cap per solve
   max_violation: 0.01           # [row units] accepted constraint violation
 
 ruckig:

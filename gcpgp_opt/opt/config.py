@@ -234,9 +234,12 @@ class PathQPConfig:
     w_ddl: float = 1000.0
     w_dddl: float = 50000.0
     w_ref: float = 100.0
+    osqp_max_iter: int = 2000  # [-] ADMM iteration cap per solve (a non-converged solve is a fallback)
     max_violation: float = 1e-2  # [row units] accept INACCURATE solutions up to this violation
 
     def __post_init__(self) -> None:
+        if self.osqp_max_iter < 50:
+            raise ValueError(f"{type(self).__name__}.osqp_max_iter must be >= 50")
         if self.n_knots < 5:
             raise ValueError("PathQPConfig.n_knots must be >= 5")
         if not self.ds_options_m or any(not d > 0 for d in self.ds_options_m):
@@ -270,9 +273,12 @@ class SpeedQPConfig:
     crossing_time_buffer_s: float = 0.5  # [s] the crossing window is widened by this
     corridor_margin_m: float = 0.3  # [m] objects this close laterally to the path count as on it
     soft_stop_weight: float = 1000.0  # [1/m] L1 slack weight of the station upper bound (0 = hard bound)
+    osqp_max_iter: int = 2000  # [-] ADMM iteration cap per solve (a non-converged solve is a fallback)
     max_violation: float = 1e-2  # [row units] accept INACCURATE solutions up to this violation
 
     def __post_init__(self) -> None:
+        if self.osqp_max_iter < 50:
+            raise ValueError(f"{type(self).__name__}.osqp_max_iter must be >= 50")
         _non_negative(self, "w_s", "w_v", "w_a", "w_j", "corridor_margin_m", "soft_stop_weight")
         if not (self.a_min_mps2 < 0 < self.a_max_mps2):
             raise ValueError("SpeedQPConfig needs a_min_mps2 < 0 < a_max_mps2")

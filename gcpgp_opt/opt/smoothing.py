@@ -24,6 +24,7 @@ Everything is expressed in the Frenet frame of the route reference path (:class:
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import math
 from collections.abc import Collection
@@ -192,7 +193,8 @@ class SpeedPlan:
         t: (T,) [s]; v_max: (T,) [m/s]; s_hi: (T,) [m] station upper bound relative to s0 (inf = none);
         s_hard: (T,) [m] the part of s_hi from objects and red lights (for the profile check);
         result: the QP solution (None when the QP was disabled or failed);
-        v_ref: (T,) [m/s] candidate speed; s_ref: (T,) [m] candidate station relative to s0.
+        v_ref: (T,) [m/s] candidate speed; s_ref: (T,) [m] candidate station relative to s0;
+        limit_s, limit_v: (M,) station-based speed limit (stations relative to s0 [m], [m/s]).
     """
 
     t: FloatArray
@@ -202,6 +204,8 @@ class SpeedPlan:
     v_ref: FloatArray
     s_ref: FloatArray
     result: SpeedQPResult | None
+    limit_s: FloatArray = field(default_factory=lambda: np.zeros(0))
+    limit_v: FloatArray = field(default_factory=lambda: np.zeros(0))
 
 
 @dataclass(frozen=True)
@@ -301,16 +305,26 @@ class Smoother:
     params: VehicleParameters
     _path_qps: dict[float, PathQP] = field(default_factory=dict, init=False, repr=False)
     _speed_qp: SpeedQP = field(init=False, repr=False)
+    _speed_qp_soft: SpeedQP | None = field(init=False, repr=False)
     _profiler: RuckigProfiler = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         c = self.cfg
         sq = c.speed_qp
-        self._speed_qp = SpeedQP(
-            n_knots=c.num_steps + 1,
-            dt=c.dt_s,
-            weights=SpeedQPWeights(w_s=sq.w_s, w_v=sq.w_v, w_a=sq.w_a, w_j=sq.w_j),
-            soft_stop_weight=sq.soft_stop_weight if sq.soft_stop_weight > 0 else None,
+        weights = SpeedQPWeights(w_s=sq.w_s, w_v=sq.w_v, w_a=sq.w_a, w_j=sq.w_j)
+        # hard station bounds first (fast, exact); the L1-softened twin only when the hard one is infeasible
+        osqp = {"max_iter": sq.osqp_max_iter}
+        self._speed_qp = SpeedQP(n_knots=c.num_steps + 1, dt=c.dt_s, weights=weights, osqp_settings=osqp)
+        self._speed_qp_soft = (
+            SpeedQP(
+                n_knots=c.num_steps + 1,
+                dt=c.dt_s,
+                weights=weights,
+                soft_stop_weight=sq.soft_stop_weight,
+                osqp_settings=osqp,
+            )
+            if sq.soft_stop_weight > 0
+            else None
         )
         rk = c.ruckig_limits()
         lim = c.limits
@@ -332,7 +346,7 @@ class Smoother:
         if qp is None:
             p = self.cfg.path_qp
             w = PathQPWeights(w_l=p.w_l, w_dl=p.w_dl, w_ddl=p.w_ddl, w_dddl=p.w_dddl, w_ref=p.w_ref)
-            qp = PathQP(p.n_knots, ds, w)
+            qp = PathQP(p.n_knots, ds, w, osqp_settings={"max_iter": p.osqp_max_iter})
             self._path_qps[ds] = qp
         return qp
 
@@ -360,32 +374,40 @@ class Smoother:
             return raw, False
         half = 0.5 * self.params.width + p.clearance_m
         right, left = frame.corridor_at(s_k)
-        lo, hi = right + half, left - half
-        lo, hi = _nudge_static(s_k, lo, hi, l_ref, objects, half, self.params, p.static_speed_mps)
-        lo = np.minimum(lo, l_ref - 0.05)
-        hi = np.maximum(hi, l_ref + 0.05)
+        lane_lo, lane_hi = right + half, left - half
         _, _, _, kappa_ref = frame.ref.interpolate(s_k)
         kappa_max = math.tan(p.max_steer_rad) / self.params.wheel_base
         dddl = lateral_jerk_limit(p.max_steer_rate_radps, self.params.wheel_base, speed, min_speed=2.0)
         init_c = (float(init[0]), float(np.clip(init[1], -p.dl_max, p.dl_max)), float(init[2]))
         ddl_lo, ddl_hi = -kappa_max - kappa_ref[0], kappa_max - kappa_ref[0]
         init_c = (init_c[0], init_c[1], float(np.clip(init_c[2], ddl_lo, ddl_hi)))
-        prob = PathQPProblem(
-            ds=ds,
-            l_lo=lo,
-            l_hi=hi,
-            kappa_ref=kappa_ref,
-            l_ref=l_ref,
-            init=init_c,
-            kappa_max=kappa_max,
-            dddl_max=dddl,
-            dl_max=p.dl_max,
-            end_state=(float(l_ref[-1]), 0.0, 0.0),
-            s0=s0,
-        )
-        res = self._path_qp(ds).solve(prob)
-        if res.status.has_solution and res.max_violation <= p.max_violation and np.all(np.isfinite(res.l)):
-            return PathPlan(res.s, res.l, res.dl, res.ddl, res), False
+        # what the vehicle can reach laterally from its state (half the jerk-limited envelope)
+        dist = s_k - s0
+        centre = init_c[0] + init_c[1] * dist
+        reach = 0.5 * (0.5 * abs(init_c[2]) * dist**2 + dddl * dist**3 / 6.0) + 0.05
+        qp = self._path_qp(ds)
+        for nudge in (True, False):  # retry without static-object nudges when they make it infeasible
+            lo, hi = lane_lo, lane_hi
+            if nudge:
+                lo, hi = _nudge_static(s_k, lo, hi, l_ref, objects, half, self.params, p.static_speed_mps)
+            lo = np.minimum(np.minimum(lo, l_ref - 0.05), centre + reach - 0.05)
+            hi = np.maximum(np.maximum(hi, l_ref + 0.05), centre - reach + 0.05)
+            prob = PathQPProblem(
+                ds=ds,
+                l_lo=lo,
+                l_hi=hi,
+                kappa_ref=kappa_ref,
+                l_ref=l_ref,
+                init=init_c,
+                kappa_max=kappa_max,
+                dddl_max=dddl,
+                dl_max=p.dl_max,
+                end_state=(float(l_ref[-1]), 0.0, 0.0),
+                s0=s0,
+            )
+            res = qp.solve(prob)
+            if res.status.has_solution and res.max_violation <= p.max_violation and np.all(np.isfinite(res.l)):
+                return PathPlan(res.s, res.l, res.dl, res.ddl, res), False
         return raw, True
 
     # -------------------------------------------------------------------------------------------- 2. speed
@@ -415,6 +437,10 @@ class Smoother:
             c.dt_s, v_ref, ps - s0, kappa, frame.speed_limit_at(ps), sq.a_lat_max_mps2, sq.v_curve_min_mps, 0.0
         )
         vmax = np.minimum(vmax, c.limits.v_max_mps)
+        v_station = np.minimum(
+            np.maximum(np.sqrt(sq.a_lat_max_mps2 / np.maximum(np.abs(kappa), 1e-9)), sq.v_curve_min_mps),
+            frame.speed_limit_at(ps),
+        )
         # never ask for more braking than the QP can deliver (Apollo's retry with v <= max(limit, v0))
         vmax = np.maximum(vmax, v0 + 0.8 * sq.a_min_mps2 * t)
         v_ref = np.minimum(v_ref, vmax)
@@ -437,7 +463,7 @@ class Smoother:
             s_hi = np.minimum(s_hi, frame.ref.length - s0 - prm.front_length - sq.stop_margin_m)
         s_hi = np.maximum(s_hi, 0.0)
         s_hi[0] = max(s_hi[0], 0.0)
-        return SpeedPlan(t, vmax, s_hi, s_hard, v_ref, s_ref, None)
+        return SpeedPlan(t, vmax, s_hi, s_hard, v_ref, s_ref, None, ps - s0, np.minimum(v_station, c.limits.v_max_mps))
 
     def _object_bounds(
         self,
@@ -491,6 +517,8 @@ class Smoother:
             return plan, False
         v0 = max(float(init[0]), 0.0)
         a0 = float(np.clip(init[1], sq.a_min_mps2, sq.a_max_mps2))
+        if a0 < 0.0:  # a state that must undershoot v = 0 (v0 < a0^2 / 2j) makes v >= 0 infeasible: soften a0
+            a0 = max(a0, -math.sqrt(2.0 * sq.j_max_mps3 * v0))
         prob = SpeedQPProblem(
             v_max=np.maximum(plan.v_max, 0.0),
             s_hi=plan.s_hi,
@@ -503,7 +531,21 @@ class Smoother:
             j_min=-sq.j_max_mps3,
             j_max=sq.j_max_mps3,
         )
-        res = self._speed_qp.solve(prob)
+        qp = self._speed_qp
+        res = qp.solve(prob)
+        if not res.status.has_solution and self._speed_qp_soft is not None:
+            qp = self._speed_qp_soft
+            res = qp.solve(prob)
+        if res.status.has_solution and plan.limit_s.size:
+            # second pass: the curvature / legal limit at the stations the QP actually reaches
+            v_at = np.interp(res.s, plan.limit_s, plan.limit_v)
+            v_at = np.maximum(v_at, v0 + 0.8 * sq.a_min_mps2 * plan.t)
+            if np.any(res.v > v_at + 0.05):
+                vmax2 = np.minimum(prob.v_max, v_at)
+                prob = dataclasses.replace(prob, v_max=vmax2, v_ref=np.minimum(prob.v_ref, vmax2))
+                res2 = qp.solve(prob)
+                res = res2 if res2.status.has_solution else res
+                plan = dataclasses.replace(plan, v_max=vmax2, v_ref=prob.v_ref)
         ok = (
             res.status.has_solution
             and res.max_violation <= sq.max_violation
@@ -512,7 +554,7 @@ class Smoother:
         )
         if not ok:
             return plan, True
-        return SpeedPlan(plan.t, plan.v_max, plan.s_hi, plan.s_hard, plan.v_ref, plan.s_ref, res), False
+        return dataclasses.replace(plan, result=res), False
 
     # -------------------------------------------------------------------------------------------- 3. profile
     def profile(self, plan: SpeedPlan, init: tuple[float, float]) -> tuple[ProfileResult, dict[str, float]]:
@@ -531,9 +573,8 @@ class Smoother:
         flags = {"ruckig": 0.0, "ruckig_st": 0.0}
         s_stop = float(np.min(plan.s_hi))
         if plan.result is not None:
-            kt = np.asarray(c.ruckig.knot_times_s)
-            s_k, v_k, a_k = plan.result.sample(kt)
-            prof = self._profiler.track(v0, a0, kt, s_k, np.maximum(v_k, 0.0), a_k)
+            kt, s_k, v_k, a_k = _profile_knots(plan.result, np.asarray(c.ruckig.knot_times_s))
+            prof = self._profiler.track(v0, a0, kt, s_k, v_k, a_k)
         elif np.isfinite(s_stop) and s_stop < float(plan.s_ref[-1]) + 1.0:
             prof = self._profiler.stop_at(v0, a0, max(s_stop, 0.0))
         else:
@@ -601,6 +642,34 @@ class Smoother:
         )
 
 
+_STOP_SPEED_MPS = 0.05  # [m/s] a speed-QP knot this slow counts as standing still
+
+
+def _profile_knots(
+    res: SpeedQPResult, knot_t: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Knots (t, s, v, a) for ruckig's ``track`` from the speed QP.
+
+    A QP that comes to rest ends the chain at its first standing knot, with the target (s_stop, 0, 0): a knot
+    at rest with a slightly negative QP acceleration, or further knots at the same station, are states that
+    ruckig (min velocity 0) rejects.
+    """
+    s_k, v_k, a_k = res.sample(knot_t)
+    v_k = np.maximum(v_k, 0.0)
+    s_k = np.maximum.accumulate(s_k)
+    kt = knot_t
+    stopped = np.flatnonzero(v_k <= _STOP_SPEED_MPS)
+    if stopped.size:
+        j = int(stopped[0])
+        kt, s_k, v_k, a_k = knot_t[: j + 1].copy(), s_k[: j + 1].copy(), v_k[: j + 1].copy(), a_k[: j + 1].copy()
+        # rest where the QP profile reaches its lowest speed before that knot
+        ts = np.linspace(0.0, kt[-1], 50)
+        ss, vs, _ = res.sample(ts)
+        s_k[-1] = float(np.max(ss[: int(np.argmin(vs)) + 1]))
+        v_k[-1], a_k[-1] = 0.0, 0.0
+    return np.asarray(kt, np.float64), s_k, v_k, a_k
+
+
 def _raw_path(s_k: FloatArray, l_ref: FloatArray, init: tuple[float, float, float]) -> PathPlan:
     """The candidate's own offsets as a path (finite-difference derivatives); starts at the ego's offset."""
     l = l_ref.copy()
@@ -635,11 +704,11 @@ def _nudge_static(
         side = float(np.mean(l_ref[span])) - l0[o]
         if side >= 0:
             new_lo = np.where(span, np.maximum(lo, l0[o] + hw0[o] + half), lo)
-            if np.all(new_lo <= hi):
+            if np.all(new_lo <= hi) and np.all(l_ref[span] >= new_lo[span]):
                 lo = new_lo
         else:
             new_hi = np.where(span, np.minimum(hi, l0[o] - hw0[o] - half), hi)
-            if np.all(lo <= new_hi):
+            if np.all(lo <= new_hi) and np.all(l_ref[span] <= new_hi[span]):
                 hi = new_hi
     return lo, hi
 
