@@ -34,7 +34,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from gcpgp_opt.benchmark.report import format_table, format_timings, write_outputs
     from gcpgp_opt.benchmark.runner import BenchmarkConfig, run_benchmark
-    from gcpgp_opt.cli import UserError
+    from gcpgp_opt.errors import UserError
 
     planners = tuple(p.strip() for p in args.planners.split(",") if p.strip())
     try:
