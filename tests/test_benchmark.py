@@ -186,3 +186,13 @@ def test_cli_end_to_end_on_synthetic_suite(tmp_path: Path, capsys: pytest.Captur
     assert "wall time" in out and "idm" in out
     doc = json.loads((tmp_path / "summary.json").read_text())
     assert doc["num_scenarios"] == 2 and set(doc["planners"]) == {"idm", "log-replay"}
+
+
+@pytest.mark.shared_data
+def test_commonroad_scenario_dir(tmp_path: Path, shared_data_dir: Path) -> None:
+    files = [shared_data_dir / "NGSIM_Peachtree_2.xml"]
+    cfg = BenchmarkConfig(planners=("idm", "log-replay"), scenario_dir=files[0], num_scenarios=2, max_iterations=10)
+    run = run_benchmark(cfg, out_dir=tmp_path)
+    summary, _ = write_outputs(run, tmp_path)
+    assert summary["suite"] == "commonroad" and 1 <= summary["num_scenarios"] <= 2
+    assert set(summary["planners"]["idm"]["metrics"]) == set(CLOSED_LOOP_KEYS)
