@@ -9,7 +9,8 @@ Gates (multiplied; values in {0, 0.5, 1}):
   (:func:`gcpgp_opt.planners.pdm_scorer.score_proposals`: nuPlan's at-fault classification, corners in the
   drivable area, wrong-way distance);
 * ``margin`` — :func:`margin_collision_gate`: the ego box inflated by ``collision_margin_m`` on every side must
-  not touch an object (ahead of or beside the ego, not behind) while the ego moves, within ``margin_horizon_s``.
+  not touch an object (ahead of or beside the ego, not behind) while the ego moves, within ``margin_horizon_s``;
+  lexicographic: when no candidate passes it together with the other gates it is dropped for that step.
 
 Soft terms (each a cost in [0, 1], 0 = best):
 
@@ -258,6 +259,9 @@ def score_candidates(
         n_margin,
         ignore,
     )
+    if not np.any(margin_gate * base.no_collision * base.drivable_area * base.driving_direction > 0):
+        # lexicographic margin: when no candidate keeps the margin, the benchmark's own gates decide alone
+        margin_gate = np.ones_like(margin_gate)
     gates = {
         "at_fault": base.no_collision,
         "margin": margin_gate,

@@ -499,14 +499,18 @@ class Smoother:
             ti = np.flatnonzero(mask)
             t_enter, t_exit = float(t[ti[0]]), float(t[ti[-1]])
             s_enter = float(np.min(rear[o, ti]))
-            s_exit = float(np.max(s[o, ti] + hl[o, ti] - s0))
-            k_enter = int(np.clip(round((t_enter - sq.crossing_time_buffer_s) / self.cfg.dt_s), 0, len(cand_s) - 1))
-            if cand_s[k_enter] - s0 - prm.rear_length > s_exit + sq.crossing_margin_m:
-                continue  # passes before the object arrives
+            window = (t >= t_enter - sq.crossing_time_buffer_s) & (t <= t_exit + sq.crossing_time_buffer_s)
+            # time-resolved conflict of the selected candidate with the object's occupied stretch (+ margins)
+            c_rel = cand_s[ti] - s0
+            pad = sq.crossing_margin_m + np.abs(va[o, ti]) * sq.crossing_time_buffer_s
+            conflict = (c_rel + prm.front_length >= rear[o, ti] - pad) & (
+                c_rel - prm.rear_length <= s[o, ti] + hl[o, ti] - s0 + pad
+            )
+            if not conflict.any():
+                continue  # the selected candidate passes before the object arrives or after it left
             stop = s_enter - prm.front_length - sq.crossing_margin_m
             if stop < stop_dist:
                 continue  # cannot yield any more: the gates of the selection decide
-            window = (t >= t_enter - sq.crossing_time_buffer_s) & (t <= t_exit + sq.crossing_time_buffer_s)
             out = np.where(window, np.minimum(out, stop), out)
         return out
 
@@ -645,9 +649,7 @@ class Smoother:
 _STOP_SPEED_MPS = 0.05  # [m/s] a speed-QP knot this slow counts as standing still
 
 
-def _profile_knots(
-    res: SpeedQPResult, knot_t: FloatArray
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+def _profile_knots(res: SpeedQPResult, knot_t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """Knots (t, s, v, a) for ruckig's ``track`` from the speed QP.
 
     A QP that comes to rest ends the chain at its first standing knot, with the target (s_stop, 0, 0): a knot
