@@ -384,14 +384,14 @@ class Smoother:
         # what the vehicle can reach laterally from its state (half the jerk-limited envelope)
         dist = s_k - s0
         centre = init_c[0] + init_c[1] * dist
-        reach = 0.5 * (0.5 * abs(init_c[2]) * dist**2 + dddl * dist**3 / 6.0) + 0.05
+        envelope = 0.5 * (0.5 * abs(init_c[2]) * dist**2 + dddl * dist**3 / 6.0) + 0.05
         qp = self._path_qp(ds)
         for nudge in (True, False):  # retry without static-object nudges when they make it infeasible
             lo, hi = lane_lo, lane_hi
             if nudge:
                 lo, hi = _nudge_static(s_k, lo, hi, l_ref, objects, half, self.params, p.static_speed_mps)
-            lo = np.minimum(np.minimum(lo, l_ref - 0.05), centre + reach - 0.05)
-            hi = np.maximum(np.maximum(hi, l_ref + 0.05), centre - reach + 0.05)
+            lo = np.minimum(np.minimum(lo, l_ref - 0.05), centre + envelope - 0.05)
+            hi = np.maximum(np.maximum(hi, l_ref + 0.05), centre - envelope + 0.05)
             prob = PathQPProblem(
                 ds=ds,
                 l_lo=lo,
