@@ -12,7 +12,8 @@ Variants: ``pgp`` (no route information; also serves the ``gcpgp`` and ``filter-
 
 The scenarios (``load_suite(suite, num, seed)``) are split by scenario into train / validation
 (``--val-fraction``, seeded); samples are every ``--every``-th iteration (features cached on disk under
-``--cache-dir``). Each epoch prints and logs (``<out>/metrics.csv``) the training loss and the validation
+``--cache-dir``; scenarios in the suite's default cache). Each epoch prints and logs (``<out>/metrics.csv``)
+the training loss and the validation
 minADE5 / minADE10 / MR5 / MR10 (2 m) / BC NLL; ``<out>/model.pt`` is the best epoch by validation minADE5,
 ``<out>/last.pt`` the resumable state (``--resume``). Model and optimiser defaults come from
 ``configs/pgp.yaml`` (``--config``); command-line values override them. Training data seeds should differ
@@ -55,7 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--every", type=int, default=10, help="sample every N-th iteration (default 10)")
     parser.add_argument("--val-fraction", type=float, default=0.1, help="share of scenarios for validation")
     parser.add_argument("--flip-prob", type=float, default=0.0, help="random mirror augmentation probability")
-    parser.add_argument("--cache-dir", type=Path, default=Path("data/cache"), help="scenario / feature cache")
+    parser.add_argument("--cache-dir", type=Path, default=Path("cache"), help="PGP feature cache (default cache/)")
     parser.add_argument("--commonroad-val", type=Path, default=None, help="CommonRoad folder for extra validation")
     parser.add_argument("--commonroad-max-per-file", type=int, default=2, help="CommonRoad egos per file (2)")
     parser.add_argument("--resume", action="store_true", help="continue from <out>/last.pt")
@@ -127,7 +128,6 @@ def run(args: argparse.Namespace) -> int:
         args.suite,
         args.num_scenarios,
         args.seed,
-        cache_dir=args.cache_dir / "scenarios",
         workers=args.workers,
         progress=not args.no_progress,
     )
