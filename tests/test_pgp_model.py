@@ -140,6 +140,10 @@ def test_parameter_count_matches_gcpgp_config() -> None:
     assert n == 150_530  # pgp_gcpgp.md §6.1, nuPlan config (8 node features, 16 output steps)
     assert count_parameters(PGPModel(PGPConfig(route_conditioning="soft"))) == n + 1
     assert count_parameters(PGPModel(PGPConfig(node_feat_size=9))) == n + 16
+    from gcpgp_opt.predict.features import FeatureConfig
+
+    assert PGPConfig.for_features(FeatureConfig(use_route_feature=True)).node_feat_size == 9
+    assert PGPConfig.for_features(FeatureConfig(use_red_light=False), num_samples=50).node_feat_size == 7
 
 
 def test_output_shapes_and_finite_policy_rows() -> None:

@@ -149,6 +149,11 @@ class PGPConfig:
         if self.op_len != FUTURE_STEPS:
             raise ValueError(f"PGPConfig.op_len must be {FUTURE_STEPS} (the feature contract)")
 
+    @classmethod
+    def for_features(cls, feature_config: Any, **overrides: Any) -> PGPConfig:
+        """Defaults with ``node_feat_size`` taken from a ``FeatureConfig`` (plus any field overrides)."""
+        return cls(**{"node_feat_size": num_node_features(feature_config), **overrides})
+
 
 @dataclass(frozen=True)
 class PGPOutput:
