@@ -46,13 +46,13 @@ gates:
 
 cost:
   weights:                      # [-] each term is a cost in [0, 1]
-    progress: 5.0
-    ttc: 5.0
-    comfort: 2.0
-    speed_limit: 4.0
-    route_deviation: 1.0
-    mode_probability: 0.5
-    consistency: 2.0
+    progress: 5.0           # [-]
+    ttc: 5.0                # [-]
+    comfort: 2.0            # [-]
+    speed_limit: 4.0        # [-]
+    route_deviation: 1.0    # [-]
+    mode_probability: 0.5   # [-]
+    consistency: 2.0        # [-]
   ttc_shifts_s: [0.0, 0.3, 0.6, 0.9]  # [s] constant-velocity look-ahead of the TTC term
   progress_min_m: 0.1                 # [m] best progress below this -> full progress for all
   speed_tolerance_mps: 2.23           # [m/s] overspeed normaliser (nuPlan)
@@ -108,7 +108,7 @@ speed_qp:
   stop_margin_m: 1.0            # [m] before red-light stop lines / path end
   crossing_margin_m: 2.0        # [m] before a crossing agent's occupied stretch
   crossing_time_buffer_s: 0.5   # [s] crossing window widening
-  corridor_margin_m: 0.3        # [m] lateral margin for "on the path"
+  corridor_margin_m: 0.0        # [m] lateral margin for "on the path" (margins live in the gates)
   soft_stop_weight: 1000.0      # [1/m] L1 slack weight of the station upper bound (0 = hard)
   osqp_max_iter: 2000           # [-] ADMM iteration cap per solve
   max_violation: 0.01           # [row units] accepted constraint violation

@@ -271,7 +271,7 @@ class SpeedQPConfig:
     stop_margin_m: float = 1.0  # [m] stop this far before a red-light stop line / path end
     crossing_margin_m: float = 2.0  # [m] yield this far before a crossing agent's occupied stretch
     crossing_time_buffer_s: float = 0.5  # [s] the crossing window is widened by this
-    corridor_margin_m: float = 0.3  # [m] objects this close laterally to the path count as on it
+    corridor_margin_m: float = 0.0  # [m] objects this close laterally to the path count as on it
     soft_stop_weight: float = 1000.0  # [1/m] L1 slack weight of the station upper bound (0 = hard bound)
     osqp_max_iter: int = 2000  # [-] ADMM iteration cap per solve (a non-converged solve is a fallback)
     max_violation: float = 1e-2  # [row units] accept INACCURATE solutions up to this violation
@@ -362,9 +362,8 @@ class GCPGPOptConfig:
         if self.selector.rollout_steps > self.num_steps:
             raise ValueError("selector.rollout_steps must not exceed the horizon")
         lim, qp = self.limits, self.speed_qp
-        rk = self.ruckig_limits()
-        if rk["a_max"] > lim.a_max_mps2 + 1e-9 or rk["a_min"] < lim.a_min_mps2 - 1e-9 or rk["j_max"] > lim.j_max_mps3:
-            raise ValueError("speed_qp bounds x (1 + ruckig.limit_slack) must lie within limits")
+        if qp.a_max_mps2 > lim.a_max_mps2 or qp.a_min_mps2 < lim.a_min_mps2 or qp.j_max_mps3 > lim.j_max_mps3:
+            raise ValueError("speed_qp acceleration / jerk bounds must lie within limits")
         if qp.a_lat_max_mps2 > lim.lat_accel_max_mps2:
             raise ValueError("speed_qp.a_lat_max_mps2 must be <= limits.lat_accel_max_mps2")
         kappa = math.tan(self.path_qp.max_steer_rad) / 3.089

@@ -579,10 +579,8 @@ class Smoother:
         if plan.result is not None:
             kt, s_k, v_k, a_k = _profile_knots(plan.result, np.asarray(c.ruckig.knot_times_s))
             prof = self._profiler.track(v0, a0, kt, s_k, v_k, a_k)
-        elif np.isfinite(s_stop) and s_stop < float(plan.s_ref[-1]) + 1.0:
-            prof = self._profiler.stop_at(v0, a0, max(s_stop, 0.0))
         else:
-            prof = self._profiler.cruise(v0, a0, float(min(plan.v_ref[min(30, len(plan.v_ref) - 1)], v_cap)))
+            prof = self._fallback_profile(plan, v0, a0, v_cap, s_stop)
         if prof.status is SolveStatus.INVALID_INPUT or not np.all(np.isfinite(prof.s)):
             flags["ruckig"] = 1.0
             return self._safe_profile(v0), flags
@@ -601,6 +599,19 @@ class Smoother:
                 flags["ruckig"] = 1.0
             prof = prof2
         return prof, flags
+
+    def _fallback_profile(self, plan: SpeedPlan, v0: float, a0: float, v_cap: float, s_stop: float) -> ProfileResult:
+        """Without a speed-QP solution: the fastest ruckig cruise (fractions of the candidate's speed) that stays
+        below the ST upper bound, else a stop before the bound's minimum."""
+        v_target = float(min(plan.v_ref[min(30, len(plan.v_ref) - 1)], v_cap))
+        tol = self.cfg.ruckig.st_tolerance_m
+        for frac in (1.0, 0.75, 0.5, 0.25):
+            prof = self._profiler.cruise(v0, a0, frac * v_target)
+            if prof.status is SolveStatus.OPTIMAL and np.all(prof.s <= plan.s_hi + tol):
+                return prof
+        if np.isfinite(s_stop):
+            return self._profiler.stop_at(v0, a0, max(s_stop, 0.0))
+        return self._profiler.cruise(v0, a0, 0.0)
 
     def emergency_profile(self, init: tuple[float, float]) -> tuple[ProfileResult, dict[str, float]]:
         """Stop as fast as the configured limits allow (velocity interface to 0 with ``limits``)."""

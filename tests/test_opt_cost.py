@@ -1,0 +1,226 @@
+"""gcpgp-opt cost: every gate on both sides of its threshold, monotone weighted terms."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from gcpgp_opt.opt.config import CostConfig, GateConfig, PredictorConfig
+from gcpgp_opt.opt.cost import (
+    TERMS,
+    combine,
+    consistency_cost,
+    margin_collision_gate,
+    mode_probability_cost,
+    progress_cost,
+    route_deviation_cost,
+    score_candidates,
+    speed_limit_cost,
+)
+from gcpgp_opt.planners.centerline import RoutePath
+from gcpgp_opt.planners.forecast import ObjectForecast
+from gcpgp_opt.planners.pdm_scorer import ScoringContext
+from gcpgp_opt.sim.controller import BicycleRollout
+from gcpgp_opt.types import AgentType, VehicleParameters
+
+P = VehicleParameters()
+T = 41
+TIME: np.ndarray[Any, np.dtype[np.float64]] = np.arange(T, dtype=np.float64) * 0.1
+
+
+def _forecast(x: float, y: float, heading: float = 0.0, speed: float = 0.0, static: bool = False) -> ObjectForecast:
+    xs = x + speed * np.cos(heading) * TIME
+    ys = y + speed * np.sin(heading) * TIME
+    return ObjectForecast(
+        time_s=TIME,
+        track_id=np.array([7]),
+        agent_type=np.array([int(AgentType.STATIC if static else AgentType.VEHICLE)]),
+        is_static=np.array([static]),
+        is_red_light=np.array([False]),
+        x=xs[None],
+        y=ys[None],
+        heading=np.full((1, T), heading),
+        length=np.array([4.0]),
+        width=np.array([2.0]),
+        speed=np.array([speed]),
+    )
+
+
+def _straight(k: int, v: float, y0: float = 0.0) -> tuple[np.ndarray, ...]:
+    x = np.tile(v * TIME, (k, 1))
+    return x, np.full((k, T), y0), np.zeros((k, T)), np.full((k, T), v)
+
+
+@pytest.mark.parametrize(("clearance", "gate"), [(0.29, 0.0), (0.31, 1.0)])
+def test_margin_gate_lateral_both_sides(clearance: float, gate: float) -> None:
+    # object beside the path: ego half width + object half width + clearance
+    y_obj = P.width / 2 + 1.0 + clearance
+    x, y, h, v = _straight(1, 5.0)
+    fc = _forecast(x=P.rear_axle_to_center, y=y_obj, speed=5.0)  # drives alongside, centres level
+    g, first = margin_collision_gate(x, y, h, v, P, fc, margin_m=0.3, num_samples=T)
+    assert g[0] == gate
+    assert (first[0] >= 0) == (gate == 0.0)
+
+
+@pytest.mark.parametrize(("clearance", "gate"), [(0.29, 0.0), (0.31, 1.0)])
+def test_margin_gate_ahead_both_sides(clearance: float, gate: float) -> None:
+    # a stopped object ahead; the ego stops with its front bumper `clearance` before the object's rear
+    x, y, h, v = _straight(1, 0.0)
+    v[:] = 1.0  # moving (a stopped ego never counts), but held in place for the test
+    front = P.front_length
+    fc = _forecast(x=front + clearance + 2.0, y=0.0)
+    g, _ = margin_collision_gate(x, y, h, v, P, fc, margin_m=0.3, num_samples=T)
+    assert g[0] == gate
+
+
+def test_margin_gate_ignores_objects_behind_and_a_stopped_ego() -> None:
+    x, y, h, v = _straight(1, 1.0)
+    v[:] = 1.0
+    behind = _forecast(x=-P.rear_length - 2.0 - 0.1, y=0.0)
+    assert margin_collision_gate(x, y, h, v, P, behind, 0.3, T)[0][0] == 1.0
+    x2, y2, h2, v2 = _straight(1, 0.0)  # standing still, object 0.1 m ahead
+    ahead = _forecast(x=P.front_length + 2.1, y=0.0)
+    assert margin_collision_gate(x2, y2, h2, v2, P, ahead, 0.3, T)[0][0] == 1.0
+    v2[:] = 1.0
+    assert margin_collision_gate(x2, y2, h2, v2, P, ahead, 0.3, T)[0][0] == 0.0
+
+
+def test_margin_gate_horizon() -> None:
+    # an object reached only after 2 s: outside a 1 s horizon, inside a 3 s one
+    x, y, h, v = _straight(1, 10.0)
+    fc = _forecast(x=P.front_length + 25.0, y=0.0)
+    assert margin_collision_gate(x, y, h, v, P, fc, 0.3, 11)[0][0] == 1.0
+    assert margin_collision_gate(x, y, h, v, P, fc, 0.3, 31)[0][0] == 0.0
+
+
+def test_progress_cost_monotone_and_gated() -> None:
+    p = np.array([10.0, 20.0, 30.0, 40.0])
+    c = progress_cost(p, np.ones(4), 0.1)
+    assert np.all(np.diff(c) < 0) and c[-1] == 0.0
+    c2 = progress_cost(p, np.array([1.0, 1.0, 1.0, 0.0]), 0.1)  # the gated-out best does not normalise
+    assert c2[2] == 0.0 and c2[3] == 1.0
+    assert np.all(progress_cost(np.zeros(3), np.ones(3), 0.1) == 0.0)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.floats(0.0, 50.0), st.floats(0.0, 50.0))
+def test_more_progress_never_costs_more(a: float, b: float) -> None:
+    c = progress_cost(np.array([a, b, 60.0]), np.ones(3), 0.1)
+    if a >= b:
+        assert c[0] <= c[1] + 1e-12
+    else:
+        assert c[0] >= c[1] - 1e-12
+
+
+def test_weighted_score_monotone_in_every_term() -> None:
+    w = {n: 1.0 for n in TERMS}
+    base = {n: np.array([0.3, 0.3]) for n in TERMS}
+    for n in TERMS:
+        terms = {k: v.copy() for k, v in base.items()}
+        terms[n][1] = 0.6  # candidate 1 worse in exactly one term
+        _, score = combine({"g": np.ones(2)}, terms, w)
+        assert score[0] > score[1], n
+    gate, score = combine({"g": np.array([1.0, 0.0]), "h": np.array([0.5, 1.0])}, base, w)
+    assert gate.tolist() == [0.5, 0.0] and score[1] == 0.0
+
+
+def test_speed_limit_route_probability_consistency_terms() -> None:
+    v = np.array([[10.0] * 5, [11.0] * 5, [30.0] * 5])
+    c = speed_limit_cost(v, np.full((3, 5), 10.0), 0.1, 2.23)
+    assert c[0] == 0.0 and 0 < c[1] < 1 and c[2] == 1.0
+    assert speed_limit_cost(v, np.full((3, 5), np.inf), 0.1, 2.23).tolist() == [0.0, 0.0, 0.0]
+    r = route_deviation_cost(np.array([[0.0, 0.0], [1.0, -1.0], [5.0, 5.0]]), 2.0)
+    assert r.tolist() == [0.0, 0.5, 1.0]
+    m = mode_probability_cost(np.array([1.0, 0.1, 1e-6]), 1e-3)
+    assert m[0] == 0.0 and 0 < m[1] < 1 and m[2] == 1.0
+    prev = np.stack([np.arange(4.0), np.zeros(4)], axis=1)
+    prev[3] = np.nan
+    x = np.array([np.arange(4.0), np.arange(4.0) + 1.5])
+    cc = consistency_cost(x, np.zeros((2, 4)), prev, 3.0)
+    assert cc[0] == 0.0 and cc[1] == pytest.approx(0.5)
+    assert consistency_cost(x, np.zeros((2, 4)), None, 3.0).tolist() == [0.0, 0.0]
+
+
+def _context() -> tuple[ScoringContext, RoutePath]:
+    from gcpgp_opt.opt.bench import toy_scenario
+
+    sc = toy_scenario(lead_gap_m=None)
+    cl = RoutePath.from_lanes(sc.map, ["r1", "r2"])
+    return ScoringContext.build(sc.map, cl, sc.route.on_route_lane_ids, P), cl
+
+
+def _rollout(y: np.ndarray, v: float) -> BicycleRollout:
+    k = y.shape[0]
+    x = 20.0 + np.tile(v * TIME, (k, 1))
+    z = np.zeros((k, T))
+    return BicycleRollout(TIME, x, y, z, np.full((k, T), v), z.copy(), z.copy(), z.copy())
+
+
+def test_score_candidates_drivable_gate_both_sides() -> None:
+    ctx, _ = _context()
+    # the map spans y in [-1.75, 5.25]; a corner 0.05 m inside vs 0.3 m outside the right edge
+    y_in = -1.75 + P.width / 2 + 0.05
+    y_out = -1.75 + P.width / 2 - 0.3
+    roll = _rollout(np.array([[y_in] * T, [y_out] * T]), 5.0)
+    empty = _forecast(1000.0, 1000.0).select(np.zeros(0, int))
+    s = score_candidates(
+        roll,
+        np.ones(2),
+        empty,
+        ctx,
+        np.full((2, T), 15.0),
+        roll.y.copy(),
+        None,
+        GateConfig(),
+        CostConfig(),
+        PredictorConfig(),
+    )
+    assert s.gates["drivable"].tolist() == [1.0, 0.0]
+    assert s.score[0] > 0 and s.score[1] == 0.0
+
+
+def test_score_candidates_at_fault_gate_and_progress_preference() -> None:
+    ctx, _ = _context()
+    roll = _rollout(np.zeros((2, T)), 8.0)
+    roll2 = _rollout(np.zeros((1, T)), 4.0)
+    both = BicycleRollout(
+        TIME,
+        *(
+            np.concatenate([getattr(roll, f), getattr(roll2, f)])
+            for f in ("x", "y", "heading", "velocity", "acceleration", "steering_angle", "yaw_rate")
+        ),
+    )
+    empty = _forecast(1000.0, 1000.0).select(np.zeros(0, int))
+    s = score_candidates(
+        both,
+        np.ones(3),
+        empty,
+        ctx,
+        np.full((3, T), 15.0),
+        np.zeros((3, T)),
+        None,
+        GateConfig(),
+        CostConfig(),
+        PredictorConfig(),
+    )
+    assert s.score[0] > s.score[2]  # more progress, all else equal -> better
+    # a stopped car 20 m ahead: the fast candidates hit it at fault, the slow one stops short of it
+    blocker = _forecast(x=20.0 + P.rear_axle_to_center + 20.0, y=0.0)
+    s2 = score_candidates(
+        both,
+        np.ones(3),
+        blocker,
+        ctx,
+        np.full((3, T), 15.0),
+        np.zeros((3, T)),
+        None,
+        GateConfig(),
+        CostConfig(),
+        PredictorConfig(),
+    )
+    assert s2.gates["at_fault"][0] == 0.0 and s2.score[0] == 0.0
+    assert np.isfinite(s2.time_to_collision_s[0])

@@ -1,0 +1,291 @@
+"""gcpgp-opt planner: executed-plan properties, every fallback path with counts, a tiny closed-loop run."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+import pytest
+
+from gcpgp_opt.metrics.aggregate import score_closed_loop
+from gcpgp_opt.opt.bench import toy_scenario
+from gcpgp_opt.opt.candidates import CandidateKind
+from gcpgp_opt.opt.planner import FALLBACK_STAGES, GCPGPOptPlanner, make_gcpgp_opt
+from gcpgp_opt.planners.base import PlannerInitialization, PlannerInput
+from gcpgp_opt.planners.registry import build_planner
+from gcpgp_opt.scenarios.scenario import Scenario
+from gcpgp_opt.sim.history import SimulationMode
+from gcpgp_opt.sim.simulator import simulate
+from gcpgp_opt.types import AgentTracks, Trajectory
+from solvers.status import SolveStatus
+
+NO_PRED = {"predictor.enabled": False}
+
+
+def _input(sc: Scenario, iteration: int = 0) -> PlannerInput:
+    k = sc.num_history + iteration
+    sl = slice(k - sc.num_history, k + 1)
+    ag = sc.agents
+    agents = AgentTracks(
+        track_id=ag.track_id,
+        agent_type=ag.agent_type,
+        **{f: getattr(ag, f)[:, sl] for f in ("x", "y", "heading", "vx", "vy", "length", "width", "valid")},
+    )
+    return PlannerInput(
+        iteration=iteration,
+        time_s=iteration * sc.dt,
+        ego_history=sc.ego.slice(sl),
+        agent_history=agents,
+        traffic_lights=sc.traffic_lights.at(k),
+    )
+
+
+def _planner(sc: Scenario, **options: Any) -> GCPGPOptPlanner:
+    p = make_gcpgp_opt(**options)
+    p.initialize(
+        PlannerInitialization(map=sc.map, route=sc.route, mission_goal=sc.mission_goal, ego_params=sc.ego_params)
+    )
+    return p
+
+
+def _check_trajectory(traj: Trajectory, sc: Scenario, planner: GCPGPOptPlanner) -> None:
+    cfg = planner.config
+    assert traj.time_s.shape == (81,) and traj.time_s[-1] == pytest.approx(8.0) and traj.is_finite()
+    assert np.all(traj.velocity >= 0.0)
+    k0 = sc.num_history
+    assert np.hypot(traj.x[0] - sc.ego.x[k0], traj.y[0] - sc.ego.y[k0]) < 0.05  # starts at the ego
+    tol = 1.0 + cfg.limits.tolerance
+    assert np.all(traj.acceleration <= cfg.limits.a_max_mps2 * tol)
+    assert np.all(traj.acceleration >= cfg.limits.a_min_mps2 * tol)
+    assert np.all(np.abs(np.diff(traj.acceleration)) / 0.1 <= cfg.limits.j_max_mps3 * tol)
+
+
+def test_nominal_step_uses_every_stage_without_fallbacks() -> None:
+    sc = toy_scenario()
+    p = _planner(sc, **NO_PRED)
+    traj = p.compute_planner_trajectory(_input(sc))
+    rep = p.step_report()
+    _check_trajectory(traj, sc, p)
+    for stage in ("path_qp", "speed_qp", "ruckig", "emergency_stop", "exception", "casadi"):
+        assert rep[f"fallback.{stage}"] == 0.0, stage
+    assert rep["fallback.predictor"] == 1.0  # predictor disabled -> rule-based candidates only
+    assert all(rep[f"violations.{k}"] == 0.0 for k in ("lon_accel", "jerk", "lat_accel", "curvature"))
+    for stage in ("features", "predictor", "candidates", "rollout", "scoring", "path_qp", "speed_qp", "ruckig"):
+        assert rep[f"time_ms.{stage}"] >= 0.0
+    assert p.last_candidates is not None
+    assert not np.any(p.last_candidates.kind == int(CandidateKind.PREDICTOR))
+    # following the 5 m/s lead 30 m ahead: the plan slows down and never reaches it
+    lead_x = sc.agents.x[0, sc.num_history] + 5.0 * traj.time_s
+    assert np.all(traj.x + sc.ego_params.front_length < lead_x - 2.25 - 1.0)
+
+
+def test_trajectory_respects_limits_from_a_harsh_initial_state() -> None:
+    sc = toy_scenario(ego_speed=14.0, lead_gap_m=12.0, lead_speed=0.0)  # stopped car close ahead
+    p = _planner(sc, **NO_PRED)
+    traj = p.compute_planner_trajectory(_input(sc))
+    assert traj.is_finite() and np.all(traj.velocity >= 0.0)
+    rep = p.step_report()
+    assert rep["fallback.exception"] == 0.0
+    assert traj.velocity[-1] < 14.0
+
+
+class _Predictor:
+    def __init__(self, fail: bool = False) -> None:
+        self.fail = fail
+        self.initialized = False
+
+    def initialize(self, initialization: PlannerInitialization) -> None:
+        self.initialized = True
+
+    def predict_modes(self, current_input: PlannerInput) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if self.fail:
+            raise RuntimeError("checkpoint missing")
+        ego = current_input.ego_state
+        times = np.arange(1, 17) * 0.5
+        xs = [float(ego.x[0]) + v * times for v in (8.0, 4.0)]
+        modes = np.stack([np.stack([x, np.zeros(16)], -1) for x in xs])
+        return modes, np.array([0.8, 0.2]), times
+
+
+def test_predictor_modes_become_candidates() -> None:
+    sc = toy_scenario()
+    pred = _Predictor()
+    p = _planner(sc, predictor=pred)
+    traj = p.compute_planner_trajectory(_input(sc))
+    assert pred.initialized and p.step_report()["fallback.predictor"] == 0.0
+    assert p.last_candidates is not None
+    assert int(np.sum(p.last_candidates.kind == int(CandidateKind.PREDICTOR))) == 2
+    _check_trajectory(traj, sc, p)
+
+
+def test_predictor_failure_falls_back_to_rule_based_proposals() -> None:
+    sc = toy_scenario()
+    p = _planner(sc, predictor=_Predictor(fail=True))
+    traj = p.compute_planner_trajectory(_input(sc))
+    rep = p.step_report()
+    assert rep["fallback.predictor"] == 1.0 and rep["fallback.exception"] == 0.0
+    assert p.last_candidates is not None
+    kinds = set(p.last_candidates.kind.tolist())
+    assert int(CandidateKind.PREDICTOR) not in kinds and int(CandidateKind.RULE_BASED) in kinds
+    _check_trajectory(traj, sc, p)
+
+
+def test_unavailable_predictor_variant_is_counted() -> None:
+    sc = toy_scenario()
+    p = _planner(sc, **{"predictor.variant": "no-such-predictor"})
+    p.compute_planner_trajectory(_input(sc))
+    assert p.step_report()["fallback.predictor"] == 1.0
+
+
+def test_path_qp_failure_uses_the_raw_candidate_path(monkeypatch: pytest.MonkeyPatch) -> None:
+    from solvers import path_qp
+
+    real = path_qp.PathQP.solve
+
+    def infeasible(self: Any, prob: Any) -> Any:
+        return dataclasses.replace(real(self, prob), status=SolveStatus.INFEASIBLE)
+
+    monkeypatch.setattr(path_qp.PathQP, "solve", infeasible)
+    sc = toy_scenario()
+    p = _planner(sc, **NO_PRED)
+    traj = p.compute_planner_trajectory(_input(sc))
+    rep = p.step_report()
+    assert rep["fallback.path_qp"] == 1.0 and rep["fallback.exception"] == 0.0
+    _check_trajectory(traj, sc, p)
+    assert np.all(np.abs(traj.y) < 1.2)  # the raw candidate stays in its lane
+
+
+def test_speed_qp_failure_uses_ruckig_cruise_or_stop(monkeypatch: pytest.MonkeyPatch) -> None:
+    from solvers import speed_qp
+
+    real = speed_qp.SpeedQP.solve
+
+    def failed(self: Any, prob: Any) -> Any:
+        return dataclasses.replace(real(self, prob), status=SolveStatus.MAX_ITER)
+
+    monkeypatch.setattr(speed_qp.SpeedQP, "solve", failed)
+    sc = toy_scenario()
+    p = _planner(sc, **NO_PRED)
+    traj = p.compute_planner_trajectory(_input(sc))
+    rep = p.step_report()
+    assert rep["fallback.speed_qp"] == 1.0 and rep["fallback.ruckig"] == 0.0 and rep["fallback.exception"] == 0.0
+    _check_trajectory(traj, sc, p)
+
+
+def test_ruckig_error_gives_a_safe_stop(monkeypatch: pytest.MonkeyPatch) -> None:
+    import ruckig
+
+    from solvers import ruckig_profile
+
+    def boom(*args: Any, **kwargs: Any) -> Any:
+        raise ruckig.RuckigError("injected failure")
+
+    monkeypatch.setattr(ruckig_profile.RuckigProfiler, "_calc", boom)
+    sc = toy_scenario()
+    p = _planner(sc, **NO_PRED)
+    traj = p.compute_planner_trajectory(_input(sc))
+    rep = p.step_report()
+    assert rep["fallback.ruckig"] == 1.0 and rep["fallback.exception"] == 0.0
+    assert traj.is_finite() and np.all(traj.velocity >= 0.0) and traj.velocity[-1] == 0.0
+    assert np.all(traj.acceleration >= p.config.limits.a_min_mps2 * (1 + p.config.limits.tolerance))
+
+
+class _Refiner:
+    horizon = 40
+
+    def __init__(self, ok: bool) -> None:
+        self.ok = ok
+        self.calls = 0
+
+    def refine(self, state: Any, x: np.ndarray, y: np.ndarray, heading: np.ndarray, v: np.ndarray) -> Any:
+        self.calls += 1
+        n = self.horizon + 1
+        return self.ok, x[:n] + 0.01, y[:n], heading[:n], v[:n], np.zeros(n), "stub"
+
+
+def test_casadi_failure_keeps_the_qp_result() -> None:
+    sc = toy_scenario()
+    base = _planner(sc, **NO_PRED).compute_planner_trajectory(_input(sc))
+    ref = _Refiner(ok=False)
+    p = _planner(sc, refiner=ref, **NO_PRED)
+    traj = p.compute_planner_trajectory(_input(sc))
+    assert ref.calls == 1 and p.step_report()["fallback.casadi"] == 1.0
+    assert np.allclose(traj.x, base.x) and np.allclose(traj.velocity, base.velocity)
+
+
+def test_casadi_success_replaces_the_refined_horizon() -> None:
+    sc = toy_scenario()
+    base = _planner(sc, **NO_PRED).compute_planner_trajectory(_input(sc))
+    p = _planner(sc, refiner=_Refiner(ok=True), **NO_PRED)
+    traj = p.compute_planner_trajectory(_input(sc))
+    assert p.step_report()["fallback.casadi"] == 0.0
+    assert np.allclose(traj.x, base.x + 0.01)  # refined part + the tail shifted to stay continuous
+
+
+def test_casadi_enabled_without_a_usable_module_is_counted(monkeypatch: pytest.MonkeyPatch) -> None:
+    import importlib
+
+    real = importlib.import_module
+
+    def no_casadi(name: str, *args: Any) -> Any:
+        if name == "solvers.casadi_refine":
+            raise ImportError("No module named 'solvers.casadi_refine'")
+        return real(name, *args)
+
+    monkeypatch.setattr(importlib, "import_module", no_casadi)
+    sc = toy_scenario()
+    p = _planner(sc, **{"casadi.enabled": True}, **NO_PRED)
+    traj = p.compute_planner_trajectory(_input(sc))
+    assert p.step_report()["fallback.casadi"] == 1.0
+    _check_trajectory(traj, sc, p)
+
+
+def test_emergency_stop_when_every_candidate_collides() -> None:
+    # a wall of stopped cars across both lanes right in front of a fast ego
+    sc = toy_scenario(ego_speed=12.0, lead_gap_m=9.0, lead_speed=0.0)
+    ag = sc.agents
+    wall = AgentTracks(
+        track_id=np.array([1, 2]),
+        agent_type=np.repeat(ag.agent_type, 2),
+        x=np.repeat(ag.x, 2, axis=0),
+        y=np.stack([ag.y[0], ag.y[0] + 3.5]),
+        heading=np.repeat(ag.heading, 2, axis=0),
+        vx=np.repeat(ag.vx, 2, axis=0),
+        vy=np.repeat(ag.vy, 2, axis=0),
+        length=np.repeat(ag.length, 2, axis=0),
+        width=np.repeat(ag.width, 2, axis=0),
+        valid=np.repeat(ag.valid, 2, axis=0),
+    )
+    sc = dataclasses.replace(sc, agents=wall)
+    p = _planner(sc, **NO_PRED)
+    traj = p.compute_planner_trajectory(_input(sc))
+    rep = p.step_report()
+    assert rep["fallback.emergency_stop"] == 1.0 and rep["fallback.exception"] == 0.0
+    assert traj.velocity[-1] == 0.0 and np.all(np.diff(traj.velocity) <= 1e-9)
+    assert np.all(traj.acceleration >= p.config.limits.a_min_mps2 * (1 + p.config.limits.tolerance))
+
+
+def test_previous_plan_is_reused_and_initial_state_comes_from_it() -> None:
+    sc = toy_scenario(lead_gap_m=None)
+    p = _planner(sc, **NO_PRED)
+    p.compute_planner_trajectory(_input(sc, 0))
+    p.compute_planner_trajectory(_input(sc, 1))
+    assert p.last_candidates is not None
+    assert int(np.sum(p.last_candidates.kind == int(CandidateKind.PREVIOUS))) == 1
+    assert p.step_report()["init.replanned"] == 0.0  # the expert log stays close to the first plan
+
+
+def test_tiny_closed_loop_run_completes_without_failures() -> None:
+    sc = toy_scenario(num_iterations=40)
+    planner = build_planner("gcpgp-opt", **NO_PRED)
+    hist = simulate(sc, planner, SimulationMode.CLOSED_LOOP_NONREACTIVE)
+    assert hist.error is None and hist.failures == []
+    reps = hist.step_reports
+    assert len(reps) == 40
+    assert sum(r.get("fallback.exception", 0.0) for r in reps) == 0.0
+    assert sum(r.get(f"violations.{k}", 0.0) for r in reps for k in ("lon_accel", "jerk", "lat_accel")) == 0.0
+    assert set(FALLBACK_STAGES) <= {k[9:] for k in reps[-1] if k.startswith("fallback.")}
+    res = score_closed_loop(hist)
+    assert res.metrics["no_at_fault_collisions"] == 1.0 and res.metrics["drivable_area_compliance"] == 1.0
+    assert res.score > 0.5
