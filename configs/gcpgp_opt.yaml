@@ -52,12 +52,12 @@ cost:
     speed_limit: 4.0        # [-]
     route_deviation: 1.0    # [-]
     mode_probability: 0.5   # [-]
-    consistency: 2.0        # [-]
+    consistency: 1.5        # [-]
   ttc_shifts_s: [0.0, 0.3, 0.6, 0.9]  # [s] constant-velocity look-ahead of the TTC term
   progress_min_m: 0.1                 # [m] best progress below this -> full progress for all
   speed_tolerance_mps: 2.23           # [m/s] overspeed normaliser (nuPlan)
   route_deviation_scale_m: 2.0        # [m] mean |lateral offset| saturating the term
-  consistency_scale_m: 3.0            # [m] mean distance to the previous plan saturating the term
+  consistency_scale_m: 6.0            # [m] mean distance to the previous plan saturating the term
   consistency_horizon_s: 4.0          # [s] compared part of the previous plan
 
 selector:
@@ -99,7 +99,7 @@ speed_qp:
   w_a: 1.0                      # [s^4/m^2]
   w_j: 3.0                      # [s^6/m^2]
   a_min_mps2: -3.0              # [m/s^2]
-  a_max_mps2: 1.6               # [m/s^2]
+  a_max_mps2: 1.2               # [m/s^2] (low: the centre adds d (w^2 + alpha) in turns, nuPlan bound 2.40)
   j_max_mps3: 3.0               # [m/s^3]
   a_lat_max_mps2: 2.5           # [m/s^2] curvature speed limit
   v_curve_min_mps: 2.0          # [m/s] floor of the curvature limit

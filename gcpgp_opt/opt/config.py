@@ -152,7 +152,7 @@ class CostWeights:
     speed_limit: float = 4.0
     route_deviation: float = 1.0
     mode_probability: float = 0.5
-    consistency: float = 2.0
+    consistency: float = 1.5
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -170,7 +170,7 @@ class CostConfig:
     progress_min_m: float = 0.1  # [m] below this best progress every candidate gets full progress
     speed_tolerance_mps: float = 2.23  # [m/s] overspeed normaliser (nuPlan)
     route_deviation_scale_m: float = 2.0  # [m] mean |lateral offset| at which the term saturates
-    consistency_scale_m: float = 3.0  # [m] mean distance to the previous plan at which the term saturates
+    consistency_scale_m: float = 6.0  # [m] mean distance to the previous plan at which the term saturates
     consistency_horizon_s: float = 4.0  # [s] compared part of the previous plan
 
     def __post_init__(self) -> None:
@@ -262,7 +262,7 @@ class SpeedQPConfig:
     w_a: float = 1.0
     w_j: float = 3.0
     a_min_mps2: float = -3.0  # [m/s^2]
-    a_max_mps2: float = 1.6  # [m/s^2]
+    a_max_mps2: float = 1.2  # [m/s^2] (the centre adds d (w^2 + alpha) in turns; nuPlan bound 2.40)
     j_max_mps3: float = 3.0  # [m/s^3] symmetric
     a_lat_max_mps2: float = 2.5  # [m/s^2] curvature speed limit sqrt(a_lat / |kappa|)
     v_curve_min_mps: float = 2.0  # [m/s] floor of the curvature limit

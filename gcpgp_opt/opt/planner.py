@@ -71,6 +71,7 @@ from gcpgp_opt.sim.bicycle import BicycleState, KinematicBicycle
 from gcpgp_opt.sim.controller import TwoStageController
 from gcpgp_opt.sim.tracker import LQRTracker
 from gcpgp_opt.types import FloatArray, Trajectory, wrap_angle
+from solvers.speed_qp import SpeedQPResult
 
 FALLBACK_STAGES = ("predictor", "path_qp", "speed_qp", "casadi", "ruckig", "ruckig_st", "emergency_stop", "exception")
 VIOLATIONS = ("lon_accel", "jerk", "lat_accel", "curvature")
@@ -130,6 +131,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         self._collided: set[int] = set()
         self._prev_traj: Trajectory | None = None
         self._prev_time: float = 0.0
+        self._prev_qp: SpeedQPResult | None = None
         self._prev_probability: float = self.config.predictor.rule_based_probability
         self._predictor: Any = None
         self._predictor_error: str | None = None
@@ -313,6 +315,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         tm["path_qp"] = t6 - t5
 
         # 7. speed QP, 8. ruckig
+        qp_result = None
         if sel.emergency:
             prof, flags = self._smoother.emergency_profile((v_init, a_init))
             t7 = time.perf_counter()
@@ -322,6 +325,7 @@ class GCPGPOptPlanner(AbstractPlanner):
                 frame, path, s0, v_init, cs, np.maximum(cand_v, 0.0), objects, current_input.red_lights
             )
             splan, fb_speed = self._smoother.plan_speed(bounds, (v_init, a_init))
+            qp_result = splan.result
             rep["fallback.speed_qp"] = float(fb_speed)
             t7 = time.perf_counter()
             prof, flags = self._smoother.profile(splan, (v_init, a_init))
@@ -350,6 +354,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         for k, val in executed_violations(plan, cfg).items():
             rep[f"violations.{k}"] = val
         self._prev_traj, self._prev_time = traj, now
+        self._prev_qp = qp_result
         self._prev_probability = float(cands.probability[idx])
         for k, val in tm.items():
             rep[f"time_ms.{k}"] = val * 1e3
@@ -467,9 +472,15 @@ class GCPGPOptPlanner(AbstractPlanner):
         p = sample_trajectory(prev, [now - self._prev_time])
         dev_v = abs(float(p["velocity"][0]) - v)
         dev_p = float(np.hypot(float(p["x"][0]) - x, float(p["y"][0]) - y))
+        a_prev = float(p["acceleration"][0])
+        if self._prev_qp is not None:
+            # the speed QP's own (smooth) acceleration: ruckig's fixed-duration segments may start with a short
+            # jerk reversal, and feeding that back every cycle would ratchet the acceleration down
+            _, _, a_qp = self._prev_qp.sample(np.array([now - self._prev_time]))
+            a_prev = float(a_qp[0])
         if dev_v > ic.replan_velocity_deviation_mps or dev_p > ic.replan_position_deviation_m:
-            return max(v, 0.0), float(p["acceleration"][0]), True
-        return max(float(p["velocity"][0]), 0.0), float(p["acceleration"][0]), False
+            return max(v, 0.0), a_prev, True
+        return max(float(p["velocity"][0]), 0.0), a_prev, False
 
     def _refine(self, plan: ComposedPlan, ego: Any) -> tuple[ComposedPlan, bool]:
         """Optional CasADi stage; returns (plan, fell_back). Disabled -> (plan, False)."""
