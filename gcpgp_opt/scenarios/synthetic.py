@@ -26,6 +26,7 @@ from gcpgp_opt.maps.route import route_from_lane_path
 from gcpgp_opt.scenarios.scenario import NUM_FUTURE, NUM_HISTORY, NUM_ITERATIONS, Scenario, ScenarioType
 from gcpgp_opt.scenarios.synthetic_maps import (
     ConnectorInfo,
+    Control,
     MapFamily,
     SyntheticMap,
     Turn,
@@ -55,7 +56,7 @@ GENERATOR_VERSION = "synth-1.0"
 """Bumped whenever generated scenarios change (part of suite cache keys)."""
 
 MAX_ATTEMPTS = 40
-WARMUP_STEPS = 40  # 4 s of traffic simulation before the recorded window
+WARMUP_STEPS = 30  # 3 s of traffic simulation before the recorded window
 
 FAMILIES: dict[ScenarioType, tuple[MapFamily, ...]] = {
     ScenarioType.TRAVERSING_INTERSECTION: (
@@ -166,6 +167,14 @@ def box_overlap(
     return ~sep
 
 
+def _in_extra(g: LaneGraph, xy: FloatArray) -> np.ndarray:
+    if not g.extra_drivable:
+        return np.zeros(len(xy), bool)
+    import shapely
+
+    return np.asarray(shapely.intersects_xy(shapely.union_all(list(g.extra_drivable)), xy[:, 0], xy[:, 1]), bool)
+
+
 def expert_violations(scenario: Scenario, margin_m: float = 0.0) -> list[str]:
     """Invariants of the synthetic expert (module docstring) that the scenario violates (empty if none)."""
     ego, p, ag, g = scenario.ego, scenario.ego_params, scenario.agents, scenario.map
@@ -181,7 +190,9 @@ def expert_violations(scenario: Scenario, margin_m: float = 0.0) -> list[str]:
         if np.any(ov & ag.valid):
             out.append("collision")
     corners = ego_corners(ego, p).reshape(-1, 2)
-    if not np.all(g.in_drivable_area(corners)):
+    # inside the drivable area <=> inside some lane polygon or an intersection (no polygon union needed)
+    in_lane = np.array([bool(x) for x in g.lanes_containing_many(corners)])
+    if not np.all(in_lane | g.in_intersection(corners) | _in_extra(g, corners)):
         out.append("drivable_area")
     # lights: front bumper crossing the end of a route lane whose successor on the route is red
     lanes = scenario.route.lane_ids
@@ -260,7 +271,8 @@ def _signal_offset(
     cyc = sig.cycle_s
     offs = np.arange(0.0, cyc, 0.25)
     times = np.arange(-6.0, 25.0, 0.25)
-    st = np.stack([sig.status(len(smap.connectors), times, o)[conn] for o in offs])  # (O, K)
+    grid = (offs[:, None] + times[None, :]).ravel()
+    st = sig.status(len(smap.connectors), grid, 0.0)[conn].reshape(len(offs), len(times))  # (O, K)
     red = st == 2
     green = st == 0
 
@@ -272,10 +284,11 @@ def _signal_offset(
     elif stype is ScenarioType.STARTING_PROTECTED_CROSS_TURN:
         onset = float(rng.uniform(0.5, 6.0))
         ok = np.all(red[:, win(-4.0, onset - 0.3)], axis=1) & np.all(green[:, win(onset, onset + 4.0)], axis=1)
-    else:
-        if rng.random() < 0.3:
-            return float(rng.uniform(0.0, cyc))
+    elif rng.random() < 0.65:  # green on arrival
         ok = np.all(green[:, win(t_arrive - 2.0, t_arrive + 4.0)], axis=1)
+    else:  # red on arrival, green a few seconds later (stop and go)
+        onset = t_arrive + float(rng.uniform(0.5, 4.0))
+        ok = np.all(red[:, win(t_arrive - 1.0, onset - 0.3)], axis=1) & np.all(green[:, win(onset, onset + 4.0)], axis=1)
     idx = np.nonzero(ok)[0]
     if len(idx) == 0:
         raise _Reject("no_signal_offset")
@@ -341,7 +354,7 @@ def _plan_road(rng: np.random.Generator, stype: ScenarioType, style: DriverStyle
     v0 = float(rng.uniform(0.6, 1.0)) * limit * style.speed_factor
     s0 = float(rng.uniform(15.0, 60.0))
     return smap, EgoPlan(
-        lanes=chain, s0=s0, v0=v0, style=style, lane_change_to=lc_to, lane_change_after_s=float(rng.uniform(0.5, 5.0))
+        lanes=chain, s0=s0, v0=v0, style=style, lane_change_to=lc_to, lane_change_after_s=float(rng.uniform(0.5, 4.0))
     )
 
 
@@ -416,13 +429,14 @@ def _type_condition(stype: ScenarioType, scen: Scenario, sim: SimResult, conn: C
         ScenarioType.STARTING_PROTECTED_CROSS_TURN,
         ScenarioType.STARTING_RIGHT_TURN,
     ):
-        if not (k0 <= k_enter < k0 + 100 and (k_exit < 0 or k_exit < k1 + NUM_FUTURE)):
+        # nuPlan's starting-turn windows begin ~3 s before the turn: the ego enters the connector early on
+        if not (k0 - 5 <= k_enter < k0 + 130):
             return "type_turn_not_started"
     elif stype is ScenarioType.STATIONARY_AT_RED_LIGHT:
         ci = scen.traffic_lights.lane_ids.index(conn.lane_id) if conn is not None else -1
         red = scen.traffic_lights.status[ci, k0:k1] == 2
         still = ego.speed[k0:k1] < 0.3
-        if not (still[0] and np.sum(red & still) >= 40 and (k_enter < 0 or k_enter > k0 + 40)):
+        if not (still[30] and np.sum(red & still) >= 40 and (k_enter < 0 or k_enter > k0 + 40)):
             return "type_not_stationary_at_red"
     elif stype is ScenarioType.FOLLOWING_LANE:
         if np.mean(sim.ego_leader_gap[k0:k1] < 80.0) < 0.6:
@@ -446,9 +460,12 @@ def _attempt(stype: ScenarioType, rng: np.random.Generator, scenario_id: str) ->
         conflicts, offset, n_ped = None, 0.0, 0
     else:
         raise ValueError(f"no synthetic generator for scenario type {stype.value!r}")
+    dens = (1 / 120.0, 1 / 45.0) if stype is ScenarioType.CHANGING_LANE else (1 / 90.0, 1 / 35.0)
+    # unsignalised junctions have far less capacity (all-way stop: ~one vehicle per 3-4 s in total)
+    demand = {Control.ALL_WAY_STOP: 0.3, Control.MINOR_STOP: 0.6, Control.MINOR_YIELD: 0.6}.get(smap.control, 1.0)
     spec = TrafficSpec(
-        density_per_m=float(rng.uniform(1 / 90.0, 1 / 35.0)),
-        inflow_per_s=float(rng.uniform(0.03, 0.12)),
+        density_per_m=float(rng.uniform(*dens)) * demand,
+        inflow_per_s=float(rng.uniform(0.03, 0.12)) * demand,
         num_pedestrians=n_ped,
         signal_offset_s=offset,
         warmup_steps=WARMUP_STEPS,

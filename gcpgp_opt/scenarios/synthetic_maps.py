@@ -562,10 +562,12 @@ def build_junction(
         cw_polys.append(Crosswalk(cid, poly))
         um = 0.5 * (c_hi + c_lo)
         crosswalks.append(CrosswalkInfo(cid, a, u * um + n * (ymin - 1.5), u * um + n * (ymax + 1.5), cw))
-    box = shapely.convex_hull(shapely.MultiPoint(np.array(box_pts)))
-    # connectors may bulge slightly outside the hull of the arm mouths: include them
-    conn_union = shapely.union_all([lanes[c.lane_id].polygon for c in conns])
-    inter_poly = shapely.convex_hull(shapely.union_all([box, conn_union]))
+    # hull of the arm mouths and of the connector boundaries (connectors may bulge slightly outside the mouths)
+    conn_pts = [np.asarray(box_pts)]
+    for c in conns:
+        ln = lanes[c.lane_id]
+        conn_pts += [ln.left_boundary, ln.right_boundary]
+    inter_poly = shapely.convex_hull(shapely.MultiPoint(np.concatenate(conn_pts)))
 
     sig = _signal_plan(rng, arms, conns, crosswalks, four) if control is Control.SIGNAL else None
     graph = LaneGraph(
@@ -752,12 +754,13 @@ def conflict_table(smap: SyntheticMap, half_width: float = 1.4, ped_margin: floa
     ii, jj = np.nonzero(np.triu(hit, 1))
     if len(ii):
         inter = shapely.intersection(strips[ii], strips[jj])
+        ls = [LineString(c) for c in lines]
         for a, b, g in zip(ii, jj, inter, strict=True):
             if g.is_empty or g.area < 0.05:
                 continue
-            pts = shapely.get_coordinates(g.boundary)
+            pts = shapely.points(shapely.get_coordinates(g.boundary))
             for p, q in ((a, b), (b, a)):
-                s, _, _ = project_on_polyline(lines[p], pts)
+                s = shapely.line_locate_point(ls[p], pts)
                 c_in[p, q], c_out[p, q] = float(s.min()), float(s.max())
             if cons[a].src_lane == cons[b].src_lane:
                 k = 2

@@ -36,13 +36,14 @@ from gcpgp_opt.types import DT_S, AgentType, FloatArray, VehicleParameters
 import os
 
 _DEBUG = bool(os.environ.get("SYNTH_DEBUG"))
+_DEBUG_GIDS = [int(x) for x in os.environ.get("SYNTH_DEBUG", "0").split(",") if x.strip().isdigit()]
 PATH_STEP_M = 0.5
 """[m] uniform resampling step of vehicle paths."""
 
 EGO_PARAMS = VehicleParameters()
 
 # curvature-envelope design limits (comfort bounds: |yaw rate| < 0.95, |yaw acc| < 1.93, |lat acc| < 4.89)
-_YAW_RATE_DESIGN = 0.55  # [rad/s]
+_YAW_RATE_DESIGN = 0.5  # [rad/s]
 _YAW_ACC_DESIGN = 0.9  # [rad/s^2]  (v^2 |dkappa/ds|)
 _LAT_ACC_DESIGN = 2.2  # [m/s^2]
 _ENV_DECEL = 1.0  # [m/s^2] braking envelope towards curves
@@ -225,9 +226,10 @@ class PathTable:
 
     @property
     def stacked(self) -> np.ndarray:
-        """(n_paths, P_max, 5): x, y, h, env_l, env_c (one gather per step)."""
+        """(n_paths, P_max, 7): x, y, h, env_l, env_c, kappa, dkappa/ds (one gather per step)."""
         if not hasattr(self, "_stacked"):
-            self._stacked = np.stack([self.x, self.y, self.h, self.env_l, self.env_c], axis=-1)
+            dk = np.gradient(self.kappa, PATH_STEP_M, axis=1)
+            self._stacked = np.stack([self.x, self.y, self.h, self.env_l, self.env_c, self.kappa, dk], axis=-1)
         return self._stacked
 
     def lane_at(self, pid: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -251,12 +253,12 @@ def _travel_time(d: FloatArray, v: FloatArray, a: FloatArray, vmax: FloatArray) 
     """[s] time to cover d >= 0 [m] from speed v accelerating at a up to vmax (vectorised)."""
     d = np.maximum(d, 0.0)
     v = np.maximum(v, 0.0)
-    vmax = np.maximum(vmax, v + 1e-3)
+    vmax = np.maximum(np.maximum(vmax, v), 1e-3)
     a = np.maximum(a, 1e-3)
-    d1 = (vmax**2 - v**2) / (2.0 * a)
-    t_acc = (-v + np.sqrt(v**2 + 2.0 * a * np.minimum(d, d1))) / a
-    t_rest = np.maximum(d - d1, 0.0) / vmax
-    return t_acc + t_rest
+    v2 = v * v
+    d1 = (vmax * vmax - v2) / (2.0 * a)
+    t_acc = (np.sqrt(v2 + 2.0 * a * np.minimum(d, d1)) - v) / a
+    return t_acc + np.maximum(d - d1, 0.0) / vmax
 
 
 def _idm(v: FloatArray, v0: FloatArray, gap: FloatArray, v_lead: FloatArray, s0: FloatArray, t_h: FloatArray,
@@ -395,12 +397,19 @@ def simulate(
             route_choices[ci] = ids
         else:
             route_choices[ci] = [paths.add(tuple(chain))]
-    for ch in smap.exit_chains.values():
+    # full lane chains (no suffixes): lane changes switch to the full chain of the neighbour lane
+    full_chains = [ch for lid, ch in smap.exit_chains.items() if not g.lanes[lid].predecessors or g.lanes[g.lanes[lid].predecessors[0]].is_connector]
+    for ch in full_chains:
         paths.add(ch)
     ego_pid0 = paths.add(ego.lanes)
     lc_pid = paths.add(ego.lane_change_to) if ego.lane_change_to is not None else -1
     paths.finalize()
     n_paths = len(paths.paths)
+    full_of: dict[str, int] = {}
+    for ch in full_chains:
+        pid_ch = paths.id_of(ch)
+        for lid in ch:
+            full_of[lid] = pid_ch
     # connector of each path (index, arc length where it starts and ends)
     path_conn = np.full(n_paths, -1, np.int64)
     path_c0 = np.full(n_paths, np.inf)
@@ -617,6 +626,7 @@ def simulate(
     big = 1e9
     sentinel = paths.n_lanes
     is_signal = smap.control is Control.SIGNAL
+    lc_waiting = False
 
     for k in range(k_total):
         # ---- activation (inflow): the entry must be free
@@ -685,6 +695,8 @@ def simulate(
         here = paths.sample(pid, s, paths.stacked)  # (n, 5): x, y, h, env_l, env_c
         la = paths.sample(pid, s_la, paths.stacked)
         v0 = np.minimum(F["f_speed"] * np.minimum(here[:, 3], la[:, 3]), F["f_curve"] * la[:, 4])
+        if lc_waiting:  # the ego wants to change lanes but has no gap: drop back to let one open
+            v0[0] *= 0.85
         # ---- junction logic (on the subset J of vehicles before / on a connector)
         gapS = np.full(n, np.inf)
         gapZ = np.full(n, np.inf)
@@ -750,23 +762,6 @@ def simulate(
                 | (cj & ci_ & ((ck[None, :] < ck[:, None]) | ((ck[None, :] == ck[:, None]) & (rj[None, :] < rj[:, None]))))
                 | (~cj & ~ci_ & ((rank[None, :] > rank[:, None]) | ((rank[None, :] == rank[:, None]) & earlier)))
             )
-            # a slow vehicle held by an obstacle short of its zone (queue, its own yield) does not compete
-            held = (F["obs_gap"][J] + 1.0 < ZIj - flj) & (vj < 2.0)[None, :] & ~occ_z
-            competing = (committed | permit)[None, :] & (rj[None, :] != rj[:, None]) & ~held
-            gi = F["gap_acc"][J][:, None]
-            # crossing: j must arrive after i cleared (+gap) or clear before i arrives (-gap); merge: j must
-            # arrive after i entered (+gap) so that it ends up following i
-            t_free_i = np.where(K == 1, t_arr_i, t_clr_i)
-            overlap = (t_arr_j < t_free_i + gi) & (t_clr_j + gi > t_arr_i) & (t_arr_j < 12.0)
-            cross_like = (K == 0) | (K == 1)
-            block = before & competing & cross_like & ((occ_z & (K == 0)) | (prio & overlap))
-            # same-direction vehicles inside merge/diverge zones: aligned leader
-            follow = competing & ((K == 1) | (K == 2)) & occ_z
-            aligned_rear = ZI + (rlj - ZIj)
-            ahead = (aligned_rear + 0.5 * length[J][None, :]) > (0.5 * (fl + rl))[:, None]
-            fgap = np.where(follow & ahead, aligned_rear - fl[:, None], np.inf)
-            jf = np.argmin(fgap, axis=1)
-            gf = fgap[rj, jf]
             # pedestrians in crosswalk zones
             blockP = np.zeros(nj, bool)
             zoneP = np.full(nj, np.inf)
@@ -786,12 +781,32 @@ def simulate(
                 bp = walking[None, :] & (fl[:, None] < WI) & (in_strip | coming)
                 zoneP = np.min(np.where(bp, WI, np.inf), axis=1)
                 blockP = np.any(bp, axis=1)
+            # a slow vehicle held by its leader short of its zone (queue) or waiting for pedestrians does not compete
+            held = ((F["obs_gap"][J] + 1.0 < ZIj - flj) & (vj < 2.0)[None, :] & ~occ_z) | (blockP & ~committed)[None, :]
+            competing = (committed | permit)[None, :] & (rj[None, :] != rj[:, None]) & ~held
+            gi = F["gap_acc"][J][:, None]
+            # crossing: j must arrive after i cleared (+gap) or clear before i arrives (-gap); merge: j must
+            # arrive after i entered (+gap) so that it ends up following i
+            t_free_i = np.where(K == 1, t_arr_i, t_clr_i)
+            overlap = (t_arr_j < t_free_i + gi) & (t_clr_j + gi > t_arr_i) & (t_arr_j < 12.0)
+            cross_like = (K == 0) | (K == 1)
+            block = before & competing & cross_like & ((occ_z & (K == 0)) | (prio & overlap))
+            # same-direction vehicles inside merge/diverge zones: aligned leader
+            follow = competing & ((K == 1) | (K == 2)) & occ_z
+            aligned_rear = ZI + (rlj - ZIj)
+            ahead = (aligned_rear + 0.5 * length[J][None, :]) > (0.5 * (fl + rl))[:, None]
+            fgap = np.where(follow & ahead, aligned_rear - fl[:, None], np.inf)
+            jf = np.argmin(fgap, axis=1)
+            gf = fgap[rj, jf]
             any_block = np.any(block, axis=1)
-            if _DEBUG and k % 20 == 0 and J[0] == 0:
-                bj = np.nonzero(block[0])[0]
-                print("k", k, "ego fl %.1f v %.1f" % (fl[0], vj[0]), "permit", permit[0], "blockP", blockP[0], [
+            dbg_rows = np.nonzero(np.isin(F["gid"][J], _DEBUG_GIDS))[0] if _DEBUG else []
+            for r0 in dbg_rows:
+                if k % 20:
+                    continue
+                bj = np.nonzero(block[r0])[0]
+                print("k", k, "gid", F["gid"][J[r0]], "fl %.1f v %.1f" % (fl[r0], vj[r0]), "permit", permit[r0], "blockP", blockP[r0], "go", go[J[r0]], [
                     (int(F["gid"][J[b]]), smap.connectors[cidx[b]].lane_id, "fl %.1f v %.1f" % (fl[b], vj[b]),
-                     "occ", bool(occ_z[0, b]), "prio", bool(prio[0, b]), "tarrj %.1f tclri %.1f" % (t_arr_j[0, b], t_clr_i[0, b]),
+                     "occ", bool(occ_z[r0, b]), "prio", bool(prio[r0, b]), "tarrj %.1f tclri %.1f" % (t_arr_j[r0, b], t_clr_i[r0, b]),
                      "comm", bool(committed[b]), "obsgap %.1f" % F["obs_gap"][J[b]]) for b in bj])
             zone_entry = np.min(np.where(block, ZI, np.inf), axis=1)
             # commit latch: permitted, no conflict, within comfortable stopping distance (or crossed)
@@ -824,14 +839,21 @@ def simulate(
         s0m = np.stack([s0g, np.ones(n), np.ones(n), np.ones(n)], axis=1)
         thm = np.stack([t_h, np.minimum(t_h, 0.6), np.minimum(t_h, 0.6), np.minimum(t_h, 0.6)], axis=1)
         a_cmd = _idm(v, v0, gaps, vls, s0m, thm, a_max, b_comf)
-        F["obs_gap"] = np.min(gaps, axis=1)
+        F["obs_gap"] = gapL  # leader only: "held in a queue" (not by the own stop line)
         # finish a stop decisively (IDM's asymptotic creep is not human-like)
         a_cmd = np.where((v < 0.6) & (a_cmd < -0.05), np.minimum(a_cmd, -0.6), a_cmd)
+        # ego: keep the centre acceleration a + d (w^2 + dw/dt) (nuPlan's lon. comfort signal) in bounds on curves
+        om2 = (v * here[:, 5]) ** 2
+        alp = v * v * here[:, 6] * np.sign(here[:, 5])
+        dctr = EGO_PARAMS.rear_axle_to_center
+        ego_hi = np.minimum(ego.style.accel_max, 2.0 - dctr * (om2 + np.abs(alp)))
+        ego_lo = -_EGO_DECEL_MAX + dctr * np.maximum(0.0, np.abs(alp) - om2)
+        a_cmd = np.where(is_ego, np.minimum(np.maximum(a_cmd, ego_lo), np.maximum(ego_hi, 0.0)), a_cmd)
         # ---- ego: jerk-limited, clipped; agents: clipped
         j_lim = np.where(is_ego, np.where(a_cmd < -2.0, _EGO_JERK_EMERGENCY, ego.style.jerk_max), 1e3)
         a_new = a + np.minimum(np.maximum(a_cmd - a, -j_lim * dt), j_lim * dt)
-        lo_a = np.where(is_ego, -_EGO_DECEL_MAX, -7.0)
-        hi_a = np.where(is_ego, ego.style.accel_max, a_max)
+        lo_a = np.where(is_ego, ego_lo, -7.0)
+        hi_a = np.where(is_ego, np.maximum(ego_hi, 0.0), a_max)
         a_new = np.minimum(np.maximum(a_new, lo_a), hi_a)
         v_new = v + a_new * dt
         stopped = v_new < 0.0
@@ -875,6 +897,7 @@ def simulate(
                 paths, lc_pid, 0, pid, s, v, length, front_off, rear_off, occ_lane, occ_pos,
                 s0g, t_h, a_max, b_comf, v0, ego_follow_decel=1.0, strict=True,
             )
+            lc_waiting = ok is None
             if ok is not None:
                 s_t = ok
                 sgn = _side(g, paths.paths[lc_pid], paths.lane_at(pid[:1], s[:1])[0][0])
@@ -887,9 +910,13 @@ def simulate(
                 F["lc_d0"][0] = -sgn * w_lane
                 s_new[0] = s_t + (s_new[0] - s[0])
                 ego_lc_k = kr
+                lc_waiting = False
         # agents: MOBIL every second (staggered), only on chains without a connector ahead
         last_mobil = F["last_mobil"]
-        cand = np.nonzero(~is_ego & (src_pid < 0) & (k - last_mobil >= 10) & (F["gid"] % 10 == k % 10))[0]
+        cand = np.nonzero(
+            ~is_ego & (src_pid < 0) & (k - last_mobil >= 10) & (F["gid"] % 10 == k % 10) & ~jc
+            & (gapL < 80.0) & (v < 0.92 * v0) & (v > 2.0)
+        )[0]
         for i in cand:
             last_mobil[i] = k
             if jc[i] or path_conn[pid[i]] >= 0 and not (s[i] - rear_off[i] > path_c1[pid[i]]):
@@ -900,9 +927,9 @@ def simulate(
             lane = g.lanes[g.lane_ids[li]]
             best = None
             for nb, sgn in ((lane.left_neighbor, 1.0), (lane.right_neighbor, -1.0)):
-                if nb is None or nb not in smap.exit_chains:
+                if nb is None or nb not in full_of:
                     continue
-                tp = paths.id_of(smap.exit_chains[nb])
+                tp = full_of[nb]
                 res = _mobil(paths, tp, i, pid, s, v, length, front_off, rear_off, occ_lane, occ_pos,
                              s0g, t_h, a_max, b_comf, v0, a_cmd, is_ego, bias=0.1 if sgn < 0 else 0.0)
                 if res is not None and (best is None or res[1] > best[1]):

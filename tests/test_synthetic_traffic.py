@@ -1,0 +1,110 @@
+"""Traffic-simulation building blocks and the generator-side invariant checks (analytic cases)."""
+
+from __future__ import annotations
+
+import numpy as np
+import shapely
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from gcpgp_opt.scenarios.synthetic import COMFORT_BOUNDS, box_overlap, comfort_violations
+from gcpgp_opt.scenarios.synthetic_traffic import DriverStyle, _braking_envelope, _idm, _travel_time
+from gcpgp_opt.sim.idm import IDMParameters, idm_acceleration
+from gcpgp_opt.types import EgoStates
+
+
+def test_braking_envelope_is_the_decel_parabola_before_a_limit():
+    s = np.arange(0.0, 200.0, 0.5)
+    vmax = np.where((s >= 100) & (s < 120), 5.0, 30.0)
+    env = _braking_envelope(vmax, s, 1.0)
+    assert np.allclose(env[(s >= 100) & (s < 120)], 5.0)
+    s_b = s[s < 100]
+    expect = np.minimum(np.sqrt(25.0 + 2.0 * (100.0 - s_b)), 30.0)
+    assert np.allclose(env[s < 100], expect)
+    assert np.all(env <= vmax + 1e-9)
+
+
+def test_travel_time_analytic():
+    # constant speed (already at vmax)
+    assert np.isclose(_travel_time(np.array(50.0), np.array(10.0), np.array(1.0), np.array(10.0)), 5.0)
+    # from rest, never reaching vmax: d = a t^2 / 2
+    assert np.isclose(_travel_time(np.array(8.0), np.array(0.0), np.array(1.0), np.array(20.0)), 4.0)
+    # from rest, reaching vmax = 2 after 2 s (2 m), then 8 m at 2 m/s
+    assert np.isclose(_travel_time(np.array(10.0), np.array(0.0), np.array(1.0), np.array(2.0)), 6.0)
+    assert _travel_time(np.array(-3.0), np.array(5.0), np.array(1.0), np.array(10.0)) == 0.0
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.floats(0.0, 20.0), st.floats(0.5, 100.0), st.floats(0.0, 20.0))
+def test_vectorised_idm_matches_shared_idm(v, gap, v_lead):
+    p = IDMParameters(target_velocity=12.0, min_gap=2.0, headway=1.4, accel_max=1.3, decel_max=2.1)
+    ref = idm_acceleration(v, gap, v_lead, p)
+    ours = _idm(
+        np.array([v]), np.array([12.0]), np.array([[gap, np.inf]]), np.array([[v_lead, 0.0]]),
+        np.array([2.0]), np.array([1.4]), np.array([1.3]), np.array([2.1]),
+    )[0]
+    assert np.isclose(ours, ref, atol=1e-9)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.floats(-6, 6), st.floats(-6, 6), st.floats(-np.pi, np.pi), st.floats(-np.pi, np.pi),
+    st.floats(0.5, 6), st.floats(0.5, 3), st.floats(0.5, 6), st.floats(0.5, 3),
+)
+def test_box_overlap_matches_shapely(x, y, h1, h2, l1, w1, l2, w2):
+    def poly(cx, cy, h, ln, wd):
+        c, s = np.cos(h), np.sin(h)
+        pts = [(ln / 2, wd / 2), (-ln / 2, wd / 2), (-ln / 2, -wd / 2), (ln / 2, -wd / 2)]
+        return shapely.Polygon([(cx + c * a - s * b, cy + s * a + c * b) for a, b in pts])
+
+    p1, p2 = poly(0, 0, h1, l1, w1), poly(x, y, h2, l2, w2)
+    dist = p1.distance(p2)
+    ours = bool(box_overlap(np.zeros(2), np.array(h1), l1, w1, np.array([x, y]), np.array(h2), l2, w2))
+    if dist > 1e-6:
+        assert not ours
+    elif p1.intersection(p2).area > 1e-6:
+        assert ours
+
+
+def _ego(t, x, y, h, v, a):
+    return EgoStates.from_kinematics(t, x, y, h, v, a)
+
+
+def test_comfort_straight_constant_speed_is_comfortable():
+    t = np.arange(0, 25.1, 0.1)
+    ego = _ego(t, 10.0 * t, 0 * t, 0 * t, np.full_like(t, 10.0), 0 * t)
+    assert comfort_violations(ego) == []
+
+
+def test_comfort_acceleration_on_both_sides_of_the_bound():
+    t = np.arange(0, 25.1, 0.1)
+    lo, hi = COMFORT_BOUNDS["lon_acceleration"]
+    for acc, bad in ((hi - 0.05, False), (hi + 0.05, True)):
+        # smooth ramp up to a plateau of ``acc`` (jerk well inside its bound)
+        a = acc * np.clip((t - 5.0) / 2.0, 0, 1) * np.clip((15.0 - t) / 2.0, 0, 1)
+        v = 5.0 + np.concatenate([[0.0], np.cumsum(a[:-1] * 0.1)])
+        x = np.concatenate([[0.0], np.cumsum(v[:-1] * 0.1)])
+        ego = _ego(t, x, 0 * t, 0 * t, v, a)
+        assert ("lon_acceleration" in comfort_violations(ego)) is bad
+
+
+def test_comfort_yaw_rate_on_both_sides_of_the_bound():
+    t = np.arange(0, 25.1, 0.1)
+    for rate, bad in ((0.9, False), (1.0, True)):
+        w = rate * np.clip((t - 5.0) / 4.0, 0, 1) * np.clip((15.0 - t) / 4.0, 0, 1)  # yaw accel 0.25 rad/s^2
+        h = np.concatenate([[0.0], np.cumsum(w[:-1] * 0.1)])
+        ego = _ego(t, 0 * t, 0 * t, h, np.full_like(t, 0.5), 0 * t)
+        assert ("yaw_rate" in comfort_violations(ego)) is bad
+
+
+def test_driver_styles_are_valid_and_vary():
+    rng = np.random.default_rng(0)
+    styles = [DriverStyle.sample_ego(rng) for _ in range(50)]
+    assert all(s.speed_factor <= 1.0 for s in styles)
+    assert len({round(s.headway_s, 3) for s in styles}) > 40
+    try:
+        DriverStyle(**{**styles[0].__dict__, "headway_s": -1.0})
+    except ValueError as exc:
+        assert "headway_s" in str(exc)
+    else:  # pragma: no cover
+        raise AssertionError("negative headway accepted")
