@@ -198,11 +198,13 @@ def test_idm_follows_lane_and_outputs_8s() -> None:
     assert np.all(states[:, 3] <= 15.0 + 1e-6)
 
 
-def test_idm_stops_behind_stopped_lead() -> None:
+@pytest.mark.parametrize("reference", ["center", "rear_axle"])
+def test_idm_stops_behind_stopped_lead(reference: str) -> None:
     g = two_lane_road()
     route = route_from_lane_path(g, ["B", "B2"])
     lead: list[Row] = [(7, int(AgentType.VEHICLE), 80.0, W, 0.0, 0.0, 4.5, 2.0)]
-    states = drive(IDMPlanner(), g, route, (10.0, W, 0.0, 10.0), 250, agents_at=lambda t: lead)
+    planner = IDMPlanner(path_reference=reference)
+    states = drive(planner, g, route, (10.0, W, 0.0, 10.0), 250, agents_at=lambda t: lead)
     gap = (80.0 - 2.25) - front_x(states)
     assert np.all(gap > 0.3)  # never touches the lead
     assert states[-1, 3] < 0.2 and gap[-1] < 3.0  # stopped close behind it
@@ -308,4 +310,6 @@ def test_config_validation() -> None:
         IDMPlannerConfig(num_samples=4)
     with pytest.raises(ValueError):
         IDMPlannerConfig(decel_max=-1.0)
+    with pytest.raises(ValueError):
+        IDMPlannerConfig(path_reference="front")
     assert IDMPlanner(accel_max=2.0).config.accel_max == 2.0

@@ -67,9 +67,16 @@ class IDMPlannerConfig:
     lane_change_min_m: float = 12.0  # [m] shortest transition
     lane_change_max_m: float = 50.0  # [m] longest transition
     path_step_m: float = 0.5  # [m] path vertex spacing
+    path_reference: str = "center"  # which ego point follows the path: "center" (nuPlan) or "rear_axle"
 
     def __post_init__(self) -> None:
+        if self.path_reference not in ("center", "rear_axle"):
+            raise ValueError(
+                f"IDMPlannerConfig.path_reference must be 'center' or 'rear_axle', got {self.path_reference!r}"
+            )
         for f in fields(self):
+            if f.name == "path_reference":
+                continue
             v = getattr(self, f.name)
             if not np.isfinite(v) or v < 0:
                 raise ValueError(f"IDMPlannerConfig.{f.name} must be finite and >= 0, got {v}")
@@ -249,6 +256,10 @@ class IDMPlanner(AbstractPlanner):
         x, y, h, v = float(ego.x[0]), float(ego.y[0]), float(ego.heading[0]), float(ego.velocity[0])
         d = params.rear_axle_to_center
         cx, cy = x + d * np.cos(h), y + d * np.sin(h)
+        # the point that follows the path and its distance to the front bumper
+        on_rear = cfg.path_reference == "rear_axle"
+        ref_xy = np.array([x, y]) if on_rear else np.array([cx, cy])
+        ref_to_front = params.front_length if on_rear else params.length / 2.0
         if not self._segments:
             self._build_segments(graph, (x, y), h, v)
         t1 = time.perf_counter()
@@ -260,24 +271,23 @@ class IDMPlanner(AbstractPlanner):
             lane_change = 1.0
         t2 = time.perf_counter()
 
-        s_ego = float(path.project(np.array([cx, cy]))[0])
+        s_ego = float(path.project(ref_xy)[0])
         s_o, lat_o, hl_o, hw_o, dh_o = frenet_boxes(
             path, obstacles.x[:, 0], obstacles.y[:, 0], obstacles.heading[:, 0], obstacles.length, obstacles.width
         )
         corridor = np.abs(lat_o) - hw_o <= params.width / 2.0
         speed_along = obstacles.speed * np.cos(dh_o)
-        sel = corridor & (s_o + hl_o >= s_ego)
+        sel = corridor & (s_o + hl_o >= s_ego + (0.0 if not on_rear else d))
         obs = (s_o[sel] - hl_o[sel], s_o[sel], np.maximum(speed_along[sel], 0.0))
         idm = replace(cfg.idm, target_velocity=self._v0)
-        s, vv, a = idm_rollout(
-            s_ego, v, path.length, obs, idm, params.length / 2.0, cfg.num_samples, cfg.sample_interval_s
-        )
+        s, vv, a = idm_rollout(s_ego, v, path.length, obs, idm, ref_to_front, cfg.num_samples, cfg.sample_interval_s)
         horizon = cfg.num_samples * cfg.sample_interval_s
         t, s_out, v_out, a_out = resample_rollout(s, vv, a, cfg.sample_interval_s, cfg.output_dt_s, horizon)
         xy, heading = path.interpolate(s_out)
-        # the path is followed by the geometric centre; output rear-axle poses
-        rx = xy[:, 0] - d * np.cos(heading)
-        ry = xy[:, 1] - d * np.sin(heading)
+        # output rear-axle poses
+        back = 0.0 if on_rear else d
+        rx = xy[:, 0] - back * np.cos(heading)
+        ry = xy[:, 1] - back * np.sin(heading)
         t3 = time.perf_counter()
         self._report = {
             "time_ms.route": (t1 - t0) * 1e3,

@@ -202,40 +202,46 @@ def generate_proposals(
     a = np.zeros((b, k_out + 1))
     s[:, 0] = s_start[path_idx]
     v[:, 0] = max(speed, 0.0)
-    gap = np.full(b, np.inf)
-    v_lead = np.zeros(b)
     front_off = params.front_length
     centre_off = params.rear_axle_to_center
+    end_b = lengths[path_idx]
+    rows = np.arange(b)
+    if o:
+        # per proposal (B, O, R): rear of the objects inside its path's corridor (inf outside), their centres
+        rear_b = np.where(in_corr, rear_path, np.inf)[path_idx]
+        centre_b = centre_path[path_idx]
+        spd_pos = np.maximum(spd, 0.0)
+    lead_rear = end_b.copy()  # free road: a stop at the path end
+    v_lead = np.zeros(b)
     for k in range(k_out):
-        front = s[:, k] + front_off
+        sk, vk = s[:, k], v[:, k]
+        front = sk + front_off
         if k % cfg.leader_refresh_steps == 0:
             r = k // cfg.leader_refresh_steps
-            gap = lengths[path_idx] - front  # free road: stop at the path end
+            lead_rear = end_b.copy()
             v_lead = np.zeros(b)
             if o:
-                rear_k = rear_path[path_idx, :, r]  # (B, O)
-                ahead = (
-                    in_corr[path_idx, :, r]
-                    & (centre_path[path_idx, :, r] > (s[:, k] + centre_off)[:, None])
-                    & (rear_k <= (front + horizon)[:, None])
+                rear_k = rear_b[:, :, r]
+                cand = np.where(
+                    (centre_b[:, :, r] > (sk + centre_off)[:, None]) & (rear_k <= (front + horizon)[:, None]),
+                    rear_k,
+                    np.inf,
                 )
-                g = np.where(ahead, rear_k - front[:, None], np.inf)
-                j = np.argmin(g, axis=1)
-                gj = g[np.arange(b), j]
-                use = gj < gap
-                gap = np.where(use, gj, gap)
-                v_lead = np.where(use, np.maximum(spd[j, r], 0.0), v_lead)
-        else:
-            gap = gap - (s[:, k] - s[:, k - 1]) if k > 0 else gap
-        acc = idm_acceleration(v[:, k], np.maximum(gap, 1e-3), v_lead, idm, target_velocity=v0)
-        acc = np.clip(acc, -cfg.decel_max, cfg.accel_max)
-        vn = v[:, k] + acc * dt
+                j = np.argmin(cand, axis=1)
+                rj = cand[rows, j]
+                use = rj < lead_rear
+                lead_rear = np.where(use, rj, lead_rear)
+                v_lead = np.where(use, spd_pos[j, r], v_lead)
+        acc = idm_acceleration(vk, np.maximum(lead_rear - front, 1e-3), v_lead, idm, target_velocity=v0)
+        acc = np.minimum(np.maximum(acc, -cfg.decel_max), cfg.accel_max)
+        vn = vk + acc * dt
         stop = vn < 0
-        stop_dist = np.where(acc < 0, v[:, k] ** 2 / (2.0 * np.maximum(-acc, 1e-9)), 0.0)
-        ds = np.where(stop, stop_dist, 0.5 * (v[:, k] + vn) * dt)
+        ds = 0.5 * (vk + vn) * dt
+        if stop.any():
+            ds = np.where(stop, np.where(acc < 0, vk**2 / (2.0 * np.maximum(-acc, 1e-9)), 0.0), ds)
         a[:, k] = acc
         v[:, k + 1] = np.maximum(vn, 0.0)
-        s[:, k + 1] = s[:, k] + ds
+        s[:, k + 1] = sk + ds
     a[:, -1] = a[:, -2]
     x = np.empty_like(s)
     y = np.empty_like(s)

@@ -285,26 +285,29 @@ def score_proposals(
     # ---- TTC: constant-velocity shifted footprints against the forecast at the shifted time
     ttc_hit = np.zeros((b, k), bool)
     moving = speed > STOPPED_EGO_SPEED_MPS
-    for shift in cfg.ttc_shifts_s:
-        if shift <= 0.0:
-            continue  # an overlap at shift 0 is a collision, and collided objects are excluded from TTC
-        ks = int(round(shift / dt))
-        kidx = np.minimum(np.arange(k) + ks, kf - 1)
-        sx = cx + speed * shift * np.cos(h)
-        sy = cy + speed * shift * np.sin(h)
-        sc = box_corners(sx, sy, h, p.length, p.width)
-        ov = _overlap_pairs(
-            np.stack([sx, sy], axis=-1), sc, ego_diag, obj_xy_all[:, kidx], obj_c_all[:, kidx], obj_diag, valid
+    # an overlap at shift 0 is a collision, and collided objects are excluded from TTC: only positive shifts
+    shifts = np.array([s for s in cfg.ttc_shifts_s if s > 0.0])
+    if len(shifts) and forecast.num_objects:
+        kidx = np.minimum(np.arange(k)[None, :] + np.round(shifts / dt).astype(np.int64)[:, None], kf - 1)  # (S, K)
+        sx = cx[None] + (speed * np.cos(h))[None] * shifts[:, None, None]  # (S, B, K)
+        sy = cy[None] + (speed * np.sin(h))[None] * shifts[:, None, None]
+        ox = forecast.x[:, kidx]  # (O, S, K)
+        oy = forecast.y[:, kidx]
+        dist = np.hypot(
+            sx[..., None] - np.moveaxis(ox, 0, -1)[:, None], sy[..., None] - np.moveaxis(oy, 0, -1)[:, None]
         )
-        ov &= ~collided[:, None, :]
-        ov &= moving[:, :, None]
-        if not ov.any():
-            continue
-        bi, ki, oi = np.nonzero(ov)
-        rel = obj_xy_all[oi, kidx[ki]] - np.stack([rollout.x[bi, ki], rollout.y[bi, ki]], axis=-1)
-        bearing = np.abs(wrap_angle(np.arctan2(rel[:, 1], rel[:, 0]) - h[bi, ki]))
-        counts = np.where(loose[bi, ki], bearing <= NOT_BEHIND_ANGLE_RAD, bearing < AHEAD_ANGLE_RAD)
-        ttc_hit[bi[counts], ki[counts]] = True
+        cand = dist <= 0.5 * (ego_diag + obj_diag)  # (S, B, K, O) circle pre-check
+        cand &= (valid[None, :] & ~collided)[None, :, None, :]
+        cand &= moving[None, :, :, None]
+        si, bi, ki, oi = np.nonzero(cand)
+        if len(si):
+            ec = box_corners(sx[si, bi, ki], sy[si, bi, ki], h[bi, ki], p.length, p.width)
+            hit = boxes_overlap(ec, obj_c_all[oi, kidx[si, ki]])
+            si, bi, ki, oi = si[hit], bi[hit], ki[hit], oi[hit]
+            rel = obj_xy_all[oi, kidx[si, ki]] - np.stack([rollout.x[bi, ki], rollout.y[bi, ki]], axis=-1)
+            bearing = np.abs(wrap_angle(np.arctan2(rel[:, 1], rel[:, 0]) - h[bi, ki]))
+            counts = np.where(loose[bi, ki], bearing <= NOT_BEHIND_ANGLE_RAD, bearing < AHEAD_ANGLE_RAD)
+            ttc_hit[bi[counts], ki[counts]] = True
     ttc_any, ttc_k = _first_true(ttc_hit, axis=1)
     ttc_term = np.where(ttc_any, 0.0, 1.0)
     t_ttc = np.where(ttc_any, t[ttc_k], np.inf)
