@@ -103,6 +103,8 @@ speed_qp:
   j_max_mps3: 3.0               # [m/s^3]
   a_lat_max_mps2: 2.5           # [m/s^2] curvature speed limit
   v_curve_min_mps: 2.0          # [m/s] floor of the curvature limit
+  yaw_rate_max_radps: 0.5       # [rad/s] curve speed limit omega / |kappa| (centre accel adds d omega^2)
+  centre_accel_max_mps2: 1.8    # [m/s^2] a_max lowered so that a + d (omega^2 + alpha) stays below this
   standstill_gap_m: 2.0         # [m] gap to a stopped lead
   time_gap_s: 1.0               # [s] gap per lead speed
   stop_margin_m: 1.0            # [m] before red-light stop lines / path end
@@ -124,5 +126,5 @@ casadi:
   horizon_steps: 40             # [-] refined 0.1 s steps
 
 initial_state:
-  replan_velocity_deviation_mps: 1.0  # [m/s] |planned - measured| above this -> start from the measurement
+  replan_velocity_deviation_mps: 0.5  # [m/s] |planned - measured| above this -> start from the measurement
   replan_position_deviation_m: 1.5    # [m] pose deviation above this -> start from the measurement

@@ -266,6 +266,8 @@ class SpeedQPConfig:
     j_max_mps3: float = 3.0  # [m/s^3] symmetric
     a_lat_max_mps2: float = 2.5  # [m/s^2] curvature speed limit sqrt(a_lat / |kappa|)
     v_curve_min_mps: float = 2.0  # [m/s] floor of the curvature limit
+    yaw_rate_max_radps: float = 0.5  # [rad/s] curve speed limit omega / |kappa| (the centre adds d omega^2 in turns)
+    centre_accel_max_mps2: float = 1.8  # [m/s^2] a_max is lowered so that a + d (omega^2 + alpha) stays below this
     standstill_gap_m: float = 2.0  # [m] bumper gap to a stopped lead
     time_gap_s: float = 1.0  # [s] extra gap per lead speed
     stop_margin_m: float = 1.0  # [m] stop this far before a red-light stop line / path end
@@ -282,7 +284,8 @@ class SpeedQPConfig:
         _non_negative(self, "w_s", "w_v", "w_a", "w_j", "corridor_margin_m", "soft_stop_weight")
         if not (self.a_min_mps2 < 0 < self.a_max_mps2):
             raise ValueError("SpeedQPConfig needs a_min_mps2 < 0 < a_max_mps2")
-        _positive(self, "j_max_mps3", "a_lat_max_mps2", "v_curve_min_mps", "max_violation")
+        _positive(self, "j_max_mps3", "a_lat_max_mps2", "v_curve_min_mps", "max_violation", "yaw_rate_max_radps")
+        _positive(self, "centre_accel_max_mps2")
         _non_negative(self, "standstill_gap_m", "time_gap_s", "stop_margin_m", "crossing_margin_m")
         _non_negative(self, "crossing_time_buffer_s")
 
@@ -321,7 +324,7 @@ class CasadiConfig:
 class InitialStateConfig:
     """Autoware's initial-state rule: start from the previous plan unless it deviates from the measurement."""
 
-    replan_velocity_deviation_mps: float = 1.0  # [m/s]
+    replan_velocity_deviation_mps: float = 0.5  # [m/s]
     replan_position_deviation_m: float = 1.5  # [m]
 
     def __post_init__(self) -> None:

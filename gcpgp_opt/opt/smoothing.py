@@ -194,7 +194,8 @@ class SpeedPlan:
         s_hard: (T,) [m] the part of s_hi from objects and red lights (for the profile check);
         result: the QP solution (None when the QP was disabled or failed);
         v_ref: (T,) [m/s] candidate speed; s_ref: (T,) [m] candidate station relative to s0;
-        limit_s, limit_v: (M,) station-based speed limit (stations relative to s0 [m], [m/s]).
+        limit_s, limit_v: (M,) station-based speed limit (stations relative to s0 [m], [m/s]);
+        a_max: [m/s^2] acceleration bound of this cycle (lowered in turns, see ``centre_accel_max_mps2``).
     """
 
     t: FloatArray
@@ -206,6 +207,7 @@ class SpeedPlan:
     result: SpeedQPResult | None
     limit_s: FloatArray = field(default_factory=lambda: np.zeros(0))
     limit_v: FloatArray = field(default_factory=lambda: np.zeros(0))
+    a_max: float = math.inf
 
 
 @dataclass(frozen=True)
@@ -433,14 +435,14 @@ class Smoother:
         ps = s0 + np.arange(0.0, max(float(s_ref[-1]), v0 * c.horizon_s, 10.0) + 10.0, 1.0)
         l, dl, ddl = path.sample(ps)
         _, _, _, kappa = frame.ref.frenet_to_cartesian(ps, l, dl, ddl)
-        vmax = curvature_speed_limit(
-            c.dt_s, v_ref, ps - s0, kappa, frame.speed_limit_at(ps), sq.a_lat_max_mps2, sq.v_curve_min_mps, 0.0
+        # legal limit, lateral acceleration sqrt(a_lat / |k|) and yaw rate w / |k| (floored), per station
+        ak = np.maximum(np.abs(kappa), 1e-9)
+        v_curve = np.maximum(
+            np.minimum(np.sqrt(sq.a_lat_max_mps2 / ak), sq.yaw_rate_max_radps / ak), sq.v_curve_min_mps
         )
+        v_station = np.minimum(v_curve, frame.speed_limit_at(ps))
+        vmax = curvature_speed_limit(c.dt_s, v_ref, ps - s0, np.zeros_like(ps), v_station, 1.0, 0.0, 0.0)
         vmax = np.minimum(vmax, c.limits.v_max_mps)
-        v_station = np.minimum(
-            np.maximum(np.sqrt(sq.a_lat_max_mps2 / np.maximum(np.abs(kappa), 1e-9)), sq.v_curve_min_mps),
-            frame.speed_limit_at(ps),
-        )
         # never ask for more braking than the QP can deliver (Apollo's retry with v <= max(limit, v0))
         vmax = np.maximum(vmax, v0 + 0.8 * sq.a_min_mps2 * t)
         v_ref = np.minimum(v_ref, vmax)
@@ -463,7 +465,16 @@ class Smoother:
             s_hi = np.minimum(s_hi, frame.ref.length - s0 - prm.front_length - sq.stop_margin_m)
         s_hi = np.maximum(s_hi, 0.0)
         s_hi[0] = max(s_hi[0], 0.0)
-        return SpeedPlan(t, vmax, s_hi, s_hard, v_ref, s_ref, None, ps - s0, np.minimum(v_station, c.limits.v_max_mps))
+        # the centre's longitudinal acceleration is a + d (omega^2 + alpha): leave room for the turn terms
+        k_ref = np.interp(s_ref, ps - s0, kappa)
+        omega = v_ref * k_ref
+        alpha = np.gradient(omega, t)
+        horizon = t <= 4.0
+        extra = prm.rear_axle_to_center * float(np.max(np.maximum(omega**2 + np.sign(omega) * alpha, 0.0)[horizon]))
+        a_max = float(np.clip(sq.centre_accel_max_mps2 - extra, 0.3, sq.a_max_mps2))
+        return SpeedPlan(
+            t, vmax, s_hi, s_hard, v_ref, s_ref, None, ps - s0, np.minimum(v_station, c.limits.v_max_mps), a_max
+        )
 
     def _object_bounds(
         self,
@@ -520,6 +531,7 @@ class Smoother:
         if not sq.enabled:
             return plan, False
         v0 = max(float(init[0]), 0.0)
+        a_max = min(sq.a_max_mps2, plan.a_max)
         a0 = float(np.clip(init[1], sq.a_min_mps2, sq.a_max_mps2))
         if a0 < 0.0:  # a state that must undershoot v = 0 (v0 < a0^2 / 2j) makes v >= 0 infeasible: soften a0
             a0 = max(a0, -math.sqrt(2.0 * sq.j_max_mps3 * v0))
@@ -531,7 +543,7 @@ class Smoother:
             v_ref=plan.v_ref,
             init=(0.0, v0, a0),
             a_min=sq.a_min_mps2,
-            a_max=sq.a_max_mps2,
+            a_max=max(a_max, a0),
             j_min=-sq.j_max_mps3,
             j_max=sq.j_max_mps3,
         )
@@ -570,7 +582,7 @@ class Smoother:
         v_cap = float(max(np.max(plan.v_max), 0.5))
         self._profiler.limits = LongitudinalLimits(
             v_max=v_cap,
-            a_max=rk["a_max"],
+            a_max=min(rk["a_max"], max(plan.a_max * (1.0 + c.ruckig.limit_slack), a0, 0.3)),
             a_min=rk["a_min"],
             j_max=rk["j_max"],
         )
