@@ -120,7 +120,9 @@ def test_smooth_connector_properties(h0, turn, dist, lateral):
 def test_signal_plan_has_protected_lefts_without_conflicting_greens():
     for fam in (MapFamily.FOUR_WAY_SIGNAL, MapFamily.T_SIGNAL):
         for seed in range(6):
-            m = build_map(np.random.default_rng(seed), fam, require_left_pocket_on=2 if fam is MapFamily.T_SIGNAL else 0)
+            m = build_map(
+                np.random.default_rng(seed), fam, require_left_pocket_on=2 if fam is MapFamily.T_SIGNAL else 0
+            )
             sig = m.signal
             assert sig is not None
             ct = conflict_table(m)

@@ -40,16 +40,28 @@ def test_vectorised_idm_matches_shared_idm(v, gap, v_lead):
     p = IDMParameters(target_velocity=12.0, min_gap=2.0, headway=1.4, accel_max=1.3, decel_max=2.1)
     ref = idm_acceleration(v, gap, v_lead, p)
     ours = _idm(
-        np.array([v]), np.array([12.0]), np.array([[gap, np.inf]]), np.array([[v_lead, 0.0]]),
-        np.array([2.0]), np.array([1.4]), np.array([1.3]), np.array([2.1]),
+        np.array([v]),
+        np.array([12.0]),
+        np.array([[gap, np.inf]]),
+        np.array([[v_lead, 0.0]]),
+        np.array([2.0]),
+        np.array([1.4]),
+        np.array([1.3]),
+        np.array([2.1]),
     )[0]
     assert np.isclose(ours, ref, atol=1e-9)
 
 
 @settings(max_examples=200, deadline=None)
 @given(
-    st.floats(-6, 6), st.floats(-6, 6), st.floats(-np.pi, np.pi), st.floats(-np.pi, np.pi),
-    st.floats(0.5, 6), st.floats(0.5, 3), st.floats(0.5, 6), st.floats(0.5, 3),
+    st.floats(-6, 6),
+    st.floats(-6, 6),
+    st.floats(-np.pi, np.pi),
+    st.floats(-np.pi, np.pi),
+    st.floats(0.5, 6),
+    st.floats(0.5, 3),
+    st.floats(0.5, 6),
+    st.floats(0.5, 3),
 )
 def test_box_overlap_matches_shapely(x, y, h1, h2, l1, w1, l2, w2):
     def poly(cx, cy, h, ln, wd):

@@ -31,7 +31,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     t0 = time.perf_counter()
     if args.save:
         with tempfile.TemporaryDirectory() as tmp:
-            scens = generate_suite(args.suite, args.num, args.seed, out_dir=tmp, workers=args.workers, progress=args.progress)
+            scens = generate_suite(
+                args.suite, args.num, args.seed, out_dir=tmp, workers=args.workers, progress=args.progress
+            )
     else:
         scens = generate_suite(args.suite, args.num, args.seed, workers=args.workers, progress=args.progress)
     wall = time.perf_counter() - t0

@@ -149,8 +149,14 @@ def ego_corners(ego: EgoStates, params: VehicleParameters) -> FloatArray:
 
 
 def box_overlap(
-    c1: FloatArray, h1: FloatArray, l1: FloatArray, w1: FloatArray, c2: FloatArray, h2: FloatArray, l2: FloatArray,
-    w2: FloatArray,
+    c1: FloatArray,
+    h1: FloatArray,
+    l1: FloatArray | float,
+    w1: FloatArray | float,
+    c2: FloatArray,
+    h2: FloatArray,
+    l2: FloatArray | float,
+    w2: FloatArray | float,
 ) -> np.ndarray:
     """Oriented-box overlap by the separating-axis theorem (broadcasting over leading dims).
 
@@ -184,8 +190,14 @@ def expert_violations(scenario: Scenario, margin_m: float = 0.0) -> list[str]:
         d = p.rear_axle_to_center
         ec = np.stack([ego.x + d * np.cos(ego.heading), ego.y + d * np.sin(ego.heading)], -1)
         ov = box_overlap(
-            ec[None], ego.heading[None], p.length + 2 * margin_m, p.width + 2 * margin_m,
-            np.stack([ag.x, ag.y], -1), ag.heading, ag.length, ag.width,
+            ec[None],
+            ego.heading[None],
+            p.length + 2 * margin_m,
+            p.width + 2 * margin_m,
+            np.stack([ag.x, ag.y], -1),
+            ag.heading,
+            ag.length,
+            ag.width,
         )
         if np.any(ov & ag.valid):
             out.append("collision")
@@ -199,7 +211,7 @@ def expert_violations(scenario: Scenario, margin_m: float = 0.0) -> list[str]:
     tl_ids = {lid: i for i, lid in enumerate(scenario.traffic_lights.lane_ids)}
     fx = ego.x + p.front_length * np.cos(ego.heading)
     fy = ego.y + p.front_length * np.sin(ego.heading)
-    for a, b in zip(lanes[:-1], lanes[1:], strict=True):
+    for b in lanes[1:]:
         if b not in tl_ids:
             continue
         cl = g.lanes[b].centerline
@@ -288,7 +300,9 @@ def _signal_offset(
         ok = np.all(green[:, win(t_arrive - 2.0, t_arrive + 4.0)], axis=1)
     else:  # red on arrival, green a few seconds later (stop and go)
         onset = t_arrive + float(rng.uniform(0.5, 4.0))
-        ok = np.all(red[:, win(t_arrive - 1.0, onset - 0.3)], axis=1) & np.all(green[:, win(onset, onset + 4.0)], axis=1)
+        ok = np.all(red[:, win(t_arrive - 1.0, onset - 0.3)], axis=1) & np.all(
+            green[:, win(onset, onset + 4.0)], axis=1
+        )
     idx = np.nonzero(ok)[0]
     if len(idx) == 0:
         raise _Reject("no_signal_offset")
@@ -361,7 +375,9 @@ def _plan_road(rng: np.random.Generator, stype: ScenarioType, style: DriverStyle
 def _ego_states(sim: SimResult) -> EgoStates:
     T = len(sim.ego_s)
     t = (np.arange(T) - NUM_HISTORY) * DT_S
-    return EgoStates.from_kinematics(t, sim.ego_x, sim.ego_y, sim.ego_heading, sim.ego_v, sim.ego_a, EGO_PARAMS.wheel_base)
+    return EgoStates.from_kinematics(
+        t, sim.ego_x, sim.ego_y, sim.ego_heading, sim.ego_v, sim.ego_a, EGO_PARAMS.wheel_base
+    )
 
 
 def _route_lanes(sim: SimResult, g: LaneGraph) -> tuple[str, ...]:
@@ -389,18 +405,22 @@ def _agents(sim: SimResult) -> AgentTracks:
     n, T = sim.agent_x.shape
     valid = sim.agent_valid
     z = lambda a: np.where(valid, a, 0.0)  # noqa: E731
-    return AgentTracks(
-        track_id=np.arange(1, n + 1, dtype=np.int64),
-        agent_type=sim.agent_type.astype(np.int64),
-        x=z(sim.agent_x),
-        y=z(sim.agent_y),
-        heading=z(sim.agent_heading),
-        vx=z(sim.agent_v * np.cos(sim.agent_heading)),
-        vy=z(sim.agent_v * np.sin(sim.agent_heading)),
-        length=z(sim.agent_length),
-        width=z(sim.agent_width),
-        valid=valid.copy(),
-    ) if n else AgentTracks.empty(T)
+    return (
+        AgentTracks(
+            track_id=np.arange(1, n + 1, dtype=np.int64),
+            agent_type=sim.agent_type.astype(np.int64),
+            x=z(sim.agent_x),
+            y=z(sim.agent_y),
+            heading=z(sim.agent_heading),
+            vx=z(sim.agent_v * np.cos(sim.agent_heading)),
+            vy=z(sim.agent_v * np.sin(sim.agent_heading)),
+            length=z(sim.agent_length),
+            width=z(sim.agent_width),
+            valid=valid.copy(),
+        )
+        if n
+        else AgentTracks.empty(T)
+    )
 
 
 def _type_condition(stype: ScenarioType, scen: Scenario, sim: SimResult, conn: ConnectorInfo | None) -> str | None:

@@ -37,7 +37,6 @@ from gcpgp_opt.maps.lane_graph import (
     StopLine,
     StopLineKind,
     polyline_arclength,
-    project_on_polyline,
     resample_polyline,
 )
 from gcpgp_opt.types import FloatArray, wrap_angle
@@ -159,7 +158,7 @@ class SignalPlan:
         per = self.green_s + self.yellow_s + self.all_red_s
         return np.concatenate([[0.0], np.cumsum(per)[:-1]])
 
-    def status(self, num_connectors: int, times_s: FloatArray, offset_s: float) -> np.ndarray:
+    def status(self, num_connectors: int, times_s: np.ndarray, offset_s: float) -> np.ndarray:
         """(C, K) int8 TrafficLightStatus codes of every connector at times ``times_s`` [s].
 
         Cycle time = (t + offset) mod cycle. Connectors green in no phase stay red.
@@ -176,7 +175,7 @@ class SignalPlan:
                 out[idx[:, None], np.nonzero(yellow)[0][None, :]] = 1
         return out
 
-    def walk_allowed(self, num_crosswalks: int, times_s: FloatArray, offset_s: float) -> np.ndarray:
+    def walk_allowed(self, num_crosswalks: int, times_s: np.ndarray, offset_s: float) -> np.ndarray:
         """(W, K) bool: pedestrians may *start* crossing (first 55 % of the green of a walk phase)."""
         ct = np.mod(np.asarray(times_s, np.float64) + offset_s, self.cycle_s)
         out = np.zeros((num_crosswalks, len(ct)), bool)
@@ -239,7 +238,9 @@ def _bezier5(ctrl: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatArray, F
     return p, d1, d2
 
 
-def smooth_connector(p0: FloatArray, h0: float, p1: FloatArray, h1: float, step: float = CONNECTOR_STEP_M) -> FloatArray:
+def smooth_connector(
+    p0: FloatArray, h0: float, p1: FloatArray, h1: float, step: float = CONNECTOR_STEP_M
+) -> FloatArray:
     """(P, 2) curvature-continuous connector from pose (p0, h0) to (p1, h1) [m, rad].
 
     Quintic Bezier with control points p0, p0 + a t0, p0 + 2a t0, p1 - 2a t1, p1 - a t1, p1 (zero curvature at
@@ -375,7 +376,9 @@ def build_junction(
         if not four and b == 1:
             need = max(need, n_minor)
         outs.append(need)
-    arms = [_Arm(ar.angle, ar.n_left, ar.n_through, ar.n_right, outs[i], ar.speed, ar.major) for i, ar in enumerate(arms)]
+    arms = [
+        _Arm(ar.angle, ar.n_left, ar.n_through, ar.n_right, outs[i], ar.speed, ar.major) for i, ar in enumerate(arms)
+    ]
 
     # stop-line distances from the centre: clear the crossing roads, the corner radius and the crosswalk
     cw = float(rng.uniform(3.0, 4.0))  # [m] crosswalk width
@@ -550,15 +553,20 @@ def build_junction(
         ymin, ymax = -ar.n_out * w, ar.n_in * w
         box_pts += [u * d0 + n * ymin, u * d0 + n * ymax]
         kinds_here = {c.stop_kind for c in conns if c.from_arm == a}
-        kind = next(iter(kinds_here)) if len(kinds_here) == 1 else None
-        if kind is not None and ar.n_in:
+        sl_kind = next(iter(kinds_here)) if len(kinds_here) == 1 else None
+        if sl_kind is not None and ar.n_in:
             poly = Polygon([u * d0, u * d0 + n * ymax, u * (d0 + 0.5) + n * ymax, u * (d0 + 0.5)])
-            stop_lines.append(
-                StopLine(f"stop-a{a}", poly, kind, tuple(c.lane_id for c in conns if c.from_arm == a))
-            )
+            stop_lines.append(StopLine(f"stop-a{a}", poly, sl_kind, tuple(c.lane_id for c in conns if c.from_arm == a)))
         c_hi, c_lo = d0 - 0.8, d0 - 0.8 - cw
         cid = f"cw-a{a}"
-        poly = Polygon([u * c_lo + n * (ymin - 0.5), u * c_hi + n * (ymin - 0.5), u * c_hi + n * (ymax + 0.5), u * c_lo + n * (ymax + 0.5)])
+        poly = Polygon(
+            [
+                u * c_lo + n * (ymin - 0.5),
+                u * c_hi + n * (ymin - 0.5),
+                u * c_hi + n * (ymax + 0.5),
+                u * c_lo + n * (ymax + 0.5),
+            ]
+        )
         cw_polys.append(Crosswalk(cid, poly))
         um = 0.5 * (c_hi + c_lo)
         crosswalks.append(CrosswalkInfo(cid, a, u * um + n * (ymin - 1.5), u * um + n * (ymax + 1.5), cw))
@@ -581,7 +589,14 @@ def build_junction(
         "lane_width_m": w,
         "rotation_rad": round(rot, 4),
         "arms": [
-            {"angle": round(ar.angle, 4), "left": ar.n_left, "through": ar.n_through, "right": ar.n_right, "out": ar.n_out, "speed_limit_mps": ar.speed}
+            {
+                "angle": round(ar.angle, 4),
+                "left": ar.n_left,
+                "through": ar.n_through,
+                "right": ar.n_right,
+                "out": ar.n_out,
+                "speed_limit_mps": ar.speed,
+            }
             for ar in arms
         ],
         "control": control.value,
@@ -692,7 +707,13 @@ def build_road(rng: np.random.Generator, curved: bool, *, min_lanes: int = 1, mi
     lanes = link_lanes(lanes)
     family = MapFamily.CURVED_ROAD if curved else MapFamily.STRAIGHT_ROAD
     graph = LaneGraph(lanes=lanes, map_id=family.value)
-    params = {"lane_width_m": w, "lanes_forward": n_fwd, "lanes_backward": n_bwd, "speed_limit_mps": v, "length_m": round(length, 1)}
+    params: dict[str, object] = {
+        "lane_width_m": w,
+        "lanes_forward": n_fwd,
+        "lanes_backward": n_bwd,
+        "speed_limit_mps": v,
+        "length_m": round(length, 1),
+    }
     return SyntheticMap(
         graph=graph,
         family=family,
@@ -735,7 +756,7 @@ class ConflictTable:
     w_hi: FloatArray
 
 
-def conflict_table(smap: SyntheticMap, half_width: float = 1.4, ped_margin: float = 1.6) -> ConflictTable:
+def conflict_table(smap: SyntheticMap, half_width: float = 1.45, ped_margin: float = 1.6) -> ConflictTable:
     """Conflict zones of a junction map (vectorised with shapely)."""
     cons = smap.connectors
     nc, nw = len(cons), len(smap.crosswalks)

@@ -33,10 +33,6 @@ from gcpgp_opt.maps.lane_graph import LaneGraph
 from gcpgp_opt.scenarios.synthetic_maps import ConflictTable, Control, SyntheticMap
 from gcpgp_opt.types import DT_S, AgentType, FloatArray, VehicleParameters
 
-import os
-
-_DEBUG = bool(os.environ.get("SYNTH_DEBUG"))
-_DEBUG_GIDS = [int(x) for x in os.environ.get("SYNTH_DEBUG", "0").split(",") if x.strip().isdigit()]
 PATH_STEP_M = 0.5
 """[m] uniform resampling step of vehicle paths."""
 
@@ -242,7 +238,7 @@ class PathTable:
         return lane, loc
 
 
-def _braking_envelope(vmax: FloatArray, s: FloatArray, decel: float) -> FloatArray:
+def _braking_envelope(vmax: np.ndarray, s: np.ndarray, decel: float) -> FloatArray:
     """V(s) = min_{s' >= s} sqrt(vmax(s')^2 + 2 decel (s' - s)) (vectorised reverse cumulative minimum)."""
     q = vmax**2 + 2.0 * decel * s
     rc = np.minimum.accumulate(q[::-1])[::-1]
@@ -261,8 +257,16 @@ def _travel_time(d: FloatArray, v: FloatArray, a: FloatArray, vmax: FloatArray) 
     return t_acc + np.maximum(d - d1, 0.0) / vmax
 
 
-def _idm(v: FloatArray, v0: FloatArray, gap: FloatArray, v_lead: FloatArray, s0: FloatArray, t_h: FloatArray,
-         a_max: FloatArray, b: FloatArray) -> FloatArray:
+def _idm(
+    v: FloatArray,
+    v0: FloatArray,
+    gap: FloatArray,
+    v_lead: FloatArray,
+    s0: FloatArray,
+    t_h: FloatArray,
+    a_max: FloatArray,
+    b: FloatArray,
+) -> FloatArray:
     """IDM acceleration (same equation as :func:`gcpgp_opt.sim.idm.idm_acceleration`, exponent 4) with
     per-vehicle parameters broadcast against (N, K) obstacle arrays; returns the min over obstacles (N,)."""
     vv = v[:, None]
@@ -274,6 +278,29 @@ def _idm(v: FloatArray, v0: FloatArray, gap: FloatArray, v_lead: FloatArray, s0:
     g = np.maximum(gap, 1e-2)
     inter = np.where(np.isfinite(gap), (s_star / g) ** 2, 0.0)
     return np.min(a_max[:, None] * (free[:, None] - inter), axis=1)
+
+
+def _idm2(
+    v: FloatArray,
+    v0: FloatArray,
+    gap_lead: FloatArray,
+    v_lead: FloatArray,
+    gap_static: FloatArray,
+    s0: FloatArray,
+    t_h: FloatArray,
+    a_max: FloatArray,
+    b: FloatArray,
+) -> FloatArray:
+    """IDM (exponent 4) against the leader and against the nearest static obstacle (stop line, conflict zone,
+    crosswalk: standstill gap 1 m, headway <= 0.6 s, so vehicles stop close to the line), min of both."""
+    sq = 2.0 * np.sqrt(a_max * b)
+    free = 1.0 - (np.maximum(v, 0.0) / np.maximum(v0, 1e-3)) ** 4
+    s_l = np.maximum(s0 + v * t_h + v * (v - v_lead) / sq, 0.0)
+    s_s = np.maximum(1.0 + v * np.minimum(t_h, 0.6) + v * v / sq, 0.0)
+    with np.errstate(invalid="ignore"):
+        i_l = np.where(np.isfinite(gap_lead), (s_l / np.maximum(gap_lead, 1e-2)) ** 2, 0.0)
+        i_s = np.where(np.isfinite(gap_static), (s_s / np.maximum(gap_static, 1e-2)) ** 2, 0.0)
+    return a_max * (free - np.maximum(i_l, i_s))
 
 
 # ---------------------------------------------------------------------------------------------- spec/result
@@ -398,7 +425,11 @@ def simulate(
         else:
             route_choices[ci] = [paths.add(tuple(chain))]
     # full lane chains (no suffixes): lane changes switch to the full chain of the neighbour lane
-    full_chains = [ch for lid, ch in smap.exit_chains.items() if not g.lanes[lid].predecessors or g.lanes[g.lanes[lid].predecessors[0]].is_connector]
+    full_chains = [
+        ch
+        for lid, ch in smap.exit_chains.items()
+        if not g.lanes[lid].predecessors or g.lanes[g.lanes[lid].predecessors[0]].is_connector
+    ]
     for ch in full_chains:
         paths.add(ch)
     ego_pid0 = paths.add(ego.lanes)
@@ -488,13 +519,13 @@ def simulate(
             stop_at = path_c0[pid] if np.isfinite(path_c0[pid]) else length - 30.0
             s = float(rng.uniform(3.0, 25.0))
             while s < stop_at - 6.0:
-                cand = int(rng.choice(route_choices[ci]))
+                route_pid = int(rng.choice(route_choices[ci]))
                 st = DriverStyle.sample_agent(rng)
                 ln = float(rng.uniform(4.2, 5.4))
-                if not _near_ego(cand, s, ln):
-                    veh_pid.append(cand)
+                if not _near_ego(route_pid, s, ln):
+                    veh_pid.append(route_pid)
                     veh_s.append(s)
-                    veh_v.append(float(rng.uniform(0.6, 1.0)) * float(paths.limit[cand, 0]) * st.speed_factor)
+                    veh_v.append(float(rng.uniform(0.6, 1.0)) * float(paths.limit[route_pid, 0]) * st.speed_factor)
                     veh_spawn.append(0)
                     styles.append(st)
                     lengths.append(ln)
@@ -536,16 +567,15 @@ def simulate(
         t = float(rng.exponential(1.0 / spec.inflow_per_s))
         while t < k_total * dt:
             st = DriverStyle.sample_agent(rng)
-            cand = int(rng.choice(route_choices[ci]))
-            veh_pid.append(cand)
+            route_pid = int(rng.choice(route_choices[ci]))
+            veh_pid.append(route_pid)
             veh_s.append(0.0)
-            veh_v.append(float(paths.limit[cand, 0]) * st.speed_factor * 0.9)
+            veh_v.append(float(paths.limit[route_pid, 0]) * st.speed_factor * 0.9)
             veh_spawn.append(int(t / dt))
             styles.append(st)
             lengths.append(float(rng.uniform(4.2, 5.4)))
             widths.append(float(rng.uniform(1.8, 2.1)))
             t += float(rng.exponential(1.0 / spec.inflow_per_s)) + 1.5
-
 
     n_all = len(veh_pid)
     spawn_k = np.array(veh_spawn, np.int64)
@@ -627,6 +657,14 @@ def simulate(
     sentinel = paths.n_lanes
     is_signal = smap.control is Control.SIGNAL
     lc_waiting = False
+    # per-vehicle (global id) cache of the 5 Hz junction decisions
+    cache_seen = np.full(n_all, -10, np.int64)
+    cache_block = np.zeros(n_all, bool)
+    cache_zone = np.full(n_all, np.inf)
+    cache_bp = np.zeros(n_all, bool)
+    cache_zp = np.full(n_all, np.inf)
+    cache_fgid = np.full(n_all, -1, np.int64)
+    cache_foff = np.zeros(n_all)
 
     for k in range(k_total):
         # ---- activation (inflow): the entry must be free
@@ -731,84 +769,105 @@ def simulate(
             sign_ok = ~sk | ((stop_k[J] >= 0) & (k - stop_k[J] >= 5))
             permit = (light_ok & sign_ok) | cr
             committed = go[J] | cr
-            ZI = ci_tab[cidx[:, None], cidx[None, :]]  # on i's connector w.r.t. j
-            ZO = co_tab[cidx[:, None], cidx[None, :]]
-            ZIj = ZI.T
-            ZOj = ZO.T
-            K = kind_tab[cidx[:, None], cidx[None, :]]
-            flj = fl[None, :]
-            rlj = rl[None, :]
-            occ_z = (flj > ZIj) & (rlj < ZOj)
-            before = fl[:, None] < ZI
-            vmax_i = np.maximum(v0[J], 1.0)
-            t_arr_i = _travel_time(ZI - fl[:, None], vj[:, None], amj[:, None], vmax_i[:, None])
-            t_clr_i = _travel_time(ZO - rl[:, None], vj[:, None], amj[:, None], vmax_i[:, None])
-            t_arr_j = _travel_time(ZIj - flj, vj[None, :], amj[None, :], vmax_i[None, :])
-            t_clr_j = np.maximum(ZOj - rlj, 0.0) / np.maximum(vj[None, :], 1.0)
-            t_arr_j = np.where(occ_z, 0.0, t_arr_j)
-            rank = conn_rank[cidx]
-            arrival = np.where(stop_k[J] >= 0, stop_k[J], big).astype(np.float64)
-            cj = committed[None, :]
-            ci_ = committed[:, None]
-            eta_i = np.where(np.isfinite(t_arr_i), t_arr_i, big)
-            eta_j = np.where(np.isfinite(t_arr_j), t_arr_j, big)
+            gidJ = F["gid"][J]
             ck = commit_k[J]
-            earlier = (arrival[None, :] < arrival[:, None]) | (
-                (arrival[None, :] == arrival[:, None])
-                & ((eta_j < eta_i) | ((eta_j == eta_i) & (rj[None, :] < rj[:, None])))
-            )
-            prio = (
-                (cj & ~ci_)
-                | (cj & ci_ & ((ck[None, :] < ck[:, None]) | ((ck[None, :] == ck[:, None]) & (rj[None, :] < rj[:, None]))))
-                | (~cj & ~ci_ & ((rank[None, :] > rank[:, None]) | ((rank[None, :] == rank[:, None]) & earlier)))
-            )
-            # pedestrians in crosswalk zones
-            blockP = np.zeros(nj, bool)
-            zoneP = np.full(nj, np.inf)
-            walking = ped_state == 2
-            if n_ped and np.any(walking):
-                WI = wi_tab[cidx[:, None], ped_cw[None, :]]
-                WO = wo_tab[cidx[:, None], ped_cw[None, :]]
-                lo = wlo_tab[cidx[:, None], ped_cw[None, :]]
-                hi = whi_tab[cidx[:, None], ped_cw[None, :]]
-                up = ped_u[None, :]
-                in_strip = (up >= lo) & (up <= hi)
-                t_pin = np.where(ped_dir[None, :] > 0, (lo - up), (up - hi)) / ped_speed[None, :]
-                t_pout = np.where(ped_dir[None, :] > 0, (hi - up), (up - lo)) / ped_speed[None, :]
-                ta = _travel_time(WI - fl[:, None], vj[:, None], amj[:, None], vmax_i[:, None])
-                tc = _travel_time(WO - rl[:, None], vj[:, None], amj[:, None], vmax_i[:, None])
-                coming = (t_pout > 0) & (t_pin < tc + 1.5) & (t_pout > ta - 1.0)
-                bp = walking[None, :] & (fl[:, None] < WI) & (in_strip | coming)
-                zoneP = np.min(np.where(bp, WI, np.inf), axis=1)
-                blockP = np.any(bp, axis=1)
-            # a slow vehicle held by its leader short of its zone (queue) or waiting for pedestrians does not compete
-            held = ((F["obs_gap"][J] + 1.0 < ZIj - flj) & (vj < 2.0)[None, :] & ~occ_z) | (blockP & ~committed)[None, :]
-            competing = (committed | permit)[None, :] & (rj[None, :] != rj[:, None]) & ~held
-            gi = F["gap_acc"][J][:, None]
-            # crossing: j must arrive after i cleared (+gap) or clear before i arrives (-gap); merge: j must
-            # arrive after i entered (+gap) so that it ends up following i
-            t_free_i = np.where(K == 1, t_arr_i, t_clr_i)
-            overlap = (t_arr_j < t_free_i + gi) & (t_clr_j + gi > t_arr_i) & (t_arr_j < 12.0)
-            cross_like = (K == 0) | (K == 1)
-            block = before & competing & cross_like & ((occ_z & (K == 0)) | (prio & overlap))
-            # same-direction vehicles inside merge/diverge zones: aligned leader
-            follow = competing & ((K == 1) | (K == 2)) & occ_z
-            aligned_rear = ZI + (rlj - ZIj)
-            ahead = (aligned_rear + 0.5 * length[J][None, :]) > (0.5 * (fl + rl))[:, None]
-            fgap = np.where(follow & ahead, aligned_rear - fl[:, None], np.inf)
-            jf = np.argmin(fgap, axis=1)
-            gf = fgap[rj, jf]
-            any_block = np.any(block, axis=1)
-            dbg_rows = np.nonzero(np.isin(F["gid"][J], _DEBUG_GIDS))[0] if _DEBUG else []
-            for r0 in dbg_rows:
-                if k % 20:
-                    continue
-                bj = np.nonzero(block[r0])[0]
-                print("k", k, "gid", F["gid"][J[r0]], "fl %.1f v %.1f" % (fl[r0], vj[r0]), "permit", permit[r0], "blockP", blockP[r0], "go", go[J[r0]], [
-                    (int(F["gid"][J[b]]), smap.connectors[cidx[b]].lane_id, "fl %.1f v %.1f" % (fl[b], vj[b]),
-                     "occ", bool(occ_z[r0, b]), "prio", bool(prio[r0, b]), "tarrj %.1f tclri %.1f" % (t_arr_j[r0, b], t_clr_i[r0, b]),
-                     "comm", bool(committed[b]), "obsgap %.1f" % F["obs_gap"][J[b]]) for b in bj])
-            zone_entry = np.min(np.where(block, ZI, np.inf), axis=1)
+            # pairwise conflict logic at 5 Hz (decisions held for one 0.1 s step); always when a vehicle is new
+            full = (k % 2 == 0) or bool(np.any(cache_seen[gidJ] < k - 2))
+            if full:
+                ZI = ci_tab[cidx[:, None], cidx[None, :]]  # zone on i's connector w.r.t. j (row i, column j)
+                ZO = co_tab[cidx[:, None], cidx[None, :]]
+                K = kind_tab[cidx[:, None], cidx[None, :]]
+                ZIj = ZI.T
+                ZOj = ZO.T
+                flj = fl[None, :]
+                rlj = rl[None, :]
+                occ_z = (flj > ZIj) & (rlj < ZOj)
+                before = fl[:, None] < ZI
+                vmax_i = np.maximum(v0[J], 1.0)
+                # time for every vehicle (row) to reach / clear its zone w.r.t. every other vehicle (column)
+                tt = _travel_time(
+                    np.stack([ZI - fl[:, None], ZO - rl[:, None]]), vj[:, None], amj[:, None], vmax_i[:, None]
+                )
+                t_arr_i, t_clr_i = tt[0], tt[1]
+                t_arr_j = np.where(occ_z, 0.0, t_arr_i.T)
+                t_clr_j = (np.maximum(ZO - rl[:, None], 0.0) / np.maximum(vj, 1.0)[:, None]).T
+                rank = conn_rank[cidx]
+                arrival = np.where(stop_k[J] >= 0, stop_k[J], big).astype(np.float64)
+                cj = committed[None, :]
+                ci_ = committed[:, None]
+                eta_i = np.nan_to_num(t_arr_i, nan=big)
+                eta_j = np.where(occ_z, 0.0, eta_i.T)
+                lower = rj[None, :] < rj[:, None]
+                earlier = (arrival[None, :] < arrival[:, None]) | (
+                    (arrival[None, :] == arrival[:, None]) & ((eta_j < eta_i) | ((eta_j == eta_i) & lower))
+                )
+                prio = (
+                    (cj & ~ci_)
+                    | (cj & ci_ & ((ck[None, :] < ck[:, None]) | ((ck[None, :] == ck[:, None]) & lower)))
+                    | (~cj & ~ci_ & ((rank[None, :] > rank[:, None]) | ((rank[None, :] == rank[:, None]) & earlier)))
+                )
+                # pedestrians in crosswalk zones
+                blockP = np.zeros(nj, bool)
+                zoneP = np.full(nj, np.inf)
+                walking = ped_state == 2
+                if n_ped and np.any(walking):
+                    WI = wi_tab[cidx[:, None], ped_cw[None, :]]
+                    WO = wo_tab[cidx[:, None], ped_cw[None, :]]
+                    lo = wlo_tab[cidx[:, None], ped_cw[None, :]]
+                    hi = whi_tab[cidx[:, None], ped_cw[None, :]]
+                    up = ped_u[None, :]
+                    in_strip = (up >= lo) & (up <= hi)
+                    t_pin = np.where(ped_dir[None, :] > 0, (lo - up), (up - hi)) / ped_speed[None, :]
+                    t_pout = np.where(ped_dir[None, :] > 0, (hi - up), (up - lo)) / ped_speed[None, :]
+                    ta = _travel_time(WI - fl[:, None], vj[:, None], amj[:, None], vmax_i[:, None])
+                    tc = _travel_time(WO - rl[:, None], vj[:, None], amj[:, None], vmax_i[:, None])
+                    coming = (t_pout > 0) & (t_pin < tc + 1.5) & (t_pout > ta - 1.0)
+                    bp = walking[None, :] & (fl[:, None] < WI) & (in_strip | coming)
+                    zoneP = np.min(np.where(bp, WI, np.inf), axis=1)
+                    blockP = np.any(bp, axis=1)
+                # a slow vehicle held by its leader short of its zone (queue) or by pedestrians does not compete
+                held = ((F["obs_gap"][J] + 1.0 < ZIj - flj) & (vj < 2.0)[None, :] & ~occ_z) | (blockP & ~committed)[
+                    None, :
+                ]
+                competing = (committed | permit)[None, :] & (rj[None, :] != rj[:, None]) & ~held
+                gi = F["gap_acc"][J][:, None]
+                # crossing: j must arrive after i cleared (+gap) or clear before i arrives (-gap); merge: j must
+                # arrive after i entered (+gap) so that it ends up following i
+                t_free_i = np.where(K == 1, t_arr_i, t_clr_i)
+                overlap = (t_arr_j < t_free_i + gi) & (t_clr_j + gi > t_arr_i) & (t_arr_j < 12.0)
+                cross_like = (K == 0) | (K == 1)
+                block = before & competing & cross_like & ((occ_z & (K == 0)) | (prio & overlap))
+                # same-direction vehicles inside merge/diverge zones: aligned leader
+                follow = competing & ((K == 1) | (K == 2)) & occ_z
+                aligned_rear = ZI + (rlj - ZIj)
+                ahead = (aligned_rear + 0.5 * length[J][None, :]) > (0.5 * (fl + rl))[:, None]
+                fgap = np.where(follow & ahead, aligned_rear - fl[:, None], np.inf)
+                jf = np.argmin(fgap, axis=1)
+                gf = fgap[rj, jf]
+                any_block = np.any(block, axis=1)
+                zone_entry = np.min(np.where(block, ZI, np.inf), axis=1)
+                cache_seen[gidJ] = k
+                cache_block[gidJ] = any_block
+                cache_zone[gidJ] = zone_entry
+                cache_bp[gidJ] = blockP
+                cache_zp[gidJ] = zoneP
+                has_f = np.isfinite(gf)
+                cache_fgid[gidJ] = np.where(has_f, gidJ[jf], -1)
+                cache_foff[gidJ] = np.where(has_f, ZI[rj, jf] - ZIj[rj, jf], 0.0)
+            else:
+                any_block = cache_block[gidJ]
+                zone_entry = cache_zone[gidJ]
+                blockP = cache_bp[gidJ]
+                zoneP = cache_zp[gidJ]
+                row_of = np.full(n_all, -1, np.int64)
+                row_of[F["gid"]] = rows
+                lead = row_of[cache_fgid[gidJ]]
+                ok_f = (cache_fgid[gidJ] >= 0) & (lead >= 0)
+                lead_c = np.where(ok_f, lead, 0)
+                rl_lead = rear[lead_c] - c0_all[lead_c]
+                gf = np.where(ok_f, cache_foff[gidJ] + rl_lead - fl, np.inf)
+                jf = np.zeros(nj, np.int64)
+                vj_lead = v[lead_c]
             # commit latch: permitted, no conflict, within comfortable stopping distance (or crossed)
             d_commit = vj**2 / (2.0 * b_comf[J]) + 0.5 * vj + 2.0
             gj = go[J]
@@ -831,14 +890,10 @@ def simulate(
             gapS[J], gapZ[J], gapP[J] = gs, gz, gp
             use_f = np.isfinite(gf) & (gf < gapL[J])
             gapL[J] = np.where(use_f, gf, gapL[J])
-            vL[J] = np.where(use_f, vj[jf], vL[J])
+            vL[J] = np.where(use_f, vj[jf] if full else vj_lead, vL[J])
         # ---- IDM over obstacles (stop lines and zones: short headway, 1 m standstill gap)
-        gaps = np.stack([gapL, gapS, gapZ, gapP], axis=1)
-        vls = np.zeros((n, 4))
-        vls[:, 0] = vL
-        s0m = np.stack([s0g, np.ones(n), np.ones(n), np.ones(n)], axis=1)
-        thm = np.stack([t_h, np.minimum(t_h, 0.6), np.minimum(t_h, 0.6), np.minimum(t_h, 0.6)], axis=1)
-        a_cmd = _idm(v, v0, gaps, vls, s0m, thm, a_max, b_comf)
+        g_static = np.minimum(np.minimum(gapS, gapZ), gapP)
+        a_cmd = _idm2(v, v0, gapL, vL, g_static, s0g, t_h, a_max, b_comf)
         F["obs_gap"] = gapL  # leader only: "held in a queue" (not by the own stop line)
         # finish a stop decisively (IDM's asymptotic creep is not human-like)
         a_cmd = np.where((v < 0.6) & (a_cmd < -0.05), np.minimum(a_cmd, -0.6), a_cmd)
@@ -894,8 +949,24 @@ def simulate(
         F["lc_len"][blend_over] = 0.0
         if ego.lane_change_to is not None and ego_lc_k < 0 and t_rel[k] >= ego.lane_change_after_s and v[0] > 3.0:
             ok = _lane_change_ok(
-                paths, lc_pid, 0, pid, s, v, length, front_off, rear_off, occ_lane, occ_pos,
-                s0g, t_h, a_max, b_comf, v0, ego_follow_decel=1.0, strict=True,
+                paths,
+                lc_pid,
+                0,
+                pid,
+                s,
+                v,
+                length,
+                front_off,
+                rear_off,
+                occ_lane,
+                occ_pos,
+                s0g,
+                t_h,
+                a_max,
+                b_comf,
+                v0,
+                ego_follow_decel=1.5,
+                strict=True,
             )
             lc_waiting = ok is None
             if ok is not None:
@@ -914,10 +985,16 @@ def simulate(
         # agents: MOBIL every second (staggered), only on chains without a connector ahead
         last_mobil = F["last_mobil"]
         cand = np.nonzero(
-            ~is_ego & (src_pid < 0) & (k - last_mobil >= 10) & (F["gid"] % 10 == k % 10) & ~jc
-            & (gapL < 80.0) & (v < 0.92 * v0) & (v > 2.0)
+            ~is_ego
+            & (src_pid < 0)
+            & (k - last_mobil >= 10)
+            & (F["gid"] % 10 == k % 10)
+            & ~jc
+            & (gapL < 80.0)
+            & (v < 0.92 * v0)
+            & (v > 2.0)
         )[0]
-        for i in cand:
+        for i in cand.tolist():
             last_mobil[i] = k
             if jc[i] or path_conn[pid[i]] >= 0 and not (s[i] - rear_off[i] > path_c1[pid[i]]):
                 continue
@@ -930,8 +1007,27 @@ def simulate(
                 if nb is None or nb not in full_of:
                     continue
                 tp = full_of[nb]
-                res = _mobil(paths, tp, i, pid, s, v, length, front_off, rear_off, occ_lane, occ_pos,
-                             s0g, t_h, a_max, b_comf, v0, a_cmd, is_ego, bias=0.1 if sgn < 0 else 0.0)
+                res = _mobil(
+                    paths,
+                    tp,
+                    i,
+                    pid,
+                    s,
+                    v,
+                    length,
+                    front_off,
+                    rear_off,
+                    occ_lane,
+                    occ_pos,
+                    s0g,
+                    t_h,
+                    a_max,
+                    b_comf,
+                    v0,
+                    a_cmd,
+                    is_ego,
+                    bias=0.1 if sgn < 0 else 0.0,
+                )
                 if res is not None and (best is None or res[1] > best[1]):
                     best = (tp, res[1], res[0], sgn, float(g.lanes[nb].width))
             if best is not None:
@@ -1022,7 +1118,12 @@ def _xy(paths: PathTable, pid: np.ndarray, s: np.ndarray) -> tuple[FloatArray, F
 
 
 def _pose(
-    paths: PathTable, pid: np.ndarray, s: np.ndarray, lc_s0: np.ndarray, lc_len: np.ndarray, lc_d0: np.ndarray,
+    paths: PathTable,
+    pid: np.ndarray,
+    s: np.ndarray,
+    lc_s0: np.ndarray,
+    lc_len: np.ndarray,
+    lc_d0: np.ndarray,
     here: np.ndarray | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """Poses on paths with the lane-change lateral blend d(s) = d0 (1 - quintic((s - s0) / len))."""
@@ -1092,8 +1193,16 @@ def _target_s(paths: PathTable, tp: int, i: int, pid: np.ndarray, s: np.ndarray)
 
 
 def _gaps_on(
-    paths: PathTable, tp: int, i: int, s_t: float, length: np.ndarray, front_off: np.ndarray, rear_off: np.ndarray,
-    occ_lane: np.ndarray, occ_pos: np.ndarray, v: np.ndarray,
+    paths: PathTable,
+    tp: int,
+    i: int,
+    s_t: float,
+    length: np.ndarray,
+    front_off: np.ndarray,
+    rear_off: np.ndarray,
+    occ_lane: np.ndarray,
+    occ_pos: np.ndarray,
+    v: np.ndarray,
 ) -> tuple[float, float, int, float]:
     """(gap to new leader, leader speed, new follower index or -1, gap of the new follower) on path tp."""
     tab = paths.lane_off[tp]
@@ -1112,38 +1221,80 @@ def _gaps_on(
 
 
 def _lane_change_ok(
-    paths: PathTable, tp: int, i: int, pid: np.ndarray, s: np.ndarray, v: np.ndarray, length: np.ndarray,
-    front_off: np.ndarray, rear_off: np.ndarray, occ_lane: np.ndarray, occ_pos: np.ndarray,
-    s0g: np.ndarray, t_h: np.ndarray, a_max: np.ndarray, b_comf: np.ndarray, v0: np.ndarray,
-    ego_follow_decel: float, strict: bool,
+    paths: PathTable,
+    tp: int,
+    i: int,
+    pid: np.ndarray,
+    s: np.ndarray,
+    v: np.ndarray,
+    length: np.ndarray,
+    front_off: np.ndarray,
+    rear_off: np.ndarray,
+    occ_lane: np.ndarray,
+    occ_pos: np.ndarray,
+    s0g: np.ndarray,
+    t_h: np.ndarray,
+    a_max: np.ndarray,
+    b_comf: np.ndarray,
+    v0: np.ndarray,
+    ego_follow_decel: float,
+    strict: bool,
 ) -> float | None:
     """Target arc length if vehicle i can safely change to path tp, else None."""
     s_t = _target_s(paths, tp, i, pid, s)
     if s_t is None:
         return None
     gl, vl, jf, gf = _gaps_on(paths, tp, i, s_t, length, front_off, rear_off, occ_lane, occ_pos, v)
-    min_gap = max(8.0, 0.8 * v[i]) if strict else 2.0
-    if gl < min_gap:
+    # gap acceptance of a human driver: a short headway behind the new leader is accepted for a while (the
+    # IDM then opens the gap gently), the new follower must not need to brake harder than ego_follow_decel
+    min_lead = max(6.0, 0.5 * v[i]) if strict else 2.0
+    if gl < min_lead:
         return None
-    a_i = _idm(v[i : i + 1], v0[i : i + 1], np.array([[gl]]), np.array([[vl]]), s0g[i : i + 1], t_h[i : i + 1],
-               a_max[i : i + 1], b_comf[i : i + 1])[0]
-    if a_i < -1.0:
+    one = slice(i, i + 1)
+    a_i = _idm(
+        v[one],
+        v0[one],
+        np.array([[gl]]),
+        np.array([[vl]]),
+        s0g[one],
+        np.minimum(t_h[one], 0.8),
+        a_max[one],
+        b_comf[one],
+    )[0]
+    if a_i < -1.5:
         return None
     if jf >= 0:
-        if gf < (max(8.0, 0.8 * v[jf]) if strict else 2.0):
+        if gf < (max(6.0, 0.6 * v[jf]) if strict else 2.0):
             return None
-        a_f = _idm(v[jf : jf + 1], v0[jf : jf + 1], np.array([[gf]]), np.array([[v[i]]]), s0g[jf : jf + 1],
-                   t_h[jf : jf + 1], a_max[jf : jf + 1], b_comf[jf : jf + 1])[0]
+        f = slice(jf, jf + 1)
+        a_f = _idm(v[f], v0[f], np.array([[gf]]), np.array([[v[i]]]), s0g[f], t_h[f], a_max[f], b_comf[f])[0]
         if a_f < -ego_follow_decel:
             return None
     return s_t
 
 
 def _mobil(
-    paths: PathTable, tp: int, i: int, pid: np.ndarray, s: np.ndarray, v: np.ndarray, length: np.ndarray,
-    front_off: np.ndarray, rear_off: np.ndarray, occ_lane: np.ndarray, occ_pos: np.ndarray,
-    s0g: np.ndarray, t_h: np.ndarray, a_max: np.ndarray, b_comf: np.ndarray, v0: np.ndarray,
-    a_cmd: np.ndarray, is_ego: np.ndarray, bias: float, politeness: float = 0.3, threshold: float = 0.3,
+    paths: PathTable,
+    tp: int,
+    i: int,
+    pid: np.ndarray,
+    s: np.ndarray,
+    v: np.ndarray,
+    length: np.ndarray,
+    front_off: np.ndarray,
+    rear_off: np.ndarray,
+    occ_lane: np.ndarray,
+    occ_pos: np.ndarray,
+    s0g: np.ndarray,
+    t_h: np.ndarray,
+    a_max: np.ndarray,
+    b_comf: np.ndarray,
+    v0: np.ndarray,
+    a_cmd: np.ndarray,
+    is_ego: np.ndarray,
+    bias: float,
+    politeness: float = 0.3,
+    threshold: float = 0.3,
 ) -> tuple[float, float] | None:
     """MOBIL (Kesting et al. 2007): (target s, incentive) if safe and worthwhile, else None."""
     s_t = _target_s(paths, tp, i, pid, s)
