@@ -13,6 +13,7 @@ predictor:
   use_agent_forecasts: false # [bool] predictor agent predictions instead of constant velocity
   probability_floor: 0.001   # [-] floor of mode probabilities in the log-probability term
   rule_based_probability: 0.1  # [-] probability given to non-predictor candidates
+  max_modes: 6               # [-] most probable modes kept as candidates
 
 forecast:
   radius_m: 60.0             # [m] objects considered around the ego centre
@@ -101,9 +102,9 @@ speed_qp:
   a_min_mps2: -3.0              # [m/s^2]
   a_max_mps2: 1.2               # [m/s^2] (low: the centre adds d (w^2 + alpha) in turns, nuPlan bound 2.40)
   j_max_mps3: 3.0               # [m/s^3]
-  a_lat_max_mps2: 2.5           # [m/s^2] curvature speed limit
+  a_lat_max_mps2: 3.0           # [m/s^2] curvature speed limit
   v_curve_min_mps: 2.0          # [m/s] floor of the curvature limit
-  yaw_rate_max_radps: 0.5       # [rad/s] curve speed limit omega / |kappa| (centre accel adds d omega^2)
+  yaw_rate_max_radps: 0.7       # [rad/s] curve speed limit omega / |kappa| (centre accel adds d omega^2)
   centre_accel_max_mps2: 1.8    # [m/s^2] a_max lowered so that a + d (omega^2 + alpha) stays below this
   standstill_gap_m: 2.0         # [m] gap to a stopped lead
   time_gap_s: 1.0               # [s] gap per lead speed

@@ -289,3 +289,12 @@ def test_tiny_closed_loop_run_completes_without_failures() -> None:
     res = score_closed_loop(hist)
     assert res.metrics["no_at_fault_collisions"] == 1.0 and res.metrics["drivable_area_compliance"] == 1.0
     assert res.score > 0.5
+
+
+def test_only_the_most_probable_modes_are_kept() -> None:
+    sc = toy_scenario()
+    p = _planner(sc, predictor=_Predictor(), **{"predictor.max_modes": 1})
+    p.compute_planner_trajectory(_input(sc))
+    assert p.last_candidates is not None
+    pred = p.last_candidates.kind == int(CandidateKind.PREDICTOR)
+    assert int(pred.sum()) == 1 and p.last_candidates.probability[pred][0] == pytest.approx(0.8)

@@ -49,6 +49,7 @@ class PredictorConfig:
             provides them).
         probability_floor: [-] floor of mode probabilities in the log-probability cost.
         rule_based_probability: [-] probability assigned to candidates that are not predictor modes.
+        max_modes: the most probable modes kept as candidates (fewer candidates = cheaper rollout / scoring).
     """
 
     enabled: bool = True
@@ -57,8 +58,11 @@ class PredictorConfig:
     use_agent_forecasts: bool = False
     probability_floor: float = 1e-3
     rule_based_probability: float = 0.1
+    max_modes: int = 6
 
     def __post_init__(self) -> None:
+        if self.max_modes < 1:
+            raise ValueError("PredictorConfig.max_modes must be >= 1")
         if not 0 < self.probability_floor < 1:
             raise ValueError("PredictorConfig.probability_floor must be in (0, 1)")
         if not 0 < self.rule_based_probability <= 1:
@@ -264,9 +268,9 @@ class SpeedQPConfig:
     a_min_mps2: float = -3.0  # [m/s^2]
     a_max_mps2: float = 1.2  # [m/s^2] (the centre adds d (w^2 + alpha) in turns; nuPlan bound 2.40)
     j_max_mps3: float = 3.0  # [m/s^3] symmetric
-    a_lat_max_mps2: float = 2.5  # [m/s^2] curvature speed limit sqrt(a_lat / |kappa|)
+    a_lat_max_mps2: float = 3.0  # [m/s^2] curvature speed limit sqrt(a_lat / |kappa|)
     v_curve_min_mps: float = 2.0  # [m/s] floor of the curvature limit
-    yaw_rate_max_radps: float = 0.5  # [rad/s] curve speed limit omega / |kappa| (the centre adds d omega^2 in turns)
+    yaw_rate_max_radps: float = 0.7  # [rad/s] curve speed limit omega / |kappa| (the centre adds d omega^2 in turns)
     centre_accel_max_mps2: float = 1.8  # [m/s^2] a_max is lowered so that a + d (omega^2 + alpha) stays below this
     standstill_gap_m: float = 2.0  # [m] bumper gap to a stopped lead
     time_gap_s: float = 1.0  # [s] extra gap per lead speed

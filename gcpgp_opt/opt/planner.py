@@ -446,7 +446,9 @@ class GCPGPOptPlanner(AbstractPlanner):
             return None
         try:
             modes_xy, probs, times = self._predictor.predict_modes(current_input)
-            return predictor_candidates(np.asarray(modes_xy), np.asarray(probs), np.asarray(times), pose, speed, t_grid)
+            probs = np.asarray(probs, np.float64)
+            keep = np.sort(np.argsort(-probs, kind="stable")[: self.config.predictor.max_modes])
+            return predictor_candidates(np.asarray(modes_xy)[keep], probs[keep], np.asarray(times), pose, speed, t_grid)
         except Exception as exc:  # counted fallback: rule-based candidates only
             self._predictor_error = f"predict_modes failed: {type(exc).__name__}: {exc}"
             return None
