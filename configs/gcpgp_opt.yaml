@@ -59,7 +59,7 @@ cost:
   speed_tolerance_mps: 2.23           # [m/s] overspeed normaliser (nuPlan)
   route_deviation_scale_m: 2.0        # [m] mean |lateral offset| saturating the term
   consistency_scale_m: 6.0            # [m] mean distance to the previous plan saturating the term
-  consistency_horizon_s: 4.0          # [s] compared part of the previous plan
+  consistency_horizon_s: 8.0          # [s] compared part of the previous plan (weighted by time)
 
 selector:
   rollout_steps: 40             # [-] 0.1 s steps of the controller rollout that is scored (4 s)
@@ -113,7 +113,7 @@ speed_qp:
   crossing_time_buffer_s: 0.5   # [s] crossing window widening
   corridor_margin_m: 0.0        # [m] lateral margin for "on the path" (margins live in the gates)
   soft_stop_weight: 1000.0      # [1/m] L1 slack weight of the station upper bound (0 = hard)
-  osqp_max_iter: 2000           # [-] ADMM iteration cap per solve
+  osqp_max_iter: 4000           # [-] ADMM iteration cap per solve
   max_violation: 0.01           # [row units] accepted constraint violation
 
 ruckig:

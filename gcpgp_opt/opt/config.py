@@ -175,7 +175,7 @@ class CostConfig:
     speed_tolerance_mps: float = 2.23  # [m/s] overspeed normaliser (nuPlan)
     route_deviation_scale_m: float = 2.0  # [m] mean |lateral offset| at which the term saturates
     consistency_scale_m: float = 6.0  # [m] mean distance to the previous plan at which the term saturates
-    consistency_horizon_s: float = 4.0  # [s] compared part of the previous plan
+    consistency_horizon_s: float = 8.0  # [s] compared part of the previous plan (time-weighted)
 
     def __post_init__(self) -> None:
         _positive(self, "progress_min_m", "speed_tolerance_mps", "route_deviation_scale_m", "consistency_scale_m")

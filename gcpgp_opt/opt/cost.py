@@ -20,7 +20,8 @@ Soft terms (each a cost in [0, 1], 0 = best):
 * ``speed_limit`` — nuPlan's overspeed integral / (tolerance × duration), clipped;
 * ``route_deviation`` — mean |lateral offset| from the route centreline / scale, clipped;
 * ``mode_probability`` — log(p) / log(floor), clipped (p = 1 -> 0, p <= floor -> 1);
-* ``consistency`` — mean distance to the previous plan at the same absolute times / scale, clipped.
+* ``consistency`` — time-weighted mean distance to the previous plan at the same absolute times / scale,
+  clipped (the candidates' own 8 s, so the plan ends — what TPI measures — weigh most).
 
 ``score = gates x (1 − Σ w_i c_i / Σ w_i)``; ``cost = 1 − score`` is what the selector minimises.
 """
@@ -175,19 +176,30 @@ def mode_probability_cost(probability: FloatArray, floor: float) -> FloatArray:
     return np.asarray(np.clip(np.log(p) / np.log(floor), 0.0, 1.0))
 
 
-def consistency_cost(x: FloatArray, y: FloatArray, previous_xy: FloatArray | None, scale_m: float) -> FloatArray:
-    """min(1, mean distance to the previous plan / scale) over samples where the previous plan is defined.
+def consistency_cost(
+    x: FloatArray, y: FloatArray, previous_xy: FloatArray | None, scale_m: float, weights: FloatArray | None = None
+) -> FloatArray:
+    """min(1, weighted mean distance to the previous plan / scale) where the previous plan is defined.
 
-    ``previous_xy`` is (S, 2) at the same absolute times (nan where undefined) or None (-> 0 for all).
+    Args:
+        x, y: (K, S) [m] candidate positions.
+        previous_xy: (S, 2) [m] the previous plan at the same absolute times (nan where undefined), or None
+            (-> 0 for every candidate).
+        scale_m: [m] distance at which the cost saturates.
+        weights: (S,) sample weights (default uniform); weights growing with time emphasise where the plans end,
+            which is what the temporal plan instability (TPI) measures.
     """
     k = x.shape[0]
     if previous_xy is None:
         return np.zeros(k)
     ok = np.all(np.isfinite(previous_xy), axis=1)
+    w = np.ones(ok.shape[0]) if weights is None else np.asarray(weights, np.float64)
+    ok &= w > 0
     if not ok.any():
         return np.zeros(k)
     d = np.hypot(x[:, ok] - previous_xy[ok, 0][None], y[:, ok] - previous_xy[ok, 1][None])
-    return np.asarray(np.clip(d.mean(axis=1) / scale_m, 0.0, 1.0))
+    mean = (d * w[ok][None]).sum(axis=1) / w[ok].sum()
+    return np.asarray(np.clip(mean / scale_m, 0.0, 1.0))
 
 
 def combine(
@@ -219,6 +231,7 @@ def score_candidates(
     cost_cfg: CostConfig,
     predictor_cfg: PredictorConfig,
     ignore_track_ids: frozenset[int] = frozenset(),
+    candidate_xy: tuple[FloatArray, FloatArray] | None = None,
 ) -> CandidateScores:
     """Score K simulated candidates (module docstring).
 
@@ -229,9 +242,12 @@ def score_candidates(
         context: PDM scoring context (map, centreline, on-route and drivable areas, ego geometry).
         speed_limit: (K, S) [m/s] speed limit at the rollout samples (inf = none).
         lateral_m: (K, S) [m] lateral offsets of the rollout from the route centreline.
-        previous_xy: (S, 2) previous plan at the rollout times (nan where undefined) or None.
+        previous_xy: previous plan (nan where undefined) or None, at the rollout times — or, with
+            ``candidate_xy``, at the candidates' own (T,) times.
         gates_cfg, cost_cfg, predictor_cfg: configuration.
         ignore_track_ids: objects excluded (already collided).
+        candidate_xy: optional (K, T) candidate positions for the consistency term (then weighted by time
+            over ``consistency_horizon_s``: the plan ends matter most); default the rollout, uniform weights.
     """
     p = context.ego_params
     pdm_cfg = PDMScorerConfig(
@@ -276,7 +292,7 @@ def score_candidates(
         "speed_limit": speed_limit_cost(rollout.velocity, speed_limit, dt, cost_cfg.speed_tolerance_mps),
         "route_deviation": route_deviation_cost(lateral_m, cost_cfg.route_deviation_scale_m),
         "mode_probability": mode_probability_cost(np.asarray(probability, np.float64), predictor_cfg.probability_floor),
-        "consistency": consistency_cost(rollout.x, rollout.y, previous_xy, cost_cfg.consistency_scale_m),
+        "consistency": _consistency(rollout, previous_xy, candidate_xy, cost_cfg),
     }
     w = cost_cfg.weights
     weights = {n: float(getattr(w, n)) for n in TERMS}
@@ -290,3 +306,18 @@ def score_candidates(
         progress_m=base.progress_m,
         time_to_collision_s=base.time_to_collision_s,
     )
+
+
+def _consistency(
+    rollout: BicycleRollout,
+    previous_xy: FloatArray | None,
+    candidate_xy: tuple[FloatArray, FloatArray] | None,
+    cfg: CostConfig,
+) -> FloatArray:
+    if candidate_xy is None:
+        return consistency_cost(rollout.x, rollout.y, previous_xy, cfg.consistency_scale_m)
+    cx, cy = candidate_xy
+    dt = float(rollout.time_s[1] - rollout.time_s[0])
+    t = np.arange(cx.shape[1]) * dt
+    w = np.where(t <= cfg.consistency_horizon_s + 1e-9, t, 0.0)
+    return consistency_cost(cx, cy, previous_xy, cfg.consistency_scale_m, w)

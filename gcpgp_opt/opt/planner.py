@@ -281,7 +281,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         rs, rl = frame.ref.project(np.stack([rollout.x.ravel(), rollout.y.ravel()], axis=-1))
         shape = rollout.x.shape
         speed_limit = frame.speed_limit_at(rs).reshape(shape)
-        prev_xy = self._previous_xy(now, rollout.time_s - rollout.time_s[0])
+        prev_xy = self._previous_xy(now, t_grid)
         scores = score_candidates(
             rollout,
             cands.probability,
@@ -294,6 +294,7 @@ class GCPGPOptPlanner(AbstractPlanner):
             cfg.cost,
             pc,
             frozenset(self._collided),
+            (cands.x, cands.y),
         )
         sel = select_candidate(scores, cands.kind, v, cfg.selector)
         idx = sel.index if sel.index >= 0 else int(np.flatnonzero(cands.kind == int(CandidateKind.EMERGENCY))[0])

@@ -447,19 +447,21 @@ class Smoother:
         vmax = np.maximum(vmax, v0 + 0.8 * sq.a_min_mps2 * t)
         v_ref = np.minimum(v_ref, vmax)
         s_hard = np.full(t.shape, np.inf)
-        a_brake = -c.ruckig_limits()["a_min"]
+        a_brake = -sq.a_min_mps2
+        # jerk-aware comfortable stopping distance: ramp to a_min at j_max (about v0 * a / j), then brake
+        stop_dist = v0 * v0 / (2.0 * a_brake) + v0 * a_brake / sq.j_max_mps3
         # red lights: stop before the connector entry while that is still possible
         for lid, cs0, _ in frame.connectors:
             if lid not in red_connectors:
                 continue
             d = cs0 - s0 - prm.front_length - sq.stop_margin_m
-            if d < -0.5 or v0 * v0 / (2.0 * max(d, 1e-3)) > a_brake:
+            if d < -0.5 or d < stop_dist:
                 continue  # already past the line, or it cannot be stopped for any more (go through)
             s_hard = np.minimum(s_hard, d)
         # objects on the path
         n = min(objects.s.shape[1], t.shape[0])
         if objects.s.shape[0]:
-            s_hard = np.minimum(s_hard, self._object_bounds(path, s0, v0, cand_s, objects, n, a_brake))
+            s_hard = np.minimum(s_hard, self._object_bounds(path, s0, v0, cand_s, objects, n, stop_dist))
         s_hi = s_hard.copy()
         if frame.route_end:
             s_hi = np.minimum(s_hi, frame.ref.length - s0 - prm.front_length - sq.stop_margin_m)
@@ -484,7 +486,7 @@ class Smoother:
         cand_s: FloatArray,
         obj: ObjectsInFrame,
         n: int,
-        a_brake: float,
+        stop_dist: float,
     ) -> FloatArray:
         sq = self.cfg.speed_qp
         prm = self.params
@@ -497,7 +499,6 @@ class Smoother:
         rear = s - hl - s0  # object's rear edge relative to the ego rear axle
         ahead = rear > prm.front_length - 0.5
         relevant = on_path & ahead & ~obj.is_red_light[:, None]
-        stop_dist = v0 * v0 / (2.0 * a_brake)
         for o in np.flatnonzero(relevant.any(axis=1)):
             mask = relevant[o]
             is_lead = bool(mask[0]) and (obj.is_static[o] or abs(float(obj.dheading[o, 0])) < np.pi / 3)
