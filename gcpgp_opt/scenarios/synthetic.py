@@ -52,7 +52,7 @@ from gcpgp_opt.types import (
     VehicleParameters,
 )
 
-GENERATOR_VERSION = "synth-1.0"
+GENERATOR_VERSION = "synth-1.1"
 """Bumped whenever generated scenarios change (part of suite cache keys)."""
 
 MAX_ATTEMPTS = 40

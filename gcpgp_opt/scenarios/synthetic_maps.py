@@ -22,6 +22,7 @@ Geometry is in metres in a map frame centred on the junction (roads: starting at
 from __future__ import annotations
 
 import enum
+import hashlib
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -280,6 +281,15 @@ def smooth_connector(
 def _quintic(sigma: FloatArray) -> FloatArray:
     s = np.clip(sigma, 0.0, 1.0)
     return s**3 * (10 - 15 * s + 6 * s**2)
+
+
+def _content_id(family: MapFamily, lanes: dict[str, Lane]) -> str:
+    """Map id unique per geometry (feature caches key on it): ``<family>-<12 hex digits of a SHA-1>``."""
+    h = hashlib.sha1(family.value.encode())
+    for lid, lane in lanes.items():
+        h.update(lid.encode())
+        h.update(np.ascontiguousarray(lane.centerline).tobytes())
+    return f"{family.value}-{h.hexdigest()[:12]}"
 
 
 # ---------------------------------------------------------------------------------------------- junctions
@@ -583,7 +593,7 @@ def build_junction(
         stop_lines=tuple(stop_lines),
         crosswalks=tuple(cw_polys),
         intersections=(inter_poly,),
-        map_id=f"{family.value}",
+        map_id=_content_id(family, lanes),
     )
     params = {
         "lane_width_m": w,
@@ -706,7 +716,7 @@ def build_road(rng: np.random.Generator, curved: bool, *, min_lanes: int = 1, mi
                 exit_chains[chain[k]] = tuple(chain[k:])
     lanes = link_lanes(lanes)
     family = MapFamily.CURVED_ROAD if curved else MapFamily.STRAIGHT_ROAD
-    graph = LaneGraph(lanes=lanes, map_id=family.value)
+    graph = LaneGraph(lanes=lanes, map_id=_content_id(family, lanes))
     params: dict[str, object] = {
         "lane_width_m": w,
         "lanes_forward": n_fwd,

@@ -657,7 +657,7 @@ def simulate(
     sentinel = paths.n_lanes
     is_signal = smap.control is Control.SIGNAL
     lc_waiting = False
-    # per-vehicle (global id) cache of the 5 Hz junction decisions
+    # per-vehicle (global id) cache of the held pairwise junction decisions
     cache_seen = np.full(n_all, -10, np.int64)
     cache_block = np.zeros(n_all, bool)
     cache_zone = np.full(n_all, np.inf)
@@ -702,25 +702,30 @@ def simulate(
         rear = s - rear_off
         center = 0.5 * (front + rear)
         # ---- occupancy points: (lane, rear position in that lane)
-        lane_r, loc_r = paths.lane_at(pid, rear)
-        lane_f, loc_f = paths.lane_at(pid, front)
+        lane_rf, loc_rf = paths.lane_at(np.concatenate([pid, pid]), np.concatenate([rear, front]))
+        lane_r, lane_f = lane_rf[:n], lane_rf[n:]
+        loc_r, loc_f = loc_rf[:n], loc_rf[n:]
         in_lc = src_pid >= 0
+        any_lc = bool(np.any(in_lc))
         occ_lane = np.full((n, 4), sentinel, np.int64)
         occ_pos = np.zeros((n, 4))
         occ_lane[:, 0], occ_lane[:, 1] = lane_r, lane_f
         occ_pos[:, 0], occ_pos[:, 1] = loc_r, loc_f - length
         sp = np.where(in_lc, src_pid, pid)
-        if np.any(in_lc):
+        if any_lc:
             lane_sr, loc_sr = paths.lane_at(sp, rear + src_shift)
             lane_sf, loc_sf = paths.lane_at(sp, front + src_shift)
             occ_lane[:, 2] = np.where(in_lc, lane_sr, sentinel)
             occ_lane[:, 3] = np.where(in_lc, lane_sf, sentinel)
             occ_pos[:, 2], occ_pos[:, 3] = loc_sr, loc_sf - length
         # ---- leader on own path (and on the source path during a lane change)
-        ol = occ_lane.ravel()
-        op = occ_pos.ravel()
+        if any_lc:
+            ol, op = occ_lane.ravel(), occ_pos.ravel()
+        else:  # no lane change in progress: the source-lane points are all empty
+            ol, op = occ_lane[:, :2].ravel(), occ_pos[:, :2].ravel()
+            occ_j = np.repeat(rows, 2)
         gapL, vL = _leaders(paths.lane_off[pid], ol, op, occ_j, length, front, center, rows, v)
-        if np.any(in_lc):
+        if any_lc:
             gap2, v2 = _leaders(
                 paths.lane_off[sp], ol, op, occ_j, length, front + src_shift, center + src_shift, rows, v
             )
@@ -771,8 +776,9 @@ def simulate(
             committed = go[J] | cr
             gidJ = F["gid"][J]
             ck = commit_k[J]
-            # pairwise conflict logic at 5 Hz (decisions held for one 0.1 s step); always when a vehicle is new
-            full = (k % 2 == 0) or bool(np.any(cache_seen[gidJ] < k - 2))
+            # pairwise conflict logic at 3.3 Hz (decisions held for 0.2 s, about a fifth of a human reaction
+            # time; the commit latch, lights and signs are evaluated every step); at once for a new vehicle
+            full = (k % 3 == 0) or bool(np.any(cache_seen[gidJ] < k - 3))
             if full:
                 ZI = ci_tab[cidx[:, None], cidx[None, :]]  # zone on i's connector w.r.t. j (row i, column j)
                 ZO = co_tab[cidx[:, None], cidx[None, :]]
@@ -897,19 +903,19 @@ def simulate(
         F["obs_gap"] = gapL  # leader only: "held in a queue" (not by the own stop line)
         # finish a stop decisively (IDM's asymptotic creep is not human-like)
         a_cmd = np.where((v < 0.6) & (a_cmd < -0.05), np.minimum(a_cmd, -0.6), a_cmd)
-        # ego: keep the centre acceleration a + d (w^2 + dw/dt) (nuPlan's lon. comfort signal) in bounds on curves
-        om2 = (v * here[:, 5]) ** 2
-        alp = v * v * here[:, 6] * np.sign(here[:, 5])
+        # ego (row 0): keep the centre acceleration a + d (w^2 + dw/dt) (nuPlan's lon. comfort signal) in bounds
+        # on curves, rate-limit the command (jerk), clip; agents: clipped only
+        v_e = float(v[0])
+        om2 = (v_e * float(here[0, 5])) ** 2
+        alp = abs(v_e * v_e * float(here[0, 6]))
         dctr = EGO_PARAMS.rear_axle_to_center
-        ego_hi = np.minimum(ego.style.accel_max, 2.0 - dctr * (om2 + np.abs(alp)))
-        ego_lo = -_EGO_DECEL_MAX + dctr * np.maximum(0.0, np.abs(alp) - om2)
-        a_cmd = np.where(is_ego, np.minimum(np.maximum(a_cmd, ego_lo), np.maximum(ego_hi, 0.0)), a_cmd)
-        # ---- ego: jerk-limited, clipped; agents: clipped
-        j_lim = np.where(is_ego, np.where(a_cmd < -2.0, _EGO_JERK_EMERGENCY, ego.style.jerk_max), 1e3)
-        a_new = a + np.minimum(np.maximum(a_cmd - a, -j_lim * dt), j_lim * dt)
-        lo_a = np.where(is_ego, ego_lo, -7.0)
-        hi_a = np.where(is_ego, np.maximum(ego_hi, 0.0), a_max)
-        a_new = np.minimum(np.maximum(a_new, lo_a), hi_a)
+        ego_hi = max(min(ego.style.accel_max, 2.0 - dctr * (om2 + alp)), 0.0)
+        ego_lo = -_EGO_DECEL_MAX + dctr * max(0.0, alp - om2)
+        a_new = np.minimum(np.maximum(a_cmd, -7.0), a_max)
+        a_c = min(max(float(a_cmd[0]), ego_lo), ego_hi)
+        j_e = (_EGO_JERK_EMERGENCY if a_c < -2.0 else ego.style.jerk_max) * dt
+        a0 = float(a[0])
+        a_new[0] = min(max(a0 + min(max(a_c - a0, -j_e), j_e), ego_lo), ego_hi)
         v_new = v + a_new * dt
         stopped = v_new < 0.0
         a_eff = np.where(stopped, -v / dt, a_new)
