@@ -184,3 +184,22 @@ def test_train_command_end_to_end(small_scenario: Scenario, tmp_path: Path, monk
     assert main(["train", "--variant", "pgp", "--num-scenarios", "0", "--out", str(out)]) == 2
     tr, va = split_scenarios(10, 0.2, 0)
     assert len(va) == 2 and sorted(tr + va) == list(range(10))
+
+
+def test_warm_start_preserves_the_function(real_batch: PGPBatch) -> None:
+    from gcpgp_opt.predict.train import warm_start
+
+    torch.manual_seed(0)
+    src = PGPModel(PGPConfig(num_samples=40)).eval()
+    # node-features: one more input column (zero-initialised) -> same outputs on the 8 shared features
+    wide = PGPModel(PGPConfig(num_samples=40, node_feat_size=9)).eval()
+    assert warm_start(wide, src) == ["encoder.node.emb.weight"]
+    extra = torch.cat([real_batch.node_feats, torch.ones_like(real_batch.node_feats[..., :1])], dim=-1)
+    wide_batch = PGPBatch(**{**real_batch.__dict__, "node_feats": extra})
+    with torch.no_grad():
+        a = src(real_batch, generator=torch.Generator().manual_seed(1))
+        b = wide(wide_batch, generator=torch.Generator().manual_seed(1))
+    assert torch.allclose(a.modes, b.modes, atol=1e-5)
+    soft = PGPModel(PGPConfig(num_samples=40, route_conditioning="soft"))
+    assert warm_start(soft, src) == ["policy.soft_beta"]
+    assert float(soft.policy.soft_beta.detach()) == 1.0  # type: ignore[union-attr]

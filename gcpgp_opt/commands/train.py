@@ -59,6 +59,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cache-dir", type=Path, default=Path("cache"), help="PGP feature cache (default cache/)")
     parser.add_argument("--commonroad-val", type=Path, default=None, help="CommonRoad folder for extra validation")
     parser.add_argument("--commonroad-max-per-file", type=int, default=2, help="CommonRoad egos per file (2)")
+    parser.add_argument("--init-from", type=Path, default=None, help="warm-start from a checkpoint's weights")
     parser.add_argument("--resume", action="store_true", help="continue from <out>/last.pt")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
@@ -98,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
     from gcpgp_opt.predict.dataset import PGPDataset, RandomFlip, make_loader
     from gcpgp_opt.predict.features import FeatureConfig
     from gcpgp_opt.predict.model import PGPModel, count_parameters
-    from gcpgp_opt.predict.train import PGPFileConfig, fit
+    from gcpgp_opt.predict.train import PGPFileConfig, fit, warm_start
     from gcpgp_opt.scenarios.suite import load_suite
 
     torch.set_num_threads(args.threads)
@@ -177,6 +178,15 @@ def run(args: argparse.Namespace) -> int:
 
     val_fn = (lambda: make_loader(val_ds, tcfg.batch_size, shuffle=False, seed=0)) if val_ds is not None else None
     model = PGPModel(mcfg)
+    if args.init_from is not None and not args.resume:
+        from gcpgp_opt.predict.checkpoint import load_checkpoint
+
+        src = load_checkpoint(args.init_from)
+        inexact = warm_start(model, src.model)
+        print(
+            f"warm start from {args.init_from} ({src.meta.variant}, {src.meta.epochs} epochs); "
+            f"not copied exactly: {', '.join(inexact) or 'none'}"
+        )
     print(f"model: {count_parameters(model)} trainable parameters, route_conditioning={mcfg.route_conditioning}")
     meta = CheckpointMeta(
         variant=args.variant,

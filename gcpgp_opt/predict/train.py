@@ -147,6 +147,35 @@ def evaluate(
     return res
 
 
+def warm_start(model: PGPModel, source: PGPModel) -> list[str]:
+    """Copy ``source``'s weights into ``model`` where they fit; returns the names that were not copied exactly.
+
+    Tensors of equal shape are copied. The node embedding ``encoder.node.emb.weight`` (16 x F) is copied
+    into the first F columns when ``model`` has more node features (the extra columns - e.g. the on-route
+    flag of the ``node-features`` variant - start at zero, so the warm-started model computes exactly the
+    source's function until it learns to use them). Parameters the source lacks (the soft-mask beta) keep
+    their initial values.
+    """
+    src = source.state_dict()
+    dst = model.state_dict()
+    skipped: list[str] = []
+    with torch.no_grad():
+        for name, t in dst.items():
+            if name not in src:
+                skipped.append(name)
+                continue
+            s = src[name]
+            if s.shape == t.shape:
+                t.copy_(s)
+            elif name == "encoder.node.emb.weight" and s.shape[0] == t.shape[0] and s.shape[1] < t.shape[1]:
+                t.zero_()
+                t[:, : s.shape[1]] = s
+                skipped.append(name)
+            else:
+                skipped.append(name)
+    return skipped
+
+
 def _write_csv(path: Path, history: list[EpochRecord]) -> None:
     rows = []
     for r in history:
