@@ -107,7 +107,7 @@ from gcpgp_opt.types import (
     wrap_angle,
 )
 
-FEATURE_CODE_VERSION = "urban-driver-features-v1"
+FEATURE_CODE_VERSION = "urban-driver-features-v2"
 """Bump whenever the feature computation changes (invalidates caches and checkpoints)."""
 
 CHECKPOINT_FORMAT = "gcpgp-opt-urban-driver-checkpoint-v1"
@@ -587,15 +587,13 @@ def _yaw_rate(heading: FloatArray, valid: BoolArray, times: FloatArray, idx: Int
     return np.where(num > 0, total / np.maximum(num, 1.0), 0.0)
 
 
-def _lane_status(cache: MapPolylineCache, traffic_lights: dict[str, TrafficLightStatus]) -> IntArray:
+def _lane_status(graph: LaneGraph, traffic_lights: dict[str, TrafficLightStatus]) -> IntArray:
     """(E,) status code per lane: the signal's status, UNKNOWN for lanes without a reported signal."""
-    status = np.full(cache.num_lanes, int(TrafficLightStatus.UNKNOWN), np.int64)
-    if traffic_lights:
-        index = {lid: i for i, lid in enumerate(cache.lane_ids)}
-        for lid, st in traffic_lights.items():
-            i = index.get(lid)
-            if i is not None:
-                status[i] = int(st)
+    status = np.full(len(graph.lanes), int(TrafficLightStatus.UNKNOWN), np.int64)
+    known = [(graph.lane_index[lid], int(st)) for lid, st in traffic_lights.items() if lid in graph.lane_index]
+    if known:
+        idx, codes = zip(*known, strict=True)
+        status[list(idx)] = codes
     return status
 
 
@@ -693,7 +691,7 @@ def build_features(
     if not lane_ok.any():
         raise UrbanDriverFeatureError(f"no lane within {config.map_radius_m:g} m of the ego (off the map)")
     on_route = lane_ok & np.isin(cache.roadblock_ids, np.array(route.roadblock_ids, dtype=np.str_))
-    status = _lane_status(cache, traffic_lights)
+    status = _lane_status(graph, traffic_lights)
     layers: tuple[tuple[_Layer, BoolArray | None], ...] = (
         (cache.center, lane_ok),
         (cache.left, lane_ok),
@@ -1443,6 +1441,12 @@ def _parser() -> argparse.ArgumentParser:
     tr = sub.add_parser("train", help="train a preset on a scenario suite")
     tr.add_argument("--preset", required=True, choices=sorted(PRESETS))
     tr.add_argument("--suite", default="synthetic-diverse")
+    tr.add_argument(
+        "--suite-dir",
+        type=Path,
+        default=None,
+        help="load a frozen suite directory (manifest.json + scenario files) instead of --suite/--seed generation",
+    )
     tr.add_argument("--num-scenarios", type=int, required=True, help="scenarios (train + val)")
     tr.add_argument("--seed", type=int, default=1000, help="data / split / training seed (not 0 = evaluation)")
     tr.add_argument("--every", type=int, default=10, help="sample every N-th iteration")
@@ -1460,6 +1464,28 @@ def _parser() -> argparse.ArgumentParser:
     tr.add_argument("--cache-dir", type=Path, default=Path("cache") / "urban-driver-features")
     tr.add_argument("--out", type=Path, required=True)
     return ap
+
+
+def load_suite_dir(path: str | os.PathLike[str], num: int) -> tuple[list[Scenario], str]:
+    """The first ``num`` scenarios of a suite directory (``manifest.json`` order) and its generator version.
+
+    Unlike :func:`gcpgp_opt.scenarios.suite.load_suite` this never regenerates: it reads a frozen scenario
+    set (e.g. the training data of committed checkpoints after the generator version moved on).
+
+    Raises:
+        ValueError: no manifest, fewer than ``num`` scenarios, or an unreadable scenario file.
+    """
+    from gcpgp_opt.scenarios.io import load_scenario
+
+    d = Path(path)
+    try:
+        man = json.loads((d / "manifest.json").read_text())
+        ids = list(man["scenario_ids"])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{d}: not a suite directory (manifest.json missing or invalid)") from exc
+    if len(ids) < num:
+        raise ValueError(f"{d}: holds {len(ids)} scenarios, {num} requested")
+    return [load_scenario(d / f"{sid}.npz") for sid in ids[:num]], str(man.get("generator_version", "unknown"))
 
 
 def _train(args: argparse.Namespace, argv: Sequence[str]) -> int:
@@ -1487,7 +1513,12 @@ def _train(args: argparse.Namespace, argv: Sequence[str]) -> int:
     fcfg = UrbanDriverFeatureConfig()
     mcfg = PRESETS[args.preset]
     t0 = time.perf_counter()
-    scenarios = load_suite(args.suite, args.num_scenarios, args.seed)
+    if args.suite_dir is not None:
+        scenarios, data_version = load_suite_dir(args.suite_dir, args.num_scenarios)
+        suite_name = f"{args.suite_dir.name} ({data_version})"
+    else:
+        scenarios = load_suite(args.suite, args.num_scenarios, args.seed)
+        suite_name = args.suite
     tr_idx, va_idx = split_scenarios(len(scenarios), args.val_fraction, args.seed)
     train, tinfo = build_dataset([scenarios[i] for i in tr_idx], fcfg, args.every, args.cache_dir)
     val = build_dataset([scenarios[i] for i in va_idx], fcfg, args.every, args.cache_dir)[0] if va_idx else None
@@ -1502,7 +1533,7 @@ def _train(args: argparse.Namespace, argv: Sequence[str]) -> int:
     meta = CheckpointMeta(
         variant=args.preset,
         data_seed=args.seed,
-        suite=args.suite,
+        suite=suite_name,
         num_scenarios=len(scenarios),
         command=shlex.join(["python", "-m", "gcpgp_opt.predict.urban_driver", *argv]),
         git_commit=git_commit(),
