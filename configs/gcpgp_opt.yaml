@@ -66,6 +66,8 @@ selector:
   hysteresis: 0.03              # [-] score margin needed to leave the previous plan
   emergency_ttc_s: 2.0          # [s] brake when the selection hits (at fault) within this ...
   emergency_max_speed_mps: 5.0  # [m/s] ... at or below this ego speed
+  final_check: true             # [bool] re-gate the smoothed plan on a controller rollout
+  max_retries: 2                # [-] next-best candidates tried when it fails
 
 limits:                         # executed-plan limits checked by violations.* every step
   v_max_mps: 25.0               # [m/s]
@@ -111,6 +113,7 @@ speed_qp:
   stop_margin_m: 1.0            # [m] before red-light stop lines / path end
   crossing_margin_m: 2.0        # [m] before a crossing agent's occupied stretch
   crossing_time_buffer_s: 0.5   # [s] crossing window widening
+  crossing_horizon_s: 4.0       # [s] only crossings starting within this are yielded to (CV forecasts)
   corridor_margin_m: 0.0        # [m] lateral margin for "on the path" (margins live in the gates)
   soft_stop_weight: 1000.0      # [1/m] L1 slack weight of the station upper bound (0 = hard)
   osqp_max_iter: 4000           # [-] ADMM iteration cap per solve

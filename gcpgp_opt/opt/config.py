@@ -192,6 +192,8 @@ class SelectorConfig:
     hysteresis: float = 0.03  # [-] another candidate replaces the previous plan only if it scores this much more
     emergency_ttc_s: float = 2.0  # [s] brake when the selected candidate hits (at fault) within this ...
     emergency_max_speed_mps: float = 5.0  # [m/s] ... and the ego is not faster than this (PDM)
+    final_check: bool = True  # re-gate the smoothed plan on a controller rollout; else try the next candidate
+    max_retries: int = 2  # [-] next-best candidates tried when the smoothed plan fails the final check
 
     def __post_init__(self) -> None:
         if not 5 <= self.rollout_steps <= 80:
@@ -200,6 +202,8 @@ class SelectorConfig:
             raise ValueError("SelectorConfig.hysteresis must be in [0, 1)")
         _positive(self, "emergency_ttc_s")
         _non_negative(self, "emergency_max_speed_mps")
+        if self.max_retries < 0:
+            raise ValueError("SelectorConfig.max_retries must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -277,6 +281,7 @@ class SpeedQPConfig:
     stop_margin_m: float = 1.0  # [m] stop this far before a red-light stop line / path end
     crossing_margin_m: float = 2.0  # [m] yield this far before a crossing agent's occupied stretch
     crossing_time_buffer_s: float = 0.5  # [s] the crossing window is widened by this
+    crossing_horizon_s: float = 4.0  # [s] only crossings that start within this are yielded to
     corridor_margin_m: float = 0.0  # [m] objects this close laterally to the path count as on it
     soft_stop_weight: float = 1000.0  # [1/m] L1 slack weight of the station upper bound (0 = hard bound)
     osqp_max_iter: int = 2000  # [-] ADMM iteration cap per solve (a non-converged solve is a fallback)
@@ -291,7 +296,7 @@ class SpeedQPConfig:
         _positive(self, "j_max_mps3", "a_lat_max_mps2", "v_curve_min_mps", "max_violation", "yaw_rate_max_radps")
         _positive(self, "centre_accel_max_mps2")
         _non_negative(self, "standstill_gap_m", "time_gap_s", "stop_margin_m", "crossing_margin_m")
-        _non_negative(self, "crossing_time_buffer_s")
+        _non_negative(self, "crossing_time_buffer_s", "crossing_horizon_s")
 
 
 @dataclass(frozen=True)

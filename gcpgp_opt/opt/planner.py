@@ -35,6 +35,7 @@ diagnostics (selected kind, score, number of candidates).
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -73,10 +74,30 @@ from gcpgp_opt.sim.tracker import LQRTracker
 from gcpgp_opt.types import FloatArray, Trajectory, wrap_angle
 from solvers.speed_qp import SpeedQPResult
 
-FALLBACK_STAGES = ("predictor", "path_qp", "speed_qp", "casadi", "ruckig", "ruckig_st", "emergency_stop", "exception")
+FALLBACK_STAGES = (
+    "predictor",
+    "path_qp",
+    "speed_qp",
+    "casadi",
+    "ruckig",
+    "ruckig_st",
+    "final_check",
+    "emergency_stop",
+    "exception",
+)
 VIOLATIONS = ("lon_accel", "jerk", "lat_accel", "curvature")
 _REBUILD_LATERAL_M = 5.0  # [m] rebuild the centreline when the ego is this far off it
 _REBUILD_REMAINING_M = 40.0  # [m] ... or when less than this is left ahead of it (and more route exists)
+
+
+@dataclass(frozen=True)
+class _Smoothed:
+    """Result of steps 6-9 for one candidate."""
+
+    plan: ComposedPlan
+    flags: dict[str, float]
+    qp_result: SpeedQPResult | None
+    timings: dict[str, float]
 
 
 def executed_violations(plan: ComposedPlan, cfg: GCPGPOptConfig) -> dict[str, float]:
@@ -306,40 +327,43 @@ class GCPGPOptPlanner(AbstractPlanner):
         # 5. initial (v, a): Autoware's rule
         v_init, a_init, replanned = self._initial_state(now, x, y, v, a_meas)
 
-        # 6. path QP on the selected candidate
-        cs, cl = frame.ref.project(np.stack([cands.x[idx], cands.y[idx]], axis=-1))
-        cs = np.maximum.accumulate(cs)
-        dl0 = float(np.tan(wrap_angle(h - frame.ref.interpolate(np.array([s0]))[2][0])))
-        path, fb_path = self._smoother.plan_path(frame, s0, (l0, dl0, 0.0), cs, cl, objects, v_init)
-        rep["fallback.path_qp"] = float(fb_path)
-        t6 = time.perf_counter()
-        tm["path_qp"] = t6 - t5
-
-        # 7. speed QP, 8. ruckig
-        qp_result = None
-        if sel.emergency:
-            prof, flags = self._smoother.emergency_profile((v_init, a_init))
-            t7 = time.perf_counter()
+        # 6.-9. path QP, speed QP, ruckig, compose on the selection; the composed plan is rolled through the
+        # controller and re-gated (it differs from the scored candidate), else the next-best candidate is tried
+        emergency = sel.emergency or int(cands.kind[idx]) == int(CandidateKind.EMERGENCY)
+        order = [idx]
+        if not emergency and cfg.selector.final_check:
+            ranked = [int(j) for j in np.argsort(-scores.score, kind="stable") if int(j) != idx and scores.score[j] > 0]
+            order += ranked[: cfg.selector.max_retries]
+        t_stage = {"path_qp": 0.0, "speed_qp": 0.0, "ruckig": 0.0, "compose": 0.0, "final_check": 0.0}
+        plan = None
+        for j in order:
+            st = self._smooth(frame, cands, j, emergency, s0, (l0, h), (v_init, a_init), objects, current_input)
+            for k, val in st.timings.items():
+                t_stage[k] += val
+            plan, flags, qp_result, idx = st.plan, st.flags, st.qp_result, j
+            if emergency or not cfg.selector.final_check:
+                break
+            tc = time.perf_counter()
+            ok = self._final_check(plan, ego, forecast, t_grid, float(cands.probability[j]))
+            t_stage["final_check"] += time.perf_counter() - tc
+            if ok:
+                break
+            rep["fallback.final_check"] = 1.0
         else:
-            cand_v = np.gradient(cs, cfg.dt_s)
-            bounds = self._smoother.speed_bounds(
-                frame, path, s0, v_init, cs, np.maximum(cand_v, 0.0), objects, current_input.red_lights
-            )
-            splan, fb_speed = self._smoother.plan_speed(bounds, (v_init, a_init))
-            qp_result = splan.result
-            rep["fallback.speed_qp"] = float(fb_speed)
-            t7 = time.perf_counter()
-            prof, flags = self._smoother.profile(splan, (v_init, a_init))
-        tm["speed_qp"] = t7 - t6
+            # no smoothed plan keeps the gates: stop as hard as the configured limits allow
+            e = int(np.flatnonzero(cands.kind == int(CandidateKind.EMERGENCY))[0])
+            st = self._smooth(frame, cands, e, True, s0, (l0, h), (v_init, a_init), objects, current_input)
+            plan, flags, qp_result, idx = st.plan, st.flags, st.qp_result, e
+            rep["fallback.emergency_stop"] = 1.0
+        assert plan is not None
+        rep["fallback.path_qp"] = flags["path_qp"]
+        rep["fallback.speed_qp"] = flags["speed_qp"]
         rep["fallback.ruckig"] = flags["ruckig"]
         rep["fallback.ruckig_st"] = flags["ruckig_st"]
-        t8 = time.perf_counter()
-        tm["ruckig"] = t8 - t7
-
-        # 9. compose, optional CasADi, limit checks
-        plan = compose(frame, path, s0, prof)
+        if emergency:
+            rep["fallback.emergency_stop"] = 1.0
+        tm.update(t_stage)
         t9 = time.perf_counter()
-        tm["compose"] = t9 - t8
         plan, fb_casadi = self._refine(plan, ego)
         rep["fallback.casadi"] = float(fb_casadi)
         t10 = time.perf_counter()
@@ -374,6 +398,82 @@ class GCPGPOptPlanner(AbstractPlanner):
         self.last_scores, self.last_candidates, self.last_selection = scores, cands, sel
         self.last_error = None
         return traj
+
+    # -------------------------------------------------------------------------------------------- smoothing
+    def _smooth(
+        self,
+        frame: RouteFrame,
+        cands: CandidateSet,
+        j: int,
+        emergency: bool,
+        s0: float,
+        lh: tuple[float, float],
+        init: tuple[float, float],
+        objects: ObjectsInFrame,
+        current_input: PlannerInput,
+    ) -> _Smoothed:
+        """Steps 6-9 for candidate j: path QP, speed QP (or the emergency profile), ruckig, compose."""
+        cfg = self.config
+        tm: dict[str, float] = {}
+        t0 = time.perf_counter()
+        l0, h = lh
+        cs, cl = frame.ref.project(np.stack([cands.x[j], cands.y[j]], axis=-1))
+        cs = np.maximum.accumulate(cs)
+        dl0 = float(np.tan(wrap_angle(h - frame.ref.interpolate(np.array([s0]))[2][0])))
+        path, fb_path = self._smoother.plan_path(frame, s0, (l0, dl0, 0.0), cs, cl, objects, init[0])
+        t1 = time.perf_counter()
+        tm["path_qp"] = t1 - t0
+        qp_result = None
+        fb_speed = False
+        if emergency:
+            prof, flags = self._smoother.emergency_profile(init)
+            t2 = time.perf_counter()
+        else:
+            cand_v = np.maximum(np.gradient(cs, cfg.dt_s), 0.0)
+            bounds = self._smoother.speed_bounds(
+                frame, path, s0, init[0], cs, cand_v, objects, current_input.red_lights
+            )
+            splan, fb_speed = self._smoother.plan_speed(bounds, init)
+            qp_result = splan.result
+            t2 = time.perf_counter()
+            prof, flags = self._smoother.profile(splan, init)
+        t3 = time.perf_counter()
+        tm["speed_qp"], tm["ruckig"] = t2 - t1, t3 - t2
+        plan = compose(frame, path, s0, prof)
+        tm["compose"] = time.perf_counter() - t3
+        all_flags = {"path_qp": float(fb_path), "speed_qp": float(fb_speed), **flags}
+        return _Smoothed(plan, all_flags, qp_result, tm)
+
+    def _final_check(
+        self, plan: ComposedPlan, ego: Any, forecast: ObjectForecast, t_grid: FloatArray, probability: float
+    ) -> bool:
+        """True when the composed plan, rolled through the controller, keeps every hard gate."""
+        cfg = self.config
+        assert self._context is not None
+        roll = self._controller.simulate_batch(
+            BicycleState.from_ego_states(ego),
+            t_grid,
+            plan.x[None],
+            plan.y[None],
+            plan.heading[None],
+            cfg.selector.rollout_steps,
+            cfg.dt_s,
+        )
+        n = roll.x.shape[1]
+        sc = score_candidates(
+            roll,
+            np.array([probability]),
+            forecast,
+            self._context,
+            np.full((1, n), np.inf),
+            np.zeros((1, n)),
+            None,
+            cfg.gates,
+            cfg.cost,
+            cfg.predictor,
+            frozenset(self._collided),
+        )
+        return bool(sc.gate[0] > 0)
 
     # -------------------------------------------------------------------------------------------- stages
     def _ensure_frame(self, x: float, y: float, h: float) -> RouteFrame:

@@ -510,6 +510,8 @@ class Smoother:
             # crossing / merging object: yield over its occupancy window unless the candidate clears it first
             ti = np.flatnonzero(mask)
             t_enter, t_exit = float(t[ti[0]]), float(t[ti[-1]])
+            if t_enter > sq.crossing_horizon_s:
+                continue  # constant-velocity forecasts that far ahead are not worth yielding to (re-planned later)
             s_enter = float(np.min(rear[o, ti]))
             window = (t >= t_enter - sq.crossing_time_buffer_s) & (t <= t_exit + sq.crossing_time_buffer_s)
             # time-resolved conflict of the selected candidate with the object's occupied stretch (+ margins)
