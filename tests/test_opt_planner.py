@@ -298,3 +298,30 @@ def test_only_the_most_probable_modes_are_kept() -> None:
     assert p.last_candidates is not None
     pred = p.last_candidates.kind == int(CandidateKind.PREDICTOR)
     assert int(pred.sum()) == 1 and p.last_candidates.probability[pred][0] == pytest.approx(0.8)
+
+
+def test_failed_final_check_tries_the_next_candidates_then_stops(monkeypatch: pytest.MonkeyPatch) -> None:
+    sc = toy_scenario()
+    p = _planner(sc, **NO_PRED)
+    calls: list[int] = []
+
+    def never_ok(self: Any, plan: Any, *args: Any) -> bool:
+        calls.append(1)
+        return False
+
+    monkeypatch.setattr(GCPGPOptPlanner, "_final_check", never_ok)
+    traj = p.compute_planner_trajectory(_input(sc))
+    rep = p.step_report()
+    assert len(calls) == 1 + p.config.selector.max_retries
+    assert rep["fallback.final_check"] == 1.0 and rep["fallback.emergency_stop"] == 1.0
+    assert rep["selected.kind"] == float(CandidateKind.EMERGENCY)
+    assert traj.velocity[-1] == 0.0 and np.all(traj.velocity >= 0.0)
+
+
+def test_final_check_passes_on_a_free_road() -> None:
+    sc = toy_scenario(lead_gap_m=None)
+    p = _planner(sc, **NO_PRED)
+    p.compute_planner_trajectory(_input(sc))
+    rep = p.step_report()
+    assert rep["fallback.final_check"] == 0.0 and rep["fallback.emergency_stop"] == 0.0
+    assert rep["time_ms.final_check"] > 0.0

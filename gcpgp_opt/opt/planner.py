@@ -24,7 +24,10 @@ Recipe, every 0.1 s step (numbers are ``configs/gcpgp_opt.yaml`` defaults):
 8. **Ruckig** — the executed jerk-limited profile through the QP's 1 s knots (or cruise / stop / emergency);
    ruckig errors end in a safe stop (``fallback.ruckig``).
 9. **Compose** — s(t) with l(s) to Cartesian rear-axle poses: an 8 s trajectory at 0.1 s from the current
-   state; **CasADi** (optional, ``casadi.enabled``) refines it, failure keeps the QP result
+   state. **Final check**: the composed plan differs from the scored candidate (tighter speed / acceleration
+   bounds, yields), so it is rolled through the controller and re-gated; a failure smooths the next-best
+   candidates (``selector.max_retries``), then the emergency stop (``fallback.final_check``).
+   **CasADi** (optional, ``casadi.enabled``) refines the result, failure keeps the QP result
    (``fallback.casadi``); executed-plan limit checks (``violations.*``).
 
 :meth:`GCPGPOptPlanner.step_report` returns ``time_ms.<stage>``, ``fallback.<stage>`` (1 when that stage
