@@ -3,12 +3,21 @@
 from __future__ import annotations
 
 import numpy as np
-import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gcpgp_opt.scenarios.synthetic import COMFORT_BOUNDS, box_overlap, comfort_violations
-from gcpgp_opt.scenarios.synthetic_traffic import DriverStyle, _braking_envelope, _idm, _travel_time
+from gcpgp_opt.maps.builders import lane_from_centerline
+from gcpgp_opt.maps.lane_graph import LaneGraph
+from gcpgp_opt.metrics.comfort import COMFORT_BOUNDS
+from gcpgp_opt.scenarios.synthetic import comfort_violations
+from gcpgp_opt.scenarios.synthetic_traffic import (
+    _EGO_CURVE_MARGIN,
+    DriverStyle,
+    PathTable,
+    _braking_envelope,
+    _idm,
+    _travel_time,
+)
 from gcpgp_opt.sim.idm import IDMParameters, idm_acceleration
 from gcpgp_opt.types import EgoStates
 
@@ -50,32 +59,6 @@ def test_vectorised_idm_matches_shared_idm(v, gap, v_lead):
         np.array([2.1]),
     )[0]
     assert np.isclose(ours, ref, atol=1e-9)
-
-
-@settings(max_examples=200, deadline=None)
-@given(
-    st.floats(-6, 6),
-    st.floats(-6, 6),
-    st.floats(-np.pi, np.pi),
-    st.floats(-np.pi, np.pi),
-    st.floats(0.5, 6),
-    st.floats(0.5, 3),
-    st.floats(0.5, 6),
-    st.floats(0.5, 3),
-)
-def test_box_overlap_matches_shapely(x, y, h1, h2, l1, w1, l2, w2):
-    def poly(cx, cy, h, ln, wd):
-        c, s = np.cos(h), np.sin(h)
-        pts = [(ln / 2, wd / 2), (-ln / 2, wd / 2), (-ln / 2, -wd / 2), (ln / 2, -wd / 2)]
-        return shapely.Polygon([(cx + c * a - s * b, cy + s * a + c * b) for a, b in pts])
-
-    p1, p2 = poly(0, 0, h1, l1, w1), poly(x, y, h2, l2, w2)
-    dist = p1.distance(p2)
-    ours = bool(box_overlap(np.zeros(2), np.array(h1), l1, w1, np.array([x, y]), np.array(h2), l2, w2))
-    if dist > 1e-6:
-        assert not ours
-    elif p1.intersection(p2).area > 1e-6:
-        assert ours
 
 
 def _ego(t, x, y, h, v, a):
@@ -120,3 +103,42 @@ def test_driver_styles_are_valid_and_vary():
         assert "headway_s" in str(exc)
     else:  # pragma: no cover
         raise AssertionError("negative headway accepted")
+
+
+def test_ego_styles_draw_a_human_lateral_limit():
+    rng = np.random.default_rng(1)
+    lims = np.array([DriverStyle.sample_ego(rng).lat_acc_max for _ in range(200)])
+    assert lims.min() >= 1.5 and lims.max() <= 2.5 and lims.std() > 0.2
+
+
+def test_ego_curve_envelope_caps_lateral_acceleration_on_an_arc():
+    # a 90 deg arc of radius 12 m: v_max = sqrt(0.92 a_lat / kappa) on the arc, lower before it (braking)
+    r = 12.0
+    th = np.linspace(0.0, np.pi / 2, 60)
+    straight = np.stack([np.linspace(-60.0, 0.0, 121), np.full(121, -r)], -1)
+    arc = np.stack([r * np.sin(th), -r * np.cos(th)], -1)
+    pts = np.concatenate([straight, arc[1:]])
+    g = LaneGraph(lanes={"a": lane_from_centerline("a", pts, 3.5, speed_limit_mps=15.0)})
+    for a_lat in (1.5, 2.5):
+        pt = PathTable(g)
+        pid = pt.add(("a",))
+        pt.finalize(ego_lat_acc=a_lat)
+        s = np.arange(0.0, pt.length[pid], 0.5)
+        env = pt.sample(np.full(len(s), pid), s, pt.env_e)
+        kap = np.abs(pt.sample(np.full(len(s), pid), s, pt.kappa))
+        on_arc = s > 62.0
+        assert np.all(env[on_arc] ** 2 * kap[on_arc] <= _EGO_CURVE_MARGIN * a_lat + 1e-6)
+        # the envelope reaches the arc speed before the arc with the ego's gentle braking (<= 0.8 m/s^2)
+        v_arc = np.sqrt(_EGO_CURVE_MARGIN * a_lat * r)
+        for s_before in (40.0, 55.0):  # on the parabola sqrt(v_arc^2 + 2 b (s_arc - s)), well below 15 m/s;
+            # s_arc is 60 m up to the curvature smoothing (a few vertices)
+            v_lo, v_hi = (np.sqrt(v_arc**2 + 2 * 0.8 * (s_arc - s_before)) for s_arc in (60.0, 62.5))
+            assert v_lo - 0.05 <= env[np.searchsorted(s, s_before)] <= v_hi < 14.0
+        dv2 = np.diff(env**2) / (2 * 0.5)
+        assert dv2.min() >= -0.8 - 1e-6
+    try:
+        PathTable(g).finalize(ego_lat_acc=0.0)
+    except ValueError as exc:
+        assert "ego_lat_acc" in str(exc)
+    else:  # pragma: no cover
+        raise AssertionError("zero lateral limit accepted")

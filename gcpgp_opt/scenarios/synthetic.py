@@ -11,7 +11,12 @@ Expert invariants (:func:`expert_violations`):
 * lights: the ego's front bumper never crosses the stop line of a connector while it is red;
 * speed: rear-axle speed <= speed limit of the lane under the ego centre + 1 m/s;
 * comfort: the six nuPlan comfort signals (``nuplan_benchmark.md`` §1.10) stay strictly inside their bounds,
-  over the scenario iterations and over the whole time axis.
+  over the scenario iterations and over the whole time axis;
+* ttc: nuPlan's time to collision of the expert against the log agents stays > 0.95 s at every iteration
+  (rejection reason ``"ttc"``).
+
+Comfort, box overlap and TTC are judged by the benchmark's own metric code (:mod:`gcpgp_opt.metrics`), so a
+scenario is emitted only if the benchmark would score its recorded expert as comfortable and TTC-safe.
 """
 
 from __future__ import annotations
@@ -19,10 +24,14 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.signal import savgol_filter
 
 from gcpgp_opt.maps.lane_graph import LaneGraph
 from gcpgp_opt.maps.route import route_from_lane_path
+from gcpgp_opt.metrics.boxes import ego_center_pose, ego_footprint, oriented_boxes_overlap
+from gcpgp_opt.metrics.collisions import compute_collisions
+from gcpgp_opt.metrics.comfort import COMFORT_BOUNDS, comfort_signals, comfort_within_bounds
+from gcpgp_opt.metrics.route_objects import compute_route_objects
+from gcpgp_opt.metrics.ttc import TTCResult, compute_ttc
 from gcpgp_opt.scenarios.scenario import NUM_FUTURE, NUM_HISTORY, NUM_ITERATIONS, Scenario, ScenarioType
 from gcpgp_opt.scenarios.synthetic_maps import (
     ConnectorInfo,
@@ -52,7 +61,7 @@ from gcpgp_opt.types import (
     VehicleParameters,
 )
 
-GENERATOR_VERSION = "synth-1.1"
+GENERATOR_VERSION = "synth-1.2"
 """Bumped whenever generated scenarios change (part of suite cache keys)."""
 
 MAX_ATTEMPTS = 40
@@ -73,16 +82,6 @@ FAMILIES: dict[ScenarioType, tuple[MapFamily, ...]] = {
     ScenarioType.CHANGING_LANE: (MapFamily.STRAIGHT_ROAD, MapFamily.CURVED_ROAD),
 }
 
-# nuPlan comfort bounds (open intervals)
-COMFORT_BOUNDS: dict[str, tuple[float, float]] = {
-    "lon_acceleration": (-4.05, 2.40),
-    "lat_acceleration": (-4.89, 4.89),
-    "jerk": (-8.37, 8.37),
-    "lon_jerk": (-4.13, 4.13),
-    "yaw_rate": (-0.95, 0.95),
-    "yaw_acceleration": (-1.93, 1.93),
-}
-
 
 class GenerationError(RuntimeError):
     """No valid scenario after MAX_ATTEMPTS sub-seeds (a generator bug, never expected in practice)."""
@@ -93,84 +92,30 @@ class _Reject(Exception):
 
 
 # ---------------------------------------------------------------------------------------------- checks
-def comfort_signals(ego: EgoStates, params: VehicleParameters = EGO_PARAMS) -> dict[str, FloatArray]:
-    """nuPlan's six comfort signals of an ego trajectory (``nuplan_benchmark.md`` §1.10, SciPy savgol)."""
-    t = ego.time_s
-    n = len(t)
-    dt = float(np.mean(np.diff(t)))
-    h = np.unwrap(ego.heading)
-    yaw_acc_state = np.gradient(ego.yaw_rate, t)
-    d = params.rear_axle_to_center
-    center_ax = ego.acceleration + d * (ego.yaw_rate**2 + yaw_acc_state)
-
-    def sg(y: FloatArray, w: int, p: int, deriv: int = 0) -> FloatArray:
-        w = min(w, n)
-        return savgol_filter(y, window_length=w, polyorder=p, deriv=deriv, delta=dt)
-
-    lon = np.round(sg(center_ax, 8, 2), 8)
-    lat = np.round(sg(ego.lateral_acceleration, 8, 2), 8)
-    mag = np.round(sg(np.hypot(ego.acceleration, ego.lateral_acceleration), 8, 2), 8)
-    return {
-        "lon_acceleration": lon,
-        "lat_acceleration": lat,
-        "jerk": np.round(sg(mag, 15, 2, 1), 8),
-        "lon_jerk": np.round(sg(lon, 15, 2, 1), 8),
-        "yaw_rate": np.round(sg(h, 5, 2, 1), 8),
-        "yaw_acceleration": np.round(sg(h, 5, 3, 2), 8),
-    }
+def comfort_violations(ego: EgoStates, params: VehicleParameters = EGO_PARAMS) -> list[str]:
+    """Names of nuPlan comfort signals (:mod:`gcpgp_opt.metrics.comfort`, the benchmark's own) out of bounds."""
+    flags = comfort_within_bounds(comfort_signals(ego, params))
+    return [name for name in COMFORT_BOUNDS if not bool(flags[name])]
 
 
-def comfort_violations(ego: EgoStates, params: VehicleParameters = EGO_PARAMS, margin: float = 1.0) -> list[str]:
-    """Names of comfort signals leaving their (open) bounds scaled by ``margin``."""
-    out = []
-    for name, sig in comfort_signals(ego, params).items():
-        lo, hi = COMFORT_BOUNDS[name]
-        if not (np.all(sig > lo * margin) and np.all(sig < hi * margin)):
-            out.append(name)
-    return out
-
-
-def ego_corners(ego: EgoStates, params: VehicleParameters) -> FloatArray:
-    """(T, 4, 2) [m] ego footprint corners FL, RL, RR, FR from rear-axle poses."""
-    c, s = np.cos(ego.heading), np.sin(ego.heading)
-    fwd = np.stack([c, s], -1)
-    left = np.stack([-s, c], -1)
-    p = np.stack([ego.x, ego.y], -1)
-    hw = params.width / 2
-    return np.stack(
-        [
-            p + params.front_length * fwd + hw * left,
-            p - params.rear_length * fwd + hw * left,
-            p - params.rear_length * fwd - hw * left,
-            p + params.front_length * fwd - hw * left,
-        ],
-        axis=1,
+def expert_min_ttc(scenario: Scenario) -> TTCResult:
+    """nuPlan's time to collision of the recorded expert over the scenario iterations, exactly as the benchmark
+    scores an open-loop log replay (:mod:`gcpgp_opt.metrics.ttc`: same route objects, collisions and cones)."""
+    ego, p = scenario.expert_states(), scenario.ego_params
+    k0 = scenario.num_history
+    sl = slice(k0, k0 + scenario.num_iterations)
+    ag = scenario.agents
+    agents = AgentTracks(
+        track_id=ag.track_id,
+        agent_type=ag.agent_type,
+        **{f: getattr(ag, f)[:, sl] for f in ("x", "y", "heading", "vx", "vy", "length", "width", "valid")},
     )
-
-
-def box_overlap(
-    c1: FloatArray,
-    h1: FloatArray,
-    l1: FloatArray | float,
-    w1: FloatArray | float,
-    c2: FloatArray,
-    h2: FloatArray,
-    l2: FloatArray | float,
-    w2: FloatArray | float,
-) -> np.ndarray:
-    """Oriented-box overlap by the separating-axis theorem (broadcasting over leading dims).
-
-    c: (..., 2) centres [m], h: headings [rad], l/w: full lengths/widths [m].
-    """
-    d = c2 - c1
-    axes1 = (np.stack([np.cos(h1), np.sin(h1)], -1), np.stack([-np.sin(h1), np.cos(h1)], -1))
-    axes2 = (np.stack([np.cos(h2), np.sin(h2)], -1), np.stack([-np.sin(h2), np.cos(h2)], -1))
-    sep = np.zeros(np.broadcast(d[..., 0], h1, h2).shape, bool)
-    for ax in (*axes1, *axes2):
-        r1 = 0.5 * l1 * np.abs(np.sum(axes1[0] * ax, -1)) + 0.5 * w1 * np.abs(np.sum(axes1[1] * ax, -1))
-        r2 = 0.5 * l2 * np.abs(np.sum(axes2[0] * ax, -1)) + 0.5 * w2 * np.abs(np.sum(axes2[1] * ax, -1))
-        sep |= np.abs(np.sum(d * ax, -1)) > r1 + r2
-    return ~sep
+    g = scenario.map
+    corners = ego_footprint(ego, p)
+    route = compute_route_objects(g, ego.center_xy(p), corners)
+    rear_inter = g.in_intersection(np.stack([ego.x, ego.y], axis=-1))
+    collisions = compute_collisions(ego, p, agents, route.single_lane, corners)
+    return compute_ttc(ego, p, agents, route.single_lane, rear_inter, collisions)
 
 
 def _in_extra(g: LaneGraph, xy: FloatArray) -> np.ndarray:
@@ -181,27 +126,28 @@ def _in_extra(g: LaneGraph, xy: FloatArray) -> np.ndarray:
     return np.asarray(shapely.intersects_xy(shapely.union_all(list(g.extra_drivable)), xy[:, 0], xy[:, 1]), bool)
 
 
-def expert_violations(scenario: Scenario, margin_m: float = 0.0) -> list[str]:
+def expert_violations(scenario: Scenario, margin_m: float = 0.0, check_ttc: bool = True) -> list[str]:
     """Invariants of the synthetic expert (module docstring) that the scenario violates (empty if none)."""
     ego, p, ag, g = scenario.ego, scenario.ego_params, scenario.agents, scenario.map
     out: list[str] = []
     # collisions
     if ag.num_agents:
-        d = p.rear_axle_to_center
-        ec = np.stack([ego.x + d * np.cos(ego.heading), ego.y + d * np.sin(ego.heading)], -1)
-        ov = box_overlap(
-            ec[None],
-            ego.heading[None],
+        cx, cy, ch = ego_center_pose(ego, p)
+        ov = oriented_boxes_overlap(
+            cx[None],
+            cy[None],
+            ch[None],
             p.length + 2 * margin_m,
             p.width + 2 * margin_m,
-            np.stack([ag.x, ag.y], -1),
+            ag.x,
+            ag.y,
             ag.heading,
             ag.length,
             ag.width,
         )
         if np.any(ov & ag.valid):
             out.append("collision")
-    corners = ego_corners(ego, p).reshape(-1, 2)
+    corners = ego_footprint(ego, p).reshape(-1, 2)
     # inside the drivable area <=> inside some lane polygon or an intersection (no polygon union needed)
     in_lane = np.array([bool(x) for x in g.lanes_containing_many(corners)])
     if not np.all(in_lane | g.in_intersection(corners) | _in_extra(g, corners)):
@@ -240,6 +186,8 @@ def expert_violations(scenario: Scenario, margin_m: float = 0.0) -> list[str]:
     it = ego.slice(slice(k0, k0 + scenario.num_iterations))
     if comfort_violations(it, p) or comfort_violations(ego, p):
         out.append("comfort")
+    if check_ttc and expert_min_ttc(scenario).score < 1.0:
+        out.append("ttc")
     return out
 
 
@@ -541,12 +489,16 @@ def _attempt(stype: ScenarioType, rng: np.random.Generator, scenario_id: str) ->
         num_future=NUM_FUTURE,
         metadata=meta,
     )
-    bad = expert_violations(scen, margin_m=0.05)
+    bad = expert_violations(scen, margin_m=0.05, check_ttc=False)
     if bad:
         raise _Reject("invariant_" + "+".join(bad))
     reason = _type_condition(stype, scen, sim, conn)
     if reason is not None:
         raise _Reject(reason)
+    ttc = expert_min_ttc(scen)  # the most expensive check last
+    if ttc.score < 1.0:
+        raise _Reject("ttc")
+    meta["expert_min_ttc_s"] = round(ttc.min_ttc_s, 3) if np.isfinite(ttc.min_ttc_s) else None
     return scen, meta
 
 

@@ -43,6 +43,11 @@ _YAW_RATE_DESIGN = 0.5  # [rad/s]
 _YAW_ACC_DESIGN = 0.9  # [rad/s^2]  (v^2 |dkappa/ds|)
 _LAT_ACC_DESIGN = 2.2  # [m/s^2]
 _ENV_DECEL = 1.0  # [m/s^2] braking envelope towards curves
+_EGO_ENV_DECEL = 0.8  # [m/s^2] the ego's braking envelope towards curves (reached under its jerk limit)
+_EGO_CURVE_LOOKAHEAD_S = 1.5  # [s] the ego reads its curve envelope this far ahead (jerk ramp + margin)
+_EGO_CURVE_GAIN_S = 0.6  # [s] time constant of the ego's curve-speed tracking (hard cap on the IDM command)
+_AGENT_EGO_EXTRA_GAP_S = 1.0  # [s] extra junction gap agents keep to the ego (TTC of the expert)
+_EGO_CURVE_MARGIN = 0.92  # design the ego envelope slightly inside its lateral limit (tracking lag, smoothing)
 _LIMIT_DECEL = 0.8  # [m/s^2] braking envelope towards lower speed limits
 _EGO_DECEL_MAX = 3.6  # [m/s^2] ego hard clip (comfort bound -4.05 after smoothing)
 _EGO_JERK_EMERGENCY = 3.0  # [m/s^3]
@@ -60,8 +65,10 @@ class DriverStyle:
         decel_comf: [m/s^2] IDM comfortable deceleration b.
         jerk_max: [m/s^3] acceleration rate limit (ego only; agents are not jerk limited).
         gap_accept_s: [s] time gap accepted at junctions (before/after a conflicting vehicle).
-        curve_factor: scale of the curvature speed envelope.
+        curve_factor: scale of the curvature speed envelope (agents; the ego uses ``lat_acc_max``).
         lane_change_s: [s] duration of a lane-change blend.
+        lat_acc_max: [m/s^2] lateral acceleration the driver accepts on curves (ego: its curve speed is capped
+            at sqrt(lat_acc_max / |kappa|) ahead of time; human urban junction turns keep 1.5-3 m/s^2).
     """
 
     speed_factor: float
@@ -73,6 +80,7 @@ class DriverStyle:
     gap_accept_s: float
     curve_factor: float
     lane_change_s: float
+    lat_acc_max: float = _LAT_ACC_DESIGN
 
     def __post_init__(self) -> None:
         for name in self.__dataclass_fields__:
@@ -85,14 +93,15 @@ class DriverStyle:
         """A human-like expert: never faster than the limit, comfortable, varied."""
         return cls(
             speed_factor=float(rng.uniform(0.82, 0.98)),
-            headway_s=float(rng.uniform(1.2, 2.2)),
-            min_gap_m=float(rng.uniform(2.0, 3.5)),
+            headway_s=float(rng.uniform(1.6, 2.4)),
+            min_gap_m=float(rng.uniform(2.5, 4.0)),
             accel_max=float(rng.uniform(0.9, 1.8)),
             decel_comf=float(rng.uniform(1.5, 2.5)),
             jerk_max=float(rng.uniform(1.2, 2.2)),
-            gap_accept_s=float(rng.uniform(1.5, 2.6)),
+            gap_accept_s=float(rng.uniform(2.4, 3.4)),
             curve_factor=float(rng.uniform(0.8, 1.0)),
             lane_change_s=float(rng.uniform(4.5, 6.5)),
+            lat_acc_max=float(rng.uniform(1.5, 2.5)),
         )
 
     @classmethod
@@ -137,7 +146,10 @@ class PathTable:
     def id_of(self, lanes: tuple[str, ...]) -> int:
         return self._ids[lanes]
 
-    def finalize(self) -> None:
+    def finalize(self, ego_lat_acc: float = _LAT_ACC_DESIGN) -> None:
+        """Resample every path; ``ego_lat_acc`` [m/s^2] is the ego's curve limit (array ``env_e``)."""
+        if not (np.isfinite(ego_lat_acc) and ego_lat_acc > 0):
+            raise ValueError(f"ego_lat_acc must be positive, got {ego_lat_acc}")
         g = self.graph
         n_l = len(g.lane_ids)
         geoms = []
@@ -174,8 +186,11 @@ class PathTable:
                     ]
                 )
             env_c = _braking_envelope(vc, sq, _ENV_DECEL)
+            with np.errstate(divide="ignore"):
+                ve = np.minimum(vc, np.sqrt(_EGO_CURVE_MARGIN * ego_lat_acc / np.maximum(np.abs(kap), 1e-9)))
+            env_e = _braking_envelope(ve, sq, _EGO_ENV_DECEL)
             env_l = _braking_envelope(lims, sq, _LIMIT_DECEL)
-            geoms.append((x, y, hh, kap, lims, env_c, env_l, float(sq[-1]), lanes, offs))
+            geoms.append((x, y, hh, kap, lims, env_c, env_l, float(sq[-1]), lanes, offs, env_e))
         p_max = max(len(gm[0]) for gm in geoms) + 2
         n_p = len(geoms)
         self.x = np.zeros((n_p, p_max))
@@ -185,12 +200,13 @@ class PathTable:
         self.limit = np.zeros((n_p, p_max))
         self.env_c = np.zeros((n_p, p_max))
         self.env_l = np.zeros((n_p, p_max))
+        self.env_e = np.zeros((n_p, p_max))
         self.length = np.zeros(n_p)
         self.lane_off = np.full((n_p, n_l + 1), np.nan)
         k_max = max(len(gm[8]) for gm in geoms)
         self.seq = np.full((n_p, k_max), n_l, np.int64)
         self.seq_off = np.full((n_p, k_max + 1), np.inf)
-        for i, (x, y, hh, kap, lims, env_c, env_l, length, lanes, offs) in enumerate(geoms):
+        for i, (x, y, hh, kap, lims, env_c, env_l, length, lanes, offs, env_e) in enumerate(geoms):
             n = len(x)
             for arr, src in (
                 (self.x, x),
@@ -200,6 +216,7 @@ class PathTable:
                 (self.limit, lims),
                 (self.env_c, env_c),
                 (self.env_l, env_l),
+                (self.env_e, env_e),
             ):
                 arr[i, :n] = src
                 arr[i, n:] = src[-1]
@@ -434,7 +451,7 @@ def simulate(
         paths.add(ch)
     ego_pid0 = paths.add(ego.lanes)
     lc_pid = paths.add(ego.lane_change_to) if ego.lane_change_to is not None else -1
-    paths.finalize()
+    paths.finalize(ego_lat_acc=ego.style.lat_acc_max)
     n_paths = len(paths.paths)
     full_of: dict[str, int] = {}
     for ch in full_chains:
@@ -738,6 +755,11 @@ def simulate(
         here = paths.sample(pid, s, paths.stacked)  # (n, 5): x, y, h, env_l, env_c
         la = paths.sample(pid, s_la, paths.stacked)
         v0 = np.minimum(F["f_speed"] * np.minimum(here[:, 3], la[:, 3]), F["f_curve"] * la[:, 4])
+        # the ego: its own curve envelope (per-style lateral limit), read further ahead
+        s_la_e = s[:1] + max(float(v[0]), 0.0) * _EGO_CURVE_LOOKAHEAD_S
+        env_e_now = paths.sample(pid[:1], s[:1], paths.env_e)[0]
+        v_curve_e = float(min(env_e_now, paths.sample(pid[:1], s_la_e, paths.env_e)[0]))
+        v0[0] = min(float(v0[0]), v_curve_e)
         if lc_waiting:  # the ego wants to change lanes but has no gap: drop back to let one open
             v0[0] *= 0.85
         # ---- junction logic (on the subset J of vehicles before / on a connector)
@@ -836,7 +858,8 @@ def simulate(
                     None, :
                 ]
                 competing = (committed | permit)[None, :] & (rj[None, :] != rj[:, None]) & ~held
-                gi = F["gap_acc"][J][:, None]
+                # agents keep an extra margin to the (defensive, slower-reacting) ego expert
+                gi = F["gap_acc"][J][:, None] + np.where(ego_j[None, :] & ~ego_j[:, None], _AGENT_EGO_EXTRA_GAP_S, 0.0)
                 # crossing: j must arrive after i cleared (+gap) or clear before i arrives (-gap); merge: j must
                 # arrive after i entered (+gap) so that it ends up following i
                 t_free_i = np.where(K == 1, t_arr_i, t_clr_i)
@@ -912,7 +935,9 @@ def simulate(
         ego_hi = max(min(ego.style.accel_max, 2.0 - dctr * (om2 + alp)), 0.0)
         ego_lo = -_EGO_DECEL_MAX + dctr * max(0.0, alp - om2)
         a_new = np.minimum(np.maximum(a_cmd, -7.0), a_max)
-        a_c = min(max(float(a_cmd[0]), ego_lo), ego_hi)
+        # hard curve-speed cap: track the envelope from above (the IDM free term alone lets the speed overshoot)
+        a_curve = (v_curve_e - v_e) / _EGO_CURVE_GAIN_S
+        a_c = min(max(min(float(a_cmd[0]), a_curve), ego_lo), ego_hi)
         j_e = (_EGO_JERK_EMERGENCY if a_c < -2.0 else ego.style.jerk_max) * dt
         a0 = float(a[0])
         a_new[0] = min(max(a0 + min(max(a_c - a0, -j_e), j_e), ego_lo), ego_hi)
