@@ -129,6 +129,37 @@ def test_every_expert_invariant_holds(sweep):
     assert not bad, bad
 
 
+def test_expert_turns_within_its_lateral_limit(sweep):
+    """Curve speeds: |v * yaw rate| (finite differences, independent of the generator) <= the style's limit."""
+    _, scens = sweep
+    over = {}
+    for s in scens:
+        e = s.ego
+        w = np.gradient(np.unwrap(e.heading), e.time_s)
+        lim = float(s.metadata["driver_style"]["lat_acc_max"])  # type: ignore[index]
+        assert 1.5 <= lim <= 2.5
+        peak = float(np.max(np.abs(e.speed * w)))
+        if peak > lim + 0.1:
+            over[s.scenario_id] = (round(peak, 2), lim)
+    assert not over, over
+
+
+def test_benchmark_scores_the_expert_ttc_safe(sweep):
+    """End to end: the benchmark's own closed-loop scoring of an open-loop log replay (first 40 scenarios)."""
+    from gcpgp_opt.metrics.aggregate import score_closed_loop
+    from gcpgp_opt.planners.log_replay import LogReplayPlanner
+    from gcpgp_opt.sim.history import SimulationMode
+    from gcpgp_opt.sim.simulator import simulate
+
+    _, scens = sweep
+    bad = {}
+    for s in scens[:40]:
+        r = score_closed_loop(simulate(s, LogReplayPlanner(scenario=s), SimulationMode.OPEN_LOOP))
+        if r.metrics["time_to_collision_within_bound"] < 1.0 or r.score < 0.99:
+            bad[s.scenario_id] = round(r.score, 3)
+    assert not bad, bad
+
+
 def test_time_axis_route_and_goal(sweep):
     _, scens = sweep
     for s in scens:

@@ -142,3 +142,46 @@ def test_ego_curve_envelope_caps_lateral_acceleration_on_an_arc():
         assert "ego_lat_acc" in str(exc)
     else:  # pragma: no cover
         raise AssertionError("zero lateral limit accepted")
+
+
+def _with_obstacle_ahead(scen, k: int, gap_m: float):
+    """The scenario plus one parked car ``gap_m`` ahead of the expert's front bumper, observed only at step k."""
+    from dataclasses import replace
+
+    from gcpgp_opt.types import AgentTracks, AgentType
+
+    e, p, ag = scen.ego, scen.ego_params, scen.agents
+    d = p.rear_axle_to_center + p.length / 2 + gap_m + 2.3
+    row = {f: np.zeros((1, len(e))) for f in ("x", "y", "heading", "vx", "vy", "length", "width")}
+    row["x"][0, k] = e.x[k] + d * np.cos(e.heading[k])
+    row["y"][0, k] = e.y[k] + d * np.sin(e.heading[k])
+    row["heading"][0, k] = e.heading[k]
+    row["length"][0, k], row["width"][0, k] = 4.6, 1.9
+    valid = np.zeros((1, len(e)), bool)
+    valid[0, k] = True
+    tracks = AgentTracks(
+        track_id=np.append(ag.track_id, ag.track_id.max(initial=0) + 1),
+        agent_type=np.append(ag.agent_type, int(AgentType.VEHICLE)),
+        valid=np.concatenate([ag.valid, valid]),
+        **{f: np.concatenate([getattr(ag, f), row[f]]) for f in row},
+    )
+    return replace(scen, agents=tracks)
+
+
+def test_expert_ttc_invariant_on_both_sides_of_the_bound():
+    from gcpgp_opt.metrics.ttc import LEAST_MIN_TTC_S
+    from gcpgp_opt.scenarios.suite import generate_scenario
+    from gcpgp_opt.scenarios.synthetic import expert_min_ttc, expert_violations
+
+    scen = generate_scenario("synthetic-intersections", 0, 0)  # traversing: the expert moves at iteration 10
+    assert expert_min_ttc(scen).score == 1.0 and "ttc" not in expert_violations(scen)
+    k = scen.num_history + 10
+    v = float(scen.ego.speed[k])
+    assert v > 3.0
+    # constant-velocity closing: first overlap at ~gap / v (devkit grid 0.1 s); 0.6 s fails, 1.5 s passes
+    for t_gap, bad in ((0.6, True), (1.5, False)):
+        s2 = _with_obstacle_ahead(scen, k, t_gap * v)
+        res = expert_min_ttc(s2)
+        assert (res.min_ttc_s <= LEAST_MIN_TTC_S) is bad, res.min_ttc_s
+        assert ("ttc" in expert_violations(s2)) is bad
+        assert "collision" not in expert_violations(s2)

@@ -392,7 +392,7 @@ def build_junction(
 
     # stop-line distances from the centre: clear the crossing roads, the corner radius and the crosswalk
     cw = float(rng.uniform(3.0, 4.0))  # [m] crosswalk width
-    corner = float(rng.uniform(3.0, 6.0))  # [m] curb corner allowance
+    corner = float(rng.uniform(4.5, 7.5))  # [m] curb corner allowance (right-turn peak radius >= ~8 m)
     dist = np.zeros(na)
     for a in range(na):
         ext = 0.0
