@@ -155,3 +155,22 @@ def test_batched_equals_per_element(rows: list[tuple[float, ...]]) -> None:
         single = bike.propagate(batch.index(i), arr[i, 6], arr[i, 7], 0.1)
         for f in ("x", "y", "heading", "velocity", "acceleration", "steering_angle", "yaw_rate"):
             assert getattr(single, f)[0] == getattr(out, f)[i]
+
+
+def test_hand_computed_step_uses_previous_speed_heading_and_steering() -> None:
+    """devkit ``propagate_state``: lags first, then Euler with the *previous* v, heading and steering angle;
+    v integrates the lagged acceleration; yaw rate from the *new* v and steering; stored accel = lagged."""
+    bike = KinematicBicycle()
+    s = BicycleState.from_arrays(
+        x=1.0, y=2.0, heading=0.3, velocity=4.0, acceleration=1.0, steering_angle=0.1, yaw_rate=0.0
+    )
+    n = bike.propagate(s, 3.0, -0.6, 0.1)
+    a_lag = 1.0 + 0.1 / 0.3 * (3.0 - 1.0)  # 1.6667
+    d_new = 0.1 + 0.1 / 0.15 * (0.1 * -0.6)  # 0.06
+    assert n.acceleration[0] == pytest.approx(a_lag)
+    assert n.velocity[0] == pytest.approx(4.0 + 0.1 * a_lag)
+    assert n.x[0] == pytest.approx(1.0 + 4.0 * np.cos(0.3) * 0.1)
+    assert n.y[0] == pytest.approx(2.0 + 4.0 * np.sin(0.3) * 0.1)
+    assert n.heading[0] == pytest.approx(0.3 + 4.0 * np.tan(0.1) / L * 0.1)
+    assert n.steering_angle[0] == pytest.approx(d_new)
+    assert n.yaw_rate[0] == pytest.approx((4.0 + 0.1 * a_lag) * np.tan(d_new) / L)

@@ -19,13 +19,13 @@ def _oracle_track(
 ) -> tuple[float, float]:
     """Straight transcription of the devkit formulation (explicit design matrices, pinv, matrix recursion).
 
-    x0 = (x, y, heading, v, steering). Reference already on a 0.1 s grid starting at t[0].
+    x0 = (x, y, heading, v, steering). Reference already on a 0.1 s grid starting at t[0]: every pose is used,
+    the last one included (the devkit appends the end sample when it lies on the grid).
     """
     dt = p.discretization_time_s
     n_h = p.tracking_horizon
-    m = len(t) - 1  # poses used = len(t) - 1 (end excluded), displacements = m - 1
-    poses = np.stack([rx, ry, np.unwrap(rh)], axis=-1)[:m]
-    times = t[:m]
+    poses = np.stack([rx, ry, np.unwrap(rh)], axis=-1)
+    times = t
     xy_d = np.diff(poses[:, :2], axis=0)
     h_d = wrap_angle(np.diff(poses[:, 2]))
     heading_prof = poses[:-1, 2]
@@ -296,3 +296,93 @@ def test_bad_references_raise() -> None:
         LQRTrackerParameters(tracking_horizon=0)
     with pytest.raises(ValueError):
         LQRTrackerParameters(q_lateral=(1.0, -1.0, 0.0))
+
+
+# ---------------------------------------------------------------------------------------------- devkit pins
+def test_hand_computed_single_step_straight_offset() -> None:
+    """Straight 5 m/s reference along +x, ego 0.5 m left of it, heading 0, steering 0 (devkit defaults).
+
+    The fit is exact (v = 5, kappa = 0), so a = 0. With v constant the rollout gives
+    b_steer = N dt = 1, b_head = v dt^2 / L * sum_k k = 2.25 / L, b_lat = v^2 dt^3 / L * sum_k k (k - 1) / 2
+    = 3 / L, z = (0.5, 0, 0), and u = -q1 b_lat 0.5 / (q1 b_lat^2 + q2 b_head^2 + q3 b_steer^2 + r).
+    """
+    t = np.arange(81) * 0.1
+    s = BicycleState.from_arrays(x=0.0, y=0.5, heading=0.0, velocity=5.0)
+    a, u = LQRTracker().track(s, t, (5.0 * t)[None], np.zeros((1, 81)), np.zeros((1, 81)), 0.0)
+    b_lat, b_head = 3.0 / 3.089, 2.25 / 3.089
+    u_hand = -(b_lat * 0.5) / (b_lat**2 + 10.0 * b_head**2 + 0.0 + 1.0)
+    assert u_hand == pytest.approx(-0.0669901, abs=1e-6)
+    assert a[0] == pytest.approx(0.0, abs=1e-9)
+    assert u[0] == pytest.approx(u_hand, rel=1e-9)
+    # motion model: x/y/heading with the previous speed / heading / steering, steering gets 2/3 of dt u
+    plan = Trajectory(t, 5.0 * t, np.zeros(81), np.zeros(81), np.full(81, 5.0), np.zeros(81))
+    nxt = TwoStageController().step(s, plan)
+    assert nxt.x[0] == pytest.approx(0.5)
+    assert nxt.y[0] == pytest.approx(0.5)
+    assert nxt.heading[0] == 0.0
+    assert nxt.steering_angle[0] == pytest.approx(0.1 / 0.15 * 0.1 * u_hand, rel=1e-9)
+    assert nxt.yaw_rate[0] == pytest.approx(5.0 * np.tan(nxt.steering_angle[0]) / 3.089, rel=1e-12)
+
+
+def test_reference_grid_includes_an_aligned_end_sample() -> None:
+    """As the devkit: arange(start, end, dt) in microseconds plus the end when it lies on the grid."""
+    tracker = LQRTracker()
+    t = np.arange(81) * 0.1  # 8.0 s: 81 poses, 80 fitted samples
+    x = np.where(t < 7.95, 5.0 * t, 5.0 * 7.9 + 1.0)  # the last 0.1 s moves 1 m (10 m/s)
+    prof = tracker.fit_reference(t, x, np.zeros(81), np.zeros(81))
+    assert prof.grid_time_s.shape == (80,)
+    assert prof.velocity[0, -1] > 6.0  # the last displacement is fitted (excluding it gives 5.0)
+    t2 = np.append(np.arange(80) * 0.1, 7.95)  # 7.95 s: the end is not on the grid -> 80 poses, 79 samples
+    prof2 = tracker.fit_reference(t2, 5.0 * t2, np.zeros(81), np.zeros(81))
+    assert prof2.grid_time_s.shape == (79,)
+    assert tracker.fit_reference([0.0, 0.1], [0.0, 0.5], [0.0, 0.0], [0.0, 0.0]).velocity[0, 0] == pytest.approx(5.0)
+
+
+def _junction_turn(radius: float, speed: float, clothoid: float, dt: float = 0.1) -> tuple[np.ndarray, ...]:
+    """Recorded path at constant speed: 25 m straight, clothoid in, arc, clothoid out (90 deg left), straight."""
+    pre, post = 25.0, 8.0 * speed + 60.0
+    arc = np.pi / 2 * radius - clothoid
+    ds = 0.01
+    s = np.arange(0.0, pre + 2 * clothoid + arc + post, ds)
+    a, b = pre, pre + clothoid
+    c, d = b + arc, b + arc + clothoid
+    kappa = np.interp(s, [0.0, a, b, c, d, s[-1]], [0.0, 0.0, 1 / radius, 1 / radius, 0.0, 0.0])
+    h = np.concatenate([[0.0], np.cumsum(kappa[:-1] * ds)])
+    x = np.concatenate([[0.0], np.cumsum(np.cos(h[:-1]) * ds)])
+    y = np.concatenate([[0.0], np.cumsum(np.sin(h[:-1]) * ds)])
+    t = np.arange(0.0, s[-1] / speed, dt)
+    st = speed * t
+    return t, np.interp(st, s, x), np.interp(st, s, y), np.interp(st, s, h)
+
+
+def _log_replay_lateral_error(radius: float, speed: float, clothoid: float) -> np.ndarray:
+    """Signed lateral error to the recorded pose, replanning the recorded 8 s future every 0.1 s (log replay)."""
+    t, x, y, h = _junction_turn(radius, speed, clothoid)
+    ctrl = TwoStageController()
+    s = BicycleState.from_arrays(x=x[0], y=y[0], heading=h[0], velocity=speed)
+    lat = []
+    for k in range(len(t) - 81):
+        sl = slice(k, k + 81)
+        traj = Trajectory(t[sl] - t[k], x[sl], y[sl], h[sl], np.full(81, speed), np.zeros(81))
+        s = ctrl.step(s, traj, 0.0, 0.1)
+        ex, ey = s.x[0] - x[k + 1], s.y[0] - y[k + 1]
+        lat.append(-ex * np.sin(h[k + 1]) + ey * np.cos(h[k + 1]))
+    return np.array(lat)
+
+
+@pytest.mark.parametrize(
+    ("radius", "speed", "clothoid", "lo", "hi"),
+    [(12.0, 6.0, 5.0, 0.70, 0.78), (20.0, 5.0, 10.0, 0.31, 0.38), (8.0, 5.0, 5.0, 0.79, 0.87)],
+)
+def test_junction_turn_log_replay_lateral_error_is_devkit_like(
+    radius: float, speed: float, clothoid: float, lo: float, hi: float
+) -> None:
+    """Characterises the devkit LQR (verified against a literal transcription of nuplan-devkit): in a replanned
+    log replay of a 90 deg junction turn the ego swings outwards on entry and inwards on exit, 0.3-0.9 m here,
+    then settles back on the path. Values pinned: a change in the tracker or motion model moves them."""
+    lat = _log_replay_lateral_error(radius, speed, clothoid)
+    assert lo < np.abs(lat).max() < hi
+    # left turn: first to the right (outside) on entry, then to the left (inside) on exit
+    assert lat.min() < -0.2 and lat.max() > 0.1
+    assert int(np.argmin(lat)) < int(np.argmax(lat))
+    assert np.abs(lat[-20:]).max() < 0.05  # settled on the straight after the turn

@@ -3,7 +3,8 @@
 Per call (``nuplan_benchmark.md`` §3.3), for every batch element:
 
 1. **Reference fit** (:meth:`LQRTracker.fit_reference`): resample the reference rear-axle poses every
-   ``discretization_time_s`` from its start (end excluded, as the devkit's ``np.arange`` in microseconds) and fit
+   ``discretization_time_s`` from its start to its end (the devkit's ``np.arange`` in integer microseconds plus
+   the end sample when it lies on the grid: an 8 s reference at 0.1 s gives 81 poses, 80 displacements) and fit
 
    * initial speed v0 + acceleration sequence a_0..a_{M-2} to the M xy displacements by regularised least
      squares, ``Δx_k ≈ cos θ_k Δt v_k``, ``Δy_k ≈ sin θ_k Δt v_k``, ``v_k = v0 + Σ_{j<k} a_j Δt``, penalty
@@ -27,6 +28,14 @@ Per call (``nuplan_benchmark.md`` §3.3), for every batch element:
      constant steering rate u (heading and steering differences wrapped).
 
 No actuator limits are applied (the devkit's LQR path has none).
+
+Audited against nuplan-devkit ``tracker/lqr.py`` + ``tracker_utils.py`` (and tuplan_garage's batched copy): the
+commands agree with a literal transcription of the devkit to ~1e-12 per step and along whole closed-loop
+log replays. Known devkit behaviour kept on purpose: the lateral controller lags curvature changes (r_lateral
+= 1 against the one-step horizon, the LTV model ignores the motion model's steering lag, which passes only
+dt / (dt + tau) = 2/3 of each commanded steering change, and uses delta / L for tan(delta) / L), so a
+replanned log replay of a 90 deg junction turn deviates 0.3-1.5 m laterally (R 8-20 m, 4-8 m/s); see
+``tests/test_sim_tracker.py::test_junction_turn_log_replay_lateral_error_is_devkit_like``.
 """
 
 from __future__ import annotations
@@ -79,12 +88,14 @@ class LQRTrackerParameters:
             raise ValueError("LQR weights: q >= 0 and r > 0 required")
         if not self.discretization_time_s > 0:
             raise ValueError("discretization_time_s must be positive")
-        if self.tracking_horizon < 1:
-            raise ValueError("tracking_horizon must be >= 1")
-        if self.jerk_penalty < 0 or self.curvature_rate_penalty < 0:
-            raise ValueError("fit penalties must be >= 0")
-        if self.stopping_proportional_gain < 0 or self.stopping_velocity < 0:
-            raise ValueError("stopping gain and velocity must be >= 0")
+        # the devkit's constructor asserts: with N = 1 the Euler rollout gives the steering rate no effect on
+        # the lateral or heading error; the fits need strictly positive penalties
+        if self.tracking_horizon < 2:
+            raise ValueError("tracking_horizon must be >= 2 (with 1 step the steering rate has no effect)")
+        if not (self.jerk_penalty > 0 and self.curvature_rate_penalty > 0):
+            raise ValueError("fit penalties must be > 0")
+        if not (self.stopping_proportional_gain > 0 and self.stopping_velocity > 0):
+            raise ValueError("stopping gain and velocity must be > 0")
 
 
 @dataclass(frozen=True)
@@ -221,15 +232,16 @@ class LQRTracker:
             raise TrackerInputError("reference has non-finite values")
         if (t[1:] <= t[:-1]).any():
             raise TrackerInputError("reference time stamps must be strictly increasing")
-        # grid as the devkit: arange(start, end, dt) in integer microseconds (end excluded)
+        # grid as the devkit: arange(start, end, dt) in integer microseconds, plus the end itself when it lies
+        # on the grid (start + j dt <= end for j = 0 .. floor(span / dt))
         span_us = int(round((t[-1] - t[0]) * 1e6))
-        step_us = int(round(dt * 1e6))
-        n_poses = -(-span_us // step_us)  # ceil
+        step_us = int(dt * 1e6)  # the devkit truncates: TimePoint(int(discretization_time * 1e6))
+        n_poses = span_us // step_us + 1
         if n_poses < 2:
             raise TrackerInputError(
-                f"reference spans {t[-1] - t[0]:.3f} s, needs more than one step of {dt} s to fit a profile"
+                f"reference spans {t[-1] - t[0]:.3f} s, needs at least one step of {dt} s to fit a profile"
             )
-        grid = t[0] + np.arange(n_poses) * dt
+        grid = t[0] + np.arange(n_poses) * (step_us * 1e-6)
         dh = hs[:, 1:] - hs[:, :-1]
         dh -= 2.0 * np.pi * np.round(dh / (2.0 * np.pi))  # unwrap along K
         h_unwrapped = np.concatenate([hs[:, :1], hs[:, :1] + np.cumsum(dh, axis=1)], axis=1)
