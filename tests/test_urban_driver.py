@@ -405,3 +405,18 @@ def test_planner_requires_initialize(small_scenario: Scenario, ckpt_150k: Path) 
     planner = ud.make_urban_driver_150k(checkpoint=str(ckpt_150k))
     with pytest.raises(RuntimeError, match="initialize"):
         planner.compute_planner_trajectory(planner_input(small_scenario, 0))
+
+
+@pytest.mark.parametrize("name", sorted(ud.PRESETS))
+def test_committed_checkpoints_load_and_plan(name: str, small_scenario: Scenario) -> None:
+    path = ud.CHECKPOINT_DIR / name / "model.pt"
+    if not path.is_file():
+        pytest.skip(f"{path} not trained")
+    assert path.stat().st_size < 10 * 2**20
+    planner = build_planner(name)  # default checkpoint path, preset config checked
+    assert all(p.dtype == torch.float32 for p in planner.model.parameters())  # type: ignore[attr-defined]
+    ck = ud.load_checkpoint(path)
+    assert ck.meta.data_seed != 0 and ck.meta.num_parameters == ud.PRESETS[name].expected_parameters
+    planner.initialize(_init(small_scenario))
+    traj = planner.compute_planner_trajectory(planner_input(small_scenario, 2))
+    assert check_trajectory(traj) is None and planner.step_report()["fallback.model"] == 0.0
