@@ -5,8 +5,9 @@ is expressed in the **ego rear-axle frame** at the current time (x forward, y le
 
 Inputs per sample (:class:`UrbanDriverFeatures`, built by :func:`build_features`; boolean masks mean valid):
 
-* **ego** polyline: x, y, heading of the current and ``past_num_poses`` past states (``past_horizon_s``
-  spread evenly, nearest 0.1 s buffer sample), newest first, zero-padded to 8 features and 20 points;
+* **ego** polyline: x, y, heading of the current and ``past_num_poses`` past states (spread evenly over
+  ``past_horizon_s`` and rounded to the 0.1 s buffer: 0, 0.4, 0.8, 1.1, 1.5 s ago), newest first,
+  zero-padded to 8 features and 20 points;
 * **agents**: the ``max_agents`` nearest VEHICLE tracks observed now, each a polyline over the same frames of
   x, y, heading, vx, vy (ego frame), yaw rate, length, width (8 features), newest first, padded to 20 points;
 * **map** (``map_radius_m`` around the ego): LANE centrelines (x, y + traffic-light one-hot green / yellow /
@@ -41,20 +42,23 @@ urban-driver-150k    64     256      150,128
 
 Loss (:func:`imitation_loss`): masked mean of the squared (``l2``) or absolute (``l1``) x/y error plus the
 absolute wrapped heading error (the devkit's ImitationObjective is MSE on xy + L1 on heading), optimised by
-AdamW (weight decay) with a cosine learning-rate decay; agent dropout as augmentation.
+AdamW (weight decay) with a cosine learning-rate decay; agent dropout as augmentation (the devkit's
+kinematic-history perturbation is not implemented).
 
 Training entry point::
 
     python -m gcpgp_opt.predict.urban_driver train --preset urban-driver-150k --suite synthetic-diverse \\
-        --num-scenarios 300 --seed 1000 --max-steps 2000 --out checkpoints/urban-driver-150k
+        --num-scenarios 300 --seed 1000 --max-steps 600 --eval-every 100 --time-limit-s 470 \\
+        --out checkpoints/urban-driver-150k [--suite-dir <frozen suite folder>]
     python -m gcpgp_opt.predict.urban_driver params      # parameter counts of the presets
 
 Planner (:class:`UrbanDriverPlanner`, registered as ``urban-driver``, ``urban-driver-520k``,
 ``urban-driver-150k``): the predicted x/y are taken to the map frame and converted like the PGP planners
 (:func:`gcpgp_opt.predict.planners.mode_to_trajectory`: current state prepended, spline through the
-waypoints, heading/speed from the spline, 0.1 s, >= 8 s). A :class:`UrbanDriverFeatureError` or a model
-failure gives the braking trajectory along the route lane (``stop_trajectory``), counted as
-``fallback.features`` / ``fallback.model`` in :meth:`UrbanDriverPlanner.step_report`.
+waypoints, heading/speed from the spline, 0.1 s, >= 8 s; the predicted headings are trained but not used).
+A :class:`UrbanDriverFeatureError` or a model failure gives the braking trajectory along the route lane
+(``stop_trajectory``), counted as ``fallback.features`` / ``fallback.model`` in
+:meth:`UrbanDriverPlanner.step_report`.
 """
 
 from __future__ import annotations
