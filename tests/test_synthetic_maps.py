@@ -189,3 +189,23 @@ def test_roads_straight_and_curved():
         # parallel lanes of a roadblock are neighbours
         first = m.graph.lanes[fwd[0][0]]
         assert first.right_neighbor == fwd[1][0]
+
+
+def test_shoulders_widen_the_drivable_area_but_not_the_lanes() -> None:
+    """A 1 m shoulder ring is drivable (0.9 m outside a lane edge) but belongs to no lane; 1.1 m is off-road."""
+    import numpy as np
+
+    from gcpgp_opt.scenarios.synthetic_maps import SHOULDER_WIDTH_M, MapFamily, build_map
+
+    smap = build_map(np.random.default_rng(3), MapFamily.STRAIGHT_ROAD)
+    g = smap.graph
+    assert g.extra_drivable, "straight roads carry shoulders"
+    # the outermost forward lane: step outwards (to its right) from its right boundary
+    lane = max((ln for ln in g.lanes.values() if ln.right_neighbor is None), key=lambda ln: ln.length)
+    i = len(lane.centerline) // 2
+    p, h = lane.right_boundary[i], lane.headings[i]
+    right = np.array([np.sin(h), -np.cos(h)])
+    inside = p + (SHOULDER_WIDTH_M - 0.1) * right
+    outside = p + (SHOULDER_WIDTH_M + 0.1) * right
+    assert g.in_drivable_area(inside)[0] and not g.in_drivable_area(outside)[0]
+    assert g.lanes_containing(inside) == []

@@ -61,7 +61,7 @@ from gcpgp_opt.types import (
     VehicleParameters,
 )
 
-GENERATOR_VERSION = "synth-1.2"
+GENERATOR_VERSION = "synth-1.3"
 """Bumped whenever generated scenarios change (part of suite cache keys)."""
 
 MAX_ATTEMPTS = 40
