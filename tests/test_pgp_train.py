@@ -151,6 +151,7 @@ def test_train_command_end_to_end(small_scenario: Scenario, tmp_path: Path, monk
 
     fake = types.ModuleType("gcpgp_opt.scenarios.suite")
     fake.load_suite = load_suite  # type: ignore[attr-defined]
+    fake.GENERATOR_VERSION = "synth-test"  # type: ignore[attr-defined]
     monkeypatch.setitem(sys.modules, "gcpgp_opt.scenarios.suite", fake)
     out = tmp_path / "ck"
     argv = [
@@ -179,6 +180,7 @@ def test_train_command_end_to_end(small_scenario: Scenario, tmp_path: Path, monk
     ck = load_checkpoint(out / "model.pt")
     assert ck.feature_config.use_route_feature and ck.model_config.node_feat_size == 9
     assert "--variant node-features" in ck.meta.command and ck.meta.num_scenarios == 3
+    assert ck.meta.suite_version == "synth-test" and ck.meta.data_seed == 1000
     assert main([*argv[:-2], "--val-fraction", "0.34", "--epochs", "2", "--resume"]) == 0
     assert load_checkpoint(out / "last.pt").meta.epochs == 2
     assert main(["train", "--variant", "pgp", "--num-scenarios", "0", "--out", str(out)]) == 2

@@ -100,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
     from gcpgp_opt.predict.features import FeatureConfig
     from gcpgp_opt.predict.model import PGPModel, count_parameters
     from gcpgp_opt.predict.train import PGPFileConfig, fit, warm_start
-    from gcpgp_opt.scenarios.suite import load_suite
+    from gcpgp_opt.scenarios.suite import GENERATOR_VERSION, load_suite
 
     torch.set_num_threads(args.threads)
     file_cfg = load_config(PGPFileConfig, args.config)
@@ -192,6 +192,7 @@ def run(args: argparse.Namespace) -> int:
         variant=args.variant,
         data_seed=args.seed,
         suite=args.suite,
+        suite_version=GENERATOR_VERSION,
         num_scenarios=len(scenarios),
         command=command_line(args),
         git_commit=git_commit(),

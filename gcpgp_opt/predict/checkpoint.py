@@ -46,6 +46,7 @@ class CheckpointMeta:
         variant: ``pgp`` | ``node-features`` | ``soft-mask`` | ``hard-mask-train``.
         data_seed: scenario-suite seed of the training data.
         suite: suite name.
+        suite_version: scenario generator version of the suite (e.g. ``synth-1.3``; "" if unknown).
         num_scenarios: scenarios loaded (train + val).
         epochs: epochs trained when saved.
         command: the training command line.
@@ -57,6 +58,7 @@ class CheckpointMeta:
     variant: str = "pgp"
     data_seed: int = 0
     suite: str = ""
+    suite_version: str = ""
     num_scenarios: int = 0
     epochs: int = 0
     command: str = ""
