@@ -116,3 +116,23 @@ def test_tpi_uses_end_of_a_shorter_next_plan() -> None:
 
 def _shift(p: Trajectory, dx: float, dy: float) -> Trajectory:
     return Trajectory(p.time_s, p.x + dx, p.y + dy, p.heading, p.velocity, p.acceleration)
+
+
+def test_off_route_plan_share_threshold() -> None:
+    """8 s point 4.9 m from the route centreline is on route, 5.1 m is off route."""
+    import numpy as np
+
+    from gcpgp_opt.metrics.planning import off_route_plan_share
+    from gcpgp_opt.types import Trajectory
+
+    t = np.arange(81) * 0.1
+    line = np.array([[0.0, 0.0], [200.0, 0.0]])
+
+    def plan(y_end: float) -> Trajectory:
+        y = np.linspace(0.0, y_end, 81)
+        return Trajectory(t, 10 * t, y, np.zeros(81), np.full(81, 10.0), np.zeros(81))
+
+    assert off_route_plan_share([plan(4.9)], [line]) == 0.0
+    assert off_route_plan_share([plan(5.1)], [line]) == 1.0
+    assert off_route_plan_share([plan(5.1), plan(0.0), plan(-6.0), plan(1.0)], [line]) == 0.5
+    assert np.isnan(off_route_plan_share([], [line]))

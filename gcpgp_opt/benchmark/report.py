@@ -94,6 +94,10 @@ def summarize(run: BenchmarkRun) -> tuple[dict[str, Any], dict[str, Any]]:
             "failures": int(sum(r.failed for r in rows)),
             "simulation_errors": int(sum(r.error is not None for r in rows)),
             "fallbacks": dict(sorted(fallbacks.items())),
+            "extras": {
+                k: finite_mean(r.extras.get(k, float("nan")) for r in rows)
+                for k in sorted({k for r in rows for k in r.extras})
+            },
         }
         timings_pl[name] = {
             RUNTIME_KEY: _percentiles(runtimes),

@@ -153,6 +153,7 @@ class ScenarioResult:
     metrics_ms: float
     simulate_s: float
     render_path: str | None = None
+    extras: dict[str, float] = field(default_factory=dict)
 
 
 # ------------------------------------------------------------------------------------------------ loading
@@ -323,7 +324,20 @@ def run_planner_on_scenario(
         metrics_ms=(t2 - t1) * 1e3,
         simulate_s=t1 - t0,
         render_path=render_path,
+        extras=_history_extras(history),
     )
+
+
+def _history_extras(history: Any) -> dict[str, float]:
+    """Per-scenario statistics beyond the nuPlan metrics (``extras`` in summary.json): the share of plans whose
+    8 s point is > 5 m from every on-route lane centreline (route compliance, GC-PGP paper)."""
+    from gcpgp_opt.metrics.planning import off_route_plan_share
+
+    if history.error is not None or not history.trajectories:
+        return {}
+    sc = history.scenario
+    lines = [sc.map.lanes[lid].centerline for lid in sorted(sc.route.on_route_lane_ids) if lid in sc.map.lanes]
+    return {"off_route_plan_share": off_route_plan_share(history.trajectories, lines)}
 
 
 def run_task(task: ScenarioTask) -> list[ScenarioResult]:

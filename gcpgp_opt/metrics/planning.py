@@ -76,3 +76,33 @@ def temporal_plan_instability(trajectories: Sequence[Trajectory], dt: float) -> 
     steps = plan_instability_steps(trajectories, dt)
     ok = np.isfinite(steps)
     return float(steps[ok].mean()) if ok.any() else float("nan")
+
+
+OFF_ROUTE_THRESHOLD_M = 5.0
+"""[m] a plan is off route when its 8 s point is farther than this from every on-route lane centreline
+(the GC-PGP paper's route-compliance notion, the same 5 m as the ``filter-on-route`` baseline)."""
+
+
+def off_route_plan_share(
+    trajectories: Sequence[Trajectory],
+    centerlines: Sequence[FloatArray],
+    threshold_m: float = OFF_ROUTE_THRESHOLD_M,
+    horizon_s: float = float(HORIZON_S),
+) -> float:
+    """Share of plans whose point at ``horizon_s`` (rear axle; the end point if shorter) lies farther than
+    ``threshold_m`` [m] from every on-route centreline ((P, 2) polylines). NaN without plans or centrelines."""
+    import shapely
+
+    if not trajectories or not centerlines:
+        return float("nan")
+    pts = []
+    for tr in trajectories:
+        tq = min(horizon_s, float(tr.time_s[-1]))
+        x, y = float(np.interp(tq, tr.time_s, tr.x)), float(np.interp(tq, tr.time_s, tr.y))
+        if np.isfinite(x) and np.isfinite(y):
+            pts.append((x, y))
+    if not pts:
+        return float("nan")
+    lines = shapely.MultiLineString([np.asarray(c, np.float64) for c in centerlines])
+    d = shapely.distance(lines, shapely.points(np.asarray(pts)))
+    return float(np.mean(np.asarray(d) > threshold_m))
