@@ -41,7 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-per-file", type=int, default=None, help="keep at most N scenarios per file (random)")
 
 
-def _print_types(counts: Mapping[object, int]) -> None:
+def _print_types(counts: Mapping[str, int] | Mapping[object, int]) -> None:
     rows = [(str(getattr(k, "value", k)), int(v)) for k, v in counts.items()]
     width = max([len("type"), *(len(r[0]) for r in rows)])
     print(f"{'type':<{width}}  count")
