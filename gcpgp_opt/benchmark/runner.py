@@ -49,7 +49,7 @@ class BenchmarkConfig:
         planners: registry names, in table order.
         mode: simulation mode.
         suite: synthetic suite name (ignored when ``scenario_dir`` is set; then it is reported as ``commonroad``).
-        num_scenarios: number of scenarios (the first N of the suite / of the CommonRoad files).
+        num_scenarios: number of scenarios (the first N of the suite; for CommonRoad, N taken round-robin over the files).
         seed: suite seed.
         scenario_dir: CommonRoad file or directory instead of a synthetic suite.
         workers: local worker processes (1 = serial in this process).
@@ -157,6 +157,21 @@ class ScenarioResult:
 
 
 # ------------------------------------------------------------------------------------------------ loading
+def _spread_over_sources(scenarios: list[Scenario], num: int) -> list[Scenario]:
+    """At most ``num`` scenarios, taken round-robin over their source files (file order, then candidate
+    order), so a small CommonRoad run covers every recorded scene instead of the first file's egos."""
+    by_source: dict[str, list[Scenario]] = {}
+    for sc in scenarios:
+        by_source.setdefault(sc.source, []).append(sc)
+    queues = list(by_source.values())
+    out: list[Scenario] = []
+    depth = 0
+    while len(out) < num and any(depth < len(q) for q in queues):
+        out.extend(q[depth] for q in queues if depth < len(q))
+        depth += 1
+    return out[:num]
+
+
 def load_scenarios(config: BenchmarkConfig) -> tuple[list[Scenario], list[str]]:
     """The scenarios of a run and the load problems worth reporting (CommonRoad skips)."""
     notes: list[str] = []
@@ -169,7 +184,7 @@ def load_scenarios(config: BenchmarkConfig) -> tuple[list[Scenario], list[str]]:
         scenarios, report = load_commonroad_scenarios(path, seed=config.seed, progress=config.progress)
         for reason, n in sorted(report.skipped.items()):
             notes.append(f"commonroad: {n} candidate(s) skipped: {reason}")
-        scenarios = scenarios[: config.num_scenarios]
+        scenarios = _spread_over_sources(scenarios, config.num_scenarios)
     else:
         from gcpgp_opt.scenarios.suite import load_suite
 
