@@ -196,3 +196,15 @@ def test_commonroad_scenario_dir(tmp_path: Path, shared_data_dir: Path) -> None:
     summary, _ = write_outputs(run, tmp_path)
     assert summary["suite"] == "commonroad" and 1 <= summary["num_scenarios"] <= 2
     assert set(summary["planners"]["idm"]["metrics"]) == set(CLOSED_LOOP_KEYS)
+
+
+def test_commonroad_selection_spreads_over_files() -> None:
+    """A small CommonRoad run takes scenarios round-robin over the recorded files."""
+    from types import SimpleNamespace
+
+    from gcpgp_opt.benchmark.runner import _spread_over_sources
+
+    scs = [SimpleNamespace(source=f"commonroad:{f}", i=i) for f in "abc" for i in range(3 if f != "b" else 1)]
+    got = _spread_over_sources(scs, 5)  # type: ignore[arg-type]
+    assert [(s.source[-1], s.i) for s in got] == [("a", 0), ("b", 0), ("c", 0), ("a", 1), ("c", 1)]
+    assert len(_spread_over_sources(scs, 100)) == len(scs)  # type: ignore[arg-type]

@@ -49,7 +49,8 @@ class BenchmarkConfig:
         planners: registry names, in table order.
         mode: simulation mode.
         suite: synthetic suite name (ignored when ``scenario_dir`` is set; then it is reported as ``commonroad``).
-        num_scenarios: number of scenarios (the first N of the suite; for CommonRoad, N taken round-robin over the files).
+        num_scenarios: number of scenarios (the first N of the suite; for CommonRoad, N taken round-robin
+            over the recorded files).
         seed: suite seed.
         scenario_dir: CommonRoad file or directory instead of a synthetic suite.
         workers: local worker processes (1 = serial in this process).
