@@ -44,7 +44,6 @@ from typing import Any
 
 import numpy as np
 
-from gcpgp_opt.metrics.boxes import box_corners, boxes_overlap
 from gcpgp_opt.opt.candidates import (
     CandidateKind,
     CandidateSet,
@@ -68,7 +67,7 @@ from gcpgp_opt.opt.smoothing import (
 )
 from gcpgp_opt.planners.base import AbstractPlanner, PlannerInitialization, PlannerInput
 from gcpgp_opt.planners.centerline import CenterlineError, RoutePath, route_centerline
-from gcpgp_opt.planners.forecast import ObjectForecast, constant_velocity_forecast, red_light_forecast
+from gcpgp_opt.planners.forecast import ObjectForecast, step_forecast
 from gcpgp_opt.planners.pdm_closed import PDMClosedConfig, braking_trajectory
 from gcpgp_opt.planners.pdm_scorer import ScoringContext
 from gcpgp_opt.sim.bicycle import BicycleState, KinematicBicycle
@@ -516,32 +515,24 @@ class GCPGPOptPlanner(AbstractPlanner):
         assert self._init is not None
         fc = self.config.forecast
         params = self._init.ego_params
-        agents = current_input.agent_history
-        k = agents.num_steps - 1
-        if agents.num_agents:
-            ego_c = box_corners(centre[0], centre[1], heading, params.length, params.width)
-            ag_c = box_corners(
-                agents.x[:, k], agents.y[:, k], agents.heading[:, k], agents.length[:, k], agents.width[:, k]
-            )
-            hit = boxes_overlap(ego_c[None], ag_c) & agents.valid[:, k]
-            self._collided.update(int(i) for i in agents.track_id[hit])
-        objects = constant_velocity_forecast(
-            agents,
+        return step_forecast(
+            self._init.map,
+            self._init.route.on_route_lane_ids,
+            current_input.agent_history,
+            current_input.red_lights,
             centre,
+            heading,
+            params.length,
+            params.width,
             times,
+            self._collided,
             radius=fc.radius_m,
             max_vehicles=fc.max_vehicles,
             max_pedestrians=fc.max_pedestrians,
             max_bicycles=fc.max_bicycles,
             max_static=fc.max_static,
-            exclude_ids=self._collided,
+            red_light_depth=fc.red_light_depth_m,
         )
-        graph = self._init.map
-        connectors = [lid for lid in sorted(self._init.route.on_route_lane_ids) if graph.lanes[lid].is_connector]
-        red = red_light_forecast(
-            graph, connectors, current_input.red_lights, centre, times, depth=fc.red_light_depth_m, radius=fc.radius_m
-        )
-        return ObjectForecast.concatenate([objects, red])
 
     def _predict(
         self, current_input: PlannerInput, pose: tuple[float, float, float], speed: float, t_grid: FloatArray

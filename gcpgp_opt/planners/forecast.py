@@ -205,3 +205,54 @@ def red_light_forecast(
         width=arr[:, 3].copy(),
         speed=np.zeros(n),
     )
+
+
+def step_forecast(
+    graph: LaneGraph,
+    on_route_lane_ids: Collection[str],
+    agents: AgentTracks,
+    red_lights: Collection[str],
+    centre: tuple[float, float],
+    heading: float,
+    ego_length: float,
+    ego_width: float,
+    times: FloatArray,
+    collided: set[int],
+    *,
+    radius: float,
+    max_vehicles: int,
+    max_pedestrians: int,
+    max_bicycles: int,
+    max_static: int,
+    red_light_depth: float,
+) -> ObjectForecast:
+    """One planning step's forecast (PDM recipe step 5, shared by ``pdm-closed`` and ``gcpgp-opt``).
+
+    Tracks overlapping the ego box now are added to ``collided`` (the caller's per-scenario set: a track
+    collides once and is then ignored), then the constant-velocity forecast of the remaining objects within
+    ``radius`` [m] (per-class caps) is joined with the RED on-route connectors as static obstacles.
+    """
+    from gcpgp_opt.metrics.boxes import boxes_overlap
+
+    k = agents.num_steps - 1
+    if agents.num_agents:
+        ego_c = box_corners(centre[0], centre[1], heading, ego_length, ego_width)
+        ag_c = box_corners(
+            agents.x[:, k], agents.y[:, k], agents.heading[:, k], agents.length[:, k], agents.width[:, k]
+        )
+        hit = boxes_overlap(ego_c[None], ag_c) & agents.valid[:, k]
+        collided.update(int(i) for i in agents.track_id[hit])
+    objects = constant_velocity_forecast(
+        agents,
+        centre,
+        times,
+        radius=radius,
+        max_vehicles=max_vehicles,
+        max_pedestrians=max_pedestrians,
+        max_bicycles=max_bicycles,
+        max_static=max_static,
+        exclude_ids=collided,
+    )
+    connectors = [lid for lid in sorted(on_route_lane_ids) if graph.lanes[lid].is_connector]
+    red = red_light_forecast(graph, connectors, red_lights, centre, times, depth=red_light_depth, radius=radius)
+    return ObjectForecast.concatenate([objects, red])

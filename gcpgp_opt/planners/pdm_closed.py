@@ -36,10 +36,9 @@ from typing import Any
 
 import numpy as np
 
-from gcpgp_opt.metrics.boxes import box_corners, boxes_overlap
 from gcpgp_opt.planners.base import AbstractPlanner, PlannerInitialization, PlannerInput
 from gcpgp_opt.planners.centerline import CenterlineError, RoutePath, frenet_boxes, route_centerline
-from gcpgp_opt.planners.forecast import ObjectForecast, constant_velocity_forecast, red_light_forecast
+from gcpgp_opt.planners.forecast import ObjectForecast, step_forecast
 from gcpgp_opt.planners.pdm_scorer import PDMScorerConfig, ProposalScores, ScoringContext, score_proposals
 from gcpgp_opt.sim.bicycle import BicycleState, KinematicBicycle
 from gcpgp_opt.sim.controller import BicycleRollout, TwoStageController
@@ -422,38 +421,24 @@ class PDMClosedPlanner(AbstractPlanner):
     ) -> ObjectForecast:
         assert self._init is not None
         cfg = self.config
-        agents = current_input.agent_history
-        k = agents.num_steps - 1
-        if agents.num_agents:
-            ego_c = box_corners(centre[0], centre[1], heading, params.length, params.width)
-            ag_c = box_corners(
-                agents.x[:, k], agents.y[:, k], agents.heading[:, k], agents.length[:, k], agents.width[:, k]
-            )
-            hit = boxes_overlap(ego_c[None], ag_c) & agents.valid[:, k]
-            self._collided.update(int(i) for i in agents.track_id[hit])
-        objects = constant_velocity_forecast(
-            agents,
+        return step_forecast(
+            self._init.map,
+            self._init.route.on_route_lane_ids,
+            current_input.agent_history,
+            current_input.red_lights,
             centre,
+            heading,
+            params.length,
+            params.width,
             times,
+            self._collided,
             radius=cfg.forecast_radius_m,
             max_vehicles=cfg.max_vehicles,
             max_pedestrians=cfg.max_pedestrians,
             max_bicycles=cfg.max_bicycles,
             max_static=cfg.max_static,
-            exclude_ids=self._collided,
+            red_light_depth=cfg.red_light_depth_m,
         )
-        graph = self._init.map
-        connectors = [lid for lid in sorted(self._init.route.on_route_lane_ids) if graph.lanes[lid].is_connector]
-        red = red_light_forecast(
-            graph,
-            connectors,
-            current_input.red_lights,
-            centre,
-            times,
-            depth=cfg.red_light_depth_m,
-            radius=cfg.forecast_radius_m,
-        )
-        return ObjectForecast.concatenate([objects, red])
 
     def _speed_limit(self, centerline: RoutePath, s: float) -> float:
         """[m/s] speed limit of the centreline lane at arc length s (fallback when unknown)."""
