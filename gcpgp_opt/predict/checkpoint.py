@@ -157,6 +157,24 @@ def save_checkpoint(
     return p
 
 
+def read_checkpoint_payload(path: Path, checkpoint_format: str, train_hint: str) -> dict[str, Any]:
+    """The raw payload dict of a checkpoint file of ``checkpoint_format`` (torch ``weights_only`` load).
+
+    Raises:
+        FileNotFoundError: no such file (the message names ``train_hint``, the command that makes one).
+        CheckpointError: unreadable file or another format (one-line message naming the file).
+    """
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: checkpoint not found (train one with `{train_hint}`)")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - torch raises many types for corrupt files
+        raise CheckpointError(f"{path}: not a readable checkpoint ({type(exc).__name__})") from exc
+    if not isinstance(payload, dict) or payload.get("format") != checkpoint_format:
+        raise CheckpointError(f"{path}: not a {checkpoint_format} file")
+    return payload
+
+
 def load_checkpoint(
     path: str | os.PathLike[str],
     expected_model_config: PGPConfig | None = None,
@@ -177,14 +195,7 @@ def load_checkpoint(
         CheckpointError: unreadable or incompatible checkpoint (one-line message).
     """
     p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"{p}: checkpoint not found (train one with `gcpgp-opt train`)")
-    try:
-        payload = torch.load(p, map_location="cpu", weights_only=True)
-    except Exception as exc:  # noqa: BLE001 - torch raises many types for corrupt files
-        raise CheckpointError(f"{p}: not a readable checkpoint ({type(exc).__name__})") from exc
-    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"{p}: not a {CHECKPOINT_FORMAT} file")
+    payload = read_checkpoint_payload(p, CHECKPOINT_FORMAT, "gcpgp-opt train")
     mcfg = _model_config_from_dict(payload["model_config"])
     fcfg = _feature_config_from_dict(payload["feature_config"])
     if expected_model_config is not None and mcfg != expected_model_config:

@@ -86,7 +86,7 @@ from torch import nn
 from gcpgp_opt.maps.lane_graph import LaneGraph, polyline_arclength
 from gcpgp_opt.maps.route import Route
 from gcpgp_opt.planners.base import AbstractPlanner, PlannerInitialization, PlannerInput
-from gcpgp_opt.predict.checkpoint import CheckpointError, CheckpointMeta, git_commit
+from gcpgp_opt.predict.checkpoint import CheckpointError, CheckpointMeta, git_commit, read_checkpoint_payload
 from gcpgp_opt.predict.features import FeatureError, to_ego_frame
 from gcpgp_opt.predict.planners import (
     CHECKPOINT_DIR,
@@ -1007,14 +1007,7 @@ def load_checkpoint(
             version that differs from the current feature code, or weights that do not fit (one line).
     """
     p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"{p}: checkpoint not found (train: python -m gcpgp_opt.predict.urban_driver train)")
-    try:
-        payload = torch.load(p, map_location="cpu", weights_only=True)
-    except Exception as exc:  # noqa: BLE001 - torch raises many types for corrupt files
-        raise CheckpointError(f"{p}: not a readable checkpoint ({type(exc).__name__})") from exc
-    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"{p}: not a {CHECKPOINT_FORMAT} file")
+    payload = read_checkpoint_payload(p, CHECKPOINT_FORMAT, "python -m gcpgp_opt.predict.urban_driver train")
     mcfg = _from_dict(UrbanDriverConfig, payload.get("model_config"), "model", p)
     fcfg = _from_dict(UrbanDriverFeatureConfig, payload.get("feature_config"), "feature", p)
     if expected_model_config is not None and mcfg != expected_model_config:
