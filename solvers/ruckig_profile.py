@@ -30,6 +30,7 @@ import numpy as np
 from solvers.status import SolveStatus
 
 _V_STOP_EPS = 1e-9  # [m/s] a sample at or below this speed after moving counts as stopped
+_SYNC_RETRY = (1.02, 1.05)  # [-] stretch factors of a segment duration after a failed ruckig synchronisation
 
 
 def _err_text(err: Exception) -> str:
@@ -411,6 +412,31 @@ class RuckigProfiler:
             return self._sample(rows, t_end, status, level, self.limits, "; ".join(msgs), t_star)
         return self._emergency(st0, "; ".join(msgs))
 
+    def _segment(
+        self,
+        state: tuple[float, float, float],
+        target: tuple[float, float, float],
+        velocity_interface: bool,
+        min_duration: float,
+        t_offset: float,
+    ) -> tuple[list[tuple[float, ...]], float]:
+        """One chain segment; ruckig's duration synchronisation ("step 2") can fail numerically for a feasible
+        target, so the segment is retried with the duration stretched by ``_SYNC_RETRY`` and then time-optimal
+        (the chain then reaches the knot early and the next segment gets the extra time). Raises RuckigError
+        when the target itself is unreachable (step 1)."""
+        import ruckig
+
+        err: ruckig.RuckigError | None = None
+        for duration in (min_duration, *(min_duration * f for f in _SYNC_RETRY), None):
+            try:
+                return self._calc(self.limits, state, target, velocity_interface, duration, t_offset)
+            except ruckig.RuckigError as e:
+                if "step 1" in str(e):
+                    raise
+                err = e
+        assert err is not None
+        raise err
+
     def _chain(
         self, st0: tuple[float, float, float], knots: list[np.ndarray], velocity_interface: bool, t0: float
     ) -> tuple[list[tuple[float, ...]], float]:
@@ -421,9 +447,7 @@ class RuckigProfiler:
         for k in range(kt.size):
             if kt[k] <= t_now + 1e-6 or t_now >= horizon:
                 continue  # running late: skip knots already passed
-            seg, dur = self._calc(
-                self.limits, state, (ks[k], kv[k], ka[k]), velocity_interface, float(kt[k] - t_now), t_now
-            )
+            seg, dur = self._segment(state, (ks[k], kv[k], ka[k]), velocity_interface, float(kt[k] - t_now), t_now)
             rows.extend(seg[:-1])
             state = _to_pieces(seg).end_state(t_now + dur)
             t_now += dur

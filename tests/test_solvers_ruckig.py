@@ -121,3 +121,30 @@ def test_invalid_input_and_limits_validation():
     assert RuckigProfiler(LIM).cruise(float("nan"), 0.0, 5.0).status is SolveStatus.INVALID_INPUT
     with pytest.raises(ValueError):
         LongitudinalLimits(v_max=10.0, a_max=2.0, a_min=1.0, j_max=4.0)
+
+
+def test_failed_duration_synchronisation_is_retried_instead_of_dropping_the_position_chain():
+    # a segment (found in closed loop) whose exact 1 s duration ruckig cannot synchronise ("step 2") although
+    # the target is reachable: the chain retries it (stretched, then time-optimal) and stays on the position
+    # interface instead of falling back to velocity tracking
+    lim = LongitudinalLimits(v_max=12.35, a_max=0.976, a_min=-3.3, j_max=3.3)
+    prof = RuckigProfiler(limits=lim, emergency_limits=lim, dt=0.1, n_samples=81)
+    state, target = (0.0, 7.091518870848174, -0.8527003310277493), (6.251588289694629, 5.554972273497966, -0.76899)
+    with pytest.raises(ruckig.RuckigError, match="step 2"):
+        prof._calc(lim, state, target, False, 1.0, 0.0)
+    r = prof.track(
+        state[1], state[2], np.array([1.0]), np.array([target[0]]), np.array([target[1]]), np.array([target[2]])
+    )
+    assert r.status is SolveStatus.OPTIMAL and r.fallback is FallbackLevel.NONE
+    assert r.limits_ok(tol=1e-6)
+    t_knot = float(np.interp(target[0], r.s, r.t))
+    assert 0.5 < t_knot < 1.2
+    assert float(np.interp(t_knot, r.t, r.v)) == pytest.approx(target[1], abs=0.05)
+
+
+def test_unreachable_knot_still_falls_back_to_velocity_tracking():
+    # +0.5 m/s within 4.6 m at a_max 0.33 m/s^2 from 4.3 m/s is unreachable without reversing: step 1 fails
+    lim = LongitudinalLimits(v_max=15.0, a_max=0.33, a_min=-3.3, j_max=3.3)
+    prof = RuckigProfiler(limits=lim, emergency_limits=lim, dt=0.1, n_samples=81)
+    r = prof.track(4.327, 0.269, np.array([1.0]), np.array([4.589]), np.array([4.836]), np.array([0.283]))
+    assert r.fallback is FallbackLevel.VELOCITY_TRACK and "step 1" in r.message

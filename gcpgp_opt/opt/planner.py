@@ -59,6 +59,7 @@ from gcpgp_opt.opt.config import GCPGPOptConfig, load_opt_config
 from gcpgp_opt.opt.cost import CandidateScores, score_candidates
 from gcpgp_opt.opt.selector import Selection, select_candidate
 from gcpgp_opt.opt.smoothing import (
+    ArcLength,
     CasadiStage,
     ComposedPlan,
     ObjectsInFrame,
@@ -455,28 +456,35 @@ class GCPGPOptPlanner(AbstractPlanner):
         qp_result = None
         fb_speed = fb_casadi = False
         t_casadi = 0.0
+        # arc length of the planned path: ruckig's profile (and so the executed plan's v, a, jerk) lives in it
+        reach = max(float(path.s[-1]) - s0, float(cs[-1]) - s0, init[0] * cfg.horizon_s + 0.5 * 2.0 * cfg.horizon_s**2)
+        arc = ArcLength.build(frame.ref, path, s0, reach + 20.0)
         if emergency:
             prof, flags = self._smoother.emergency_profile(init)
             t2 = time.perf_counter()
         else:
             cs = self._blend_previous(cs, prev_s)
             cand_v = np.maximum(np.gradient(cs, cfg.dt_s), 0.0)
+            f0 = float(arc.factor[0])
+            init_st = (init[0] / f0, init[1] / f0)  # the QPs work in station rates ds/dt
             bounds = self._smoother.speed_bounds(
-                frame, path, s0, init[0], cs, cand_v, objects, current_input.red_lights
+                frame, path, s0, init_st[0], cs, cand_v, objects, current_input.red_lights, arc
             )
-            splan, fb_speed = self._smoother.plan_speed(bounds, init)
+            splan, fb_speed = self._smoother.plan_speed(bounds, init_st)
             qp_result = splan.result
             reference = None
             if self._refinement_on():
                 tc = time.perf_counter()
-                path, reference = self._refine(frame, path, s0, qp_result, current_input)
+                path, reference = self._refine(frame, path, s0, qp_result, current_input, arc)
                 fb_casadi = reference is None
+                if reference is not None:
+                    arc = ArcLength.build(frame.ref, path, s0, reach + 20.0)
                 t_casadi = time.perf_counter() - tc
             t2 = time.perf_counter()
-            prof, flags = self._smoother.profile(splan, init, reference)
+            prof, flags = self._smoother.profile(splan, init, arc, reference)
         t3 = time.perf_counter()
         tm["speed_qp"], tm["casadi"], tm["ruckig"] = t2 - t1 - t_casadi, t_casadi, t3 - t2
-        plan = compose(frame, path, s0, prof)
+        plan = compose(frame, path, s0, prof, arc)
         tm["compose"] = time.perf_counter() - t3
         all_flags = {"path_qp": float(fb_path), "speed_qp": float(fb_speed), "casadi": float(fb_casadi), **flags}
         return _Smoothed(plan, all_flags, qp_result, tm)
@@ -637,6 +645,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         s0: float,
         qp_result: SpeedQPResult | None,
         current_input: PlannerInput,
+        arc: ArcLength,
     ) -> tuple[PathPlan, SampledProfile | None]:
         """Optional CasADi stage between the speed QP and ruckig: (path, refined station profile).
 
@@ -647,7 +656,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         ref = self._refiner
         if ref is None or qp_result is None:
             return path, None
-        qp = qp_plan(frame, path, s0, qp_result, self._smoother.t)
+        qp = qp_plan(frame, path, s0, qp_result, self._smoother.t, arc)
         ego = current_input.ego_state
         state = (
             float(qp.x[0]),

@@ -425,8 +425,13 @@ class Smoother:
         cand_v: FloatArray,
         objects: ObjectsInFrame,
         red_connectors: Collection[str],
+        arc: ArcLength | None = None,
     ) -> SpeedPlan:
-        """v_max, s_hi and references on the output grid (step 2 of the module recipe)."""
+        """v_max, s_hi and references on the output grid (step 2 of the module recipe).
+
+        All speeds are station rates ds/dt (``v0`` included); with ``arc`` the legal and curvature limits,
+        which bound the speed along the path, are divided by the Frenet factor d sigma / d s.
+        """
         c = self.cfg
         sq = c.speed_qp
         t = self.t
@@ -443,6 +448,8 @@ class Smoother:
             np.minimum(np.sqrt(sq.a_lat_max_mps2 / ak), sq.yaw_rate_max_radps / ak), sq.v_curve_min_mps
         )
         v_station = np.minimum(v_curve, frame.speed_limit_at(ps))
+        if arc is not None:
+            v_station = v_station / arc.factor_at(ps - s0)
         vmax = curvature_speed_limit(c.dt_s, v_ref, ps - s0, np.zeros_like(ps), v_station, 1.0, 0.0, 0.0)
         vmax = np.minimum(vmax, c.limits.v_max_mps)
         # never ask for more braking than the QP can deliver (Apollo's retry with v <= max(limit, v0))
@@ -586,31 +593,47 @@ class Smoother:
 
     # -------------------------------------------------------------------------------------------- 3. profile
     def profile(
-        self, plan: SpeedPlan, init: tuple[float, float], reference: SampledProfile | None = None
+        self,
+        plan: SpeedPlan,
+        init: tuple[float, float],
+        arc: ArcLength,
+        reference: SampledProfile | None = None,
     ) -> tuple[ProfileResult, dict[str, float]]:
-        """Executed jerk-limited profile (relative stations from 0); returns (profile, fallback flags).
+        """Executed jerk-limited profile in arc length sigma from the ego; returns (profile, fallback flags).
 
-        ``reference`` (the CasADi-refined station profile) replaces the speed-QP solution as ruckig's knots.
+        ``init`` = the ego's (speed [m/s], acceleration [m/s^2]) along its path. The speed QP's station knots
+        (or those of ``reference``, the CasADi-refined station profile) are mapped to arc length with ``arc``
+        (sigma, v f, a f); the ST checks map the profile back to stations.
         """
         c = self.cfg
         rk = c.ruckig_limits()
         v0 = max(float(init[0]), 0.0)
         a0 = float(np.clip(init[1], rk["a_min"], rk["a_max"]))
-        v_cap = float(max(np.max(plan.v_max), 0.5))
+        v_cap = float(max(np.max(plan.v_max) * float(np.max(arc.factor)), 0.5))
+        slack = 1.0 + c.ruckig.limit_slack
+        source: SpeedQPResult | SampledProfile | None = reference if reference is not None else plan.result
+        a_hi, a_lo = min(rk["a_max"], plan.a_max * slack), rk["a_min"]
+        if source is not None:
+            # the knots' own arc-length acceleration a f + v^2 f' must stay reachable: ruckig limits tighter than
+            # the tracked plan make segments infeasible (a position target it cannot reach without reversing)
+            s_q, v_q, a_q = source.sample(plan.t)
+            a_sig = a_q * arc.factor_at(s_q) + v_q**2 * arc.dfactor_at(s_q)
+            a_hi = max(a_hi, float(np.max(a_sig)) * slack)
+            a_lo = min(a_lo, float(np.min(a_sig)) * slack)
         self._profiler.limits = LongitudinalLimits(
             v_max=v_cap,
-            a_max=min(rk["a_max"], max(plan.a_max * (1.0 + c.ruckig.limit_slack), a0, 0.3)),
-            a_min=rk["a_min"],
+            a_max=min(c.limits.a_max_mps2, max(a_hi, a0, 0.3)),
+            a_min=max(c.limits.a_min_mps2, a_lo),
             j_max=rk["j_max"],
         )
         flags = {"ruckig": 0.0, "ruckig_st": 0.0}
         s_stop = float(np.min(plan.s_hi))
-        source: SpeedQPResult | SampledProfile | None = reference if reference is not None else plan.result
         if source is not None:
             kt, s_k, v_k, a_k = _profile_knots(source, np.asarray(c.ruckig.knot_times_s))
-            prof = self._profiler.track(v0, a0, kt, s_k, v_k, a_k)
+            f_k = arc.factor_at(s_k)
+            prof = self._profiler.track(v0, a0, kt, arc.to_sigma(s_k), v_k * f_k, a_k * f_k)
         else:
-            prof = self._fallback_profile(plan, v0, a0, v_cap, s_stop)
+            prof = self._fallback_profile(plan, v0, a0, v_cap, s_stop, arc)
         if prof.status is SolveStatus.INVALID_INPUT or not np.all(np.isfinite(prof.s)):
             flags["ruckig"] = 1.0
             return self._safe_profile(v0), flags
@@ -619,9 +642,9 @@ class Smoother:
         # ruckig knows no obstacles: a profile overrunning a hard ST bound is replaced by a stop before it
         planned = source.s if source is not None else 0.0  # both on the output grid plan.t
         limit = np.maximum(plan.s_hard, planned) + c.ruckig.st_tolerance_m
-        if np.any(prof.s > limit):
+        if np.any(arc.to_station(prof.s) > limit):
             flags["ruckig_st"] = 1.0
-            stop = float(max(np.min(plan.s_hard), 0.0))
+            stop = float(arc.to_sigma(np.array([max(float(np.min(plan.s_hard)), 0.0)]))[0])
             prof2 = self._profiler.stop_at(v0, a0, stop)
             if prof2.status is SolveStatus.INVALID_INPUT or not np.all(np.isfinite(prof2.s)):
                 flags["ruckig"] = 1.0
@@ -631,17 +654,19 @@ class Smoother:
             prof = prof2
         return prof, flags
 
-    def _fallback_profile(self, plan: SpeedPlan, v0: float, a0: float, v_cap: float, s_stop: float) -> ProfileResult:
+    def _fallback_profile(
+        self, plan: SpeedPlan, v0: float, a0: float, v_cap: float, s_stop: float, arc: ArcLength
+    ) -> ProfileResult:
         """Without a speed-QP solution: the fastest ruckig cruise (fractions of the candidate's speed) that stays
-        below the ST upper bound, else a stop before the bound's minimum."""
+        below the ST upper bound, else a stop before the bound's minimum (stations mapped with ``arc``)."""
         v_target = float(min(plan.v_ref[min(30, len(plan.v_ref) - 1)], v_cap))
         tol = self.cfg.ruckig.st_tolerance_m
         for frac in (1.0, 0.75, 0.5, 0.25):
             prof = self._profiler.cruise(v0, a0, frac * v_target)
-            if prof.status is SolveStatus.OPTIMAL and np.all(prof.s <= plan.s_hi + tol):
+            if prof.status is SolveStatus.OPTIMAL and np.all(arc.to_station(prof.s) <= plan.s_hi + tol):
                 return prof
         if np.isfinite(s_stop):
-            return self._profiler.stop_at(v0, a0, max(s_stop, 0.0))
+            return self._profiler.stop_at(v0, a0, float(arc.to_sigma(np.array([max(s_stop, 0.0)]))[0]))
         return self._profiler.cruise(v0, a0, 0.0)
 
     def emergency_profile(self, init: tuple[float, float]) -> tuple[ProfileResult, dict[str, float]]:
@@ -768,6 +793,71 @@ def _nudge_static(
     return lo, hi
 
 
+# ------------------------------------------------------------------------------------------------ arc length
+_ARC_STEP_M = 0.5  # [m] station spacing of the arc-length table
+_MIN_FACTOR = 0.05  # [-] floor of d sigma / d s (1 - kappa_r l -> 0 only at the reference's centre of curvature)
+
+
+@dataclass(frozen=True)
+class ArcLength:
+    """Arc length sigma of the planned path l(s) as a function of the reference station (both from the ego).
+
+    ruckig's profile lives in sigma (the distance the rear axle actually travels), so its speed, acceleration
+    and jerk limits are the executed plan's own; the QPs and the ST bounds live in reference stations s.
+    ``d sigma / d s = sqrt((1 - kappa_r l)^2 + l'^2)`` (the Frenet metric), integrated with the trapezoid rule.
+
+    Attributes:
+        s: (M,) [m] stations relative to the planning station s0, from 0, strictly increasing.
+        sigma: (M,) [m] arc length from the ego, strictly increasing.
+        factor: (M,) [-] d sigma / d s; beyond the table both maps continue with the last factor.
+    """
+
+    s: FloatArray
+    sigma: FloatArray
+    factor: FloatArray
+
+    def __post_init__(self) -> None:
+        if not (self.s.ndim == 1 and self.s.shape == self.sigma.shape == self.factor.shape and self.s.shape[0] >= 2):
+            raise ValueError("ArcLength arrays must be (M,) with M >= 2")
+        if not (np.all(np.diff(self.s) > 0) and np.all(np.diff(self.sigma) > 0) and np.all(self.factor > 0)):
+            raise ValueError("ArcLength must be strictly increasing with a positive factor")
+
+    @classmethod
+    def build(cls, ref: ReferencePath, path: PathPlan, s0: float, length: float) -> ArcLength:
+        """Table over stations [0, ``length``] [m] relative to ``s0`` along reference ``ref``."""
+        n = max(int(math.ceil(max(length, 1.0) / _ARC_STEP_M)) + 1, 2)
+        s_rel = np.arange(n, dtype=np.float64) * _ARC_STEP_M
+        l, dl, _ = path.sample(s0 + s_rel)
+        _, _, _, kr = ref.interpolate(s0 + s_rel)
+        f = np.maximum(np.sqrt((1.0 - kr * l) ** 2 + dl**2), _MIN_FACTOR)
+        sigma = np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * _ARC_STEP_M)])
+        return cls(s_rel, sigma, f)
+
+    def to_sigma(self, s_rel: FloatArray) -> FloatArray:
+        """Arc length [m] at stations ``s_rel`` [m] (relative to s0; negative / beyond: last factor)."""
+        q = np.asarray(s_rel, np.float64)
+        out = np.interp(q, self.s, self.sigma)
+        out = np.where(q > self.s[-1], self.sigma[-1] + (q - self.s[-1]) * self.factor[-1], out)
+        return np.where(q < 0.0, q * self.factor[0], out)
+
+    def to_station(self, sigma: FloatArray) -> FloatArray:
+        """Stations [m] relative to s0 at arc lengths ``sigma`` [m] (inverse of :meth:`to_sigma`)."""
+        q = np.asarray(sigma, np.float64)
+        out = np.interp(q, self.sigma, self.s)
+        out = np.where(q > self.sigma[-1], self.s[-1] + (q - self.sigma[-1]) / self.factor[-1], out)
+        return np.where(q < 0.0, q / self.factor[0], out)
+
+    def factor_at(self, s_rel: FloatArray) -> FloatArray:
+        """d sigma / d s [-] at stations ``s_rel`` [m] (held beyond the table)."""
+        return np.interp(np.asarray(s_rel, np.float64), self.s, self.factor)
+
+    def dfactor_at(self, s_rel: FloatArray) -> FloatArray:
+        """d^2 sigma / d s^2 [1/m] at stations ``s_rel`` (finite differences of the table; 0 beyond it)."""
+        q = np.asarray(s_rel, np.float64)
+        g = np.gradient(self.factor, self.s)
+        return np.where((q < 0.0) | (q > self.s[-1]), 0.0, np.interp(q, self.s, g))
+
+
 # ------------------------------------------------------------------------------------------------ compose
 @dataclass(frozen=True)
 class ComposedPlan:
@@ -783,15 +873,34 @@ class ComposedPlan:
     s: FloatArray
 
 
-def compose(frame: RouteFrame, path: PathPlan, s0: float, profile: ProfileResult | SampledProfile) -> ComposedPlan:
-    """s(t) (relative to ``s0``) with l(s) -> Cartesian (Frenet -> Cartesian of the reference path)."""
-    s = s0 + profile.s
+def compose(
+    frame: RouteFrame, path: PathPlan, s0: float, profile: ProfileResult | SampledProfile, arc: ArcLength
+) -> ComposedPlan:
+    """An arc-length profile sigma(t) (ruckig's, from the ego) along l(s) -> Cartesian rear-axle poses.
+
+    The plan's speed and acceleration are the profile's own (d sigma / dt, d^2 sigma / dt^2): ruckig's limits
+    are the executed plan's limits, with no Frenet-factor distortion.
+    """
+    s = s0 + arc.to_station(profile.s)
     l, dl, ddl = path.sample(s)
     x, y, h, kappa = frame.ref.frenet_to_cartesian(s, l, dl, ddl)
-    _, _, _, kr = frame.ref.interpolate(s)
-    factor = np.sqrt((1.0 - kr * l) ** 2 + dl**2)
-    v = np.maximum(profile.v * factor, 0.0)
-    a = profile.a * factor
+    return ComposedPlan(profile.t, x, y, h, kappa, np.maximum(profile.v, 0.0), np.asarray(profile.a, np.float64), s)
+
+
+def compose_stations(
+    frame: RouteFrame, path: PathPlan, s0: float, profile: SampledProfile, arc: ArcLength
+) -> ComposedPlan:
+    """A station profile s(t) (the speed QP's, relative to ``s0``) along l(s) -> Cartesian poses.
+
+    Speed ``v = s' f(s)`` and acceleration ``a = s'' f(s) + s'^2 f'(s)`` with ``f = d sigma / d s``.
+    """
+    s_rel = np.asarray(profile.s, np.float64)
+    s = s0 + s_rel
+    l, dl, ddl = path.sample(s)
+    x, y, h, kappa = frame.ref.frenet_to_cartesian(s, l, dl, ddl)
+    f = arc.factor_at(s_rel)
+    v = np.maximum(profile.v * f, 0.0)
+    a = profile.a * f + profile.v**2 * arc.dfactor_at(s_rel)
     return ComposedPlan(profile.t, x, y, h, kappa, v, a, s)
 
 
@@ -819,11 +928,13 @@ class SampledProfile:
         return np.interp(tq, self.t, self.s), np.interp(tq, self.t, self.v), np.interp(tq, self.t, self.a)
 
 
-def qp_plan(frame: RouteFrame, path: PathPlan, s0: float, result: SpeedQPResult, t: FloatArray) -> ComposedPlan:
+def qp_plan(
+    frame: RouteFrame, path: PathPlan, s0: float, result: SpeedQPResult, t: FloatArray, arc: ArcLength
+) -> ComposedPlan:
     """The QP plan before ruckig: the speed QP's own s(t) on grid t with the path's l(s) (CasADi's reference)."""
     s, v, a = result.sample(t)
     prof = SampledProfile(t, np.maximum.accumulate(s), np.maximum(v, 0.0), a)
-    return compose(frame, path, s0, prof)
+    return compose_stations(frame, path, s0, prof, arc)
 
 
 def refined_reference(
