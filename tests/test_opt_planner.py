@@ -414,3 +414,43 @@ def test_speed_qp_stays_feasible_when_the_limit_drops_below_an_accelerating_ego(
     sq = cfg.speed_qp
     assert np.all(np.diff(out.result.a) / 0.1 >= -sq.j_max_mps3 * 1.01)
     assert out.result.v[-1] <= 5.3 + 0.05  # it does slow down to the limit as fast as the jerk bound allows
+
+
+def test_profile_from_a_state_that_must_overshoot_standstill_is_softened_not_stopped_with_a_jump() -> None:
+    # 0.89 m/s while braking at -4 m/s^2 (an emergency plan the controller did not follow): with j_max 3.3 the
+    # deceleration cannot unwind before v = 0 (v0 < a0^2 / 2j); ruckig would stop with an acceleration jump
+    from gcpgp_opt.opt.config import load_opt_config
+    from gcpgp_opt.opt.smoothing import ArcLength, PathPlan, Smoother, SpeedPlan
+    from gcpgp_opt.types import VehicleParameters
+    from solvers.reference_path import ReferencePath
+    from solvers.speed_qp import SpeedQPResult
+
+    cfg = load_opt_config()
+    sm = Smoother(cfg, VehicleParameters())
+    t = sm.t
+    ref = ReferencePath.from_polyline(np.array([[0.0, 0.0], [200.0, 0.0]]), ds=0.5)
+    s = np.linspace(0.0, 100.0, 11)
+    arc = ArcLength.build(ref, PathPlan(s, np.zeros_like(s), np.zeros_like(s), np.zeros_like(s)), 0.0, 100.0)
+    inf = np.full(t.shape, np.inf)
+    plan = SpeedPlan(t, np.full(t.shape, 5.0), inf, inf, np.full(t.shape, 1.0), 1.0 * t, None)
+    out, fell_back = sm.plan_speed(plan, (0.89, -4.0))
+    assert not fell_back and isinstance(out.result, SpeedQPResult)
+    prof, flags = sm.profile(out, (0.89, -4.0), arc)
+    j_max = cfg.ruckig_limits()["j_max"]
+    assert flags["ruckig"] == 0.0
+    assert prof.a[0] == pytest.approx(-np.sqrt(2.0 * j_max * 0.89), rel=1e-6)
+    assert np.all(np.abs(np.diff(prof.a)) / 0.1 <= j_max * 1.001)  # no jump at a standstill
+    assert np.all(prof.v >= 0.0)
+
+
+def test_replanning_starts_from_the_measured_speed_and_acceleration() -> None:
+    sc = toy_scenario(lead_gap_m=None)
+    p = _planner(sc, **NO_PRED)
+    p.compute_planner_trajectory(_input(sc, 0))
+    assert p._prev_traj is not None
+    # a measurement far from the plan (the vehicle did not follow it): speed and acceleration are taken from it
+    v, a, replanned = p._initial_state(0.1, float(p._prev_traj.x[1]), float(p._prev_traj.y[1]), 0.3, -1.2)
+    assert replanned and (v, a) == (0.3, -1.2)
+    v_plan = float(np.interp(0.1, p._prev_traj.time_s, p._prev_traj.velocity))
+    v2, _, replanned2 = p._initial_state(0.1, float(p._prev_traj.x[1]), float(p._prev_traj.y[1]), v_plan, -1.2)
+    assert not replanned2 and v2 == pytest.approx(v_plan)

@@ -632,7 +632,10 @@ class GCPGPOptPlanner(AbstractPlanner):
             _, _, a_qp = self._prev_qp.sample(np.array([now - self._prev_time]))
             a_prev = float(a_qp[0])
         if dev_v > ic.replan_velocity_deviation_mps or dev_p > ic.replan_position_deviation_m:
-            return max(v, 0.0), a_prev, True
+            # the vehicle did not follow the plan: start from its measured state (speed and acceleration; the
+            # plan's acceleration with the measured speed can be a state that must stop with a jump, e.g. after
+            # an emergency stop that the controller could not follow)
+            return max(v, 0.0), a, True
         return max(float(p["velocity"][0]), 0.0), a_prev, False
 
     def _refinement_on(self) -> bool:
