@@ -97,6 +97,8 @@ path_qp:
   max_steer_rad: 0.6            # [rad] road-wheel angle limit -> curvature tan(d)/L
   max_steer_rate_radps: 0.5     # [rad/s] road-wheel rate limit -> |l'''| bound
   dl_max: 1.0                   # [-] |dl/ds|
+  lateral_blend_s: 2.5          # [s] the candidate's offset is approached from the ego's over this time ...
+  lateral_blend_min_m: 8.0      # [m] ... or at least this distance (smoothstep; no swerve at speed)
   w_l: 1.0                      # [1/m^2]
   w_dl: 20.0                    # [-]
   w_ddl: 1000.0                 # [m^2]

@@ -454,3 +454,32 @@ def test_replanning_starts_from_the_measured_speed_and_acceleration() -> None:
     v_plan = float(np.interp(0.1, p._prev_traj.time_s, p._prev_traj.velocity))
     v2, _, replanned2 = p._initial_state(0.1, float(p._prev_traj.x[1]), float(p._prev_traj.y[1]), v_plan, -1.2)
     assert not replanned2 and v2 == pytest.approx(v_plan)
+
+
+@pytest.mark.parametrize("speed", [0.0, 10.0])
+def test_path_approaches_an_offset_candidate_without_a_swerve(speed: float) -> None:
+    # PDM-style proposal 1 m to the left of the centreline from its first pose on, ego on the centreline: the
+    # path must reach the offset along the smoothstep blend (>= 2.5 s of travel), not within a few metres
+    from types import SimpleNamespace
+
+    from gcpgp_opt.opt.config import load_opt_config
+    from gcpgp_opt.opt.smoothing import ObjectsInFrame, Smoother
+    from gcpgp_opt.types import VehicleParameters
+    from solvers.reference_path import ReferencePath
+
+    cfg = load_opt_config()
+    sm = Smoother(cfg, VehicleParameters())
+    ref = ReferencePath.from_polyline(np.array([[0.0, 0.0], [300.0, 0.0]]), ds=0.5)
+    frame = SimpleNamespace(
+        ref=ref, corridor_at=lambda s: (np.full(np.shape(s), -3.5), np.full(np.shape(s), 3.5))
+    )  # plan_path only uses the reference and the corridor
+    e = np.zeros((0, 81))
+    none = ObjectsInFrame(e, e, e, e, e, e, np.zeros(0, bool), np.zeros(0, bool))
+    cand_s = 10.0 + np.linspace(0.0, max(speed, 2.0) * 8.0, 81)
+    path, fell_back = sm.plan_path(frame, 10.0, (0.0, 0.0, 0.0), cand_s, np.ones(81), none, speed)  # type: ignore[arg-type]
+    assert not fell_back
+    blend = max(cfg.path_qp.lateral_blend_min_m, cfg.path_qp.lateral_blend_s * speed)
+    l, _, ddl = path.sample(10.0 + np.linspace(0.0, 60.0, 241))
+    assert abs(float(path.sample(np.array([10.0 + 0.2 * blend]))[0][0])) < 0.25  # still near the ego's offset
+    assert float(path.sample(np.array([10.0 + 1.5 * blend]))[0][0]) == pytest.approx(1.0, abs=0.1)
+    assert float(np.max(np.abs(ddl))) * max(speed, 1.0) ** 2 < 1.5  # lateral acceleration of the manoeuvre

@@ -373,6 +373,11 @@ class Smoother:
         s_k: FloatArray = s0 + ds * np.arange(n, dtype=np.float64)
         order = np.argsort(cand_s, kind="stable")
         l_ref = np.interp(s_k, cand_s[order], cand_l[order])
+        # approach the candidate's offset from the ego's own along a smoothstep over the blend distance: a
+        # candidate 1 m to the side (PDM's offset proposals) must not become a swerve at speed
+        blend = max(p.lateral_blend_min_m, p.lateral_blend_s * max(speed, 0.0))
+        u = np.clip((s_k - s0) / blend, 0.0, 1.0)
+        l_ref = l_ref + (1.0 - u * u * (3.0 - 2.0 * u)) * (float(init[0]) - l_ref[0])
         raw = _raw_path(s_k, l_ref, init)
         if not p.enabled:
             return raw, False
