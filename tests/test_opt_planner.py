@@ -391,6 +391,11 @@ def test_previous_weight_blends_the_speed_reference_towards_the_previous_plan() 
     assert np.allclose(out[1:60], 0.25 * cs[1:60] + 0.75 * prev[1:60])
     assert np.all(np.diff(out) >= 0.0) and np.allclose(out[61:], cs[61:])
     assert np.array_equal(p._blend_previous(cs, None), cs)
+    # a previous plan that ends one step early (it started 0.1 s ago) is continued at its final speed
+    short = np.linspace(0.0, 40.0, 81)
+    short[80] = np.nan
+    out = p._blend_previous(cs, short)
+    assert out[80] == pytest.approx(0.25 * cs[80] + 0.75 * 40.0)  # 39.5 m at 7.9 s + one 0.5 m step
     # and in the loop: the plan with the previous plan blended in stays valid
     for it in range(3):
         _check_trajectory(p.compute_planner_trajectory(_input(sc, it)), sc, p, it)

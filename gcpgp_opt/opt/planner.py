@@ -95,6 +95,7 @@ FALLBACK_STAGES = (
     "exception",
 )
 VIOLATIONS = ("lon_accel", "jerk", "lat_accel", "curvature")
+_EXTEND_PREVIOUS_STEPS = 10  # [-] a previous plan ending at most this many steps early is continued at its speed
 _REBUILD_LATERAL_M = 5.0  # [m] rebuild the centreline when the ego is this far off it
 _REBUILD_REMAINING_M = 40.0  # [m] ... or when less than this is left ahead of it (and more route exists)
 
@@ -495,6 +496,16 @@ class GCPGPOptPlanner(AbstractPlanner):
         if prev_s is None or w <= 0:
             return cs
         ok = np.isfinite(prev_s)
+        last = np.flatnonzero(ok)
+        gap = prev_s.shape[0] - 1 - (int(last[-1]) if last.size else 0)
+        if last.size >= 2 and last[-1] == last.size - 1 and 0 < gap <= _EXTEND_PREVIOUS_STEPS:
+            # the previous plan ends 0.1 s before this one: continue it at its final speed (a NaN tail would
+            # switch the reference to the candidate alone at the end: a kink in the speed reference there)
+            k = last[-1]
+            step = max(float(prev_s[k] - prev_s[k - 1]), 0.0)
+            prev_s = prev_s.copy()
+            prev_s[k + 1 :] = prev_s[k] + step * np.arange(1, prev_s.shape[0] - k)
+            ok = np.isfinite(prev_s)
         out = cs.copy()
         out[ok] = (1.0 - w) * cs[ok] + w * prev_s[ok]
         out[0] = cs[0]
