@@ -224,3 +224,36 @@ def test_score_candidates_at_fault_gate_and_progress_preference() -> None:
     )
     assert s2.gates["at_fault"][0] == 0.0 and s2.score[0] == 0.0
     assert np.isfinite(s2.time_to_collision_s[0])
+
+
+def _two_lanes() -> Any:
+    from gcpgp_opt.maps.builders import lane_from_centerline, link_lanes, straight
+    from gcpgp_opt.maps.lane_graph import LaneGraph
+
+    lanes = {
+        "a": lane_from_centerline("a", straight((-50, 0), (150, 0)), 3.5, left_neighbor="b"),
+        "b": lane_from_centerline("b", straight((-50, 3.5), (150, 3.5)), 3.5, right_neighbor="a"),
+    }
+    return LaneGraph(lanes=link_lanes(lanes))
+
+
+@pytest.mark.parametrize(("ego_y", "static", "gate"), [(0.0, False, 1.0), (1.2, False, 0.0), (0.0, True, 0.0)])
+def test_margin_gate_applies_the_lateral_at_fault_rule(ego_y: float, static: bool, gate: float) -> None:
+    # an object beside the ego, 0.2 m inside the 0.3 m margin: a moving vehicle there (e.g. drifting over from
+    # the next lane) is not the ego's fault while the ego stays inside its lane; it is when the ego straddles
+    # the lane boundary, and a static object always counts
+    graph = _two_lanes()
+    x, y, h, v = _straight(1, 5.0, y0=ego_y)
+    speed = 0.0 if static else 5.0
+    fc = _forecast(x=P.rear_axle_to_center, y=ego_y + P.width / 2 + 1.0 + 0.1, speed=speed, static=static)
+    if static:
+        x[:] = 0.0  # the ego is held beside the static object (moving speed, as in the ahead test)
+    assert margin_collision_gate(x, y, h, v, P, fc, 0.3, T, graph=graph)[0][0] == gate
+    assert margin_collision_gate(x, y, h, v, P, fc, 0.3, T)[0][0] == 0.0  # without a graph every touch counts
+
+
+def test_margin_gate_front_touch_counts_inside_the_lane() -> None:
+    graph = _two_lanes()
+    x, y, h, v = _straight(1, 5.0)
+    fc = _forecast(x=P.front_length + 2.0 + 5.0, y=0.0, speed=2.0)  # a slower lead 5 m ahead, closed in on
+    assert margin_collision_gate(x, y, h, v, P, fc, 0.3, T, graph=graph)[0][0] == 0.0

@@ -488,3 +488,15 @@ def test_path_approaches_an_offset_candidate_without_a_swerve(speed: float) -> N
     assert abs(float(path.sample(np.array([10.0 + 0.2 * blend]))[0][0])) < 0.25  # still near the ego's offset
     assert float(path.sample(np.array([10.0 + 1.5 * blend]))[0][0]) == pytest.approx(1.0, abs=0.1)
     assert float(np.max(np.abs(ddl))) * max(speed, 1.0) ** 2 < 1.5  # lateral acceleration of the manoeuvre
+
+
+def test_after_an_emergency_stop_the_plan_restarts_from_the_measured_state() -> None:
+    sc = toy_scenario(lead_gap_m=None)
+    p = _planner(sc, **NO_PRED)
+    p.compute_planner_trajectory(_input(sc, 0))
+    assert p._prev_traj is not None and not p._prev_emergency
+    v_plan = float(np.interp(0.1, p._prev_traj.time_s, p._prev_traj.velocity))
+    xy = (float(p._prev_traj.x[1]), float(p._prev_traj.y[1]))
+    assert p._initial_state(0.1, *xy, v_plan, 0.0)[2] is False  # on the plan: keep it
+    p._prev_emergency = True  # the controller follows a hard stop with a lag: do not continue the stop plan
+    assert p._initial_state(0.1, *xy, v_plan, -0.7) == (v_plan, -0.7, True)

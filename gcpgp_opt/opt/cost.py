@@ -9,7 +9,8 @@ Gates (multiplied; values in {0, 0.5, 1}):
   (:func:`gcpgp_opt.planners.pdm_scorer.score_proposals`: nuPlan's at-fault classification, corners in the
   drivable area, wrong-way distance);
 * ``margin`` — :func:`margin_collision_gate`: the ego box inflated by ``collision_margin_m`` on every side must
-  not touch an object (ahead of or beside the ego, not behind) while the ego moves, within ``margin_horizon_s``;
+  not touch an object while the ego moves, within ``margin_horizon_s``, where the ego would be at fault by
+  nuPlan's rules (not from behind; lateral touches by moving objects only while the ego straddles lanes);
   lexicographic: when no candidate passes it together with the other gates it is dropped for that step.
 
 Soft terms (each a cost in [0, 1], 0 = best):
@@ -34,11 +35,12 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from gcpgp_opt.metrics.boxes import box_corners, boxes_overlap
+from gcpgp_opt.maps.lane_graph import LaneGraph
+from gcpgp_opt.metrics.boxes import FL, FR, box_corners, boxes_overlap, segment_box_overlap
 from gcpgp_opt.metrics.collisions import REAR_ANGLE_THRESHOLD_RAD, STOPPED_SPEED_THRESHOLD_MPS
 from gcpgp_opt.opt.config import CostConfig, GateConfig, PredictorConfig
 from gcpgp_opt.planners.forecast import ObjectForecast
-from gcpgp_opt.planners.pdm_scorer import PDMScorerConfig, ScoringContext, score_proposals
+from gcpgp_opt.planners.pdm_scorer import PDMScorerConfig, ScoringContext, in_multiple_lanes, score_proposals
 from gcpgp_opt.sim.controller import BicycleRollout
 from gcpgp_opt.types import BoolArray, FloatArray, VehicleParameters, wrap_angle
 
@@ -89,6 +91,7 @@ def margin_collision_gate(
     margin_m: float,
     num_samples: int,
     ignore: BoolArray | None = None,
+    graph: LaneGraph | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """Ego boxes inflated by ``margin_m`` vs object boxes at matching samples.
 
@@ -99,10 +102,15 @@ def margin_collision_gate(
         margin_m: [m] inflation on every side.
         num_samples: only the first n samples are checked.
         ignore: (O,) objects to skip (e.g. already collided).
+        graph: lane graph for nuPlan's lateral at-fault rule (None: every lateral touch counts).
 
-    A touch counts unless the ego stands still (<= 0.05 m/s) or the object is behind it (bearing from the
-    rear axle > 150 deg, nuPlan's "active rear"). Returns (gate (K,) in {0, 1}, index of the first touch
-    (K,), -1 when none) — a candidate passing 0.29 m from an object fails a 0.3 m margin, 0.31 m passes.
+    A touch counts when the ego would be at fault by nuPlan's rules applied to the inflated box: never while
+    the ego stands still (<= 0.05 m/s) or when the object is behind it (bearing from the rear axle > 150 deg,
+    "active rear"); always for a stopped / static object or a touch by the ego's (inflated) front edge; a
+    lateral touch by a moving object only while the ego is not inside one lane (checked at each candidate's
+    first lateral touch; with ``graph`` None every lateral touch counts) — a vehicle drifting towards the ego
+    from the next lane does not veto every candidate. Returns (gate (K,) in {0, 1}, index of the first touch
+    (K,), -1 when none) — a candidate passing 0.29 m ahead of an object fails a 0.3 m margin, 0.31 m passes.
     """
     k, s = x.shape
     n = min(num_samples, s, forecast.time_s.shape[0])
@@ -137,6 +145,17 @@ def margin_collision_gate(
     hit = boxes_overlap(ego_c, obj_c)
     if not hit.any():
         return gate, first
+    if graph is not None:
+        static_obj = forecast.is_static | (forecast.speed <= STOPPED_SPEED_THRESHOLD_MPS)
+        front = segment_box_overlap(ego_c[:, FL], ego_c[:, FR], obj_c)
+        lateral = hit & ~front & ~static_obj[oi]
+        for b in np.unique(bi[lateral]):  # one lane look-up per candidate: its first lateral touch
+            j = int(np.flatnonzero(lateral & (bi == b))[np.argmin(ti[lateral & (bi == b)])])
+            own = box_corners(cx[b, ti[j]], cy[b, ti[j]], hh[b, ti[j]], params.length, params.width)
+            if not in_multiple_lanes(graph, own):
+                hit = hit & ~(lateral & (bi == b))
+        if not hit.any():
+            return gate, first
     bh, th = bi[hit], ti[hit]
     gate[bh] = 0.0
     first_idx = np.full(k, np.iinfo(np.int64).max)
@@ -274,6 +293,7 @@ def score_candidates(
         gates_cfg.collision_margin_m,
         n_margin,
         ignore,
+        context.map,
     )
     if not np.any(margin_gate * base.no_collision * base.drivable_area * base.driving_direction > 0):
         # lexicographic margin: when no candidate keeps the margin, the benchmark's own gates decide alone

@@ -172,6 +172,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         self._prev_time: float = 0.0
         self._prev_qp: SpeedQPResult | None = None
         self._prev_probability: float = self.config.predictor.rule_based_probability
+        self._prev_emergency = False  # the previous executed plan was an emergency stop
         self._predictor: Any = None
         self._predictor_error: str | None = None
         self._refiner: Refiner | None = None
@@ -346,7 +347,14 @@ class GCPGPOptPlanner(AbstractPlanner):
         # the previous plan's stations at the same absolute times: temporal consistency of the speed reference
         prev_s = None
         prev_k = np.flatnonzero(cands.kind == int(CandidateKind.PREVIOUS))
-        if cfg.speed_qp.previous_weight > 0 and prev_xy is not None and prev_k.size and scores.gate[prev_k[0]] > 0:
+        # (not after an emergency stop: a reflex the new plan should leave, not stay consistent with)
+        if (
+            cfg.speed_qp.previous_weight > 0
+            and not self._prev_emergency
+            and prev_xy is not None
+            and prev_k.size
+            and scores.gate[prev_k[0]] > 0
+        ):
             prev_s = np.full(prev_xy.shape[0], np.nan)
             ok = np.all(np.isfinite(prev_xy), axis=1)
             if ok.any():
@@ -406,6 +414,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         self._prev_traj, self._prev_time = traj, now
         self._prev_qp = qp_result
         self._prev_probability = float(cands.probability[idx])
+        self._prev_emergency = bool(rep["fallback.emergency_stop"] > 0)
         for k, val in tm.items():
             rep[f"time_ms.{k}"] = val * 1e3
         rep["time_ms.total"] = (time.perf_counter() - t0) * 1e3
@@ -628,7 +637,8 @@ class GCPGPOptPlanner(AbstractPlanner):
         return out
 
     def _initial_state(self, now: float, x: float, y: float, v: float, a: float) -> tuple[float, float, bool]:
-        """(v0, a0, replanned): the previous plan at now unless it deviates (Autoware), else measured."""
+        """(v0, a0, replanned): the previous plan at now unless it deviates (Autoware) or was an emergency stop
+        (which the controller follows with a lag), else the measured state."""
         ic = self.config.initial_state
         prev = self._prev_traj
         if prev is None or not (0.0 <= now - self._prev_time <= float(prev.time_s[-1])):
@@ -642,7 +652,7 @@ class GCPGPOptPlanner(AbstractPlanner):
             # jerk reversal, and feeding that back every cycle would ratchet the acceleration down
             _, _, a_qp = self._prev_qp.sample(np.array([now - self._prev_time]))
             a_prev = float(a_qp[0])
-        if dev_v > ic.replan_velocity_deviation_mps or dev_p > ic.replan_position_deviation_m:
+        if self._prev_emergency or dev_v > ic.replan_velocity_deviation_mps or dev_p > ic.replan_position_deviation_m:
             # the vehicle did not follow the plan: start from its measured state (speed and acceleration; the
             # plan's acceleration with the measured speed can be a state that must stop with a jump, e.g. after
             # an emergency stop that the controller could not follow)

@@ -173,7 +173,7 @@ def _first_true(mask: BoolArray, axis: int) -> tuple[BoolArray, np.ndarray]:
     return np.asarray(mask.any(axis=axis), bool), np.argmax(mask, axis=axis)
 
 
-def _in_multiple_lanes(graph: LaneGraph, corners: FloatArray) -> bool:
+def in_multiple_lanes(graph: LaneGraph, corners: FloatArray) -> bool:
     """Ego footprint (4, 2) not inside one common lane (some corner off the lanes, or no shared lane)."""
     sets = [set(s) for s in graph.lanes_containing_many(corners)]
     if any(not s for s in sets):
@@ -276,7 +276,7 @@ def score_proposals(
     at_fault = moving_ego & (static_obj[oi] | (~rear & front))
     lateral = np.flatnonzero(moving_ego & ~static_obj[oi] & ~rear & ~front)
     for j in lateral:  # rare: lane look-ups only for lateral hits
-        at_fault[j] = _in_multiple_lanes(context.map, ego_c[bi[j], ki[j]])
+        at_fault[j] = in_multiple_lanes(context.map, ego_c[bi[j], ki[j]])
     for j in np.flatnonzero(at_fault):
         t_coll[bi[j]] = min(t_coll[bi[j]], float(t[ki[j]]))
         is_agent = int(forecast.agent_type[oi[j]]) != int(AgentType.STATIC)
