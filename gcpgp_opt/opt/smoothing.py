@@ -16,12 +16,17 @@ Everything is expressed in the Frenet frame of the route reference path (:class:
    end; ``s_ref`` / ``v_ref`` from the candidate. Failure -> ruckig cruise / stop (counted).
 3. **Profile** (:meth:`Smoother.profile`): ruckig tracks the QP knots (``track``) or, after a speed-QP
    failure, cruises / stops; a profile that overruns the ST upper bound is replaced by a stop before it.
+   The profile lives in the **arc length** sigma of the planned path (:class:`ArcLength`, the Frenet metric
+   ``d sigma / d s = sqrt((1 - kappa_r l)^2 + l'^2)``), the QPs and ST bounds in reference stations s: the knots
+   are mapped s -> sigma, so ruckig's speed, acceleration and jerk limits are the executed plan's own.
    ruckig's own error chain ends in an emergency stop with the configured limits (counted).
    With the optional **CasADi** stage (:class:`CasadiStage`, between the speed QP and ruckig), the QP plan
    (l(s) with the QP's own s(t)) is refined by a kinematic-bicycle NLP over its first seconds; the refined
    poses are projected back to the frame (:func:`refined_reference`), so ruckig then tracks the *refined*
    stations and speeds along the *refined* path. Any CasADi failure keeps the QP path and knots (counted).
-4. **Compose** (:func:`compose`): s(t) with l(s) -> Cartesian poses, curvature, speed and acceleration.
+4. **Compose** (:func:`compose`): sigma(t) -> s(t) with l(s) -> Cartesian poses and curvature; speed and
+   acceleration are ruckig's (:func:`compose_stations` composes a station profile, e.g. the QP's own, with
+   ``v = s' f``, ``a = s'' f + s'^2 f'``).
 """
 
 from __future__ import annotations
