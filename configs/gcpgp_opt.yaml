@@ -99,6 +99,8 @@ path_qp:
   dl_max: 1.0                   # [-] |dl/ds|
   lateral_blend_s: 2.5          # [s] the candidate's offset is approached from the ego's over this time ...
   lateral_blend_min_m: 8.0      # [m] ... or at least this distance (smoothstep; no swerve at speed)
+  lat_accel_max_mps2: 3.0       # [m/s^2] path curvature <= this / v^2 (v: max(ego, candidate speed there)) ...
+  kappa_margin_1pm: 0.01        # [1/m] ... but never below |reference curvature| + this
   w_l: 1.0                      # [1/m^2]
   w_dl: 20.0                    # [-]
   w_ddl: 1000.0                 # [m^2]

@@ -63,7 +63,7 @@ class PathQPProblem:
         kappa_ref: Reference-path curvature at the knots, (n,) [1/m].
         l_ref: Reference lateral offset (e.g. the selected candidate), (n,) [m].
         init: Initial state (l0 [m], dl0 [-], ddl0 [1/m]).
-        kappa_max: Vehicle curvature limit [1/m] (see :func:`max_path_curvature`).
+        kappa_max: Path curvature limit [1/m] (see :func:`max_path_curvature`), scalar or per knot (n,).
         dddl_max: Bound on |l'''| [1/m²] (see :func:`lateral_jerk_limit`).
         dl_max: Bound on |l'| [-].
         end_state: Targets (l, l', l'') of the end-state terms; ``None`` -> (l_ref[-1], 0, 0).
@@ -79,7 +79,7 @@ class PathQPProblem:
     kappa_ref: np.ndarray
     l_ref: np.ndarray
     init: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    kappa_max: float = 0.2
+    kappa_max: float | np.ndarray = 0.2
     dddl_max: float = 0.1
     dl_max: float = 2.0
     end_state: tuple[float, float, float] | None = None
@@ -94,6 +94,9 @@ class PathQPProblem:
             if arr.shape != n:
                 raise ValueError(f"{name} must have shape {n}, got {arr.shape}")
             object.__setattr__(self, name, arr)
+        km = np.asarray(self.kappa_max, dtype=float)
+        if km.ndim > 1 or (km.ndim == 1 and km.shape != n):
+            raise ValueError(f"kappa_max must be a scalar or have shape {n}, got {km.shape}")
         if len(self.init) != 3 or (self.end_state is not None and len(self.end_state) != 3):
             raise ValueError("init and end_state must be 3-tuples (l, dl, ddl)")
         if not self.ds > 0:
@@ -208,8 +211,9 @@ class PathQP:
         q_x[n - 1] += -2.0 * w.w_end_l * end[0]
         q_x[2 * n - 1] += -2.0 * w.w_end_dl * end[1]
         q_x[3 * n - 1] += -2.0 * w.w_end_ddl * end[2]
-        lo = np.concatenate([prob.l_lo, np.full(n, -prob.dl_max), -prob.kappa_max - prob.kappa_ref])
-        hi = np.concatenate([prob.l_hi, np.full(n, prob.dl_max), prob.kappa_max - prob.kappa_ref])
+        km = np.broadcast_to(np.asarray(prob.kappa_max, dtype=float), (n,))
+        lo = np.concatenate([prob.l_lo, np.full(n, -prob.dl_max), -km - prob.kappa_ref])
+        hi = np.concatenate([prob.l_hi, np.full(n, prob.dl_max), km - prob.kappa_ref])
         for k in range(3):  # pin the initial state at knot 0
             lo[k * n] = hi[k * n] = prob.init[k]
         jl = np.full(n - 1, -prob.dddl_max)

@@ -500,3 +500,46 @@ def test_after_an_emergency_stop_the_plan_restarts_from_the_measured_state() -> 
     assert p._initial_state(0.1, *xy, v_plan, 0.0)[2] is False  # on the plan: keep it
     p._prev_emergency = True  # the controller follows a hard stop with a lag: do not continue the stop plan
     assert p._initial_state(0.1, *xy, v_plan, -0.7) == (v_plan, -0.7, True)
+
+
+def test_path_curvature_keeps_lateral_acceleration_at_speed_but_follows_the_road() -> None:
+    from types import SimpleNamespace
+
+    from gcpgp_opt.opt.config import load_opt_config
+    from gcpgp_opt.opt.smoothing import ObjectsInFrame, Smoother
+    from gcpgp_opt.types import VehicleParameters
+    from solvers.reference_path import ReferencePath
+
+    cfg = load_opt_config()
+    sm = Smoother(cfg, VehicleParameters())
+    e = np.zeros((0, 81))
+    none = ObjectsInFrame(e, e, e, e, e, e, np.zeros(0, bool), np.zeros(0, bool))
+    corridor = lambda s: (np.full(np.shape(s), -3.5), np.full(np.shape(s), 3.5))  # noqa: E731
+    v = 12.0
+    cand_s = np.asarray(5.0 + v * np.arange(81) * 0.1, dtype=np.float64)
+    a_lat = cfg.path_qp.lat_accel_max_mps2
+    # 1. straight road, the ego 0.8 m off the centreline heading 0.1 rad further away: the correction back to the
+    # candidate's offset 0 keeps |kappa| <= a_lat / v^2
+    straight = ReferencePath.from_polyline(np.array([[0.0, 0.0], [400.0, 0.0]]), ds=0.5)
+    frame = SimpleNamespace(ref=straight, corridor_at=corridor)
+    path, fb = sm.plan_path(frame, 5.0, (0.8, 0.1, 0.0), cand_s, np.zeros(81), none, v)  # type: ignore[arg-type]
+    assert not fb
+    _, _, _, kappa = straight.frenet_to_cartesian(path.s, path.l, path.dl, path.ddl)
+    assert np.max(np.abs(kappa[1:])) * v**2 <= a_lat * 1.05
+    # a heading error the bound cannot correct inside the corridor: the QP retries with the steering limit alone
+    # (a QP path, not the raw candidate)
+    path, fb = sm.plan_path(frame, 5.0, (1.5, 0.3, 0.0), cand_s, np.zeros(81), none, v)  # type: ignore[arg-type]
+    assert not fb and path.qp is not None
+    # 2. a curve sharper than a_lat / v^2 (R = 30 m: 4.8 m/s^2 at 12 m/s) is still followed (the speed QP slows)
+    th = np.linspace(0.0, np.pi, 300)
+    circle = ReferencePath.from_polyline(np.column_stack([30.0 * np.sin(th), 30.0 * (1.0 - np.cos(th))]), ds=0.5)
+    path2, fb2 = sm.plan_path(
+        SimpleNamespace(ref=circle, corridor_at=corridor),  # type: ignore[arg-type]
+        5.0,
+        (0.0, 0.0, 0.0),
+        cand_s,
+        np.zeros(81),
+        none,
+        v,
+    )
+    assert not fb2 and np.max(np.abs(path2.l)) < 0.2

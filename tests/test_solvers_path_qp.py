@@ -155,3 +155,22 @@ def test_sample_matches_knots_and_is_continuous():
     np.testing.assert_allclose(ddl, r.ddl, atol=1e-6)
     mid = r.sample(r.s[:-1] + 0.5 * DS)[0]
     assert np.all(np.abs(mid - 0.5 * (r.l[:-1] + r.l[1:])) < 0.1)
+
+
+def test_per_knot_curvature_bound_is_honoured_and_validated():
+    import pytest
+
+    # a 2 m step in the reference offset; the curvature bound is 0.01 1/m on the first half, 0.2 on the rest
+    n = 41
+    ref = np.where(np.arange(n) >= 10, 2.0, 0.0)
+    km = np.where(np.arange(n) < 20, 0.01, 0.2)
+    p = PathQPProblem(
+        ds=1.0, l_lo=np.full(n, -5.0), l_hi=np.full(n, 5.0), kappa_ref=np.zeros(n), l_ref=ref, kappa_max=km
+    )
+    r = PathQP(n, 1.0).solve(p)
+    assert r.status.has_solution
+    assert np.all(np.abs(r.ddl) <= km + TOL)
+    loose = PathQP(n, 1.0).solve(PathQPProblem(ds=1.0, l_lo=p.l_lo, l_hi=p.l_hi, kappa_ref=p.kappa_ref, l_ref=ref))
+    assert np.max(np.abs(loose.ddl[:20])) > 0.01 + TOL  # the scalar default (0.2) would allow more
+    with pytest.raises(ValueError):
+        PathQPProblem(ds=1.0, l_lo=p.l_lo, l_hi=p.l_hi, kappa_ref=p.kappa_ref, l_ref=ref, kappa_max=km[:-1])

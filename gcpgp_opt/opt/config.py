@@ -290,6 +290,8 @@ class PathQPConfig:
     dl_max: float = 1.0  # [-] |dl/ds|
     lateral_blend_s: float = 2.5  # [s] the candidate's offset is approached from the ego's over this time ...
     lateral_blend_min_m: float = 8.0  # [m] ... or at least this distance (smoothstep)
+    lat_accel_max_mps2: float = 3.0  # [m/s^2] path curvature <= this / v^2 at the planned speed ...
+    kappa_margin_1pm: float = 0.01  # [1/m] ... but never below |reference curvature| + this (roads stay drivable)
     w_l: float = 1.0
     w_dl: float = 20.0
     w_ddl: float = 1000.0
@@ -307,8 +309,16 @@ class PathQPConfig:
             raise ValueError("PathQPConfig.ds_options_m must be positive")
         if list(self.ds_options_m) != sorted(self.ds_options_m):
             raise ValueError("PathQPConfig.ds_options_m must be increasing")
-        _positive(self, "max_steer_rad", "max_steer_rate_radps", "dl_max", "max_violation", "lateral_blend_min_m")
-        _non_negative(self, "lateral_blend_s")
+        _positive(
+            self,
+            "max_steer_rad",
+            "max_steer_rate_radps",
+            "dl_max",
+            "max_violation",
+            "lateral_blend_min_m",
+            "lat_accel_max_mps2",
+        )
+        _non_negative(self, "lateral_blend_s", "kappa_margin_1pm")
         _non_negative(self, "clearance_m", "static_speed_mps", "w_l", "w_dl", "w_ddl", "w_dddl", "w_ref")
         if self.max_steer_rad >= 1.2:
             raise ValueError("PathQPConfig.max_steer_rad must be < 1.2 rad")

@@ -390,17 +390,26 @@ class Smoother:
         right, left = frame.corridor_at(s_k)
         lane_lo, lane_hi = right + half, left - half
         _, _, _, kappa_ref = frame.ref.interpolate(s_k)
-        kappa_max = math.tan(p.max_steer_rad) / self.params.wheel_base
+        kappa_steer = math.tan(p.max_steer_rad) / self.params.wheel_base
+        # lateral acceleration of the path at the speed it is driven (the ego's or the candidate's, whichever is
+        # higher): lateral manoeuvres stay comfortable at speed; the road's own curvature is always allowed
+        cand_v = np.gradient(cand_s[order], self.cfg.dt_s) if cand_s.shape[0] >= 2 else np.zeros_like(cand_s)
+        v_k = np.maximum(np.interp(s_k, cand_s[order], np.maximum(cand_v, 0.0)), max(speed, 0.0))
+        kappa_lat = p.lat_accel_max_mps2 / np.maximum(v_k, 1.0) ** 2
+        kappa_max = np.minimum(kappa_steer, np.maximum(kappa_lat, np.abs(kappa_ref) + p.kappa_margin_1pm))
         dddl = lateral_jerk_limit(p.max_steer_rate_radps, self.params.wheel_base, speed, min_speed=2.0)
         init_c = (float(init[0]), float(np.clip(init[1], -p.dl_max, p.dl_max)), float(init[2]))
-        ddl_lo, ddl_hi = -kappa_max - kappa_ref[0], kappa_max - kappa_ref[0]
-        init_c = (init_c[0], init_c[1], float(np.clip(init_c[2], ddl_lo, ddl_hi)))
         # what the vehicle can reach laterally from its state (half the jerk-limited envelope)
         dist = s_k - s0
         centre = init_c[0] + init_c[1] * dist
         envelope = 0.5 * (0.5 * abs(init_c[2]) * dist**2 + dddl * dist**3 / 6.0) + 0.05
         qp = self._path_qp(ds)
-        for nudge in (True, False):  # retry without static-object nudges when they make it infeasible
+        # retries: without static-object nudges, then with the steering limit alone (a heading error at speed
+        # may not be correctable within the lateral-acceleration curvature bound inside the corridor)
+        attempts = [(kappa_max, True), (kappa_max, False), (kappa_steer, True), (kappa_steer, False)]
+        for km, nudge in attempts:
+            km0 = float(np.asarray(km).ravel()[0])
+            init_k = (init_c[0], init_c[1], float(np.clip(init[2], -km0 - kappa_ref[0], km0 - kappa_ref[0])))
             lo, hi = lane_lo, lane_hi
             if nudge:
                 lo, hi = _nudge_static(s_k, lo, hi, l_ref, objects, half, self.params, p.static_speed_mps)
@@ -412,8 +421,8 @@ class Smoother:
                 l_hi=hi,
                 kappa_ref=kappa_ref,
                 l_ref=l_ref,
-                init=init_c,
-                kappa_max=kappa_max,
+                init=init_k,
+                kappa_max=km,
                 dddl_max=dddl,
                 dl_max=p.dl_max,
                 end_state=(float(l_ref[-1]), 0.0, 0.0),
