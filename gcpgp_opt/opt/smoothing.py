@@ -52,6 +52,7 @@ from solvers.ruckig_profile import LongitudinalLimits, ProfileResult, RuckigProf
 from solvers.speed_qp import SpeedQP, SpeedQPProblem, SpeedQPResult, SpeedQPWeights, curvature_speed_limit
 from solvers.status import SolveStatus
 
+_RELAXED_CORRIDOR_M = 1.0  # [m] corridor widening of the path-QP retry that keeps the lateral-acceleration bound
 _CORRIDOR_STEP_M = 1.0  # [m] station spacing of the precomputed lane corridor
 _CORRIDOR_HALF_SPAN_M = 10.0  # [m] normals are cast this far to each side
 _DEFAULT_HALF_LANE_M = 1.75  # [m] corridor half width where no lane polygon is found
@@ -406,11 +407,19 @@ class Smoother:
         qp = self._path_qp(ds)
         # retries: without static-object nudges, then with the steering limit alone (a heading error at speed
         # may not be correctable within the lateral-acceleration curvature bound inside the corridor)
-        attempts = [(kappa_max, True), (kappa_max, False), (kappa_steer, True), (kappa_steer, False)]
-        for km, nudge in attempts:
+        # (first, the lane corridor widened by ``_RELAXED_CORRIDOR_M``: a comfortable correction that crosses the
+        # lane line a little beats a sharp one inside it; the final check still gates the drivable area)
+        attempts = [
+            (kappa_max, True, 0.0),
+            (kappa_max, False, 0.0),
+            (kappa_max, False, _RELAXED_CORRIDOR_M),
+            (kappa_steer, True, 0.0),
+            (kappa_steer, False, 0.0),
+        ]
+        for km, nudge, widen in attempts:
             km0 = float(np.asarray(km).ravel()[0])
             init_k = (init_c[0], init_c[1], float(np.clip(init[2], -km0 - kappa_ref[0], km0 - kappa_ref[0])))
-            lo, hi = lane_lo, lane_hi
+            lo, hi = lane_lo - widen, lane_hi + widen
             if nudge:
                 lo, hi = _nudge_static(s_k, lo, hi, l_ref, objects, half, self.params, p.static_speed_mps)
             lo = np.minimum(np.minimum(lo, l_ref - 0.05), centre + envelope - 0.05)
