@@ -2,6 +2,9 @@
 # -> (CasADi) -> ruckig. Loaded into gcpgp_opt.opt.config.GCPGPOptConfig (unknown keys / bad ranges -> ConfigError).
 # Weights: chosen on seed 7 (30 scenarios CLS-NR, 20 open loop), never on the seed-0 measurement suite (some of its
 # scenarios were used to diagnose failure modes: turning-vehicle forecasts, touch-and-go speed knots, late stops).
+# Session 3: speed_qp.previous_weight 0.8 -> 0.95 on seed 7 (open loop, 20 scenarios: TPI 0.77 -> 0.68 / 0.71 /
+# 0.63 m in three code versions, CLS-NR on 30 scenarios within one scenario of 0.8); the diagnoses of session 3
+# (violations, NGSIM emergency stops) used seed 7 and CommonRoad egos outside the 26 benchmark egos.
 
 horizon_s: 8.0               # [s] output horizon (nuPlan needs >= 8 s)
 dt_s: 0.1                    # [s] output step (81 samples)
@@ -115,7 +118,7 @@ speed_qp:
   w_v: 10.0                     # [s^2/m^2] pull to the candidate's speed
   w_a: 1.0                      # [s^4/m^2]
   w_j: 3.0                      # [s^6/m^2]
-  previous_weight: 0.8          # [-] share of the previous executed plan (same absolute times) in s_ref / v_ref
+  previous_weight: 0.95         # [-] share of the previous executed plan (same absolute times) in s_ref / v_ref
   a_min_mps2: -3.0              # [m/s^2]
   a_max_mps2: 1.2               # [m/s^2] (low: the centre adds d (w^2 + alpha) in turns, nuPlan bound 2.40)
   j_max_mps3: 3.0               # [m/s^3]
