@@ -150,10 +150,11 @@ def margin_collision_gate(
         front = segment_box_overlap(ego_c[:, FL], ego_c[:, FR], obj_c)
         lateral = hit & ~front & ~static_obj[oi]
         for b in np.unique(bi[lateral]):  # one lane look-up per candidate: its first lateral touch
-            j = int(np.flatnonzero(lateral & (bi == b))[np.argmin(ti[lateral & (bi == b)])])
-            own = box_corners(cx[b, ti[j]], cy[b, ti[j]], hh[b, ti[j]], params.length, params.width)
+            mine = lateral & (bi == b)
+            t_first = int(ti[mine].min())
+            own = box_corners(cx[b, t_first], cy[b, t_first], hh[b, t_first], params.length, params.width)
             if not in_multiple_lanes(graph, own):
-                hit = hit & ~(lateral & (bi == b))
+                hit = hit & ~mine
         if not hit.any():
             return gate, first
     bh, th = bi[hit], ti[hit]

@@ -467,7 +467,11 @@ class GCPGPOptPlanner(AbstractPlanner):
         fb_speed = fb_casadi = False
         t_casadi = 0.0
         # arc length of the planned path: ruckig's profile (and so the executed plan's v, a, jerk) lives in it
-        reach = max(float(path.s[-1]) - s0, float(cs[-1]) - s0, init[0] * cfg.horizon_s + 0.5 * 2.0 * cfg.horizon_s**2)
+        reach = max(
+            float(path.s[-1]) - s0,
+            float(cs[-1]) - s0,
+            init[0] * cfg.horizon_s + 0.5 * cfg.limits.a_max_mps2 * cfg.horizon_s**2,
+        )
         arc = ArcLength.build(frame.ref, path, s0, reach + 20.0)
         if emergency:
             prof, flags = self._smoother.emergency_profile(init)

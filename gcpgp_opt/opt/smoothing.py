@@ -391,7 +391,7 @@ class Smoother:
         right, left = frame.corridor_at(s_k)
         lane_lo, lane_hi = right + half, left - half
         _, _, _, kappa_ref = frame.ref.interpolate(s_k)
-        kappa_steer = math.tan(p.max_steer_rad) / self.params.wheel_base
+        kappa_steer = np.full_like(kappa_ref, math.tan(p.max_steer_rad) / self.params.wheel_base)
         # lateral acceleration of the path at the speed it is driven (the ego's or the candidate's, whichever is
         # higher): lateral manoeuvres stay comfortable at speed; the road's own curvature is always allowed
         cand_v = np.gradient(cand_s[order], self.cfg.dt_s) if cand_s.shape[0] >= 2 else np.zeros_like(cand_s)
@@ -405,10 +405,10 @@ class Smoother:
         centre = init_c[0] + init_c[1] * dist
         envelope = 0.5 * (0.5 * abs(init_c[2]) * dist**2 + dddl * dist**3 / 6.0) + 0.05
         qp = self._path_qp(ds)
-        # retries: without static-object nudges, then with the steering limit alone (a heading error at speed
-        # may not be correctable within the lateral-acceleration curvature bound inside the corridor)
-        # (first, the lane corridor widened by ``_RELAXED_CORRIDOR_M``: a comfortable correction that crosses the
-        # lane line a little beats a sharp one inside it; the final check still gates the drivable area)
+        # attempts (curvature bound, static-object nudges, corridor widening): then without the nudges; then the
+        # lane corridor widened by ``_RELAXED_CORRIDOR_M`` (a comfortable correction that crosses the lane line a
+        # little beats a sharp one inside it; the final check still gates the drivable area); then the steering
+        # limit alone (a heading error at speed may not be correctable within the lateral-acceleration bound)
         attempts = [
             (kappa_max, True, 0.0),
             (kappa_max, False, 0.0),
@@ -417,8 +417,7 @@ class Smoother:
             (kappa_steer, False, 0.0),
         ]
         for km, nudge, widen in attempts:
-            km0 = float(np.asarray(km).ravel()[0])
-            init_k = (init_c[0], init_c[1], float(np.clip(init[2], -km0 - kappa_ref[0], km0 - kappa_ref[0])))
+            init_k = (init_c[0], init_c[1], float(np.clip(init[2], -km[0] - kappa_ref[0], km[0] - kappa_ref[0])))
             lo, hi = lane_lo - widen, lane_hi + widen
             if nudge:
                 lo, hi = _nudge_static(s_k, lo, hi, l_ref, objects, half, self.params, p.static_speed_mps)
@@ -845,12 +844,14 @@ class ArcLength:
     s: FloatArray
     sigma: FloatArray
     factor: FloatArray
+    dfactor: FloatArray = field(init=False, repr=False)  # (M,) [1/m] d factor / d s (finite differences)
 
     def __post_init__(self) -> None:
         if not (self.s.ndim == 1 and self.s.shape == self.sigma.shape == self.factor.shape and self.s.shape[0] >= 2):
             raise ValueError("ArcLength arrays must be (M,) with M >= 2")
         if not (np.all(np.diff(self.s) > 0) and np.all(np.diff(self.sigma) > 0) and np.all(self.factor > 0)):
             raise ValueError("ArcLength must be strictly increasing with a positive factor")
+        object.__setattr__(self, "dfactor", np.gradient(self.factor, self.s))
 
     @classmethod
     def build(cls, ref: ReferencePath, path: PathPlan, s0: float, length: float) -> ArcLength:
@@ -884,8 +885,7 @@ class ArcLength:
     def dfactor_at(self, s_rel: FloatArray) -> FloatArray:
         """d^2 sigma / d s^2 [1/m] at stations ``s_rel`` (finite differences of the table; 0 beyond it)."""
         q = np.asarray(s_rel, np.float64)
-        g = np.gradient(self.factor, self.s)
-        return np.where((q < 0.0) | (q > self.s[-1]), 0.0, np.interp(q, self.s, g))
+        return np.where((q < 0.0) | (q > self.s[-1]), 0.0, np.interp(q, self.s, self.dfactor))
 
 
 # ------------------------------------------------------------------------------------------------ compose
