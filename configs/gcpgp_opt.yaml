@@ -71,6 +71,10 @@ cost:
   route_deviation_scale_m: 2.0        # [m] mean |lateral offset| saturating the term
   consistency_scale_m: 6.0            # [m] mean distance to the previous plan saturating the term
   consistency_horizon_s: 8.0          # [s] compared part of the previous plan (weighted by time)
+  progress_reference: best            # best: 1 - progress / best gated progress (PDM) | predictor: / the
+                                      # modes' probability-weighted progress (the learned stand-in for the
+                                      # expert nuPlan's progress metric divides by), floored at ...
+  progress_reference_min_fraction: 0.5  # [-] ... this x the best gated progress
 
 selector:
   rollout_steps: 40             # [-] 0.1 s steps of the controller rollout that is scored (4 s)
@@ -150,3 +154,9 @@ casadi:
 initial_state:
   replan_velocity_deviation_mps: 0.5  # [m/s] |planned - measured| above this -> start from the measurement
   replan_position_deviation_m: 1.5    # [m] pose deviation above this -> start from the measurement
+
+tail:                           # learned long-horizon tail (PDM-Hybrid split: drive the cost-based plan, forecast with the model)
+  enabled: false                # [bool] a second selection (progress / the modes' expected progress) sets the speed reference ...
+  start_s: 2.0                  # [s] ... from this plan time on ...
+  ramp_s: 1.0                   # [s] ... reached over this (smoothstep on the speed; one speed QP, then ruckig)
+  progress_reference_min_fraction: 0.5  # [-] the tail selection's progress floor x the best gated progress

@@ -17,6 +17,7 @@ from gcpgp_opt.opt.cost import (
     margin_collision_gate,
     mode_probability_cost,
     progress_cost,
+    progress_reference,
     route_deviation_cost,
     score_candidates,
     speed_limit_cost,
@@ -104,6 +105,33 @@ def test_progress_cost_monotone_and_gated() -> None:
     c2 = progress_cost(p, np.array([1.0, 1.0, 1.0, 0.0]), 0.1)  # the gated-out best does not normalise
     assert c2[2] == 0.0 and c2[3] == 1.0
     assert np.all(progress_cost(np.zeros(3), np.ones(3), 0.1) == 0.0)
+
+
+def test_progress_reference_is_the_expected_mode_progress() -> None:
+    p = np.array([10.0, 30.0, 20.0, 40.0])  # two modes (10 m, 30 m), two rule-based proposals
+    modes = np.array([True, True, False, False])
+    prob = np.array([0.75, 0.25, 0.1, 0.1])
+    ref = progress_reference(p, np.ones(4), prob, modes, 0.1)
+    assert ref == pytest.approx(0.75 * 10.0 + 0.25 * 30.0)  # 15 m
+    c = progress_cost(p, np.ones(4), 0.1, ref)
+    assert c[0] == pytest.approx(1.0 - 10.0 / 15.0)
+    assert c[1] == 0.0 and c[2] == 0.0 and c[3] == 0.0  # at least the expected progress: no cost, no bonus
+    # floor: never below min_fraction x the best gated progress (a stalled prediction does not make stopping free)
+    assert progress_reference(p, np.ones(4), prob, modes, 0.5) == pytest.approx(20.0)
+    # a gated-out mode does not count; no gated-in mode or no mask -> None (the best normalises)
+    gate = np.array([0.0, 1.0, 1.0, 1.0])
+    assert progress_reference(p, gate, prob, modes, 0.1) == pytest.approx(30.0)
+    assert progress_reference(p, np.array([0.0, 0.0, 1.0, 1.0]), prob, modes, 0.1) is None
+    assert progress_reference(p, np.ones(4), prob, None, 0.1) is None
+    # a reference above the best never lowers the bar below the best
+    assert np.allclose(progress_cost(p, np.ones(4), 0.1, 100.0), progress_cost(p, np.ones(4), 0.1))
+
+
+def test_progress_reference_config_is_validated() -> None:
+    with pytest.raises(ValueError, match="progress_reference"):
+        CostConfig(progress_reference="expert")
+    with pytest.raises(ValueError, match="min_fraction"):
+        CostConfig(progress_reference="predictor", progress_reference_min_fraction=0.0)
 
 
 @settings(max_examples=50, deadline=None)
@@ -257,3 +285,30 @@ def test_margin_gate_front_touch_counts_inside_the_lane() -> None:
     x, y, h, v = _straight(1, 5.0)
     fc = _forecast(x=P.front_length + 2.0 + 5.0, y=0.0, speed=2.0)  # a slower lead 5 m ahead, closed in on
     assert margin_collision_gate(x, y, h, v, P, fc, 0.3, T, graph=graph)[0][0] == 0.0
+
+
+def test_rescored_progress_keeps_gates_and_the_other_terms() -> None:
+    from gcpgp_opt.opt.cost import CandidateScores, with_progress_reference
+
+    k = 3
+    gates = {
+        "at_fault": np.array([1.0, 1.0, 0.0]),
+        "margin": np.ones(k),
+        "drivable": np.ones(k),
+        "direction": np.ones(k),
+    }
+    terms = {n: np.zeros(k) for n in TERMS}
+    prog = np.array([10.0, 20.0, 30.0])
+    terms["progress"] = progress_cost(prog, gates["at_fault"], 0.1)
+    terms["mode_probability"] = np.array([0.0, 0.5, 0.0])
+    cfg = CostConfig()
+    w = {n: float(getattr(cfg.weights, n)) for n in TERMS}
+    gate, score = combine(gates, terms, w)
+    sc = CandidateScores(score, 1 - score, gate, gates, terms, prog, np.full(k, np.inf))
+    out = with_progress_reference(sc, np.array([1.0, 0.1, 0.1]), np.array([True, False, False]), cfg, 0.4)
+    assert np.array_equal(out.gate, sc.gate) and out.score[2] == 0.0
+    assert (
+        out.terms["progress"][0] == 0.0 and out.terms["progress"][1] == 0.0
+    )  # reference: 10 m (mode) -> floor 0.4 x 20 m
+    assert np.array_equal(out.terms["mode_probability"], terms["mode_probability"])
+    assert out.score[0] > sc.score[0] and out.score[0] > out.score[1]  # the mode now wins on probability

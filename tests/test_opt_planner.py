@@ -543,3 +543,62 @@ def test_path_curvature_keeps_lateral_acceleration_at_speed_but_follows_the_road
         v,
     )
     assert not fb2 and np.max(np.abs(path2.l)) < 0.2
+
+
+def test_predictor_progress_reference_charges_only_progress_below_the_expected_mode() -> None:
+    sc = toy_scenario()
+    costs = {}
+    for ref in ("best", "predictor"):
+        p = _planner(sc, predictor=_Predictor(), **{"cost.progress_reference": ref})
+        p.compute_planner_trajectory(_input(sc))
+        assert p.last_candidates is not None and p.last_scores is not None
+        modes = p.last_candidates.indices_of(CandidateKind.PREDICTOR)
+        costs[ref] = p.last_scores.terms["progress"][modes]
+        gate = p.last_scores.gate[modes]
+    assert np.all(gate > 0)
+    # the slow (4 m/s) mode pays less when the expected mode progress, not the fastest proposal, is the bar
+    assert costs["predictor"][1] < costs["best"][1]
+    assert costs["predictor"][0] == 0.0  # the fast mode is above the expected progress
+
+
+class _SlowPredictor(_Predictor):
+    """One certain mode slowing at 1.2 m/s^2: the expert-like tail the learned selection should pick."""
+
+    def predict_modes(self, current_input: PlannerInput) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        ego = current_input.ego_state
+        times = np.arange(1, 17) * 0.5
+        v0 = float(ego.velocity[0])
+        x = float(ego.x[0]) + v0 * times - 0.6 * times**2
+        return np.stack([x, np.zeros(16)], -1)[None], np.array([1.0]), times
+
+
+def test_learned_tail_changes_only_the_plan_after_its_start() -> None:
+    sc = toy_scenario()
+    plans, reports = {}, {}
+    for on in (False, True):
+        p = _planner(sc, predictor=_SlowPredictor(), **{"tail.enabled": on, "tail.start_s": 3.0})
+        plans[on] = p.compute_planner_trajectory(_input(sc))
+        reports[on] = p.step_report()
+        _check_trajectory(plans[on], sc, p)
+    assert reports[False]["tail.used"] == 0.0 and reports[True]["tail.used"] == 1.0
+    assert reports[True]["tail.kind"] == float(CandidateKind.PREDICTOR)
+    a, b = plans[False], plans[True]
+    d = np.hypot(a.x - b.x, a.y - b.y)
+    assert np.all(d[a.time_s <= 1.0] < 0.05)  # the driven part is the main selection's
+    assert d[-1] > 5.0 and b.x[-1] < a.x[-1]  # the tail follows the slower expert-like mode
+
+
+def test_tail_blend_follows_the_main_plan_then_the_tail() -> None:
+    p = make_gcpgp_opt(**{"tail.enabled": True, "tail.start_s": 2.0, "tail.ramp_s": 1.0})
+    t = np.arange(81) * 0.1
+    main, tail = 10.0 * t, 5.0 * t
+    out = p._blend_tail(main, tail)
+    assert np.allclose(out[t <= 2.0], main[t <= 2.0])
+    # from the end of the ramp on it moves at the tail's speed (not back to the tail's stations: no stop)
+    assert np.allclose(np.diff(out)[t[:-1] >= 3.0], 0.5) and np.all(np.diff(out) > 0.0)
+    assert p._blend_tail(main, None) is main
+
+
+def test_tail_config_is_validated() -> None:
+    with pytest.raises(ValueError, match="tail"):
+        make_gcpgp_opt(**{"tail.start_s": 7.5, "tail.ramp_s": 1.0})

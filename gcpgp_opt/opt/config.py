@@ -183,6 +183,10 @@ class GateConfig:
             raise ValueError("GateConfig.direction_partial_m must be >= direction_compliant_m")
 
 
+PROGRESS_REFERENCES = ("best", "predictor")
+"""Progress normalisers of :class:`CostConfig` (see :func:`gcpgp_opt.opt.cost.progress_cost`)."""
+
+
 @dataclass(frozen=True)
 class CostWeights:
     """Weights [-] of the soft terms (each term is a cost in [0, 1]; the score is gates x (1 - weighted mean))."""
@@ -213,10 +217,16 @@ class CostConfig:
     route_deviation_scale_m: float = 2.0  # [m] mean |lateral offset| at which the term saturates
     consistency_scale_m: float = 6.0  # [m] mean distance to the previous plan at which the term saturates
     consistency_horizon_s: float = 8.0  # [s] compared part of the previous plan (time-weighted)
+    progress_reference: str = "best"  # "best": best gated progress; "predictor": expected progress of the modes
+    progress_reference_min_fraction: float = 0.5  # [-] the predictor reference is at least this x the best
 
     def __post_init__(self) -> None:
         _positive(self, "progress_min_m", "speed_tolerance_mps", "route_deviation_scale_m", "consistency_scale_m")
         _positive(self, "consistency_horizon_s")
+        if self.progress_reference not in PROGRESS_REFERENCES:
+            raise ValueError(f"CostConfig.progress_reference must be one of {PROGRESS_REFERENCES}")
+        if not 0 < self.progress_reference_min_fraction <= 1:
+            raise ValueError("CostConfig.progress_reference_min_fraction must be in (0, 1]")
         if any(s < 0 for s in self.ttc_shifts_s):
             raise ValueError("CostConfig.ttc_shifts_s must be >= 0")
 
@@ -397,6 +407,31 @@ class CasadiConfig:
 
 
 @dataclass(frozen=True)
+class TailConfig:
+    """Learned long-horizon tail of the plan (PDM-Hybrid's split of short-term execution and long-term forecast).
+
+    The plan is replanned every 0.1 s, so only its first second or two are ever driven; its later part is the
+    planner's forecast of its own motion (what open-loop metrics and downstream consumers read). With the tail
+    on, a second selection over the same scored candidates — the progress term normalised by the expected
+    progress of the predictor modes (floored at ``progress_reference_min_fraction`` x the best), so that
+    expert-like modes are not outscored by faster rule-based proposals — supplies the speed-QP reference from
+    ``start_s`` on, reached over ``ramp_s`` with a smoothstep. One speed QP keeps every constraint (leads, red
+    lights, curvature, limits) over the whole horizon and ruckig makes the result jerk-limited; the path and
+    the executed first ``start_s`` come from the main selection.
+    """
+
+    enabled: bool = False
+    start_s: float = 2.0  # [s] the tail's reference starts here ...
+    ramp_s: float = 1.0  # [s] ... and takes over fully after this (smoothstep)
+    progress_reference_min_fraction: float = 0.5  # [-] the tail selection's progress floor x the best
+
+    def __post_init__(self) -> None:
+        _positive(self, "start_s", "ramp_s")
+        if not 0 < self.progress_reference_min_fraction <= 1:
+            raise ValueError("TailConfig.progress_reference_min_fraction must be in (0, 1]")
+
+
+@dataclass(frozen=True)
 class InitialStateConfig:
     """Autoware's initial-state rule: start from the previous plan unless it deviates from the measurement."""
 
@@ -426,6 +461,7 @@ class GCPGPOptConfig:
     ruckig: RuckigConfig = field(default_factory=RuckigConfig)
     casadi: CasadiConfig = field(default_factory=CasadiConfig)
     initial_state: InitialStateConfig = field(default_factory=InitialStateConfig)
+    tail: TailConfig = field(default_factory=TailConfig)
 
     def __post_init__(self) -> None:
         if self.horizon_s < 8.0 - 1e-9:
@@ -438,6 +474,8 @@ class GCPGPOptConfig:
         _positive(self, "reference_ds_m")
         if self.ruckig.knot_times_s[-1] > self.horizon_s + 1e-9:
             raise ValueError("ruckig.knot_times_s must lie within the horizon")
+        if self.tail.start_s + self.tail.ramp_s > self.horizon_s + 1e-9:
+            raise ValueError("tail.start_s + tail.ramp_s must lie within the horizon")
         if self.selector.rollout_steps > self.num_steps:
             raise ValueError("selector.rollout_steps must not exceed the horizon")
         lim, qp = self.limits, self.speed_qp

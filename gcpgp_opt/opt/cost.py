@@ -15,7 +15,10 @@ Gates (multiplied; values in {0, 0.5, 1}):
 
 Soft terms (each a cost in [0, 1], 0 = best):
 
-* ``progress`` — 1 − progress / best gated progress (centre progress along the route centreline);
+* ``progress`` — 1 − progress / reference, clipped (centre progress along the route centreline); the reference
+  is the best gated progress, or (``progress_reference: predictor``) the probability-weighted progress of the
+  gated-in predictor modes — the learned stand-in for the expert that nuPlan's progress metric divides by —
+  floored at a fraction of the best;
 * ``ttc`` — 1 if a constant-velocity shifted footprint overlaps an object ahead (nuPlan TTC < 0.95 s rule);
 * ``comfort`` — 1 if nuPlan's six comfort signals leave their bounds;
 * ``speed_limit`` — nuPlan's overspeed integral / (tolerance × duration), clipped;
@@ -165,10 +168,44 @@ def margin_collision_gate(
     return gate, first
 
 
-def progress_cost(progress_m: FloatArray, gate: FloatArray, progress_min_m: float) -> FloatArray:
-    """1 − gated progress / best gated progress (0 for every gated-in candidate when the best is tiny)."""
+def progress_reference(
+    progress_m: FloatArray,
+    gate: FloatArray,
+    probability: FloatArray,
+    reference_mask: BoolArray | None,
+    min_fraction: float,
+) -> float | None:
+    """[m] expected progress of the gated-in reference candidates (predictor modes), or None when there is none.
+
+    The probability-weighted mean progress of the candidates in ``reference_mask`` that pass every gate, at
+    least ``min_fraction`` x the best gated progress: the learned model stands in for the expert, whose
+    progress is what nuPlan's progress metric divides by (capped at 1 — driving faster than the expert earns
+    nothing there).
+    """
+    if reference_mask is None:
+        return None
+    ok = reference_mask & (gate > 0)
+    if not np.any(ok):
+        return None
+    prog = np.maximum(progress_m, 0.0)
+    w = np.maximum(probability[ok], 0.0)
+    mean = float(np.average(prog[ok], weights=w)) if w.sum() > 0 else float(prog[ok].mean())
+    best = float((prog * gate).max())
+    return max(mean, min_fraction * best)
+
+
+def progress_cost(
+    progress_m: FloatArray, gate: FloatArray, progress_min_m: float, reference_m: float | None = None
+) -> FloatArray:
+    """1 − gated progress / reference, clipped to [0, 1] (0 for every gated-in candidate when it is tiny).
+
+    The reference is the best gated progress, or ``reference_m`` (:func:`progress_reference`) when given and
+    below it.
+    """
     gated = np.maximum(progress_m, 0.0) * gate
     best = float(gated.max()) if gated.size else 0.0
+    if reference_m is not None:
+        best = min(best, reference_m)
     if best > progress_min_m:
         return np.asarray(1.0 - np.clip(gated / best, 0.0, 1.0))
     return np.where(gate > 0, 0.0, 1.0)
@@ -252,6 +289,7 @@ def score_candidates(
     predictor_cfg: PredictorConfig,
     ignore_track_ids: frozenset[int] = frozenset(),
     candidate_xy: tuple[FloatArray, FloatArray] | None = None,
+    reference_mask: BoolArray | None = None,
 ) -> CandidateScores:
     """Score K simulated candidates (module docstring).
 
@@ -268,6 +306,9 @@ def score_candidates(
         ignore_track_ids: objects excluded (already collided).
         candidate_xy: optional (K, T) candidate positions for the consistency term (then weighted by time
             over ``consistency_horizon_s``: the plan ends matter most); default the rollout, uniform weights.
+        reference_mask: (K,) candidates whose expected progress normalises the progress term when
+            ``cost_cfg.progress_reference`` is "predictor" (the predictor modes); None or no gated-in one ->
+            the best gated progress.
     """
     p = context.ego_params
     pdm_cfg = PDMScorerConfig(
@@ -306,13 +347,19 @@ def score_candidates(
         "direction": base.driving_direction,
     }
     gate_all = base.no_collision * margin_gate * base.drivable_area * base.driving_direction
+    prob = np.asarray(probability, np.float64)
+    ref = None
+    if cost_cfg.progress_reference == "predictor":
+        ref = progress_reference(
+            base.progress_m, gate_all, prob, reference_mask, cost_cfg.progress_reference_min_fraction
+        )
     terms = {
-        "progress": progress_cost(base.progress_m, gate_all, cost_cfg.progress_min_m),
+        "progress": progress_cost(base.progress_m, gate_all, cost_cfg.progress_min_m, ref),
         "ttc": 1.0 - base.ttc,
         "comfort": 1.0 - base.comfort,
         "speed_limit": speed_limit_cost(rollout.velocity, speed_limit, dt, cost_cfg.speed_tolerance_mps),
         "route_deviation": route_deviation_cost(lateral_m, cost_cfg.route_deviation_scale_m),
-        "mode_probability": mode_probability_cost(np.asarray(probability, np.float64), predictor_cfg.probability_floor),
+        "mode_probability": mode_probability_cost(prob, predictor_cfg.probability_floor),
         "consistency": _consistency(rollout, previous_xy, candidate_xy, cost_cfg),
     }
     w = cost_cfg.weights
@@ -326,6 +373,35 @@ def score_candidates(
         terms=terms,
         progress_m=base.progress_m,
         time_to_collision_s=base.time_to_collision_s,
+    )
+
+
+def with_progress_reference(
+    scores: CandidateScores,
+    probability: npt.ArrayLike,
+    reference_mask: BoolArray,
+    cost_cfg: CostConfig,
+    min_fraction: float,
+) -> CandidateScores:
+    """The same scores with the progress term normalised by the reference candidates' expected progress.
+
+    Gates and every other term are kept (no new rollout or scoring); see :func:`progress_reference`.
+    """
+    ref = progress_reference(
+        scores.progress_m, scores.gate, np.asarray(probability, np.float64), reference_mask, min_fraction
+    )
+    terms = dict(scores.terms)
+    terms["progress"] = progress_cost(scores.progress_m, scores.gate, cost_cfg.progress_min_m, ref)
+    w = cost_cfg.weights
+    gate, score = combine(scores.gates, terms, {n: float(getattr(w, n)) for n in TERMS})
+    return CandidateScores(
+        score=score,
+        cost=1.0 - score,
+        gate=gate,
+        gates=scores.gates,
+        terms=terms,
+        progress_m=scores.progress_m,
+        time_to_collision_s=scores.time_to_collision_s,
     )
 
 

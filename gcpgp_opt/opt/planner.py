@@ -56,7 +56,7 @@ from gcpgp_opt.opt.candidates import (
     sample_trajectory,
 )
 from gcpgp_opt.opt.config import GCPGPOptConfig, load_opt_config
-from gcpgp_opt.opt.cost import CandidateScores, score_candidates
+from gcpgp_opt.opt.cost import CandidateScores, score_candidates, with_progress_reference
 from gcpgp_opt.opt.selector import Selection, select_candidate
 from gcpgp_opt.opt.smoothing import (
     ArcLength,
@@ -336,11 +336,28 @@ class GCPGPOptPlanner(AbstractPlanner):
             pc,
             frozenset(self._collided),
             (cands.x, cands.y),
+            cands.kind == int(CandidateKind.PREDICTOR),
         )
         sel = select_candidate(scores, cands.kind, v, cfg.selector)
         idx = sel.index if sel.index >= 0 else int(np.flatnonzero(cands.kind == int(CandidateKind.EMERGENCY))[0])
         if sel.emergency:
             rep["fallback.emergency_stop"] = 1.0
+        # 4b. learned tail (``tail``): a second selection over the same scores, progress normalised by the
+        # modes' expected progress; its stations become the speed reference from tail.start_s on
+        tail_s, tail_idx = None, -1
+        if cfg.tail.enabled and not sel.emergency and int(cands.kind[idx]) != int(CandidateKind.EMERGENCY):
+            tail_scores = with_progress_reference(
+                scores,
+                cands.probability,
+                cands.kind == int(CandidateKind.PREDICTOR),
+                cfg.cost,
+                cfg.tail.progress_reference_min_fraction,
+            )
+            tsel = select_candidate(tail_scores, cands.kind, v, cfg.selector)
+            if not tsel.emergency and tsel.index >= 0 and tsel.index != idx:
+                tail_idx = tsel.index
+                ts = frame.ref.project(np.stack([cands.x[tail_idx], cands.y[tail_idx]], axis=-1))[0]
+                tail_s = np.maximum.accumulate(ts)
         t5 = time.perf_counter()
         tm["scoring"] = t5 - t4
 
@@ -373,7 +390,19 @@ class GCPGPOptPlanner(AbstractPlanner):
         t_stage = {"path_qp": 0.0, "speed_qp": 0.0, "casadi": 0.0, "ruckig": 0.0, "compose": 0.0, "final_check": 0.0}
         plan = None
         for j in order:
-            st = self._smooth(frame, cands, j, emergency, s0, (l0, h), (v_init, a_init), objects, current_input, prev_s)
+            st = self._smooth(
+                frame,
+                cands,
+                j,
+                emergency,
+                s0,
+                (l0, h),
+                (v_init, a_init),
+                objects,
+                current_input,
+                prev_s,
+                tail_s if j == idx else None,
+            )
             for k, val in st.timings.items():
                 t_stage[k] += val
             plan, flags, qp_result, idx = st.plan, st.flags, st.qp_result, j
@@ -426,6 +455,8 @@ class GCPGPOptPlanner(AbstractPlanner):
                 "num_candidates": float(cands.num),
                 "num_objects": float(forecast.num_objects),
                 "init.replanned": float(replanned),
+                "tail.used": float(tail_s is not None and idx == order[0]),
+                "tail.kind": float(cands.kind[tail_idx]) if tail_idx >= 0 else -1.0,
             }
         )
         self._report = rep
@@ -447,11 +478,14 @@ class GCPGPOptPlanner(AbstractPlanner):
         objects: ObjectsInFrame,
         current_input: PlannerInput,
         prev_s: FloatArray | None = None,
+        tail_s: FloatArray | None = None,
     ) -> _Smoothed:
         """Steps 6-9 for candidate j: path QP, speed QP (or the emergency profile), ruckig, compose.
 
         ``prev_s`` (T,) [m]: stations of the previous executed plan at the same absolute times (NaN where it
         has none), blended into the speed reference with ``speed_qp.previous_weight``.
+        ``tail_s`` (T,) [m]: stations of the tail selection (``tail``), the speed reference from
+        ``tail.start_s`` on.
         """
         cfg = self.config
         tm: dict[str, float] = {}
@@ -477,7 +511,7 @@ class GCPGPOptPlanner(AbstractPlanner):
             prof, flags = self._smoother.emergency_profile(init)
             t2 = time.perf_counter()
         else:
-            cs = self._blend_previous(cs, prev_s)
+            cs = self._blend_tail(self._blend_previous(cs, prev_s), tail_s)
             cand_v = np.maximum(np.gradient(cs, cfg.dt_s), 0.0)
             f0 = float(arc.factor[0])
             init_st = (init[0] / f0, init[1] / f0)  # the QPs work in station rates ds/dt
@@ -502,6 +536,22 @@ class GCPGPOptPlanner(AbstractPlanner):
         tm["compose"] = time.perf_counter() - t3
         all_flags = {"path_qp": float(fb_path), "speed_qp": float(fb_speed), "casadi": float(fb_casadi), **flags}
         return _Smoothed(plan, all_flags, qp_result, tm)
+
+    def _blend_tail(self, cs: FloatArray, tail_s: FloatArray | None) -> FloatArray:
+        """Stations (T,) whose speed is ``cs``'s until ``tail.start_s`` and ``tail_s``'s after the ramp.
+
+        The speeds (station increments) are blended, not the stations: a tail that is behind the main plan at
+        ``start_s`` changes the later speed, never asks for a stop to fall back to it. Monotone.
+        """
+        if tail_s is None:
+            return cs
+        tc = self.config.tail
+        dt = self.config.dt_s
+        t_mid = (np.arange(cs.shape[0] - 1) + 0.5) * dt
+        u = np.clip((t_mid - tc.start_s) / tc.ramp_s, 0.0, 1.0)
+        w = u * u * (3.0 - 2.0 * u)
+        step = (1.0 - w) * np.maximum(np.diff(cs), 0.0) + w * np.maximum(np.diff(tail_s), 0.0)
+        return np.concatenate([cs[:1], cs[0] + np.cumsum(step)])
 
     def _blend_previous(self, cs: FloatArray, prev_s: FloatArray | None) -> FloatArray:
         """Candidate stations (T,) blended with the previous plan's (``speed_qp.previous_weight``), monotone."""
