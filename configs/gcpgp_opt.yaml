@@ -5,6 +5,11 @@
 # Session 3: speed_qp.previous_weight 0.8 -> 0.95 on seed 7 (open loop, 20 scenarios: TPI 0.77 -> 0.68 / 0.71 /
 # 0.63 m in three code versions, CLS-NR on 30 scenarios within one scenario of 0.8); the diagnoses of session 3
 # (violations, NGSIM emergency stops) used seed 7 and CommonRoad egos outside the 26 benchmark egos.
+# Session 4 (seed 7: 30 scenarios CLS-NR / CLS-R, 20 open loop; seed 8: 30 CLS-NR): cost.progress_reference
+# predictor (floor 0.8), speed_qp.previous_weight 0.95 -> 0 and the learned tail from 3 s. Seed 7 CLS-NR / OLS /
+# TPI: old 93.5 / ~57 / ~0.69 m; floor 0.8 + weight 0: 96.9 / 57.2 / 0.75; + tail (shipped): 95.6 / 65.9 / 0.72
+# (CLS-R 98.1 vs 98.2 without the tail; seed 8 CLS-NR 98.5 vs 98.0). Floor 0.5 without a tail: OLS 75.1 but
+# CLS-NR 93.6 (the modes, conditioned on the ego's own slow history, keep a slow ego slow).
 
 horizon_s: 8.0               # [s] output horizon (nuPlan needs >= 8 s)
 dt_s: 0.1                    # [s] output step (81 samples)
@@ -71,10 +76,10 @@ cost:
   route_deviation_scale_m: 2.0        # [m] mean |lateral offset| saturating the term
   consistency_scale_m: 6.0            # [m] mean distance to the previous plan saturating the term
   consistency_horizon_s: 8.0          # [s] compared part of the previous plan (weighted by time)
-  progress_reference: best            # best: 1 - progress / best gated progress (PDM) | predictor: / the
+  progress_reference: predictor       # best: 1 - progress / best gated progress (PDM) | predictor: / the
                                       # modes' probability-weighted progress (the learned stand-in for the
                                       # expert nuPlan's progress metric divides by), floored at ...
-  progress_reference_min_fraction: 0.5  # [-] ... this x the best gated progress
+  progress_reference_min_fraction: 0.8  # [-] ... this x the best gated progress
 
 selector:
   rollout_steps: 40             # [-] 0.1 s steps of the controller rollout that is scored (4 s)
@@ -122,7 +127,7 @@ speed_qp:
   w_v: 10.0                     # [s^2/m^2] pull to the candidate's speed
   w_a: 1.0                      # [s^4/m^2]
   w_j: 3.0                      # [s^6/m^2]
-  previous_weight: 0.95         # [-] share of the previous executed plan (same absolute times) in s_ref / v_ref
+  previous_weight: 0.0          # [-] share of the previous executed plan (same absolute times) in s_ref / v_ref
   a_min_mps2: -3.0              # [m/s^2]
   a_max_mps2: 1.2               # [m/s^2] (low: the centre adds d (w^2 + alpha) in turns, nuPlan bound 2.40)
   j_max_mps3: 3.0               # [m/s^3]
@@ -156,7 +161,7 @@ initial_state:
   replan_position_deviation_m: 1.5    # [m] pose deviation above this -> start from the measurement
 
 tail:                           # learned long-horizon tail (PDM-Hybrid split: drive the cost-based plan, forecast with the model)
-  enabled: false                # [bool] a second selection (progress / the modes' expected progress) sets the speed reference ...
-  start_s: 2.0                  # [s] ... from this plan time on ...
+  enabled: true                 # [bool] a second selection (progress / the modes' expected progress) sets the speed reference ...
+  start_s: 3.0                  # [s] ... from this plan time on ...
   ramp_s: 1.0                   # [s] ... reached over this (smoothstep on the speed; one speed QP, then ruckig)
   progress_reference_min_fraction: 0.5  # [-] the tail selection's progress floor x the best gated progress

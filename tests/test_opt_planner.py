@@ -576,7 +576,11 @@ def test_learned_tail_changes_only_the_plan_after_its_start() -> None:
     sc = toy_scenario()
     plans, reports = {}, {}
     for on in (False, True):
-        p = _planner(sc, predictor=_SlowPredictor(), **{"tail.enabled": on, "tail.start_s": 3.0})
+        p = _planner(
+            sc,
+            predictor=_SlowPredictor(),
+            **{"tail.enabled": on, "tail.start_s": 3.0, "cost.progress_reference": "best"},
+        )
         plans[on] = p.compute_planner_trajectory(_input(sc))
         reports[on] = p.step_report()
         _check_trajectory(plans[on], sc, p)
