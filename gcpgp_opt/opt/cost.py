@@ -362,8 +362,18 @@ def score_candidates(
         "mode_probability": mode_probability_cost(prob, predictor_cfg.probability_floor),
         "consistency": _consistency(rollout, previous_xy, candidate_xy, cost_cfg),
     }
-    w = cost_cfg.weights
-    weights = {n: float(getattr(w, n)) for n in TERMS}
+    return _assemble(gates, terms, cost_cfg, base.progress_m, base.time_to_collision_s)
+
+
+def _assemble(
+    gates: Mapping[str, FloatArray],
+    terms: Mapping[str, FloatArray],
+    cost_cfg: CostConfig,
+    progress_m: FloatArray,
+    time_to_collision_s: FloatArray,
+) -> CandidateScores:
+    """Gates and terms combined with the configured weights (:func:`combine`) into :class:`CandidateScores`."""
+    weights = {n: float(getattr(cost_cfg.weights, n)) for n in TERMS}
     gate, score = combine(gates, terms, weights)
     return CandidateScores(
         score=score,
@@ -371,8 +381,8 @@ def score_candidates(
         gate=gate,
         gates=gates,
         terms=terms,
-        progress_m=base.progress_m,
-        time_to_collision_s=base.time_to_collision_s,
+        progress_m=progress_m,
+        time_to_collision_s=time_to_collision_s,
     )
 
 
@@ -392,17 +402,7 @@ def with_progress_reference(
     )
     terms = dict(scores.terms)
     terms["progress"] = progress_cost(scores.progress_m, scores.gate, cost_cfg.progress_min_m, ref)
-    w = cost_cfg.weights
-    gate, score = combine(scores.gates, terms, {n: float(getattr(w, n)) for n in TERMS})
-    return CandidateScores(
-        score=score,
-        cost=1.0 - score,
-        gate=gate,
-        gates=scores.gates,
-        terms=terms,
-        progress_m=scores.progress_m,
-        time_to_collision_s=scores.time_to_collision_s,
-    )
+    return _assemble(scores.gates, terms, cost_cfg, scores.progress_m, scores.time_to_collision_s)
 
 
 def _consistency(

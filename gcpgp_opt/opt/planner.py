@@ -323,6 +323,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         shape = rollout.x.shape
         speed_limit = frame.speed_limit_at(rs).reshape(shape)
         prev_xy = self._previous_xy(now, t_grid)
+        is_mode = cands.kind == int(CandidateKind.PREDICTOR)
         scores = score_candidates(
             rollout,
             cands.probability,
@@ -336,7 +337,7 @@ class GCPGPOptPlanner(AbstractPlanner):
             pc,
             frozenset(self._collided),
             (cands.x, cands.y),
-            cands.kind == int(CandidateKind.PREDICTOR),
+            is_mode,
         )
         sel = select_candidate(scores, cands.kind, v, cfg.selector)
         idx = sel.index if sel.index >= 0 else int(np.flatnonzero(cands.kind == int(CandidateKind.EMERGENCY))[0])
@@ -349,7 +350,7 @@ class GCPGPOptPlanner(AbstractPlanner):
             tail_scores = with_progress_reference(
                 scores,
                 cands.probability,
-                cands.kind == int(CandidateKind.PREDICTOR),
+                is_mode,
                 cfg.cost,
                 cfg.tail.progress_reference_min_fraction,
             )
