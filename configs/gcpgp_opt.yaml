@@ -113,6 +113,9 @@ path_qp:
   lateral_blend_min_m: 8.0      # [m] ... or at least this distance (smoothstep; no swerve at speed)
   lat_accel_max_mps2: 3.0       # [m/s^2] path curvature <= this / v^2 (v: max(ego, candidate speed there)) ...
   kappa_margin_1pm: 0.01        # [1/m] ... but never below |reference curvature| + this
+  reference_curvature_fraction: 0.9  # [-] a route reference curving more than this x tan(max_steer)/L is refitted
+                                # by a smoothing spline (0 = never; kinked lanelet joins of recorded maps)
+  reference_max_deviation_m: 0.5  # [m] ... that moves no centreline vertex farther than this
   w_l: 1.0                      # [1/m^2]
   w_dl: 20.0                    # [-]
   w_ddl: 1000.0                 # [m^2]

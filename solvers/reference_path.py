@@ -1,8 +1,13 @@
 """Reference path (route centreline) with Frenet projection and Frenet -> Cartesian conversion.
 
 The polyline is interpolated with a ``scipy.interpolate.CubicSpline`` in its chord length and resampled at a
-constant ``ds``; s is that chord-length parameter (≈ arc length for ds ≲ 1 m). Projection uses a
-``scipy.spatial.cKDTree`` on the resampled vertices plus exact refinement on the two adjacent segments.
+constant ``ds``; s is that chord-length parameter (≈ arc length for ds ≲ 1 m). A kinked polyline (recorded maps:
+lanelet joins, coarse turn geometry) makes the interpolating spline's curvature spike far above what a car can
+steer, which leaves every curvature-bounded path QP on it infeasible; with ``max_curvature`` the polyline is then
+fitted by a cubic smoothing spline (``scipy.interpolate.make_smoothing_spline``, one per coordinate) whose
+smoothing weight is the smallest that brings |κ| under the bound, within ``max_deviation`` of the polyline.
+Projection uses a ``scipy.spatial.cKDTree`` on the resampled vertices plus exact refinement on the two adjacent
+segments.
 """
 
 from __future__ import annotations
@@ -11,12 +16,65 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.interpolate import CubicSpline
+from scipy.interpolate import CubicSpline, make_smoothing_spline
 from scipy.spatial import cKDTree
 
 
 def _wrap(angle: np.ndarray) -> np.ndarray:
     return np.asarray((angle + np.pi) % (2.0 * np.pi) - np.pi)
+
+
+def _curvature(d1: np.ndarray, d2: np.ndarray) -> np.ndarray:
+    """Signed curvature [1/m] of a planar curve from its first / second derivatives (N, 2)."""
+    num = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
+    return np.asarray(num / np.maximum(np.hypot(d1[:, 0], d1[:, 1]) ** 3, 1e-12))
+
+
+_Fit = tuple[float, float, float, np.ndarray, np.ndarray, np.ndarray]  # lambda, deviation, max|kappa|, xy, d1, d2
+_LOG_LAMBDA_RANGE = (-6.0, 4.0)  # [log10 m^3] smoothing weights searched
+_LOG_LAMBDA_STEPS = 12  # bisection steps on log10(lambda): resolution 10 / 2^12 (0.6 % in lambda)
+
+
+def _smoothest_within(
+    u: np.ndarray, pts: np.ndarray, s: np.ndarray, max_curvature: float, max_deviation: float
+) -> tuple[float, float, np.ndarray, np.ndarray, np.ndarray] | None:
+    """Smallest smoothing weight whose fit keeps |κ| ≤ max_curvature, capped by ``max_deviation``.
+
+    Curvature falls and deviation grows monotonically in λ (up to numerics), so both are bisections on log λ.
+    Returns (λ, deviation [m], xy, d1, d2) at stations s, or None when even the least smoothing moves a vertex
+    farther than ``max_deviation``.
+    """
+
+    def fit(log_lam: float) -> _Fit:
+        lam = 10.0**log_lam
+        sx = make_smoothing_spline(u, pts[:, 0], lam=lam)
+        sy = make_smoothing_spline(u, pts[:, 1], lam=lam)
+        dev = float(np.max(np.hypot(sx(u) - pts[:, 0], sy(u) - pts[:, 1])))
+        xy = np.column_stack([sx(s), sy(s)])
+        d1 = np.column_stack([sx(s, 1), sy(s, 1)])
+        d2 = np.column_stack([sx(s, 2), sy(s, 2)])
+        return lam, dev, float(np.max(np.abs(_curvature(d1, d2)))), xy, d1, d2
+
+    lo, hi = _LOG_LAMBDA_RANGE
+    least = fit(lo)
+    if least[1] > max_deviation:
+        return None
+    if least[2] <= max_curvature:
+        return least[0], least[1], least[3], least[4], least[5]
+    feasible: _Fit | None = None  # smallest lambda seen with |kappa| <= bound within the deviation cap
+    smoothest = least  # largest lambda seen within the deviation cap (the fallback when the bound is out of reach)
+    for _ in range(_LOG_LAMBDA_STEPS):
+        mid = 0.5 * (lo + hi)
+        cand = fit(mid)
+        if cand[1] > max_deviation:
+            hi = mid
+        elif cand[2] <= max_curvature:
+            feasible, hi = cand, mid
+        else:
+            smoothest, lo = cand, mid
+    best = feasible if feasible is not None else smoothest
+    lam, dev, _, xy, d1, d2 = best
+    return lam, dev, xy, d1, d2
 
 
 @dataclass(frozen=True)
@@ -29,6 +87,9 @@ class ReferencePath:
         heading: Tangent heading, (N,) [rad], unwrapped (continuous).
         curvature: Signed curvature (left positive), (N,) [1/m].
         dcurvature: dκ/ds, (N,) [1/m²].
+        smoothing: smoothing weight λ of the fit [m³] (0 = the interpolating spline).
+        fit_deviation_m: [m] largest distance of the input polyline's vertices from the fitted curve (0 when
+            interpolated).
 
     Build with :meth:`from_polyline`. Shapes are validated in ``__post_init__`` (ValueError).
     """
@@ -39,6 +100,8 @@ class ReferencePath:
     heading: np.ndarray
     curvature: np.ndarray
     dcurvature: np.ndarray
+    smoothing: float = 0.0
+    fit_deviation_m: float = 0.0
     _tree: Any = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -55,34 +118,68 @@ class ReferencePath:
         object.__setattr__(self, "_tree", cKDTree(np.column_stack([self.x, self.y])))
 
     @classmethod
-    def from_polyline(cls, points: np.ndarray, ds: float = 0.5) -> ReferencePath:
-        """Spline-interpolate an (M, 2) polyline [m] (M ≥ 2, no repeated points) and resample it at ``ds`` [m]."""
+    def from_polyline(
+        cls,
+        points: np.ndarray,
+        ds: float = 0.5,
+        max_curvature: float | None = None,
+        max_deviation: float = 0.5,
+    ) -> ReferencePath:
+        """Fit an (M, 2) polyline [m] (M ≥ 2, no repeated points) and resample it at ``ds`` [m].
+
+        Args:
+            points: polyline vertices (M, 2) [m].
+            ds: resampling step [m].
+            max_curvature: [1/m] when the interpolating spline exceeds it anywhere (and M ≥ 5), the smoothing
+                spline with the smallest weight λ that keeps |κ| ≤ max_curvature is used instead (bisection on
+                log λ); None = always interpolate.
+            max_deviation: [m] the fit never moves a vertex farther than this; when the curvature bound needs
+                more, the smoothest fit within it is used (its curvature then still exceeds the bound).
+        """
         pts = np.asarray(points, dtype=float)
         if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 2:
             raise ValueError(f"points must have shape (M>=2, 2), got {pts.shape}")
         if not np.all(np.isfinite(pts)) or not ds > 0:
             raise ValueError("points must be finite and ds > 0")
+        if max_curvature is not None and not (max_curvature > 0 and max_deviation > 0):
+            raise ValueError("max_curvature and max_deviation must be > 0")
         seg = np.hypot(*np.diff(pts, axis=0).T)
         keep = np.concatenate([[True], seg > 1e-9])
         pts = pts[keep]
         if pts.shape[0] < 2:
             raise ValueError("polyline is degenerate (all points coincide)")
         u = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
-        # 1. spline in chord length (linear for 2 points); 2. resample; 3. analytic derivatives
-        spline = CubicSpline(u, pts, axis=0, bc_type="natural") if pts.shape[0] > 2 else None
         n = max(int(np.floor(u[-1] / ds)) + 1, 2)
         s = ds * np.arange(n)  # constant spacing; a tail shorter than ds is dropped
-        if spline is None:
+        if pts.shape[0] == 2:
             d = (pts[1] - pts[0]) / u[-1]
             xy = pts[0] + s[:, None] * d
-            d1 = np.broadcast_to(d, xy.shape)
-            d2 = np.zeros_like(xy)
-        else:
-            xy, d1, d2 = spline(s), spline(s, 1), spline(s, 2)
+            heading = np.full(n, float(np.arctan2(d[1], d[0])))
+            zero = np.zeros(n)
+            return cls(s=s, x=xy[:, 0], y=xy[:, 1], heading=heading, curvature=zero, dcurvature=zero)
+        # 1. interpolating spline in chord length; 2. if its curvature breaks the bound, the least smoothing that
+        # meets it within max_deviation; 3. resample and take analytic derivatives
+        spline = CubicSpline(u, pts, axis=0, bc_type="natural")
+        xy, d1, d2 = spline(s), spline(s, 1), spline(s, 2)
+        curv = _curvature(d1, d2)
+        lam_used, deviation = 0.0, 0.0
+        if max_curvature is not None and pts.shape[0] >= 5 and np.max(np.abs(curv)) > max_curvature:
+            fit = _smoothest_within(u, pts, s, max_curvature, max_deviation)
+            if fit is not None:
+                lam_used, deviation, xy, d1, d2 = fit
+                curv = _curvature(d1, d2)
         heading = np.unwrap(np.arctan2(d1[:, 1], d1[:, 0]))
-        curv = (d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]) / np.maximum(np.hypot(d1[:, 0], d1[:, 1]) ** 3, 1e-12)
         dcurv = np.gradient(curv, s) if n > 2 else np.zeros(n)
-        return cls(s=s, x=xy[:, 0], y=xy[:, 1], heading=heading, curvature=curv, dcurvature=dcurv)
+        return cls(
+            s=s,
+            x=xy[:, 0],
+            y=xy[:, 1],
+            heading=heading,
+            curvature=curv,
+            dcurvature=dcurv,
+            smoothing=lam_used,
+            fit_deviation_m=deviation,
+        )
 
     @property
     def length(self) -> float:

@@ -118,7 +118,12 @@ def test_end_to_end_writes_exact_schema(tmp_path: Path, scenarios: list[Scenario
         assert all(0.0 <= v <= 1.0 for v in block["metrics"].values())
     assert doc["planners"]["log-replay"]["metrics"]["ego_progress_along_expert_route"] == pytest.approx(1.0)
     rows = list(csv.DictReader((tmp_path / "scenarios.csv").open()))
-    assert len(rows) == 3 * 3 * (len(CLOSED_LOOP_KEYS) + 1)
+    counters = [r for r in rows if r["metric"].startswith(("fallback.", "violations."))]
+    assert len(rows) - len(counters) == 3 * 3 * (len(CLOSED_LOOP_KEYS) + 1)
+    expected = {
+        (r.planner, r.scenario_id, k): v for r in run.results for k, v in {**r.fallbacks, **r.violations}.items()
+    }
+    assert {(r["planner"], r["scenario_id"], r["metric"]): float(r["value"]) for r in counters} == expected
     assert set(rows[0]) == {"planner", "scenario_id", "scenario_type", "metric", "value"}
     idm_scores = [float(r["value"]) for r in rows if r["planner"] == "idm" and r["metric"] == "score"]
     assert np.mean(idm_scores) == pytest.approx(doc["planners"]["idm"]["score"])

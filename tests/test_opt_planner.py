@@ -378,6 +378,15 @@ def test_profile_knots_drop_touch_and_go_but_end_at_a_real_stop() -> None:
     kt2, s_k2, v_k2, a_k2 = _profile_knots(SampledProfile(t, s2, v2, np.asarray(np.gradient(v2, t), np.float64)), knots)
     assert kt2[-1] == 3.0 and v_k2[-1] == 0.0 and a_k2[-1] == 0.0
     assert s_k2[-1] == pytest.approx(s2[-1], abs=0.05)
+    # a touch-and-go dip at 0.5 s, then a real stop at 6 s (seed-8 closed loop): the chain must end at the
+    # second rest, never go back to the dip's station (a backwards knot made ruckig's position chain fail and
+    # its velocity fallback undershoot v = 0, a jerk step of 4.6 m/s^3 when the stop was held)
+    v3 = np.interp(t, [0.0, 0.4, 0.6, 2.0, 4.0, 6.0, 8.0], [0.5, 0.0, 0.0, 0.4, 0.8, 0.01, 0.01])
+    s3 = np.concatenate([[0.0], np.cumsum(0.5 * (v3[1:] + v3[:-1]) * 0.1)])
+    kt3, s_k3, v_k3, _ = _profile_knots(SampledProfile(t, s3, v3, np.asarray(np.gradient(v3, t), np.float64)), knots)
+    assert kt3[-1] == 6.0 and v_k3[-1] == 0.0
+    assert np.all(np.diff(s_k3) >= 0.0)
+    assert s_k3[-1] == pytest.approx(s3[-1], abs=0.05)
 
 
 def test_previous_weight_blends_the_speed_reference_towards_the_previous_plan() -> None:
@@ -445,6 +454,36 @@ def test_profile_from_a_state_that_must_overshoot_standstill_is_softened_not_sto
     assert flags["ruckig"] == 0.0
     assert prof.a[0] == pytest.approx(-np.sqrt(2.0 * j_max * 0.89), rel=1e-6)
     assert np.all(np.abs(np.diff(prof.a)) / 0.1 <= j_max * 1.001)  # no jump at a standstill
+    assert np.all(prof.v >= 0.0)
+
+
+def test_single_limit_fallback_profiles_keep_the_curve_speed_limit() -> None:
+    # ruckig profiles with one v_max (the cruise without a speed-QP solution, the position-interface stop that
+    # replaces an overrunning profile) know no curve; a time-optimal stop even speeds up before braking (seed-8
+    # closed loop: 5.7 m/s through a 0.14 1/m curve, 4.5 m/s^2 lateral). Their v_max is the lowest curve / legal
+    # limit on the stretch they may drive.
+    from gcpgp_opt.opt.config import load_opt_config
+    from gcpgp_opt.opt.smoothing import ArcLength, PathPlan, Smoother, SpeedPlan
+    from gcpgp_opt.types import VehicleParameters
+    from solvers.reference_path import ReferencePath
+
+    cfg = load_opt_config()
+    sm = Smoother(cfg, VehicleParameters())
+    t = sm.t
+    ref = ReferencePath.from_polyline(np.array([[0.0, 0.0], [300.0, 0.0]]), ds=0.5)
+    s = np.linspace(0.0, 200.0, 21)
+    arc = ArcLength.build(ref, PathPlan(s, np.zeros_like(s), np.zeros_like(s), np.zeros_like(s)), 0.0, 200.0)
+    limit_s = np.arange(0.0, 200.0, 1.0)
+    limit_v = np.where((limit_s > 10.0) & (limit_s < 30.0), 3.0, 10.0)  # a curve 10-30 m ahead
+    inf = np.full(t.shape, np.inf)
+    v_ref = np.full(t.shape, 6.0)
+    plan = SpeedPlan(t, np.full(t.shape, 10.0), inf, inf, v_ref, 6.0 * t, None, limit_s, limit_v)
+    assert sm._speed_cap_until(plan, arc, 9.0, 10.0) == pytest.approx(10.0)  # the curve is beyond the stretch
+    assert sm._speed_cap_until(plan, arc, 11.0, 10.0) == pytest.approx(3.0)  # it is on it
+    assert sm._speed_cap_until(plan, arc, np.inf, 2.0) == pytest.approx(2.0)  # never above the given cap
+    prof, flags = sm.profile(plan, (2.0, 0.0), arc)  # no QP result: the cruise fallback
+    assert flags["ruckig"] == 0.0
+    assert float(np.max(prof.v)) <= 3.0 + 1e-6
     assert np.all(prof.v >= 0.0)
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from solvers.reference_path import ReferencePath
 
@@ -47,3 +49,75 @@ def test_invalid_polyline_raises():
         ReferencePath.from_polyline(np.zeros((3, 3)))
     with pytest.raises(ValueError):
         ReferencePath.from_polyline(np.array([[0.0, 0.0], [0.0, 0.0]]))
+
+
+def _kinked(angle_deg: float = 60.0, step: float = 0.5, leg: float = 15.0) -> np.ndarray:
+    """Two straight legs meeting at one vertex with a heading jump (a lanelet join of a recorded map)."""
+    n = int(leg / step)
+    a = np.column_stack([np.arange(-n, 1) * step, np.zeros(n + 1)])
+    th = np.radians(angle_deg)
+    b = np.arange(1, n + 1)[:, None] * step * np.array([[np.cos(th), np.sin(th)]])
+    return np.vstack([a, b])
+
+
+def test_kinked_join_is_refitted_under_the_curvature_bound():
+    pts = _kinked(angle_deg=30.0)  # a 5 m fillet would deviate 0.18 m at the corner
+    raw = ReferencePath.from_polyline(pts, ds=0.5)
+    assert np.abs(raw.curvature).max() > 1.0  # the interpolating spline spikes at the join
+    fit = ReferencePath.from_polyline(pts, ds=0.5, max_curvature=0.2, max_deviation=0.5)
+    assert fit.smoothing > 0
+    assert np.abs(fit.curvature).max() <= 0.2 + 1e-9
+    assert 0 < fit.fit_deviation_m <= 0.5
+    s, l = fit.project(pts)  # every vertex stays within the deviation cap (projection onto 0.5 m chords)
+    assert np.abs(l).max() <= 0.5 + 1e-2
+    assert fit.length == pytest.approx(raw.length)
+
+
+def test_bound_on_both_sides_of_the_interpolating_maximum():
+    th = np.linspace(0, np.pi / 2, 40)
+    pts = np.column_stack([R * np.sin(th), R * (1 - np.cos(th))])
+    raw = ReferencePath.from_polyline(pts, ds=0.5)
+    k_max = float(np.abs(raw.curvature).max())
+    above = ReferencePath.from_polyline(pts, ds=0.5, max_curvature=k_max * 1.001)
+    assert above.smoothing == 0.0 and above.fit_deviation_m == 0.0
+    np.testing.assert_array_equal(above.curvature, raw.curvature)  # smooth roads keep the exact interpolant
+    np.testing.assert_array_equal(above.x, raw.x)
+    below = ReferencePath.from_polyline(pts, ds=0.5, max_curvature=k_max * 0.999)
+    assert below.smoothing > 0
+    assert np.abs(below.curvature).max() <= k_max * 0.999 + 1e-12
+
+
+def test_unreachable_bound_keeps_the_deviation_cap():
+    pts = _kinked(angle_deg=90.0, leg=10.0)
+    raw = ReferencePath.from_polyline(pts, ds=0.5)
+    fit = ReferencePath.from_polyline(pts, ds=0.5, max_curvature=0.01, max_deviation=0.3)
+    assert 0 < fit.fit_deviation_m <= 0.3  # a 90 deg corner at 0.01 1/m would need metres of deviation
+    assert np.abs(fit.curvature).max() > 0.01
+    assert np.abs(fit.curvature).max() < np.abs(raw.curvature).max()
+
+
+def test_refit_arguments_are_validated():
+    with pytest.raises(ValueError, match="max_curvature"):
+        ReferencePath.from_polyline(_kinked(), max_curvature=0.0)
+    with pytest.raises(ValueError, match="max_deviation"):
+        ReferencePath.from_polyline(_kinked(), max_curvature=0.2, max_deviation=-1.0)
+    short = np.array([[0.0, 0.0], [1.0, 0.0], [1.5, 1.0], [1.5, 2.0]])  # < 5 vertices: interpolated as before
+    assert ReferencePath.from_polyline(short, max_curvature=0.01).smoothing == 0.0
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    angle=st.floats(min_value=-120.0, max_value=120.0),
+    bound=st.floats(min_value=0.05, max_value=0.5),
+    cap=st.floats(min_value=0.05, max_value=1.0),
+)
+def test_refit_never_exceeds_the_deviation_cap(angle: float, bound: float, cap: float) -> None:
+    pts = _kinked(angle_deg=angle, leg=8.0)
+    raw = ReferencePath.from_polyline(pts, ds=0.5)
+    fit = ReferencePath.from_polyline(pts, ds=0.5, max_curvature=bound, max_deviation=cap)
+    assert fit.fit_deviation_m <= cap
+    k_raw, k_fit = np.abs(raw.curvature).max(), np.abs(fit.curvature).max()
+    if k_raw <= bound:
+        assert fit.smoothing == 0.0
+    else:
+        assert k_fit <= max(bound, k_raw) + 1e-9

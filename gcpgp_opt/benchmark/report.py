@@ -179,6 +179,9 @@ def write_outputs(run: BenchmarkRun, out_dir: str | os.PathLike[str]) -> tuple[d
             for k in keys:
                 v = float(r.metrics.get(k, float("nan")))
                 w.writerow([r.planner, r.scenario_id, r.scenario_type, k, repr(v) if math.isfinite(v) else "nan"])
+            # per-scenario step counters (planners that report them): which scenario fell back / broke a limit
+            for k, v in sorted({**r.fallbacks, **r.violations}.items()):
+                w.writerow([r.planner, r.scenario_id, r.scenario_type, k, repr(float(v))])
     os.replace(tmp, out / "scenarios.csv")
     return summary, timings
 

@@ -302,6 +302,9 @@ class PathQPConfig:
     lateral_blend_min_m: float = 8.0  # [m] ... or at least this distance (smoothstep)
     lat_accel_max_mps2: float = 3.0  # [m/s^2] path curvature <= this / v^2 at the planned speed ...
     kappa_margin_1pm: float = 0.01  # [1/m] ... but never below |reference curvature| + this (roads stay drivable)
+    reference_curvature_fraction: float = 0.9  # [-] route reference curving more than this x tan(max_steer)/L
+    # anywhere is refitted by a smoothing spline (0 = never; recorded maps have kinked lanelet joins)
+    reference_max_deviation_m: float = 0.5  # [m] ... that moves no centreline vertex farther than this
     w_l: float = 1.0
     w_dl: float = 20.0
     w_ddl: float = 1000.0
@@ -329,6 +332,9 @@ class PathQPConfig:
             "lat_accel_max_mps2",
         )
         _non_negative(self, "lateral_blend_s", "kappa_margin_1pm")
+        if not 0.0 <= self.reference_curvature_fraction <= 1.0:
+            raise ValueError("PathQPConfig.reference_curvature_fraction must be in [0, 1]")
+        _positive(self, "reference_max_deviation_m")
         _non_negative(self, "clearance_m", "static_speed_mps", "w_l", "w_dl", "w_ddl", "w_dddl", "w_ref")
         if self.max_steer_rad >= 1.2:
             raise ValueError("PathQPConfig.max_steer_rad must be < 1.2 rad")

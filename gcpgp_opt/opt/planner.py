@@ -39,6 +39,7 @@ diagnostics (selected kind, score, number of candidates).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -635,8 +636,18 @@ class GCPGPOptPlanner(AbstractPlanner):
             cfg.reference_ds_m,
             cfg.candidates.default_speed_limit_mps,
             init.route.roadblock_ids[-1],
+            max_curvature=self._reference_max_curvature(),
+            max_deviation=cfg.path_qp.reference_max_deviation_m,
         )
         return self._frame
+
+    def _reference_max_curvature(self) -> float | None:
+        """[1/m] curvature above which the route reference is refitted (None: never)."""
+        assert self._init is not None
+        pq = self.config.path_qp
+        if pq.reference_curvature_fraction <= 0:
+            return None
+        return pq.reference_curvature_fraction * math.tan(pq.max_steer_rad) / self._init.ego_params.wheel_base
 
     def _forecast(
         self, current_input: PlannerInput, centre: tuple[float, float], heading: float, times: FloatArray

@@ -100,9 +100,15 @@ class RouteFrame:
         ds: float,
         default_speed_limit: float,
         route_last_roadblock: str | None = None,
+        max_curvature: float | None = None,
+        max_deviation: float = 0.5,
     ) -> RouteFrame:
-        """Reference path (spline at ``ds``), lane corridor, speed limits and connector spans of a centreline."""
-        ref = ReferencePath.from_polyline(centerline.points, ds)
+        """Reference path (spline at ``ds``), lane corridor, speed limits and connector spans of a centreline.
+
+        ``max_curvature`` [1/m] / ``max_deviation`` [m]: see :meth:`ReferencePath.from_polyline` (a smoothing
+        fit where the interpolating spline curves more than the car can steer).
+        """
+        ref = ReferencePath.from_polyline(centerline.points, ds, max_curvature, max_deviation)
         on = set(on_route)
         lanes = set(centerline.lane_ids)
         for lid in centerline.lane_ids:
@@ -673,7 +679,13 @@ class Smoother:
         limit = np.maximum(plan.s_hard, planned) + c.ruckig.st_tolerance_m
         if np.any(arc.to_station(prof.s) > limit):
             flags["ruckig_st"] = 1.0
-            stop = float(arc.to_sigma(np.array([max(float(np.min(plan.s_hard)), 0.0)]))[0])
+            s_hard = max(float(np.min(plan.s_hard)), 0.0)
+            stop = float(arc.to_sigma(np.array([s_hard]))[0])
+            # a position-interface stop is time-optimal: it speeds up to v_max before braking, so v_max must
+            # respect the curvature / legal limit everywhere up to the stop point (ruckig knows no curve)
+            self._profiler.limits = dataclasses.replace(
+                self._profiler.limits, v_max=self._speed_cap_until(plan, arc, s_hard, v_cap)
+            )
             prof2 = self._profiler.stop_at(v0, a0, stop)
             if prof2.status is SolveStatus.INVALID_INPUT or not np.all(np.isfinite(prof2.s)):
                 flags["ruckig"] = 1.0
@@ -688,6 +700,9 @@ class Smoother:
     ) -> ProfileResult:
         """Without a speed-QP solution: the fastest ruckig cruise (fractions of the candidate's speed) that stays
         below the ST upper bound, else a stop before the bound's minimum (stations mapped with ``arc``)."""
+        reach = float(np.min(plan.s_hi)) if np.isfinite(np.min(plan.s_hi)) else math.inf
+        v_cap = self._speed_cap_until(plan, arc, reach, v_cap)
+        self._profiler.limits = dataclasses.replace(self._profiler.limits, v_max=v_cap)
         v_target = float(min(plan.v_ref[min(30, len(plan.v_ref) - 1)], v_cap))
         tol = self.cfg.ruckig.st_tolerance_m
         for frac in (1.0, 0.75, 0.5, 0.25):
@@ -697,6 +712,20 @@ class Smoother:
         if np.isfinite(s_stop):
             return self._profiler.stop_at(v0, a0, float(arc.to_sigma(np.array([max(s_stop, 0.0)]))[0]))
         return self._profiler.cruise(v0, a0, 0.0)
+
+    @staticmethod
+    def _speed_cap_until(plan: SpeedPlan, arc: ArcLength, s_end: float, v_cap: float) -> float:
+        """[m/s] arc-length speed cap of a single-limit ruckig profile that may run up to station ``s_end`` [m]
+        (relative to s0; inf = the whole plan): the lowest station speed limit (curvature, legal) on [0, s_end]
+        in arc-length rate, never above ``v_cap``, at least 0.5 m/s."""
+        if plan.limit_s.size == 0:
+            return v_cap
+        on = plan.limit_s <= s_end
+        if not np.any(on):
+            on = np.zeros(plan.limit_s.shape, bool)
+            on[0] = True
+        v_sig = plan.limit_v[on] * arc.factor_at(plan.limit_s[on])
+        return float(max(min(v_cap, float(np.min(v_sig))), 0.5))
 
     def emergency_profile(self, init: tuple[float, float]) -> tuple[ProfileResult, dict[str, float]]:
         """Stop as fast as the configured emergency limits allow (velocity interface to 0, ``limits.emergency_*``)."""
@@ -771,10 +800,13 @@ def _profile_knots(
     if stopped.size:
         j = int(stopped[0])
         kt, s_k, v_k, a_k = kt[: j + 1].copy(), s_k[: j + 1].copy(), v_k[: j + 1].copy(), a_k[: j + 1].copy()
-        # rest where the QP profile reaches its lowest speed before that knot
-        ts = np.linspace(0.0, kt[-1], 50)
+        # rest where the QP profile reaches its lowest speed between the previous knot and that one (searching
+        # from t = 0 would find an earlier touch-and-go dip and send the chain backwards)
+        t_lo = float(kt[-2]) if kt.size > 1 else 0.0
+        ts = np.linspace(t_lo, float(kt[-1]), 50)
         ss, vs, _ = res.sample(ts)
-        s_k[-1] = float(np.max(ss[: int(np.argmin(vs)) + 1]))
+        s_rest = float(np.max(ss[: int(np.argmin(vs)) + 1]))
+        s_k[-1] = max(s_rest, float(s_k[-2])) if kt.size > 1 else s_rest
         v_k[-1], a_k[-1] = 0.0, 0.0
     return np.asarray(kt, np.float64), s_k, v_k, a_k
 
