@@ -129,6 +129,20 @@ def test_scorer_ttc_flags_closing_in_without_collision() -> None:
     assert score_proposals(rollout_line([0.0], [8.0]), far, context(g)).ttc[0] == 1.0
 
 
+def test_scorer_ttc_counts_an_object_until_the_proposal_collides_with_it() -> None:
+    # the proposal closes in on a slower lead car and hits it at about 3 s: the TTC infractions before the
+    # contact still count (nuPlan excludes collided tracks from *later* checks only; excluding the track over the
+    # whole horizon hid a crossing pedestrian, hit later from the side, from every proposal: seed-7 closed loop)
+    g = road()
+    roll = rollout_line([0.0], [8.0])
+    gap = 4.0 * 3.0  # [m] closed at 4 m/s relative in 3 s
+    x_lead = 20.0 + PARAMS.front_length + gap + 2.25  # lead centre (4.5 m long)
+    sc = score_proposals(roll, objects([(1, int(AgentType.VEHICLE), x_lead, 0.0, 0.0, 4.0)]), context(g))
+    assert sc.no_collision[0] == 0.0 and sc.time_to_collision_s[0] == pytest.approx(3.0, abs=0.11)
+    assert sc.ttc[0] == 0.0
+    assert sc.time_to_ttc_infraction_s[0] < sc.time_to_collision_s[0] - 0.5
+
+
 def test_scorer_progress_normalised_by_best() -> None:
     g = road()
     sc = score_proposals(rollout_line([0.0, 0.0, 0.0], [2.0, 4.0, 8.0]), no_objects(), context(g))

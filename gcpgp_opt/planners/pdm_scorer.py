@@ -297,7 +297,10 @@ def score_proposals(
             sx[..., None] - np.moveaxis(ox, 0, -1)[:, None], sy[..., None] - np.moveaxis(oy, 0, -1)[:, None]
         )
         cand = dist <= 0.5 * (ego_diag + obj_diag)  # (S, B, K, O) circle pre-check
-        cand &= (valid[None, :] & ~collided)[None, :, None, :]
+        # an object leaves the TTC check from its first collision with that proposal on, not before it
+        # (nuPlan: "collided tracks are excluded from later ... TTC checks")
+        not_yet = ~(collided[:, None, :] & (np.arange(k)[None, :, None] >= hit_k[:, None, :]))  # (B, K, O)
+        cand &= (valid[None, None, :] & not_yet)[None]
         cand &= moving[None, :, :, None]
         si, bi, ki, oi = np.nonzero(cand)
         if len(si):
