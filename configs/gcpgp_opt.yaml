@@ -168,3 +168,6 @@ tail:                           # learned long-horizon tail (PDM-Hybrid split: d
   start_s: 3.0                  # [s] ... from this plan time on ...
   ramp_s: 1.0                   # [s] ... reached over this (smoothstep on the speed; one speed QP, then ruckig)
   progress_reference_min_fraction: 0.5  # [-] the tail selection's progress floor x the best gated progress
+  reference: selection          # selection: the second selection's candidate | mode_mean: probability-weighted
+                                # mean station of the gated-in modes (smooth in the probabilities), else the selection
+  previous_weight: 0.0          # [-] mode_mean: weight of the previous tail in a first-order filter of its speed

@@ -631,6 +631,61 @@ def test_learned_tail_changes_only_the_plan_after_its_start() -> None:
     assert d[-1] > 5.0 and b.x[-1] < a.x[-1]  # the tail follows the slower expert-like mode
 
 
+class _TwoModePredictor(_Predictor):
+    """A constant-speed mode and a mode slowing at 1.2 m/s^2, with probabilities (p_slow, 1 - p_slow)."""
+
+    def __init__(self, p_slow: float) -> None:
+        self.p_slow = p_slow
+
+    def predict_modes(self, current_input: PlannerInput) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        ego = current_input.ego_state
+        times = np.arange(1, 17) * 0.5
+        v0 = float(ego.velocity[0])
+        x_fast = float(ego.x[0]) + v0 * times
+        x_slow = x_fast - 0.6 * times**2
+        xy = np.stack([np.stack([x_slow, np.zeros(16)], -1), np.stack([x_fast, np.zeros(16)], -1)])
+        return xy, np.array([self.p_slow, 1.0 - self.p_slow]), times
+
+
+def test_mode_mean_tail_moves_smoothly_with_the_mode_probabilities() -> None:
+    # the tail follows the probability-weighted mean of the modes: its plan end moves monotonically (no jump
+    # between two modes) as probability shifts from the fast to the slow mode
+    sc = toy_scenario()
+    ends = []
+    for p_slow in (0.1, 0.5, 0.9):
+        p = _planner(sc, predictor=_TwoModePredictor(p_slow), **{"tail.enabled": True, "tail.reference": "mode_mean"})
+        traj = p.compute_planner_trajectory(_input(sc))
+        _check_trajectory(traj, sc, p)
+        assert p.step_report()["tail.used"] == 1.0
+        ends.append(float(traj.x[-1]))
+    assert ends[0] > ends[1] > ends[2]
+    assert ends[0] - ends[2] > 5.0  # 0.8 of the modes' 38 m end-point gap, less the driven part
+
+
+def test_mode_mean_tail_filter_smooths_redrawn_modes_but_keeps_a_steady_tail() -> None:
+    p = make_gcpgp_opt(**{"tail.enabled": True, "tail.reference": "mode_mean", "tail.previous_weight": 0.8})
+    t = np.arange(81) * 0.1
+    frame = object()
+    # 1. a steady 5 m/s tail, replanned every 0.1 s from the advancing ego: the filter changes nothing
+    for i in range(5):
+        steady = 0.5 * i + 5.0 * t
+        out = p._filter_tail(0.1 * i, frame, steady)  # type: ignore[arg-type]
+        np.testing.assert_allclose(out, steady, atol=1e-9)
+    # 2. the mean of re-drawn modes alternating between 4 and 6 m/s: the filtered end moves far less
+    p2 = make_gcpgp_opt(**{"tail.enabled": True, "tail.reference": "mode_mean", "tail.previous_weight": 0.8})
+    ends_raw, ends = [], []
+    for i in range(20):
+        raw = 5.0 * 0.1 * i + (4.0 if i % 2 else 6.0) * t
+        ends_raw.append(raw[-1])
+        ends.append(p2._filter_tail(0.1 * i, frame, raw)[-1])  # type: ignore[arg-type]
+    assert np.std(np.diff(ends[10:])) < 0.3 * np.std(np.diff(ends_raw[10:]))
+    # 3. a rebuilt reference path restarts the filter
+    fresh = 5.0 * t
+    np.testing.assert_array_equal(p2._filter_tail(2.0, object(), fresh), fresh)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="previous_weight"):
+        make_gcpgp_opt(**{"tail.previous_weight": 1.0})
+
+
 def test_tail_blend_follows_the_main_plan_then_the_tail() -> None:
     p = make_gcpgp_opt(**{"tail.enabled": True, "tail.start_s": 2.0, "tail.ramp_s": 1.0})
     t = np.arange(81) * 0.1
@@ -645,3 +700,5 @@ def test_tail_blend_follows_the_main_plan_then_the_tail() -> None:
 def test_tail_config_is_validated() -> None:
     with pytest.raises(ValueError, match="tail"):
         make_gcpgp_opt(**{"tail.start_s": 7.5, "tail.ramp_s": 1.0})
+    with pytest.raises(ValueError, match="reference"):
+        make_gcpgp_opt(**{"tail.reference": "median"})

@@ -412,6 +412,9 @@ class CasadiConfig:
             raise ValueError("CasadiConfig.horizon_steps must be in [5, 80]")
 
 
+TAIL_REFERENCES = ("selection", "mode_mean")
+
+
 @dataclass(frozen=True)
 class TailConfig:
     """Learned long-horizon tail of the plan (PDM-Hybrid's split of short-term execution and long-term forecast).
@@ -430,9 +433,18 @@ class TailConfig:
     start_s: float = 2.0  # [s] the tail's reference starts here ...
     ramp_s: float = 1.0  # [s] ... and takes over fully after this (smoothstep)
     progress_reference_min_fraction: float = 0.5  # [-] the tail selection's progress floor x the best
+    reference: str = "selection"  # selection: the second selection's candidate | mode_mean: the probability-
+    # weighted mean station of the gated-in predictor modes (the minimum-expected-error forecast; it moves
+    # smoothly as the mode probabilities change instead of jumping between modes), else the selection
+    previous_weight: float = 0.0  # [-] mode_mean only: weight of the previous step's tail in a first-order
+    # filter of the tail's speed (re-drawn modes are noisy step to step); 0 = none
 
     def __post_init__(self) -> None:
         _positive(self, "start_s", "ramp_s")
+        if not 0.0 <= self.previous_weight < 1.0:
+            raise ValueError("TailConfig.previous_weight must be in [0, 1)")
+        if self.reference not in TAIL_REFERENCES:
+            raise ValueError(f"TailConfig.reference must be one of {TAIL_REFERENCES}, got {self.reference!r}")
         if not 0 < self.progress_reference_min_fraction <= 1:
             raise ValueError("TailConfig.progress_reference_min_fraction must be in (0, 1]")
 

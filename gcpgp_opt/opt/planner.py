@@ -174,6 +174,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         self._prev_qp: SpeedQPResult | None = None
         self._prev_probability: float = self.config.predictor.rule_based_probability
         self._prev_emergency = False  # the previous executed plan was an emergency stop
+        self._prev_tail: tuple[float, RouteFrame, FloatArray] | None = None  # (time [s], frame, stations (T,) [m])
         self._predictor: Any = None
         self._predictor_error: str | None = None
         self._refiner: Refiner | None = None
@@ -356,10 +357,20 @@ class GCPGPOptPlanner(AbstractPlanner):
                 cfg.tail.progress_reference_min_fraction,
             )
             tsel = select_candidate(tail_scores, cands.kind, v, cfg.selector)
-            if not tsel.emergency and tsel.index >= 0 and tsel.index != idx:
+            modes_in = np.flatnonzero(is_mode & (scores.gate > 0))
+            if cfg.tail.reference == "mode_mean" and modes_in.size:
+                # probability-weighted mean station of the gated-in modes (each mode's stations monotone)
+                w_m = np.maximum(cands.probability[modes_in], 1e-9)
+                xy_m = np.stack([cands.x[modes_in], cands.y[modes_in]], axis=-1).reshape(-1, 2)
+                st_m = np.maximum.accumulate(frame.ref.project(xy_m)[0].reshape(modes_in.size, -1), axis=1)
+                tail_s = self._filter_tail(now, frame, np.maximum.accumulate(np.average(st_m, axis=0, weights=w_m)))
+                tail_idx = int(modes_in[np.argmax(w_m)])
+            elif not tsel.emergency and tsel.index >= 0 and tsel.index != idx:
                 tail_idx = tsel.index
                 ts = frame.ref.project(np.stack([cands.x[tail_idx], cands.y[tail_idx]], axis=-1))[0]
                 tail_s = np.maximum.accumulate(ts)
+        if tail_s is None or cfg.tail.reference != "mode_mean":
+            self._prev_tail = None  # the filter restarts when the mean tail is not used
         t5 = time.perf_counter()
         tm["scoring"] = t5 - t4
 
@@ -538,6 +549,30 @@ class GCPGPOptPlanner(AbstractPlanner):
         tm["compose"] = time.perf_counter() - t3
         all_flags = {"path_qp": float(fb_path), "speed_qp": float(fb_speed), "casadi": float(fb_casadi), **flags}
         return _Smoothed(plan, all_flags, qp_result, tm)
+
+    def _filter_tail(self, now: float, frame: RouteFrame, tail_s: FloatArray) -> FloatArray:
+        """First-order filter of the mode-mean tail stations (T,) [m] over the replanning steps.
+
+        ``tail.previous_weight`` w: the new tail is (1 - w) x this step's mean + w x the previous (filtered)
+        tail at the same absolute times, continued at its last speed beyond its end. The sampled modes are
+        re-drawn every step; the filter keeps their noise out of the plan end (temporal plan instability)
+        without anchoring to the driven plan. Restarts when the reference path is rebuilt.
+        """
+        w = self.config.tail.previous_weight
+        prev = self._prev_tail
+        out = tail_s
+        if w > 0 and prev is not None and prev[1] is frame and now > prev[0]:
+            t_prev, _, s_prev = prev
+            dt = self.config.dt_s
+            t_abs = now + np.arange(tail_s.shape[0]) * dt
+            t_old = t_prev + np.arange(s_prev.shape[0]) * dt
+            v_end = (s_prev[-1] - s_prev[-2]) / dt
+            shifted = np.interp(t_abs, t_old, s_prev) + np.maximum(t_abs - t_old[-1], 0.0) * max(v_end, 0.0)
+            # the filtered tail keeps this step's start (the ego's station): only the increments are filtered
+            inc = (1.0 - w) * np.diff(tail_s) + w * np.maximum(np.diff(shifted), 0.0)
+            out = np.concatenate([tail_s[:1], tail_s[0] + np.cumsum(inc)])
+        self._prev_tail = (now, frame, out)
+        return out
 
     def _blend_tail(self, cs: FloatArray, tail_s: FloatArray | None) -> FloatArray:
         """Stations (T,) whose speed is ``cs``'s until ``tail.start_s`` and ``tail_s``'s after the ramp.
