@@ -170,4 +170,5 @@ tail:                           # learned long-horizon tail (PDM-Hybrid split: d
   progress_reference_min_fraction: 0.5  # [-] the tail selection's progress floor x the best gated progress
   reference: selection          # selection: the second selection's candidate | mode_mean: probability-weighted
                                 # mean station of the gated-in modes (smooth in the probabilities), else the selection
+  blend: speed                  # speed: the tail's speeds take over (never a stop) | station: its stations do
   previous_weight: 0.0          # [-] mode_mean: weight of the previous tail in a first-order filter of its speed

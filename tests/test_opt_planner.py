@@ -695,6 +695,13 @@ def test_tail_blend_follows_the_main_plan_then_the_tail() -> None:
     # from the end of the ramp on it moves at the tail's speed (not back to the tail's stations: no stop)
     assert np.allclose(np.diff(out)[t[:-1] >= 3.0], 0.5) and np.all(np.diff(out) > 0.0)
     assert p._blend_tail(main, None) is main
+    # station blend: the plan ends where the tail ends; a tail behind makes the reference wait, never reverse
+    q = make_gcpgp_opt(**{"tail.enabled": True, "tail.start_s": 2.0, "tail.ramp_s": 1.0, "tail.blend": "station"})
+    out2 = q._blend_tail(main, tail)
+    assert np.allclose(out2[t <= 2.0], main[t <= 2.0])
+    assert out2[-1] == pytest.approx(tail[-1]) and np.all(np.diff(out2) >= 0.0)
+    with pytest.raises(ValueError, match="blend"):
+        make_gcpgp_opt(**{"tail.blend": "both"})
 
 
 def test_tail_config_is_validated() -> None:

@@ -436,6 +436,7 @@ class TailConfig:
     reference: str = "selection"  # selection: the second selection's candidate | mode_mean: the probability-
     # weighted mean station of the gated-in predictor modes (the minimum-expected-error forecast; it moves
     # smoothly as the mode probabilities change instead of jumping between modes), else the selection
+    blend: str = "speed"  # speed: the tail's speeds (station increments) take over | station: its stations do
     previous_weight: float = 0.0  # [-] mode_mean only: weight of the previous step's tail in a first-order
     # filter of the tail's speed (re-drawn modes are noisy step to step); 0 = none
 
@@ -443,6 +444,8 @@ class TailConfig:
         _positive(self, "start_s", "ramp_s")
         if not 0.0 <= self.previous_weight < 1.0:
             raise ValueError("TailConfig.previous_weight must be in [0, 1)")
+        if self.blend not in ("speed", "station"):
+            raise ValueError(f"TailConfig.blend must be 'speed' or 'station', got {self.blend!r}")
         if self.reference not in TAIL_REFERENCES:
             raise ValueError(f"TailConfig.reference must be one of {TAIL_REFERENCES}, got {self.reference!r}")
         if not 0 < self.progress_reference_min_fraction <= 1:

@@ -587,6 +587,13 @@ class GCPGPOptPlanner(AbstractPlanner):
         t_mid = (np.arange(cs.shape[0] - 1) + 0.5) * dt
         u = np.clip((t_mid - tc.start_s) / tc.ramp_s, 0.0, 1.0)
         w = u * u * (3.0 - 2.0 * u)
+        if tc.blend == "station":
+            # stations blended: the plan ends where the tail ends (a stable end point), monotone (a tail far
+            # behind the main plan makes the reference stand still for a while instead of reversing)
+            tm = np.arange(cs.shape[0]) * dt
+            u2 = np.clip((tm - tc.start_s) / tc.ramp_s, 0.0, 1.0)
+            w2 = u2 * u2 * (3.0 - 2.0 * u2)
+            return np.asarray(np.maximum.accumulate((1.0 - w2) * cs + w2 * tail_s), np.float64)
         step = (1.0 - w) * np.maximum(np.diff(cs), 0.0) + w * np.maximum(np.diff(tail_s), 0.0)
         return np.concatenate([cs[:1], cs[0] + np.cumsum(step)])
 
