@@ -541,6 +541,48 @@ def test_after_an_emergency_stop_the_plan_restarts_from_the_measured_state() -> 
     assert p._initial_state(0.1, *xy, v_plan, -0.7) == (v_plan, -0.7, True)
 
 
+def test_unsolvable_candidate_path_falls_back_to_the_centreline_not_to_its_raw_offsets(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # when no attempt on the candidate's offsets solves (OSQP hit its iteration cap on a jagged mode in seed-8
+    # closed loop; the raw offsets then gave 1.5-2.6 1/m on the executed plan), the fallback is a QP path along
+    # the centreline approached from the ego's offset, counted as a fallback; the raw offsets come last
+    import dataclasses
+    from types import SimpleNamespace
+
+    from gcpgp_opt.opt.config import load_opt_config
+    from gcpgp_opt.opt.smoothing import ObjectsInFrame, Smoother
+    from gcpgp_opt.types import VehicleParameters
+    from solvers.path_qp import PathQP
+    from solvers.reference_path import ReferencePath
+    from solvers.status import SolveStatus
+
+    real_solve = PathQP.solve
+
+    def solve(self: PathQP, prob: object) -> object:  # fails on anything but a centreline reference
+        res = real_solve(self, prob)  # type: ignore[arg-type]
+        if float(np.max(np.abs(prob.l_ref[5:]))) > 0.5:  # type: ignore[attr-defined]
+            return dataclasses.replace(res, status=SolveStatus.MAX_ITER)
+        return res
+
+    monkeypatch.setattr(PathQP, "solve", solve)
+    cfg = load_opt_config()
+    sm = Smoother(cfg, VehicleParameters())
+    e = np.zeros((0, 81))
+    none = ObjectsInFrame(e, e, e, e, e, e, np.zeros(0, bool), np.zeros(0, bool))
+    ref = ReferencePath.from_polyline(np.array([[0.0, 0.0], [400.0, 0.0]]), ds=0.5)
+    frame = SimpleNamespace(ref=ref, corridor_at=lambda s: (np.full(np.shape(s), -3.5), np.full(np.shape(s), 3.5)))
+    v = 5.0
+    cand_s = np.asarray(5.0 + v * np.arange(81) * 0.1, dtype=np.float64)
+    cand_l = 1.5 * np.sign(np.sin(cand_s))  # a jagged mode
+    path, fb = sm.plan_path(frame, 5.0, (0.3, 0.0, 0.0), cand_s, cand_l, none, v)  # type: ignore[arg-type]
+    assert fb and path.qp is not None  # counted as a fallback, but a QP solution
+    _, _, _, kappa = ref.frenet_to_cartesian(path.s, path.l, path.dl, path.ddl)
+    k_steer = np.tan(cfg.path_qp.max_steer_rad) / VehicleParameters().wheel_base
+    assert np.max(np.abs(kappa)) <= k_steer * 1.05
+    assert abs(float(path.l[-1])) < 0.05  # back on the centreline
+
+
 def test_path_curvature_keeps_lateral_acceleration_at_speed_but_follows_the_road() -> None:
     from types import SimpleNamespace
 

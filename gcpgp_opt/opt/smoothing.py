@@ -377,7 +377,13 @@ class Smoother:
         objects: ObjectsInFrame,
         speed: float,
     ) -> tuple[PathPlan, bool]:
-        """Lateral plan from the ego's station ``s0`` (returns (plan, fell_back))."""
+        """Lateral plan from the ego's station ``s0`` (returns (plan, fell_back)).
+
+        Attempts, in order, until one solves: the candidate's offsets under the lateral-acceleration and then
+        the steering curvature bound (with and without static-object nudges, then a widened corridor); the
+        centreline approached from the ego's offset under the steering bound (fell_back = True); the candidate's
+        raw offsets (fell_back = True).
+        """
         p = self.cfg.path_qp
         n = p.n_knots
         reach = max(float(cand_s[-1]) - s0, speed * self.cfg.horizon_s, 10.0) + 5.0
@@ -422,7 +428,12 @@ class Smoother:
             (kappa_steer, True, 0.0),
             (kappa_steer, False, 0.0),
         ]
-        for km, nudge, widen in attempts:
+        # last: the candidate's offsets replaced by the centreline (approached from the ego's offset) — a
+        # smooth, steerable path when the candidate's own offsets are not (a jagged mode); still a fallback
+        l_centre = (1.0 - u * u * (3.0 - 2.0 * u)) * float(init[0])
+        tries = [(km, nudge, widen, l_ref) for km, nudge, widen in attempts]
+        tries += [(kappa_steer, False, 0.0, l_centre), (kappa_steer, False, _RELAXED_CORRIDOR_M, l_centre)]
+        for i_try, (km, nudge, widen, l_ref) in enumerate(tries):
             init_k = (init_c[0], init_c[1], float(np.clip(init[2], -km[0] - kappa_ref[0], km[0] - kappa_ref[0])))
             lo, hi = lane_lo - widen, lane_hi + widen
             if nudge:
@@ -444,7 +455,7 @@ class Smoother:
             )
             res = qp.solve(prob)
             if res.status.has_solution and res.max_violation <= p.max_violation and np.all(np.isfinite(res.l)):
-                return PathPlan(res.s, res.l, res.dl, res.ddl, res), False
+                return PathPlan(res.s, res.l, res.dl, res.ddl, res), i_try >= len(attempts)
         return raw, True
 
     # -------------------------------------------------------------------------------------------- 2. speed
