@@ -10,6 +10,10 @@
 # TPI: old 93.5 / ~57 / ~0.69 m; floor 0.8 + weight 0: 96.9 / 57.2 / 0.75; + tail (shipped): 95.6 / 65.9 / 0.72
 # (CLS-R 98.1 vs 98.2 without the tail; seed 8 CLS-NR 98.5 vs 98.0). Floor 0.5 without a tail: OLS 75.1 but
 # CLS-NR 93.6 (the modes, conditioned on the ego's own slow history, keep a slow ego slow).
+# Session 5 (seed 7: 30 CLS-NR, 20 open loop; seed 8: 30 CLS-NR): the tail follows the modes' probability-weighted
+# mean (filtered over the steps, weight 0.9), its stations (not speeds) take over from 3 s, and it is decoupled from
+# the driven plan. Seed 7 OLS / TPI: 66.3 / 0.65 m -> 82.3 / 0.77 m (GC-PGP: 76.3 / 3.03 m); CLS-NR seed 7 / 8:
+# 95.7 / 98.5 -> 95.9 / 97.4 (one TTC and one comfort failure more on seed 8).
 
 horizon_s: 8.0               # [s] output horizon (nuPlan needs >= 8 s)
 dt_s: 0.1                    # [s] output step (81 samples)
@@ -168,7 +172,9 @@ tail:                           # learned long-horizon tail (PDM-Hybrid split: d
   start_s: 3.0                  # [s] ... from this plan time on ...
   ramp_s: 1.0                   # [s] ... reached over this (smoothstep on the speed; one speed QP, then ruckig)
   progress_reference_min_fraction: 0.5  # [-] the tail selection's progress floor x the best gated progress
-  reference: selection          # selection: the second selection's candidate | mode_mean: probability-weighted
+  reference: mode_mean          # selection: the second selection's candidate | mode_mean: probability-weighted
                                 # mean station of the gated-in modes (smooth in the probabilities), else the selection
-  blend: speed                  # speed: the tail's speeds take over (never a stop) | station: its stations do
-  previous_weight: 0.0          # [-] mode_mean: weight of the previous tail in a first-order filter of its speed
+  decoupled: true               # [bool] the driven plan and the planner's own state carry no tail; the returned
+                                # plan is the same candidate smoothed again with it (one more path/speed QP + ruckig)
+  blend: station                # speed: the tail's speeds take over (never a stop) | station: its stations do
+  previous_weight: 0.9          # [-] mode_mean: weight of the previous tail in a first-order filter of its speed

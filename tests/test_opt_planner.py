@@ -653,14 +653,21 @@ class _SlowPredictor(_Predictor):
         return np.stack([x, np.zeros(16)], -1)[None], np.array([1.0]), times
 
 
-def test_learned_tail_changes_only_the_plan_after_its_start() -> None:
+@pytest.mark.parametrize(("reference", "blend"), [("selection", "speed"), ("mode_mean", "station")])
+def test_learned_tail_changes_only_the_plan_after_its_start(reference: str, blend: str) -> None:
     sc = toy_scenario()
     plans, reports = {}, {}
     for on in (False, True):
         p = _planner(
             sc,
             predictor=_SlowPredictor(),
-            **{"tail.enabled": on, "tail.start_s": 3.0, "cost.progress_reference": "best"},
+            **{
+                "tail.enabled": on,
+                "tail.start_s": 3.0,
+                "tail.reference": reference,
+                "tail.blend": blend,
+                "cost.progress_reference": "best",
+            },
         )
         plans[on] = p.compute_planner_trajectory(_input(sc))
         reports[on] = p.step_report()
@@ -671,6 +678,23 @@ def test_learned_tail_changes_only_the_plan_after_its_start() -> None:
     d = np.hypot(a.x - b.x, a.y - b.y)
     assert np.all(d[a.time_s <= 1.0] < 0.05)  # the driven part is the main selection's
     assert d[-1] > 5.0 and b.x[-1] < a.x[-1]  # the tail follows the slower expert-like mode
+
+
+def test_decoupled_tail_is_returned_but_never_becomes_the_planners_own_plan() -> None:
+    sc = toy_scenario()
+    off = _planner(sc, predictor=_SlowPredictor(), **{"tail.enabled": False, "cost.progress_reference": "best"})
+    plain = off.compute_planner_trajectory(_input(sc))
+    on = _planner(
+        sc,
+        predictor=_SlowPredictor(),
+        **{"tail.enabled": True, "tail.decoupled": True, "tail.start_s": 3.0, "cost.progress_reference": "best"},
+    )
+    tailed = on.compute_planner_trajectory(_input(sc))
+    _check_trajectory(tailed, sc, on)
+    assert on.step_report()["tail.used"] == 1.0
+    assert tailed.x[-1] < plain.x[-1] - 5.0  # the returned plan ends with the slower expert-like mode
+    assert on._prev_traj is not None  # ... while the planner keeps the untailed plan as its own
+    np.testing.assert_allclose(on._prev_traj.x, plain.x, atol=1e-6)
 
 
 class _TwoModePredictor(_Predictor):
@@ -729,7 +753,7 @@ def test_mode_mean_tail_filter_smooths_redrawn_modes_but_keeps_a_steady_tail() -
 
 
 def test_tail_blend_follows_the_main_plan_then_the_tail() -> None:
-    p = make_gcpgp_opt(**{"tail.enabled": True, "tail.start_s": 2.0, "tail.ramp_s": 1.0})
+    p = make_gcpgp_opt(**{"tail.enabled": True, "tail.start_s": 2.0, "tail.ramp_s": 1.0, "tail.blend": "speed"})
     t = np.arange(81) * 0.1
     main, tail = 10.0 * t, 5.0 * t
     out = p._blend_tail(main, tail)

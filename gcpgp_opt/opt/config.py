@@ -436,6 +436,8 @@ class TailConfig:
     reference: str = "selection"  # selection: the second selection's candidate | mode_mean: the probability-
     # weighted mean station of the gated-in predictor modes (the minimum-expected-error forecast; it moves
     # smoothly as the mode probabilities change instead of jumping between modes), else the selection
+    decoupled: bool = False  # the driven plan (and the planner's own previous plan / consistency) has no tail;
+    # the returned plan is the same candidate smoothed again with it (PDM-Hybrid: the tail is never driven)
     blend: str = "speed"  # speed: the tail's speeds (station increments) take over | station: its stations do
     previous_weight: float = 0.0  # [-] mode_mean only: weight of the previous step's tail in a first-order
     # filter of the tail's speed (re-drawn modes are noisy step to step); 0 = none

@@ -111,6 +111,18 @@ class _Smoothed:
     timings: dict[str, float]
 
 
+def _trajectory(plan: ComposedPlan) -> Trajectory:
+    """The composed plan as a planner trajectory (times relative to now, headings wrapped)."""
+    return Trajectory(
+        time_s=plan.t.copy(),
+        x=plan.x,
+        y=plan.y,
+        heading=wrap_angle(plan.heading),
+        velocity=plan.velocity,
+        acceleration=plan.acceleration,
+    )
+
+
 def executed_violations(plan: ComposedPlan, cfg: GCPGPOptConfig, emergency: bool = False) -> dict[str, float]:
     """1.0 per limit that the executed plan breaks anywhere (configured ``limits`` with relative tolerance).
 
@@ -414,7 +426,7 @@ class GCPGPOptPlanner(AbstractPlanner):
                 objects,
                 current_input,
                 prev_s,
-                tail_s if j == idx else None,
+                tail_s if j == idx and not cfg.tail.decoupled else None,
             )
             for k, val in st.timings.items():
                 t_stage[k] += val
@@ -434,6 +446,27 @@ class GCPGPOptPlanner(AbstractPlanner):
             plan, flags, qp_result, idx = st.plan, st.flags, st.qp_result, e
             rep["fallback.emergency_stop"] = 1.0
         assert plan is not None
+        # decoupled tail (PDM-Hybrid): the plan above is the driven one and the planner's own state (previous
+        # plan, consistency, initial state); the returned plan is the same candidate smoothed again with the
+        # tail's reference, re-gated on the controller roll-out (else the driven plan is returned)
+        out_plan = plan
+        tail_used = tail_s is not None and idx == order[0]
+        if tail_used and cfg.tail.decoupled and not emergency:
+            st_t = self._smooth(
+                frame, cands, idx, False, s0, (l0, h), (v_init, a_init), objects, current_input, prev_s, tail_s
+            )
+            for k, val in st_t.timings.items():
+                t_stage[k] += val
+            tc = time.perf_counter()
+            ok_t = not cfg.selector.final_check or self._final_check(
+                st_t.plan, ego, forecast, t_grid, float(cands.probability[idx])
+            )
+            t_stage["final_check"] += time.perf_counter() - tc
+            if ok_t:
+                out_plan = st_t.plan
+                flags = {k: max(v, st_t.flags[k]) for k, v in flags.items()}
+            else:
+                tail_used = False
         rep["fallback.path_qp"] = flags["path_qp"]
         rep["fallback.speed_qp"] = flags["speed_qp"]
         rep["fallback.ruckig"] = flags["ruckig"]
@@ -442,18 +475,11 @@ class GCPGPOptPlanner(AbstractPlanner):
             rep["fallback.emergency_stop"] = 1.0
         rep["fallback.casadi"] = flags["casadi"]
         tm.update(t_stage)
-        traj = Trajectory(
-            time_s=plan.t.copy(),
-            x=plan.x,
-            y=plan.y,
-            heading=wrap_angle(plan.heading),
-            velocity=plan.velocity,
-            acceleration=plan.acceleration,
-        )
+        traj = _trajectory(out_plan)
         stopped_hard = rep["fallback.emergency_stop"] > 0 and int(cands.kind[idx]) == int(CandidateKind.EMERGENCY)
-        for k, val in executed_violations(plan, cfg, emergency=stopped_hard).items():
+        for k, val in executed_violations(out_plan, cfg, emergency=stopped_hard).items():
             rep[f"violations.{k}"] = val
-        self._prev_traj, self._prev_time = traj, now
+        self._prev_traj, self._prev_time = (traj if out_plan is plan else _trajectory(plan)), now
         self._prev_qp = qp_result
         self._prev_probability = float(cands.probability[idx])
         self._prev_emergency = bool(rep["fallback.emergency_stop"] > 0)
@@ -468,7 +494,7 @@ class GCPGPOptPlanner(AbstractPlanner):
                 "num_candidates": float(cands.num),
                 "num_objects": float(forecast.num_objects),
                 "init.replanned": float(replanned),
-                "tail.used": float(tail_s is not None and idx == order[0]),
+                "tail.used": float(tail_used),
                 "tail.kind": float(cands.kind[tail_idx]) if tail_idx >= 0 else -1.0,
             }
         )
