@@ -329,9 +329,9 @@ def test_failed_final_check_tries_the_next_candidates_then_stops(monkeypatch: py
     p = _planner(sc, **NO_PRED)
     calls: list[int] = []
 
-    def never_ok(self: Any, plan: Any, *args: Any) -> bool:
+    def never_ok(self: Any, plans: Any, *args: Any) -> list[bool]:
         calls.append(1)
-        return False
+        return [False] * len(plans)
 
     monkeypatch.setattr(GCPGPOptPlanner, "_final_check", never_ok)
     traj = p.compute_planner_trajectory(_input(sc))

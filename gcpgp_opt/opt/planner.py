@@ -414,6 +414,13 @@ class GCPGPOptPlanner(AbstractPlanner):
             order += ranked[: cfg.selector.max_retries]
         t_stage = {"path_qp": 0.0, "speed_qp": 0.0, "casadi": 0.0, "ruckig": 0.0, "compose": 0.0, "final_check": 0.0}
         plan = None
+        # decoupled tail (PDM-Hybrid): the selection's plan is the driven one and the planner's own state
+        # (previous plan, consistency, initial state); the returned plan is the same candidate smoothed again with
+        # the tail's reference, re-gated on the controller roll-out (else the driven plan is returned). Both are
+        # checked in one batched roll-out.
+        want_tail = tail_s is not None and cfg.tail.decoupled and not emergency
+        tail_st: _Smoothed | None = None
+        tail_ok = False
         for j in order:
             st = self._smooth(
                 frame,
@@ -433,10 +440,18 @@ class GCPGPOptPlanner(AbstractPlanner):
             plan, flags, qp_result, idx = st.plan, st.flags, st.qp_result, j
             if emergency or not cfg.selector.final_check:
                 break
+            checked = [plan]
+            if want_tail and j == order[0]:
+                tail_st = self._smooth_tail(
+                    frame, cands, j, s0, (l0, h), (v_init, a_init), objects, current_input, prev_s, tail_s, t_stage
+                )
+                checked.append(tail_st.plan)
             tc = time.perf_counter()
-            ok = self._final_check(plan, ego, forecast, t_grid, float(cands.probability[j]))
+            oks = self._final_check(checked, ego, forecast, t_grid, float(cands.probability[j]))
             t_stage["final_check"] += time.perf_counter() - tc
-            if ok:
+            if len(oks) > 1:
+                tail_ok = oks[1]
+            if oks[0]:
                 break
             rep["fallback.final_check"] = 1.0
         else:
@@ -446,25 +461,17 @@ class GCPGPOptPlanner(AbstractPlanner):
             plan, flags, qp_result, idx = st.plan, st.flags, st.qp_result, e
             rep["fallback.emergency_stop"] = 1.0
         assert plan is not None
-        # decoupled tail (PDM-Hybrid): the plan above is the driven one and the planner's own state (previous
-        # plan, consistency, initial state); the returned plan is the same candidate smoothed again with the
-        # tail's reference, re-gated on the controller roll-out (else the driven plan is returned)
         out_plan = plan
         tail_used = tail_s is not None and idx == order[0]
-        if tail_used and cfg.tail.decoupled and not emergency:
-            st_t = self._smooth(
-                frame, cands, idx, False, s0, (l0, h), (v_init, a_init), objects, current_input, prev_s, tail_s
-            )
-            for k, val in st_t.timings.items():
-                t_stage[k] += val
-            tc = time.perf_counter()
-            ok_t = not cfg.selector.final_check or self._final_check(
-                st_t.plan, ego, forecast, t_grid, float(cands.probability[idx])
-            )
-            t_stage["final_check"] += time.perf_counter() - tc
-            if ok_t:
-                out_plan = st_t.plan
-                flags = {k: max(v, st_t.flags[k]) for k, v in flags.items()}
+        if tail_used and want_tail:
+            if not cfg.selector.final_check:
+                tail_st = self._smooth_tail(
+                    frame, cands, idx, s0, (l0, h), (v_init, a_init), objects, current_input, prev_s, tail_s, t_stage
+                )
+                tail_ok = True
+            if tail_st is not None and tail_ok:
+                out_plan = tail_st.plan
+                flags = {k: max(v, tail_st.flags[k]) for k, v in flags.items()}
             else:
                 tail_used = False
         rep["fallback.path_qp"] = flags["path_qp"]
@@ -644,36 +651,68 @@ class GCPGPOptPlanner(AbstractPlanner):
         out[0] = cs[0]
         return np.maximum.accumulate(out)
 
+    def _smooth_tail(
+        self,
+        frame: RouteFrame,
+        cands: CandidateSet,
+        j: int,
+        s0: float,
+        lh: tuple[float, float],
+        init: tuple[float, float],
+        objects: ObjectsInFrame,
+        current_input: PlannerInput,
+        prev_s: FloatArray | None,
+        tail_s: FloatArray | None,
+        t_stage: dict[str, float],
+    ) -> _Smoothed:
+        """Candidate j smoothed with the decoupled tail's reference (stage times added to ``t_stage``)."""
+        st = self._smooth(frame, cands, j, False, s0, lh, init, objects, current_input, prev_s, tail_s)
+        for k, val in st.timings.items():
+            t_stage[k] += val
+        return st
+
     def _final_check(
-        self, plan: ComposedPlan, ego: Any, forecast: ObjectForecast, t_grid: FloatArray, probability: float
-    ) -> bool:
-        """True when the composed plan, rolled through the controller, keeps every hard gate."""
+        self,
+        plans: list[ComposedPlan],
+        ego: Any,
+        forecast: ObjectForecast,
+        t_grid: FloatArray,
+        probability: float,
+    ) -> list[bool]:
+        """Per composed plan: True when it, rolled through the controller, keeps every hard gate.
+
+        The plans are rolled out and scored in one batch; each verdict is the product of the benchmark's own
+        gates (at-fault collision, drivable area, direction) — exactly what a one-plan check gives, whose margin
+        gate is lifted whenever it alone fails (the lexicographic margin of :func:`score_candidates`).
+        """
         cfg = self.config
         assert self._context is not None
+        k = len(plans)
         roll = self._controller.simulate_batch(
             BicycleState.from_ego_states(ego),
             t_grid,
-            plan.x[None],
-            plan.y[None],
-            plan.heading[None],
+            np.stack([p.x for p in plans]),
+            np.stack([p.y for p in plans]),
+            np.stack([p.heading for p in plans]),
             cfg.selector.rollout_steps,
             cfg.dt_s,
         )
         n = roll.x.shape[1]
         sc = score_candidates(
             roll,
-            np.array([probability]),
+            np.full(k, probability),
             forecast,
             self._context,
-            np.full((1, n), np.inf),
-            np.zeros((1, n)),
+            np.full((k, n), np.inf),
+            np.zeros((k, n)),
             None,
             cfg.gates,
             cfg.cost,
             cfg.predictor,
             frozenset(self._collided),
         )
-        return bool(sc.gate[0] > 0)
+        g = sc.gates["at_fault"] * sc.gates["drivable"] * sc.gates["direction"]
+        return [bool(v > 0) for v in g]
 
     # -------------------------------------------------------------------------------------------- stages
     def _ensure_frame(self, x: float, y: float, h: float) -> RouteFrame:
