@@ -1,4 +1,4 @@
-"""The inspection example runs end to end on one scenario and prints its three-way breakdown."""
+"""The inspection examples run end to end on one scenario and print their breakdowns."""
 
 from __future__ import annotations
 
@@ -21,3 +21,31 @@ def test_open_loop_breakdown_prints_every_stage(
     assert "evaluated steps" in out and "selected kind:" in out
     for name in ("final", "selected", "top mode"):
         assert f"  {name} " in out and "+8 s: lon" in out
+
+
+def test_tpi_breakdown_jumps_reproduce_the_tpi_metric() -> None:
+    import numpy as np
+
+    from gcpgp_opt.metrics.planning import temporal_plan_instability
+    from gcpgp_opt.types import Trajectory
+
+    mod = runpy.run_path(str(EXAMPLES / "tpi_breakdown.py"))
+    t = np.arange(81) * 0.1
+    rng = np.random.default_rng(0)
+    plans = []
+    for i in range(6):  # plans 0.1 s apart along x, with jittered speeds and a lateral drift
+        v = 5.0 + rng.normal(0.0, 0.3)
+        x = 0.5 * i + v * t
+        y = 0.02 * i * t + rng.normal(0.0, 0.05)
+        plans.append(Trajectory(time_s=t, x=x, y=y, heading=np.zeros_like(t), velocity=np.full_like(t, v),
+                                acceleration=np.zeros_like(t)))
+    lon, lat = mod["end_jumps"](plans, 0.1)
+    assert lon.shape == (5,) and np.abs(lon).max() > 0.1
+    assert np.mean(np.hypot(lon, lat)) == pytest.approx(temporal_plan_instability(plans, 0.1), rel=1e-9)
+
+
+def test_tpi_breakdown_prints_the_split(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setattr(sys, "argv", ["tpi_breakdown.py", "--num", "1", "--seed", "7"])
+    runpy.run_path(str(EXAMPLES / "tpi_breakdown.py"), run_name="__main__")
+    out = capsys.readouterr().out
+    assert "plan pairs; TPI" in out and "kind kept" in out
