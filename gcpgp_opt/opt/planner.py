@@ -15,10 +15,14 @@ Recipe, every 0.1 s step (numbers are ``configs/gcpgp_opt.yaml`` defaults):
    driving direction) × weighted terms (progress, TTC, comfort, speed limit, route deviation, mode
    probability, consistency with the previous plan) (:mod:`gcpgp_opt.opt.cost`); arg-max with hysteresis
    towards the previous plan, PDM's emergency brake (:mod:`gcpgp_opt.opt.selector`).
+   **Tail** (``tail``) — the plan's long-horizon forecast from ``tail.start_s``: the probability-weighted mean
+   station of the gated-in modes, filtered over the steps (or a second selection over the same scores).
 5. **Initial state** — (v, a) from the previous plan at the current time unless it deviates from the
    measurement by more than the thresholds (Autoware's rule), else the measured speed.
-6. **Path QP** — l(s) along the reference path towards the selected candidate's offset inside the lane
-   corridor, curvature and steering-rate limits; failure -> raw candidate path (``fallback.path_qp``).
+6. **Path QP** — l(s) along the reference path (refitted by a smoothing spline where it curves more than the
+   car can steer) towards the selected candidate's offset inside the lane corridor, curvature and
+   steering-rate limits; failure -> a QP path along the centreline, then the raw candidate path
+   (``fallback.path_qp``).
 7. **Speed QP** — s(t) under speed and curvature limits, lead / crossing / red-light / path-end station
    bounds, towards the candidate's s(t), v(t); failure -> ruckig cruise / stop (``fallback.speed_qp``).
    **CasADi** (optional, ``casadi.enabled``, between the speed QP and ruckig) refines the QP plan with a
@@ -30,7 +34,9 @@ Recipe, every 0.1 s step (numbers are ``configs/gcpgp_opt.yaml`` defaults):
    state. **Final check**: the composed plan differs from the scored candidate (tighter speed / acceleration
    bounds, yields), so it is rolled through the controller and re-gated; a failure smooths the next-best
    candidates (``selector.max_retries``), then the emergency stop (``fallback.final_check``); executed-plan
-   limit checks (``violations.*``).
+   limit checks (``violations.*``). With ``tail.decoupled`` steps 6-9 run a second time on the selected
+   candidate with the tail as the speed reference: that plan is returned (re-gated in the same batched
+   roll-out), the untailed one stays the planner's own (previous plan, consistency, initial state).
 
 :meth:`GCPGPOptPlanner.step_report` returns ``time_ms.<stage>``, ``fallback.<stage>`` (1 when that stage
 fell back this step), ``violations.<limit>`` (1 when the returned plan breaks a configured limit) and a few
