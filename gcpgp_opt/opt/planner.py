@@ -367,14 +367,6 @@ class GCPGPOptPlanner(AbstractPlanner):
         # modes' expected progress; its stations become the speed reference from tail.start_s on
         tail_s, tail_idx = None, -1
         if cfg.tail.enabled and not sel.emergency and int(cands.kind[idx]) != int(CandidateKind.EMERGENCY):
-            tail_scores = with_progress_reference(
-                scores,
-                cands.probability,
-                is_mode,
-                cfg.cost,
-                cfg.tail.progress_reference_min_fraction,
-            )
-            tsel = select_candidate(tail_scores, cands.kind, v, cfg.selector)
             modes_in = np.flatnonzero(is_mode & (scores.gate > 0))
             if cfg.tail.reference == "mode_mean" and modes_in.size:
                 # probability-weighted mean station of the gated-in modes (each mode's stations monotone)
@@ -383,10 +375,19 @@ class GCPGPOptPlanner(AbstractPlanner):
                 st_m = np.maximum.accumulate(frame.ref.project(xy_m)[0].reshape(modes_in.size, -1), axis=1)
                 tail_s = self._filter_tail(now, frame, np.maximum.accumulate(np.average(st_m, axis=0, weights=w_m)))
                 tail_idx = int(modes_in[np.argmax(w_m)])
-            elif not tsel.emergency and tsel.index >= 0 and tsel.index != idx:
-                tail_idx = tsel.index
-                ts = frame.ref.project(np.stack([cands.x[tail_idx], cands.y[tail_idx]], axis=-1))[0]
-                tail_s = np.maximum.accumulate(ts)
+            else:
+                tail_scores = with_progress_reference(
+                    scores,
+                    cands.probability,
+                    is_mode,
+                    cfg.cost,
+                    cfg.tail.progress_reference_min_fraction,
+                )
+                tsel = select_candidate(tail_scores, cands.kind, v, cfg.selector)
+                if not tsel.emergency and tsel.index >= 0 and tsel.index != idx:
+                    tail_idx = tsel.index
+                    ts = frame.ref.project(np.stack([cands.x[tail_idx], cands.y[tail_idx]], axis=-1))[0]
+                    tail_s = np.maximum.accumulate(ts)
         if tail_s is None or cfg.tail.reference != "mode_mean":
             self._prev_tail = None  # the filter restarts when the mean tail is not used
         t5 = time.perf_counter()
@@ -427,6 +428,15 @@ class GCPGPOptPlanner(AbstractPlanner):
         want_tail = tail_s is not None and cfg.tail.decoupled and not emergency
         tail_st: _Smoothed | None = None
         tail_ok = False
+
+        def smooth_tail(j: int) -> _Smoothed:
+            """Candidate j smoothed with the decoupled tail's reference (stage times added)."""
+            lh, init_va = (l0, h), (v_init, a_init)
+            st = self._smooth(frame, cands, j, False, s0, lh, init_va, objects, current_input, prev_s, tail_s)
+            for k, val in st.timings.items():
+                t_stage[k] += val
+            return st
+
         for j in order:
             st = self._smooth(
                 frame,
@@ -448,9 +458,7 @@ class GCPGPOptPlanner(AbstractPlanner):
                 break
             checked = [plan]
             if want_tail and j == order[0]:
-                tail_st = self._smooth_tail(
-                    frame, cands, j, s0, (l0, h), (v_init, a_init), objects, current_input, prev_s, tail_s, t_stage
-                )
+                tail_st = smooth_tail(j)
                 checked.append(tail_st.plan)
             tc = time.perf_counter()
             oks = self._final_check(checked, ego, forecast, t_grid, float(cands.probability[j]))
@@ -471,9 +479,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         tail_used = tail_s is not None and idx == order[0]
         if tail_used and want_tail:
             if not cfg.selector.final_check:
-                tail_st = self._smooth_tail(
-                    frame, cands, idx, s0, (l0, h), (v_init, a_init), objects, current_input, prev_s, tail_s, t_stage
-                )
+                tail_st = smooth_tail(idx)
                 tail_ok = True
             if tail_st is not None and tail_ok:
                 out_plan = tail_st.plan
@@ -614,25 +620,25 @@ class GCPGPOptPlanner(AbstractPlanner):
         return out
 
     def _blend_tail(self, cs: FloatArray, tail_s: FloatArray | None) -> FloatArray:
-        """Stations (T,) whose speed is ``cs``'s until ``tail.start_s`` and ``tail_s``'s after the ramp.
+        """Stations (T,) that follow ``cs`` until ``tail.start_s`` and ``tail_s`` after the ramp (monotone).
 
-        The speeds (station increments) are blended, not the stations: a tail that is behind the main plan at
-        ``start_s`` changes the later speed, never asks for a stop to fall back to it. Monotone.
+        ``tail.blend`` speed: the speeds (station increments) are blended, so a tail that is behind the main plan
+        at ``start_s`` changes the later speed and never asks for a stop to fall back to it. station: the
+        stations are blended, so the plan ends where the tail ends.
         """
         if tail_s is None:
             return cs
         tc = self.config.tail
         dt = self.config.dt_s
-        t_mid = (np.arange(cs.shape[0] - 1) + 0.5) * dt
-        u = np.clip((t_mid - tc.start_s) / tc.ramp_s, 0.0, 1.0)
+        station = tc.blend == "station"
+        # smoothstep weight at the samples (station blend) or between them (speed blend: the increments)
+        t_w = np.arange(cs.shape[0]) * dt if station else (np.arange(cs.shape[0] - 1) + 0.5) * dt
+        u = np.clip((t_w - tc.start_s) / tc.ramp_s, 0.0, 1.0)
         w = u * u * (3.0 - 2.0 * u)
-        if tc.blend == "station":
+        if station:
             # stations blended: the plan ends where the tail ends (a stable end point), monotone (a tail far
             # behind the main plan makes the reference stand still for a while instead of reversing)
-            tm = np.arange(cs.shape[0]) * dt
-            u2 = np.clip((tm - tc.start_s) / tc.ramp_s, 0.0, 1.0)
-            w2 = u2 * u2 * (3.0 - 2.0 * u2)
-            return np.asarray(np.maximum.accumulate((1.0 - w2) * cs + w2 * tail_s), np.float64)
+            return np.asarray(np.maximum.accumulate((1.0 - w) * cs + w * tail_s), np.float64)
         step = (1.0 - w) * np.maximum(np.diff(cs), 0.0) + w * np.maximum(np.diff(tail_s), 0.0)
         return np.concatenate([cs[:1], cs[0] + np.cumsum(step)])
 
@@ -656,26 +662,6 @@ class GCPGPOptPlanner(AbstractPlanner):
         out[ok] = (1.0 - w) * cs[ok] + w * prev_s[ok]
         out[0] = cs[0]
         return np.maximum.accumulate(out)
-
-    def _smooth_tail(
-        self,
-        frame: RouteFrame,
-        cands: CandidateSet,
-        j: int,
-        s0: float,
-        lh: tuple[float, float],
-        init: tuple[float, float],
-        objects: ObjectsInFrame,
-        current_input: PlannerInput,
-        prev_s: FloatArray | None,
-        tail_s: FloatArray | None,
-        t_stage: dict[str, float],
-    ) -> _Smoothed:
-        """Candidate j smoothed with the decoupled tail's reference (stage times added to ``t_stage``)."""
-        st = self._smooth(frame, cands, j, False, s0, lh, init, objects, current_input, prev_s, tail_s)
-        for k, val in st.timings.items():
-            t_stage[k] += val
-        return st
 
     def _final_check(
         self,
