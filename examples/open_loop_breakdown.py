@@ -18,12 +18,11 @@ config key (dotted, a YAML value) for a quick comparison, e.g. ``--set cost.prog
 from __future__ import annotations
 
 import argparse
-from typing import Any
 
 import numpy as np
-import yaml
 
 from gcpgp_opt.opt.candidates import CandidateKind, CandidateSet
+from gcpgp_opt.opt.config import parse_overrides
 from gcpgp_opt.opt.planner import GCPGPOptPlanner
 from gcpgp_opt.opt.selector import Selection
 from gcpgp_opt.planners.base import PlannerInput
@@ -72,10 +71,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=7, help="suite seed (7 = tuning seed)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override")
     args = parser.parse_args()
-    overrides: dict[str, Any] = {}
-    for item in args.set:
-        key, _, value = item.partition("=")
-        overrides[key] = yaml.safe_load(value)
+    overrides = parse_overrides(args.set)
 
     rows: list[list[float]] = []
     kinds: list[int] = []

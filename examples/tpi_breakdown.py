@@ -18,9 +18,9 @@ import argparse
 from typing import Any
 
 import numpy as np
-import yaml
 
 from gcpgp_opt.opt.candidates import CandidateKind
+from gcpgp_opt.opt.config import parse_overrides
 from gcpgp_opt.opt.planner import GCPGPOptPlanner
 from gcpgp_opt.planners.base import PlannerInput
 from gcpgp_opt.planners.registry import build_planner
@@ -53,10 +53,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=7, help="suite seed (7 = tuning seed)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override")
     args = parser.parse_args()
-    overrides: dict[str, Any] = {}
-    for item in args.set:
-        key, _, value = item.partition("=")
-        overrides[key] = yaml.safe_load(value)
+    overrides = parse_overrides(args.set)
 
     lon_all, lat_all, prev_kind, next_kind = [], [], [], []
     for sc in load_suite("synthetic-intersections", args.num, args.seed):

@@ -117,3 +117,15 @@ def test_factory_accepts_overrides_and_paths(tmp_path: Path) -> None:
     assert q.config.selector.hysteresis == 0.1
     with pytest.raises(ConfigError, match="not found"):
         make_gcpgp_opt(config_path=str(tmp_path / "missing.yaml"))
+
+
+def test_parse_overrides_reads_yaml_values_and_rejects_malformed_items() -> None:
+    from gcpgp_opt.opt.config import parse_overrides
+
+    ov = parse_overrides(["tail.enabled=false", "tail.start_s=2.5", "cost.progress_reference=best"])
+    assert ov == {"tail.enabled": False, "tail.start_s": 2.5, "cost.progress_reference": "best"}
+    cfg = load_opt_config(overrides=ov)
+    assert cfg.tail.enabled is False and cfg.tail.start_s == 2.5
+    for bad in ("tail.enabled", "=1"):
+        with pytest.raises(ConfigError, match="KEY=VALUE"):
+            parse_overrides([bad])

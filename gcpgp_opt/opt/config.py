@@ -536,6 +536,25 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def parse_overrides(items: list[str]) -> dict[str, Any]:
+    """``["tail.enabled=false", ...]`` (dotted key ``=`` YAML value) -> overrides for :func:`load_opt_config`.
+
+    Raises:
+        ConfigError: an item without ``=`` or with an empty key (one line).
+    """
+    import yaml
+
+    from gcpgp_opt.config import ConfigError
+
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"override {item!r} is not KEY=VALUE")
+        out[key.strip()] = yaml.safe_load(value)
+    return out
+
+
 def load_opt_config(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> GCPGPOptConfig:
     """Load ``path`` (default ``configs/gcpgp_opt.yaml``) and apply nested ``overrides``.
 
