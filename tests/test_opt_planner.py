@@ -430,21 +430,29 @@ def test_speed_qp_stays_feasible_when_the_limit_drops_below_an_accelerating_ego(
     assert out.result.v[-1] <= 5.3 + 0.05  # it does slow down to the limit as fast as the jerk bound allows
 
 
-def test_profile_from_a_state_that_must_overshoot_standstill_is_softened_not_stopped_with_a_jump() -> None:
-    # 0.89 m/s while braking at -4 m/s^2 (an emergency plan the controller did not follow): with j_max 3.3 the
-    # deceleration cannot unwind before v = 0 (v0 < a0^2 / 2j); ruckig would stop with an acceleration jump
+def _straight_smoother(length_m: float) -> tuple[Any, Any, Any]:
+    """(config, Smoother, ArcLength) on a straight reference of twice ``length_m``, the path on it (l = 0)."""
     from gcpgp_opt.opt.config import load_opt_config
-    from gcpgp_opt.opt.smoothing import ArcLength, PathPlan, Smoother, SpeedPlan
+    from gcpgp_opt.opt.smoothing import ArcLength, PathPlan, Smoother
     from gcpgp_opt.types import VehicleParameters
     from solvers.reference_path import ReferencePath
-    from solvers.speed_qp import SpeedQPResult
 
     cfg = load_opt_config()
     sm = Smoother(cfg, VehicleParameters())
+    ref = ReferencePath.from_polyline(np.array([[0.0, 0.0], [2.0 * length_m, 0.0]]), ds=0.5)
+    s = np.linspace(0.0, length_m, int(length_m / 10.0) + 1)
+    zero = np.zeros_like(s)
+    return cfg, sm, ArcLength.build(ref, PathPlan(s, zero, zero, zero), 0.0, length_m)
+
+
+def test_profile_from_a_state_that_must_overshoot_standstill_is_softened_not_stopped_with_a_jump() -> None:
+    # 0.89 m/s while braking at -4 m/s^2 (an emergency plan the controller did not follow): with j_max 3.3 the
+    # deceleration cannot unwind before v = 0 (v0 < a0^2 / 2j); ruckig would stop with an acceleration jump
+    from gcpgp_opt.opt.smoothing import SpeedPlan
+    from solvers.speed_qp import SpeedQPResult
+
+    cfg, sm, arc = _straight_smoother(100.0)
     t = sm.t
-    ref = ReferencePath.from_polyline(np.array([[0.0, 0.0], [200.0, 0.0]]), ds=0.5)
-    s = np.linspace(0.0, 100.0, 11)
-    arc = ArcLength.build(ref, PathPlan(s, np.zeros_like(s), np.zeros_like(s), np.zeros_like(s)), 0.0, 100.0)
     inf = np.full(t.shape, np.inf)
     plan = SpeedPlan(t, np.full(t.shape, 5.0), inf, inf, np.full(t.shape, 1.0), 1.0 * t, None)
     out, fell_back = sm.plan_speed(plan, (0.89, -4.0))
@@ -462,17 +470,10 @@ def test_single_limit_fallback_profiles_keep_the_curve_speed_limit() -> None:
     # replaces an overrunning profile) know no curve; a time-optimal stop even speeds up before braking (seed-8
     # closed loop: 5.7 m/s through a 0.14 1/m curve, 4.5 m/s^2 lateral). Their v_max is the lowest curve / legal
     # limit on the stretch they may drive.
-    from gcpgp_opt.opt.config import load_opt_config
-    from gcpgp_opt.opt.smoothing import ArcLength, PathPlan, Smoother, SpeedPlan
-    from gcpgp_opt.types import VehicleParameters
-    from solvers.reference_path import ReferencePath
+    from gcpgp_opt.opt.smoothing import SpeedPlan
 
-    cfg = load_opt_config()
-    sm = Smoother(cfg, VehicleParameters())
+    _, sm, arc = _straight_smoother(200.0)
     t = sm.t
-    ref = ReferencePath.from_polyline(np.array([[0.0, 0.0], [300.0, 0.0]]), ds=0.5)
-    s = np.linspace(0.0, 200.0, 21)
-    arc = ArcLength.build(ref, PathPlan(s, np.zeros_like(s), np.zeros_like(s), np.zeros_like(s)), 0.0, 200.0)
     limit_s = np.arange(0.0, 200.0, 1.0)
     limit_v = np.where((limit_s > 10.0) & (limit_s < 30.0), 3.0, 10.0)  # a curve 10-30 m ahead
     inf = np.full(t.shape, np.inf)
