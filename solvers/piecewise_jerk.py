@@ -27,6 +27,7 @@ passes the linear term ``q_x`` for reference tracking, ``−2·w·r`` for a term
 
 from __future__ import annotations
 
+import math
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -313,8 +314,13 @@ class PiecewiseJerkQP:
         )
 
     # ------------------------------------------------------------------ solve
-    def solve(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> PiecewiseJerkSolution:
+    def solve(
+        self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, tolerance_scale: float = 1.0
+    ) -> PiecewiseJerkSolution:
         """Solve with the persistent OSQP object (setup on first call, then update + warm start).
+
+        ``tolerance_scale`` multiplies ``eps_abs`` / ``eps_rel`` for this solve only (a retry of a solve that
+        stalled at the iteration cap; the returned ``max_violation`` is measured either way).
 
         Recipe: 1. validate (NaN -> INVALID_INPUT, l > u -> INFEASIBLE, *before* any OSQP update, because
         OSQP silently keeps the old data on l > u); 2. setup or update(q, l, u); 3. solve(raise_error=False);
@@ -334,7 +340,17 @@ class PiecewiseJerkQP:
             self._solver = solver
         else:
             self._solver.update(q=q, l=lo, u=hi)
-        res = self._solver.solve(raise_error=False)
+        if not (math.isfinite(tolerance_scale) and tolerance_scale > 0):
+            raise ValueError(f"tolerance_scale must be positive, got {tolerance_scale}")
+        relaxed = tolerance_scale != 1.0
+        if relaxed:
+            eps = {k: float({**DEFAULT_OSQP_SETTINGS, **self.osqp_settings}[k]) for k in ("eps_abs", "eps_rel")}
+            self._solver.update_settings(**{k: v * tolerance_scale for k, v in eps.items()})
+        try:
+            res = self._solver.solve(raise_error=False)
+        finally:
+            if relaxed:
+                self._solver.update_settings(**eps)
         t_ms = 1e3 * (time.perf_counter() - t0)
         status = from_osqp_status(res.info.status_val)
         if res.info.status_val != osqp.SolverStatus.OSQP_SOLVED:

@@ -174,3 +174,38 @@ def test_curvature_speed_limit():
     vm = curvature_speed_limit(DT, np.full(N, 10.0), path_s, kappa, 20.0, a_lat_max=2.0)
     assert vm[0] == 20.0  # straight: the speed limit
     assert vm[-1] == pytest.approx(np.sqrt(2.0 / 0.05))  # at s = 80 m, on the curve
+
+
+def test_relaxed_tolerance_solve_is_for_that_solve_only():
+    qp = SpeedQP()
+    strict = qp.solve(_cruise())
+    relaxed = qp.solve(_cruise(), tolerance_scale=10.0)
+    assert strict.status is SolveStatus.OPTIMAL and relaxed.status.has_solution
+    assert relaxed.max_violation <= 1e-2  # measured, not assumed
+    assert qp.core._solver.settings.eps_rel == pytest.approx(1e-5)  # restored afterwards
+    with pytest.raises(ValueError, match="tolerance_scale"):
+        qp.solve(_cruise(), tolerance_scale=0.0)
+
+
+def test_station_weights_pull_the_late_knots_to_their_reference():
+    # speed reference 5 m/s, the station reference 10 m ahead of it in the second half: a large late station
+    # weight makes the end meet the stations, the uniform small weight keeps following the speed
+    n = N
+    late = np.arange(n) >= n // 2
+    s_ref = 5.0 * T + np.where(late, 10.0, 0.0)
+    prob = SpeedQPProblem(
+        v_max=np.full(n, 15.0),
+        s_hi=np.full(n, np.inf),
+        s_lo=np.full(n, -np.inf),
+        s_ref=s_ref,
+        v_ref=np.full(n, 5.0),
+        init=(0.0, 5.0, 0.0),
+    )
+    uniform = SpeedQP().solve(prob)
+    weights = np.where(late, 20.0, 0.1)
+    weighted = SpeedQP(station_weights=weights).solve(prob)
+    assert uniform.status.has_solution and weighted.status.has_solution
+    assert abs(weighted.s[-1] - s_ref[-1]) < 0.5 * abs(uniform.s[-1] - s_ref[-1])
+    assert abs(weighted.s[5] - s_ref[5]) < 0.5  # the first half second still follows its reference
+    with pytest.raises(ValueError, match="station_weights"):
+        SpeedQP(station_weights=np.ones(3))
