@@ -26,6 +26,8 @@ predictor:
   probability_floor: 0.001   # [-] floor of mode probabilities in the log-probability term
   rule_based_probability: 0.1  # [-] probability given to non-predictor candidates
   max_modes: 6               # [-] most probable modes kept as candidates
+  common_random_numbers: true  # [bool] the predictor draws its samples with the same seed every step (modes
+                               # change only where the scene does: a steadier tail; the paper's GC-PGP re-seeds)
 
 forecast:
   mode: lane_following       # constant_velocity (PDM-Closed's) | lane_following (constant speed along the lane)
@@ -178,3 +180,4 @@ tail:                           # learned long-horizon tail (PDM-Hybrid split: d
                                 # plan is the same candidate smoothed again with it (one more path/speed QP + ruckig)
   blend: station                # speed: the tail's speeds take over (never a stop) | station: its stations do
   previous_weight: 0.9          # [-] mode_mean: weight of the previous tail in a first-order filter of its speed
+  station_weight: 5.0           # [1/m^2] station tracking of the speed QP from start_s on (0 = speed_qp.w_s)

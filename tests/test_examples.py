@@ -37,8 +37,11 @@ def test_tpi_breakdown_jumps_reproduce_the_tpi_metric() -> None:
         v = 5.0 + rng.normal(0.0, 0.3)
         x = 0.5 * i + v * t
         y = 0.02 * i * t + rng.normal(0.0, 0.05)
-        plans.append(Trajectory(time_s=t, x=x, y=y, heading=np.zeros_like(t), velocity=np.full_like(t, v),
-                                acceleration=np.zeros_like(t)))
+        plans.append(
+            Trajectory(
+                time_s=t, x=x, y=y, heading=np.zeros_like(t), velocity=np.full_like(t, v), acceleration=np.zeros_like(t)
+            )
+        )
     lon, lat = mod["end_jumps"](plans, 0.1)
     assert lon.shape == (5,) and np.abs(lon).max() > 0.1
     assert np.mean(np.hypot(lon, lat)) == pytest.approx(temporal_plan_instability(plans, 0.1), rel=1e-9)

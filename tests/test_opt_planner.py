@@ -138,6 +138,13 @@ def test_unavailable_predictor_variant_is_counted() -> None:
     assert p.step_report()["fallback.predictor"] == 1.0
 
 
+@pytest.mark.parametrize("crn", [True, False])
+def test_common_random_numbers_reach_the_predictor(crn: bool) -> None:
+    p = make_gcpgp_opt(**{"predictor.common_random_numbers": crn})
+    pred = p._build_predictor()
+    assert pred is not None and pred.resample_per_step is (not crn)
+
+
 def test_path_qp_failure_uses_the_raw_candidate_path(monkeypatch: pytest.MonkeyPatch) -> None:
     from solvers import path_qp
 
@@ -486,6 +493,73 @@ def test_single_limit_fallback_profiles_keep_the_curve_speed_limit() -> None:
     assert flags["ruckig"] == 0.0
     assert float(np.max(prof.v)) <= 3.0 + 1e-6
     assert np.all(prof.v >= 0.0)
+
+
+def test_cruise_fallback_caps_its_speed_over_the_stretch_it_drives_not_the_st_minimum() -> None:
+    # the ST upper bound varies in time (a crossing agent blocks 15 m for the first second only): its minimum
+    # is no limit on how far the cruise goes, so the curve 30-50 m ahead must cap the cruise (seed-0 reactive
+    # closed loop: 11 m/s through a 0.12 1/m curve after a failed speed QP)
+    from gcpgp_opt.opt.smoothing import SpeedPlan
+
+    _, sm, arc = _straight_smoother(200.0)
+    t = sm.t
+    limit_s = np.arange(0.0, 200.0, 1.0)
+    limit_v = np.where((limit_s > 30.0) & (limit_s < 50.0), 3.0, 12.0)
+    s_hi = np.where(t < 1.0, 15.0, np.inf)
+    v_ref = np.full(t.shape, 10.0)
+    plan = SpeedPlan(t, np.full(t.shape, 12.0), s_hi, s_hi, v_ref, 10.0 * t, None, limit_s, limit_v)
+    prof, flags = sm.profile(plan, (5.0, 0.0), arc)
+    assert flags["ruckig"] == 0.0
+    in_curve = (prof.s > 30.0) & (prof.s < 50.0)
+    assert float(np.max(prof.v[in_curve], initial=0.0)) <= 3.0 + 1e-6
+    assert np.all(arc.to_station(prof.s) <= s_hi + sm.cfg.ruckig.st_tolerance_m)
+
+
+def test_speed_qp_repasses_until_the_limit_holds_at_the_reached_stations() -> None:
+    # v_max is indexed by time through the reference's stations: a 14 m/s reference reaches a 3 m/s curve 40-45 m
+    # ahead early; a 12 m/s ego meets it later, when the time-indexed limit is high again. One re-solve with the
+    # limit at the reached stations leaves 1.2 m/s over it (the previous code); the passes settle it
+    from gcpgp_opt.opt.smoothing import SpeedPlan
+
+    cfg, sm, _ = _straight_smoother(200.0)
+    t = sm.t
+    limit_s = np.arange(0.0, 200.0, 0.5)
+    limit_v = np.where((limit_s > 40.0) & (limit_s < 45.0), 3.0, 14.0)
+    s_ref = 14.0 * t
+    v_max = np.interp(s_ref, limit_s, limit_v)  # the limit where the (fast) reference is
+    inf = np.full(t.shape, np.inf)
+    plan = SpeedPlan(t, v_max, inf, inf, np.full(t.shape, 12.0), s_ref, None, limit_s, limit_v)
+    out, fell_back = sm.plan_speed(plan, (12.0, 0.0))
+    assert not fell_back and out.result is not None
+    res = out.result
+    sq = cfg.speed_qp
+    floor = np.maximum(12.0 + 0.8 * sq.a_min_mps2 * t, 0.0)
+    reached = np.maximum(np.interp(res.s, limit_s, limit_v), floor)
+    assert np.all(res.v <= reached + 0.05)
+
+
+def test_speed_qp_at_its_iteration_cap_is_solved_again_cold_with_relaxed_tolerances() -> None:
+    from gcpgp_opt.opt.smoothing import SpeedPlan
+    from solvers.status import SolveStatus
+
+    _, sm, _ = _straight_smoother(200.0)
+    t = sm.t
+    inf = np.full(t.shape, np.inf)
+    plan = SpeedPlan(t, np.full(t.shape, 10.0), inf, inf, np.full(t.shape, 8.0), 8.0 * t, None)
+    calls: list[tuple[SolveStatus, float]] = []
+    inner = sm._speed_qp.solve
+
+    def solve(prob: Any, tolerance_scale: float = 1.0) -> Any:
+        res = inner(prob, tolerance_scale)
+        if not calls:
+            res = dataclasses.replace(res, status=SolveStatus.MAX_ITER)
+        calls.append((res.status, tolerance_scale))
+        return res
+
+    sm._speed_qp.solve = solve  # type: ignore[method-assign]
+    out, fell_back = sm.plan_speed(plan, (8.0, 0.0))
+    assert calls == [(SolveStatus.MAX_ITER, 1.0), (SolveStatus.OPTIMAL, 10.0)]  # the retry: relaxed tolerances
+    assert not fell_back and out.result is not None and out.result.status is SolveStatus.OPTIMAL
 
 
 def test_replanning_starts_from_the_measured_speed_and_acceleration() -> None:

@@ -135,6 +135,21 @@ def test_pgp_planner_step_returns_valid_trajectory(checkpoint_path: Path, small_
     assert not np.array_equal(other.predict_modes(inp).modes_xy, pred.modes_xy)
 
 
+def test_common_random_numbers_reuse_the_draws_across_steps(checkpoint_path: Path, small_scenario: Scenario) -> None:
+    # the same input at two iterations: re-seeded per step (the paper's inference) the sampled modes differ;
+    # with resample_per_step off both steps draw the same uniforms and latents, so the modes are identical
+    inp = planner_input(small_scenario, 3)
+    later = replace(inp, iteration=9)
+    modes = {}
+    for per_step in (True, False):
+        planner = build_planner("gcpgp", checkpoint=str(checkpoint_path), resample_per_step=per_step)
+        assert isinstance(planner, PGPPlanner) and planner.resample_per_step is per_step
+        planner.initialize(_init(small_scenario))
+        modes[per_step] = (planner.predict_modes(inp).modes_xy, planner.predict_modes(later).modes_xy)
+    assert not np.array_equal(*modes[True])
+    assert np.array_equal(*modes[False])
+
+
 def test_feature_failure_falls_back_to_a_counted_stop(checkpoint_path: Path, small_scenario: Scenario) -> None:
     planner = make_gcpgp(checkpoint=str(checkpoint_path))
     planner.initialize(_init(small_scenario))

@@ -48,6 +48,9 @@ class PredictorConfig:
         probability_floor: [-] floor of mode probabilities in the log-probability cost.
         rule_based_probability: [-] probability assigned to candidates that are not predictor modes.
         max_modes: the most probable modes kept as candidates (fewer candidates = cheaper rollout / scoring).
+        common_random_numbers: the predictor samples with the same generator seed every step (its
+            ``resample_per_step`` off): consecutive steps' modes share their random draws, so the mode-mean
+            tail and the candidates change only where the scene does.
     """
 
     enabled: bool = True
@@ -56,6 +59,7 @@ class PredictorConfig:
     probability_floor: float = 1e-3
     rule_based_probability: float = 0.1
     max_modes: int = 6
+    common_random_numbers: bool = False
 
     def __post_init__(self) -> None:
         if self.max_modes < 1:
@@ -441,11 +445,15 @@ class TailConfig:
     blend: str = "speed"  # speed: the tail's speeds (station increments) take over | station: its stations do
     previous_weight: float = 0.0  # [-] mode_mean only: weight of the previous step's tail in a first-order
     # filter of the tail's speed (re-drawn modes are noisy step to step); 0 = none
+    station_weight: float = 0.0  # [1/m^2] station-tracking weight of the speed QP from start_s on (smoothstep
+    # over ramp_s; a second persistent QP): the plan ends where the tail ends even when the driven part changes;
+    # 0 = speed_qp.w_s throughout (one QP)
 
     def __post_init__(self) -> None:
         _positive(self, "start_s", "ramp_s")
         if not 0.0 <= self.previous_weight < 1.0:
             raise ValueError("TailConfig.previous_weight must be in [0, 1)")
+        _non_negative(self, "station_weight")
         if self.blend not in ("speed", "station"):
             raise ValueError(f"TailConfig.blend must be 'speed' or 'station', got {self.blend!r}")
         if self.reference not in TAIL_REFERENCES:

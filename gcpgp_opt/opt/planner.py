@@ -231,6 +231,8 @@ class GCPGPOptPlanner(AbstractPlanner):
         pc = self.config.predictor
         try:
             opts: dict[str, Any] = {"checkpoint": pc.checkpoint} if pc.checkpoint else {}
+            if pc.common_random_numbers:
+                opts["resample_per_step"] = False
             pred = build_planner(pc.variant, **opts)
         except Exception as exc:
             self._predictor_error = f"predictor {pc.variant!r} unavailable: {exc}"
@@ -576,7 +578,7 @@ class GCPGPOptPlanner(AbstractPlanner):
             bounds = self._smoother.speed_bounds(
                 frame, path, s0, init_st[0], cs, cand_v, objects, current_input.red_lights, arc
             )
-            splan, fb_speed = self._smoother.plan_speed(bounds, init_st)
+            splan, fb_speed = self._smoother.plan_speed(bounds, init_st, tail=tail_s is not None)
             qp_result = splan.result
             reference = None
             if self._refinement_on():

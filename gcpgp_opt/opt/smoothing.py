@@ -322,6 +322,7 @@ class Smoother:
     _path_qps: dict[float, PathQP] = field(default_factory=dict, init=False, repr=False)
     _speed_qp: SpeedQP = field(init=False, repr=False)
     _speed_qp_soft: SpeedQP | None = field(init=False, repr=False)
+    _speed_qp_tail: SpeedQP | None = field(init=False, repr=False)
     _profiler: RuckigProfiler = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -342,6 +343,17 @@ class Smoother:
             if sq.soft_stop_weight > 0
             else None
         )
+        # the tail's twin: station tracking raised to ``tail.station_weight`` from ``tail.start_s`` on (smoothstep
+        # over ``ramp_s``), so the plan ends where the tail ends whatever the driven part does before it
+        tc = c.tail
+        self._speed_qp_tail = None
+        if tc.enabled and tc.station_weight > 0:
+            t = c.dt_s * np.arange(c.num_steps + 1)
+            u = np.clip((t - tc.start_s) / tc.ramp_s, 0.0, 1.0)
+            w_s = sq.w_s + (tc.station_weight - sq.w_s) * u * u * (3.0 - 2.0 * u)
+            self._speed_qp_tail = SpeedQP(
+                n_knots=c.num_steps + 1, dt=c.dt_s, weights=weights, osqp_settings=osqp, station_weights=w_s
+            )
         rk = c.ruckig_limits()
         lim = c.limits
         self._profiler = RuckigProfiler(
@@ -581,8 +593,12 @@ class Smoother:
             out = np.where(window, np.minimum(out, stop), out)
         return out
 
-    def plan_speed(self, plan: SpeedPlan, init: tuple[float, float]) -> tuple[SpeedPlan, bool]:
-        """Solve the speed QP on ``plan``'s bounds (returns (plan with result, fell_back))."""
+    def plan_speed(self, plan: SpeedPlan, init: tuple[float, float], tail: bool = False) -> tuple[SpeedPlan, bool]:
+        """Solve the speed QP on ``plan``'s bounds (returns (plan with result, fell_back)).
+
+        ``tail``: the reference carries the learned tail; its QP twin (``tail.station_weight``) is used when
+        configured (an infeasible twin falls back to the hard, then the softened QP).
+        """
         sq = self.cfg.speed_qp
         if not sq.enabled:
             return plan, False
@@ -610,21 +626,29 @@ class Smoother:
             j_min=-sq.j_max_mps3,
             j_max=sq.j_max_mps3,
         )
-        qp = self._speed_qp
-        res = qp.solve(prob)
+        qp = self._speed_qp_tail if tail and self._speed_qp_tail is not None else self._speed_qp
+        res = _solve_retry(qp, prob)
+        if not res.status.has_solution and qp is not self._speed_qp:
+            qp = self._speed_qp
+            res = _solve_retry(qp, prob)
         if not res.status.has_solution and self._speed_qp_soft is not None:
             qp = self._speed_qp_soft
-            res = qp.solve(prob)
-        if res.status.has_solution and plan.limit_s.size:
-            # second pass: the curvature / legal limit at the stations the QP actually reaches
+            res = _solve_retry(qp, prob)
+        # further passes: the curvature / legal limit at the stations the QP actually reaches (v_max is indexed
+        # by time through the reference's stations; a slower or faster solution meets the curves at other
+        # times). Each pass only lowers v_max, so a few passes settle it; a pass without a solution is a
+        # fallback (the previous pass's solution breaks the limit it added)
+        for _ in range(_LIMIT_PASSES):
+            if not (res.status.has_solution and plan.limit_s.size):
+                break
             v_at = np.interp(res.s, plan.limit_s, plan.limit_v)
             v_at = np.maximum(np.maximum(v_at, v0 + 0.8 * sq.a_min_mps2 * plan.t), v_floor)
-            if np.any(res.v > v_at + 0.05):
-                vmax2 = np.minimum(prob.v_max, v_at)
-                prob = dataclasses.replace(prob, v_max=vmax2, v_ref=np.minimum(prob.v_ref, vmax2))
-                res2 = qp.solve(prob)
-                res = res2 if res2.status.has_solution else res
-                plan = dataclasses.replace(plan, v_max=vmax2, v_ref=prob.v_ref)
+            if not np.any(res.v > v_at + 0.05):
+                break
+            vmax2 = np.minimum(prob.v_max, v_at)
+            prob = dataclasses.replace(prob, v_max=vmax2, v_ref=np.minimum(prob.v_ref, vmax2))
+            res = _solve_retry(qp, prob)
+            plan = dataclasses.replace(plan, v_max=vmax2, v_ref=prob.v_ref)
         ok = (
             res.status.has_solution
             and res.max_violation <= sq.max_violation
@@ -711,8 +735,14 @@ class Smoother:
     ) -> ProfileResult:
         """Without a speed-QP solution: the fastest ruckig cruise (fractions of the candidate's speed) that stays
         below the ST upper bound, else a stop before the bound's minimum (stations mapped with ``arc``)."""
-        reach = float(np.min(plan.s_hi)) if np.isfinite(np.min(plan.s_hi)) else math.inf
-        v_cap = self._speed_cap_until(plan, arc, reach, v_cap)
+        # the cruise may run as far as its own speed takes it in the horizon (the ST bound varies in time, so its
+        # minimum is no reach limit): the lowest limit on that stretch, settled in a few passes (it only falls)
+        horizon = float(plan.t[-1])
+        for _ in range(3):
+            cap = self._speed_cap_until(plan, arc, max(v0, v_cap) * horizon, v_cap)
+            if cap >= v_cap:
+                break
+            v_cap = cap
         self._profiler.limits = dataclasses.replace(self._profiler.limits, v_max=v_cap)
         v_target = float(min(plan.v_ref[min(30, len(plan.v_ref) - 1)], v_cap))
         tol = self.cfg.ruckig.st_tolerance_m
@@ -929,6 +959,20 @@ class ArcLength:
         """d^2 sigma / d s^2 [1/m] at stations ``s_rel`` (finite differences of the table; 0 beyond it)."""
         q = np.asarray(s_rel, np.float64)
         return np.where((q < 0.0) | (q > self.s[-1]), 0.0, np.interp(q, self.s, self.dfactor))
+
+
+_LIMIT_PASSES = 3  # [-] speed-QP re-solves with the limits at the reached stations
+_RETRY_TOLERANCE_SCALE = 10.0  # [-] OSQP eps_abs / eps_rel factor of a retry after the iteration cap
+
+
+def _solve_retry(qp: SpeedQP, prob: SpeedQPProblem) -> SpeedQPResult:
+    """One solve; at the iteration cap, one more from a cold start (the failed solve reset the warm start) with
+    OSQP's tolerances x ``_RETRY_TOLERANCE_SCALE``: the ADMM iterate of a nearly active speed limit can creep
+    for thousands of iterations at 1e-5 relative accuracy. The caller still checks the measured violation."""
+    res = qp.solve(prob)
+    if res.status is SolveStatus.MAX_ITER:
+        res = qp.solve(prob, tolerance_scale=_RETRY_TOLERANCE_SCALE)
+    return res
 
 
 # ------------------------------------------------------------------------------------------------ compose

@@ -110,6 +110,10 @@ class PGPPlannerOptions:
         num_samples: K sampled traversals per step (None = the model's, 1000).
         num_threads: torch threads during the forward (None = leave as is).
         fallback_decel: [m/s^2] deceleration of the counted fallback stop.
+        resample_per_step: True (the paper's inference): a fresh generator seeded from ``(seed, iteration)``
+            every step. False: common random numbers, the same ``seed`` every step, so consecutive steps draw
+            the same uniforms and latents and their modes differ only where the inputs do (less plan-to-plan
+            sampling noise).
     """
 
     selection: str | None = None
@@ -117,6 +121,7 @@ class PGPPlannerOptions:
     num_samples: int | None = None
     num_threads: int | None = 1
     fallback_decel: float = 3.0
+    resample_per_step: bool = True
 
     def __post_init__(self) -> None:
         if self.selection is not None and self.selection not in SELECTIONS:
@@ -325,6 +330,8 @@ class PGPPlanner(AbstractPlanner):
         num_threads: torch threads during the forward (restored afterwards; None = leave as is).
         filter_radius_m: [m] end-point distance to an on-route centreline for ``filter-on-route``.
         fallback_decel: [m/s^2] deceleration of the fallback stop.
+        resample_per_step: a generator seeded from ``(seed, iteration)`` per step (True) or from ``seed`` alone
+            (False: common random numbers across the steps).
     """
 
     def __init__(
@@ -339,6 +346,7 @@ class PGPPlanner(AbstractPlanner):
         num_threads: int | None = 1,
         filter_radius_m: float = 5.0,
         fallback_decel: float = 3.0,
+        resample_per_step: bool = True,
     ) -> None:
         if selection not in SELECTIONS:
             raise ValueError(f"selection must be one of {SELECTIONS}, got {selection!r}")
@@ -355,6 +363,7 @@ class PGPPlanner(AbstractPlanner):
         self.num_threads = num_threads
         self.filter_radius_m = float(filter_radius_m)
         self.fallback_decel = float(fallback_decel)
+        self.resample_per_step = bool(resample_per_step)
         self._init: PlannerInitialization | None = None
         self._cache = MapNodeCache(max_maps=1)
         self._route_geom: shapely.Geometry | None = None
@@ -391,7 +400,8 @@ class PGPPlanner(AbstractPlanner):
         return collate([sample])
 
     def _run_model(self, batch: PGPBatch, iteration: int) -> tuple[FloatArray, FloatArray]:
-        gen = torch.Generator().manual_seed(self.seed * 1_000_003 + int(iteration))
+        step = int(iteration) if self.resample_per_step else 0
+        gen = torch.Generator().manual_seed(self.seed * 1_000_003 + step)
         try:
             with _torch_threads(self.num_threads), torch.no_grad():
                 out = self.model(
