@@ -12,6 +12,7 @@ segments.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -30,19 +31,25 @@ def _curvature(d1: np.ndarray, d2: np.ndarray) -> np.ndarray:
     return np.asarray(num / np.maximum(np.hypot(d1[:, 0], d1[:, 1]) ** 3, 1e-12))
 
 
-_Fit = tuple[float, float, float, np.ndarray, np.ndarray, np.ndarray]  # lambda, deviation, max|kappa|, xy, d1, d2
+_Fit = tuple[float, float, float, np.ndarray, np.ndarray, np.ndarray]  # lambda, deviation, bound excess, xy, d1, d2
 _LOG_LAMBDA_RANGE = (-6.0, 4.0)  # [log10 m^3] smoothing weights searched
 _LOG_LAMBDA_STEPS = 12  # bisection steps on log10(lambda): resolution 10 / 2^12 (0.6 % in lambda)
 
 
 def _smoothest_within(
-    u: np.ndarray, pts: np.ndarray, s: np.ndarray, max_curvature: float, max_deviation: float
+    u: np.ndarray,
+    pts: np.ndarray,
+    s: np.ndarray,
+    max_curvature: float,
+    max_deviation: float,
+    max_curvature_rate: float = math.inf,
 ) -> tuple[float, float, np.ndarray, np.ndarray, np.ndarray] | None:
-    """Smallest smoothing weight whose fit keeps |κ| ≤ max_curvature, capped by ``max_deviation``.
+    """Smallest smoothing weight whose fit keeps |κ| ≤ max_curvature and |dκ/ds| ≤ max_curvature_rate, capped by
+    ``max_deviation``.
 
-    Curvature falls and deviation grows monotonically in λ (up to numerics), so both are bisections on log λ.
-    Returns (λ, deviation [m], xy, d1, d2) at stations s, or None when even the least smoothing moves a vertex
-    farther than ``max_deviation``.
+    Curvature (and its rate) fall and deviation grows monotonically in λ (up to numerics), so both are
+    bisections on log λ. Returns (λ, deviation [m], xy, d1, d2) at stations s, or None when even the least
+    smoothing moves a vertex farther than ``max_deviation``.
     """
 
     def fit(log_lam: float) -> _Fit:
@@ -53,28 +60,36 @@ def _smoothest_within(
         xy = np.column_stack([sx(s), sy(s)])
         d1 = np.column_stack([sx(s, 1), sy(s, 1)])
         d2 = np.column_stack([sx(s, 2), sy(s, 2)])
-        return lam, dev, float(np.max(np.abs(_curvature(d1, d2)))), xy, d1, d2
+        return lam, dev, _excess(_curvature(d1, d2), s, max_curvature, max_curvature_rate), xy, d1, d2
 
     lo, hi = _LOG_LAMBDA_RANGE
     least = fit(lo)
     if least[1] > max_deviation:
         return None
-    if least[2] <= max_curvature:
+    if least[2] <= 1.0:
         return least[0], least[1], least[3], least[4], least[5]
-    feasible: _Fit | None = None  # smallest lambda seen with |kappa| <= bound within the deviation cap
-    smoothest = least  # largest lambda seen within the deviation cap (the fallback when the bound is out of reach)
+    feasible: _Fit | None = None  # smallest lambda seen within both bounds and the deviation cap
+    smoothest = least  # largest lambda seen within the deviation cap (the fallback when the bounds are out of reach)
     for _ in range(_LOG_LAMBDA_STEPS):
         mid = 0.5 * (lo + hi)
         cand = fit(mid)
         if cand[1] > max_deviation:
             hi = mid
-        elif cand[2] <= max_curvature:
+        elif cand[2] <= 1.0:
             feasible, hi = cand, mid
         else:
             smoothest, lo = cand, mid
     best = feasible if feasible is not None else smoothest
     lam, dev, _, xy, d1, d2 = best
     return lam, dev, xy, d1, d2
+
+
+def _excess(curv: np.ndarray, s: np.ndarray, max_curvature: float, max_curvature_rate: float) -> float:
+    """max(|κ| / max_curvature, |dκ/ds| / max_curvature_rate) over the samples (≤ 1: both bounds hold)."""
+    out = float(np.max(np.abs(curv))) / max_curvature
+    if math.isfinite(max_curvature_rate) and curv.size > 2:
+        out = max(out, float(np.max(np.abs(np.gradient(curv, s)))) / max_curvature_rate)
+    return out
 
 
 @dataclass(frozen=True)
@@ -124,6 +139,8 @@ class ReferencePath:
         ds: float = 0.5,
         max_curvature: float | None = None,
         max_deviation: float = 0.5,
+        max_curvature_rate: float | None = None,
+        rate_max_deviation: float | None = None,
     ) -> ReferencePath:
         """Fit an (M, 2) polyline [m] (M ≥ 2, no repeated points) and resample it at ``ds`` [m].
 
@@ -135,6 +152,11 @@ class ReferencePath:
                 log λ); None = always interpolate.
             max_deviation: [m] the fit never moves a vertex farther than this; when the curvature bound needs
                 more, the smoothest fit within it is used (its curvature then still exceeds the bound).
+            max_curvature_rate: [1/m^2] the same for |dκ/ds| (kinked joins of recorded lane polylines: a
+                curvature spike a metre long); the refit then meets both bounds. None = no rate bound.
+            rate_max_deviation: [m] the deviation cap when only the rate bound is broken (a tight one: a
+                kink's spike spreads within millimetres, while a smooth road's own curvature ramps stay);
+                None = ``max_deviation``.
         """
         pts = np.asarray(points, dtype=float)
         if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 2:
@@ -143,6 +165,10 @@ class ReferencePath:
             raise ValueError("points must be finite and ds > 0")
         if max_curvature is not None and not (max_curvature > 0 and max_deviation > 0):
             raise ValueError("max_curvature and max_deviation must be > 0")
+        if max_curvature_rate is not None and not (max_curvature_rate > 0 and max_deviation > 0):
+            raise ValueError("max_curvature_rate and max_deviation must be > 0")
+        if rate_max_deviation is not None and not rate_max_deviation > 0:
+            raise ValueError("rate_max_deviation must be > 0")
         seg = np.hypot(*np.diff(pts, axis=0).T)
         keep = np.concatenate([[True], seg > 1e-9])
         pts = pts[keep]
@@ -157,14 +183,19 @@ class ReferencePath:
             heading = np.full(n, float(np.arctan2(d[1], d[0])))
             zero = np.zeros(n)
             return cls(s=s, x=xy[:, 0], y=xy[:, 1], heading=heading, curvature=zero, dcurvature=zero)
-        # 1. interpolating spline in chord length; 2. if its curvature breaks the bound, the least smoothing that
-        # meets it within max_deviation; 3. resample and take analytic derivatives
+        # 1. interpolating spline in chord length; 2. if its curvature (or curvature rate) breaks its bound, the
+        # least smoothing that meets both within max_deviation; 3. resample and take analytic derivatives
         spline = CubicSpline(u, pts, axis=0, bc_type="natural")
         xy, d1, d2 = spline(s), spline(s, 1), spline(s, 2)
         curv = _curvature(d1, d2)
         lam_used, deviation = 0.0, 0.0
-        if max_curvature is not None and pts.shape[0] >= 5 and np.max(np.abs(curv)) > max_curvature:
-            fit = _smoothest_within(u, pts, s, max_curvature, max_deviation)
+        k_max = math.inf if max_curvature is None else max_curvature
+        dk_max = math.inf if max_curvature_rate is None else max_curvature_rate
+        if pts.shape[0] >= 5 and _excess(curv, s, k_max, dk_max) > 1.0:
+            cap = max_deviation
+            if rate_max_deviation is not None and _excess(curv, s, k_max, math.inf) <= 1.0:
+                cap = min(cap, rate_max_deviation)  # only the rate bound is broken
+            fit = _smoothest_within(u, pts, s, k_max, cap, dk_max)
             if fit is not None:
                 lam_used, deviation, xy, d1, d2 = fit
                 curv = _curvature(d1, d2)

@@ -238,6 +238,8 @@ class SpeedQP:
             cycles need far fewer (see ``python -m solvers.bench``). Non-converged solves are reported as
             INACCURATE / MAX_ITER, never silently.
         osqp_settings: Overrides of :data:`solvers.piecewise_jerk.DEFAULT_OSQP_SETTINGS`.
+        station_weights: (n,) [1/m^2] per-knot weights of the station tracking, replacing ``weights.w_s``
+            (e.g. a reference that must be met closely late in the horizon only); None = ``w_s`` everywhere.
     """
 
     n_knots: int = 81
@@ -246,16 +248,24 @@ class SpeedQP:
     soft_stop_weight: float | None = None
     scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
     osqp_settings: dict[str, Any] = field(default_factory=dict)
+    station_weights: np.ndarray | None = None
     _core: PiecewiseJerkQP = field(init=False, repr=False)
+    _w_s: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         n, w = int(self.n_knots), self.weights
         if self.soft_stop_weight is not None and not self.soft_stop_weight > 0:
             raise ValueError("soft_stop_weight must be positive (or None for a hard bound)")
+        if self.station_weights is None:
+            self._w_s = np.full(n, w.w_s)
+        else:
+            self._w_s = np.asarray(self.station_weights, np.float64).copy()
+            if self._w_s.shape != (n,) or not np.all(np.isfinite(self._w_s) & (self._w_s >= 0)):
+                raise ValueError(f"station_weights must be ({n},) finite and >= 0")
         self._core = PiecewiseJerkQP(
             n=n,
             delta=float(self.dt),
-            w_x=np.full(n, w.w_s),
+            w_x=self._w_s,
             w_dx=np.full(n, w.w_v),
             w_ddx=np.full(n, w.w_a),
             w_dddx=w.w_j,
@@ -279,7 +289,7 @@ class SpeedQP:
         n, w = self.n_knots, self.weights
         if prob.n != n:
             raise ValueError(f"problem has {prob.n} knots; solver built for {n}")
-        q_x = np.concatenate([-2.0 * w.w_s * prob.s_ref, -2.0 * w.w_v * prob.v_ref, np.zeros(n)])
+        q_x = np.concatenate([-2.0 * self._w_s * prob.s_ref, -2.0 * w.w_v * prob.v_ref, np.zeros(n)])
         soft = self.soft_stop_weight is not None
         s_hi_box = np.full(n, np.inf) if soft else prob.s_hi
         lo = np.concatenate([prob.s_lo, np.zeros(n), np.full(n, prob.a_min)])
@@ -317,10 +327,11 @@ class SpeedQP:
             message=sol.message,
         )
 
-    def solve(self, prob: SpeedQPProblem) -> SpeedQPResult:
-        """Solve one cycle with the persistent OSQP object (update + warm start)."""
+    def solve(self, prob: SpeedQPProblem, tolerance_scale: float = 1.0) -> SpeedQPResult:
+        """Solve one cycle with the persistent OSQP object (update + warm start); ``tolerance_scale``
+        multiplies the OSQP tolerances for this solve (see :meth:`PiecewiseJerkQP.solve`)."""
         q, lo, hi = self.vectors(prob)
-        return self._result(self._core.solve(q, lo, hi), prob)
+        return self._result(self._core.solve(q, lo, hi, tolerance_scale), prob)
 
     def solve_qpsolvers(self, prob: SpeedQPProblem, **osqp_kw: Any) -> SpeedQPResult:
         """Solve the same problem via ``qpsolvers.solve_problem(solver="osqp")`` (fresh solver)."""

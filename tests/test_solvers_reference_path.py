@@ -87,6 +87,46 @@ def test_bound_on_both_sides_of_the_interpolating_maximum():
     assert np.abs(below.curvature).max() <= k_max * 0.999 + 1e-12
 
 
+def test_curvature_rate_bound_smooths_a_small_kink_below_the_curvature_bound():
+    # a 2 deg join (NGSIM Lankershim): the interpolant's curvature stays far below the steering bound but jumps
+    # within a metre, which the path QP's knots never see; the rate bound refits it, on both sides of the bound
+    pts = _kinked(angle_deg=2.0)
+    raw = ReferencePath.from_polyline(pts, ds=0.5)
+    rate = float(np.abs(np.gradient(raw.curvature, raw.s)).max())
+    assert np.abs(raw.curvature).max() < 0.2 and rate > 0.04
+    kept = ReferencePath.from_polyline(pts, ds=0.5, max_curvature=0.2, max_curvature_rate=rate * 1.001)
+    assert kept.smoothing == 0.0
+    np.testing.assert_array_equal(kept.curvature, raw.curvature)
+    fit = ReferencePath.from_polyline(pts, ds=0.5, max_curvature=0.2, max_curvature_rate=0.04, max_deviation=0.5)
+    assert fit.smoothing > 0 and 0 < fit.fit_deviation_m <= 0.5
+    assert np.abs(np.gradient(fit.curvature, fit.s)).max() <= 0.04 + 1e-9
+    alone = ReferencePath.from_polyline(pts, ds=0.5, max_curvature_rate=0.04)  # without a curvature bound
+    np.testing.assert_allclose(alone.curvature, fit.curvature)
+    # a tight cap for rate-only refits: the kink still spreads within it
+    tight = ReferencePath.from_polyline(pts, ds=0.5, max_curvature_rate=0.04, rate_max_deviation=0.05)
+    assert 0 < tight.fit_deviation_m <= 0.05
+    assert np.abs(np.gradient(tight.curvature, tight.s)).max() <= 0.04 + 1e-9
+    with pytest.raises(ValueError, match="max_curvature_rate"):
+        ReferencePath.from_polyline(pts, max_curvature_rate=0.0)
+    with pytest.raises(ValueError, match="rate_max_deviation"):
+        ReferencePath.from_polyline(pts, max_curvature_rate=0.04, rate_max_deviation=0.0)
+
+
+def test_rate_only_refit_keeps_the_tight_cap_but_a_curvature_refit_uses_the_wide_one():
+    # a smooth 20 m-radius quarter turn entered from a straight: its curvature ramps faster than 0.005 1/m^2, a
+    # bound it can only meet metres off the lane; with the tight cap it moves at most 5 cm. A 30 deg kink breaks
+    # the curvature bound too and may use the wide cap
+    th = np.linspace(0.0, np.pi / 2, 60)
+    arc = np.column_stack([20.0 * np.sin(th), 20.0 * (1 - np.cos(th))])
+    lead = np.column_stack([np.linspace(-20.0, -0.5, 40), np.zeros(40)])
+    turn = np.vstack([lead, arc])
+    fit = ReferencePath.from_polyline(turn, 0.5, 0.2, 0.5, max_curvature_rate=0.005, rate_max_deviation=0.05)
+    assert 0 < fit.fit_deviation_m <= 0.05
+    kink = ReferencePath.from_polyline(_kinked(30.0), 0.5, 0.2, 0.5, max_curvature_rate=0.005, rate_max_deviation=0.05)
+    assert kink.fit_deviation_m > 0.05
+    assert np.abs(kink.curvature).max() <= 0.2 + 1e-9
+
+
 def test_unreachable_bound_keeps_the_deviation_cap():
     pts = _kinked(angle_deg=90.0, leg=10.0)
     raw = ReferencePath.from_polyline(pts, ds=0.5)

@@ -309,6 +309,9 @@ class PathQPConfig:
     reference_curvature_fraction: float = 0.9  # [-] route reference curving more than this x tan(max_steer)/L
     # anywhere is refitted by a smoothing spline (0 = never; recorded maps have kinked lanelet joins)
     reference_max_deviation_m: float = 0.5  # [m] ... that moves no centreline vertex farther than this
+    reference_max_curvature_rate_1pm2: float = 0.0  # [1/m^2] ... or whose |dkappa/ds| exceeds this (a kinked join: a
+    # curvature spike a metre long the path QP's knots cannot see; 0 = no rate bound) ...
+    reference_rate_max_deviation_m: float = 0.05  # [m] ... a rate-only refit then moves no vertex farther than this
     w_l: float = 1.0
     w_dl: float = 20.0
     w_ddl: float = 1000.0
@@ -339,6 +342,8 @@ class PathQPConfig:
         if not 0.0 <= self.reference_curvature_fraction <= 1.0:
             raise ValueError("PathQPConfig.reference_curvature_fraction must be in [0, 1]")
         _positive(self, "reference_max_deviation_m")
+        _non_negative(self, "reference_max_curvature_rate_1pm2")
+        _positive(self, "reference_rate_max_deviation_m")
         _non_negative(self, "clearance_m", "static_speed_mps", "w_l", "w_dl", "w_ddl", "w_dddl", "w_ref")
         if self.max_steer_rad >= 1.2:
             raise ValueError("PathQPConfig.max_steer_rad must be < 1.2 rad")

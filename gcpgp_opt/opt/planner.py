@@ -739,6 +739,8 @@ class GCPGPOptPlanner(AbstractPlanner):
             init.route.roadblock_ids[-1],
             max_curvature=self._reference_max_curvature(),
             max_deviation=cfg.path_qp.reference_max_deviation_m,
+            max_curvature_rate=cfg.path_qp.reference_max_curvature_rate_1pm2 or None,
+            rate_max_deviation=cfg.path_qp.reference_rate_max_deviation_m,
         )
         return self._frame
 

@@ -102,13 +102,19 @@ class RouteFrame:
         route_last_roadblock: str | None = None,
         max_curvature: float | None = None,
         max_deviation: float = 0.5,
+        max_curvature_rate: float | None = None,
+        rate_max_deviation: float | None = None,
     ) -> RouteFrame:
         """Reference path (spline at ``ds``), lane corridor, speed limits and connector spans of a centreline.
 
-        ``max_curvature`` [1/m] / ``max_deviation`` [m]: see :meth:`ReferencePath.from_polyline` (a smoothing
-        fit where the interpolating spline curves more than the car can steer).
+        ``max_curvature`` [1/m] / ``max_deviation`` [m] / ``max_curvature_rate`` [1/m^2] / ``rate_max_deviation``
+        [m]: see
+        :meth:`ReferencePath.from_polyline` (a smoothing fit where the interpolating spline curves more than the
+        car can steer, or its curvature jumps at a kinked join).
         """
-        ref = ReferencePath.from_polyline(centerline.points, ds, max_curvature, max_deviation)
+        ref = ReferencePath.from_polyline(
+            centerline.points, ds, max_curvature, max_deviation, max_curvature_rate, rate_max_deviation
+        )
         on = set(on_route)
         lanes = set(centerline.lane_ids)
         for lid in centerline.lane_ids:
