@@ -43,6 +43,7 @@ class FallbackLevel(enum.Enum):
     """Which method produced a :class:`ProfileResult` (NONE = the requested one)."""
 
     NONE = "none"
+    KNOTS_SKIPPED = "knots_skipped"  # position chain past the intermediate knots ruckig cannot reach
     VELOCITY_TRACK = "velocity_track"  # tracking chain re-done with the velocity interface
     EMERGENCY_STOP = "emergency_stop"  # velocity interface to 0 with emergency limits
     CONSTANT_DECEL = "constant_decel"  # closed form, constant emergency deceleration (no jerk limit)
@@ -387,9 +388,11 @@ class RuckigProfiler:
             knot_s, knot_v, knot_a: Target station [m], speed [m/s] and acceleration [m/s²] at the knots, (M,).
                 Targets are clamped to the limits; each segment gets ``minimum_duration`` = time to its knot.
 
-        Recipe: 1. position-interface chain; 2. on RuckigError the same chain with the velocity interface
-        (VELOCITY_TRACK); 3. on RuckigError the emergency stop chain (EMERGENCY_STOP, CONSTANT_DECEL).
-        After the last knot a velocity-interface segment settles at the last knot's speed with a = 0.
+        Recipe: 1. position-interface chain; 2. on an unreachable knot (ruckig's "step 1") the same chain
+        past it to the next knot (KNOTS_SKIPPED: stations stay tied to the later knots); 3. on RuckigError the
+        chain with the velocity interface (VELOCITY_TRACK: speeds only, the stations drift); 4. on RuckigError
+        the emergency stop chain (EMERGENCY_STOP, CONSTANT_DECEL). After the last knot a velocity-interface
+        segment settles at the last knot's speed with a = 0.
         """
         import ruckig
 
@@ -400,14 +403,22 @@ class RuckigProfiler:
             return self._invalid("non-finite knots or initial state")
         st0 = self._initial(s0, v0, a0)
         msgs: list[str] = []
-        for velocity_interface, level in ((False, FallbackLevel.NONE), (True, FallbackLevel.VELOCITY_TRACK)):
+        attempts = (
+            (False, False, FallbackLevel.NONE),
+            (False, True, FallbackLevel.KNOTS_SKIPPED),
+            (True, False, FallbackLevel.VELOCITY_TRACK),
+        )
+        for velocity_interface, skip, level in attempts:
             pre, t_star, st_go = self._pre_stop(st0, self.limits)
             try:
-                rows, t_end = self._chain(st_go, arrs, velocity_interface, t_star)
+                rows, t_end, skipped = self._chain(st_go, arrs, velocity_interface, t_star, skip)
                 rows = pre + rows
             except ruckig.RuckigError as err:
-                msgs.append(f"{'velocity' if velocity_interface else 'position'} chain failed: {_err_text(err)}")
+                name = "velocity chain" if velocity_interface else "position chain" + (" (skipping)" if skip else "")
+                msgs.append(f"{name} failed: {_err_text(err)}")
                 continue
+            if skipped:
+                msgs.append(f"skipped unreachable knots at t = {', '.join(f'{t:.1f}' for t in skipped)} s")
             status = SolveStatus.OPTIMAL if level is FallbackLevel.NONE else SolveStatus.FALLBACK
             return self._sample(rows, t_end, status, level, self.limits, "; ".join(msgs), t_star)
         return self._emergency(st0, "; ".join(msgs))
@@ -438,19 +449,35 @@ class RuckigProfiler:
         raise err
 
     def _chain(
-        self, st0: tuple[float, float, float], knots: list[np.ndarray], velocity_interface: bool, t0: float
-    ) -> tuple[list[tuple[float, ...]], float]:
+        self,
+        st0: tuple[float, float, float],
+        knots: list[np.ndarray],
+        velocity_interface: bool,
+        t0: float,
+        skip_unreachable: bool = False,
+    ) -> tuple[list[tuple[float, ...]], float, list[float]]:
+        """(rows, end time, times of the knots skipped as unreachable); raises RuckigError."""
+        import ruckig
+
         kt, ks, kv, ka = knots
         horizon = self.dt * (self.n_samples - 1)
         rows: list[tuple[float, ...]] = []
+        skipped: list[float] = []
         t_now, state = t0, st0
         for k in range(kt.size):
             if kt[k] <= t_now + 1e-6 or t_now >= horizon:
                 continue  # running late: skip knots already passed
-            seg, dur = self._segment(state, (ks[k], kv[k], ka[k]), velocity_interface, float(kt[k] - t_now), t_now)
+            target = (ks[k], kv[k], ka[k])
+            try:
+                seg, dur = self._segment(state, target, velocity_interface, float(kt[k] - t_now), t_now)
+            except ruckig.RuckigError as err:
+                if not (skip_unreachable and k < kt.size - 1 and "step 1" in str(err)):
+                    raise
+                skipped.append(float(kt[k]))  # the next knot gets this one's time as well
+                continue
             rows.extend(seg[:-1])
             state = _to_pieces(seg).end_state(t_now + dur)
             t_now += dur
         seg, dur = self._calc(self.limits, state, (0.0, float(kv[-1]), 0.0), True, None, t_now)
         rows.extend(seg)
-        return rows, t_now + dur
+        return rows, t_now + dur, skipped

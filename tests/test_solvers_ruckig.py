@@ -148,3 +148,18 @@ def test_unreachable_knot_still_falls_back_to_velocity_tracking():
     prof = RuckigProfiler(limits=lim, emergency_limits=lim, dt=0.1, n_samples=81)
     r = prof.track(4.327, 0.269, np.array([1.0]), np.array([4.589]), np.array([4.836]), np.array([0.283]))
     assert r.fallback is FallbackLevel.VELOCITY_TRACK and "step 1" in r.message
+
+
+def test_unreachable_intermediate_knot_is_skipped_and_the_chain_keeps_the_later_stations():
+    # the unreachable 1 s knot above, then a reachable 3 s knot: the position chain goes past the first to the
+    # second (KNOTS_SKIPPED, reported) instead of dropping every station target for velocity tracking
+    lim = LongitudinalLimits(v_max=15.0, a_max=0.33, a_min=-3.3, j_max=3.3)
+    prof = RuckigProfiler(limits=lim, emergency_limits=lim, dt=0.1, n_samples=81)
+    kt, ks, kv, ka = np.array([1.0, 3.0]), np.array([4.589, 13.5]), np.array([4.836, 4.6]), np.array([0.283, 0.0])
+    r = prof.track(4.327, 0.269, kt, ks, kv, ka)
+    assert r.status is SolveStatus.FALLBACK and r.fallback is FallbackLevel.KNOTS_SKIPPED
+    assert "skipped unreachable knots at t = 1.0 s" in r.message
+    assert r.limits_ok(tol=1e-6) and np.all(r.v >= 0.0)
+    t_knot = float(np.interp(13.5, r.s, r.t))  # the later knot's station is passed at its speed, near its time
+    assert 2.9 < t_knot < 3.6
+    assert float(np.interp(t_knot, r.t, r.v)) == pytest.approx(4.6, abs=0.05)

@@ -6,7 +6,8 @@ Recipe, every 0.1 s step (numbers are ``configs/gcpgp_opt.yaml`` defaults):
    lanes), its spline reference path, lane corridor and speed limits (:class:`~gcpgp_opt.opt.smoothing.RouteFrame`);
    every step the object forecast (constant velocity, 8 s at 0.1 s) plus RED on-route connectors as static
    boxes, and the ego's Frenet state.
-2. **GC-PGP** — the predictor's ego modes (hard route mask). Any predictor failure (not installed, no
+2. **GC-PGP** — the predictor's ego modes (hard route mask), sampled with common random numbers (the same
+   generator seed every step, ``predictor.common_random_numbers``). Any predictor failure (not installed, no
    checkpoint, exception, bad output) -> rule-based candidates only, ``fallback.predictor = 1``.
 3. **Candidates** — modes + the previous executed plan shifted to now + PDM proposals (centreline ±1 m × IDM
    speed targets) + an emergency stop (:mod:`gcpgp_opt.opt.candidates`).
@@ -20,11 +21,13 @@ Recipe, every 0.1 s step (numbers are ``configs/gcpgp_opt.yaml`` defaults):
 5. **Initial state** — (v, a) from the previous plan at the current time unless it deviates from the
    measurement by more than the thresholds (Autoware's rule), else the measured speed.
 6. **Path QP** — l(s) along the reference path (refitted by a smoothing spline where it curves more than the
-   car can steer) towards the selected candidate's offset inside the lane corridor, curvature and
-   steering-rate limits; failure -> a QP path along the centreline, then the raw candidate path
-   (``fallback.path_qp``).
+   car can steer or its curvature jumps at a kinked join) towards the selected candidate's offset inside the
+   lane corridor, curvature and steering-rate limits; failure -> a QP path along the centreline, then the raw
+   candidate path (``fallback.path_qp``).
 7. **Speed QP** — s(t) under speed and curvature limits, lead / crossing / red-light / path-end station
-   bounds, towards the candidate's s(t), v(t); failure -> ruckig cruise / stop (``fallback.speed_qp``).
+   bounds, towards the candidate's s(t), v(t); re-solved (up to 3 passes) with the curvature limit at the
+   stations the solution reaches; a solve at the iteration cap is retried cold with relaxed tolerances;
+   failure -> ruckig cruise / stop, capped by the curve limits it may reach (``fallback.speed_qp``).
    **CasADi** (optional, ``casadi.enabled``, between the speed QP and ruckig) refines the QP plan with a
    kinematic-bicycle NLP; ruckig then tracks the refined stations along the refined path; failure keeps the
    QP result (``fallback.casadi``).
@@ -35,8 +38,9 @@ Recipe, every 0.1 s step (numbers are ``configs/gcpgp_opt.yaml`` defaults):
    bounds, yields), so it is rolled through the controller and re-gated; a failure smooths the next-best
    candidates (``selector.max_retries``), then the emergency stop (``fallback.final_check``); executed-plan
    limit checks (``violations.*``). With ``tail.decoupled`` steps 6-9 run a second time on the selected
-   candidate with the tail as the speed reference: that plan is returned (re-gated in the same batched
-   roll-out), the untailed one stays the planner's own (previous plan, consistency, initial state).
+   candidate with the tail as the speed reference (its speed QP tracks stations with ``tail.station_weight``
+   from ``tail.start_s`` on): that plan is returned (re-gated in the same batched roll-out), the untailed one
+   stays the planner's own (previous plan, consistency, initial state).
 
 :meth:`GCPGPOptPlanner.step_report` returns ``time_ms.<stage>``, ``fallback.<stage>`` (1 when that stage
 fell back this step), ``violations.<limit>`` (1 when the returned plan breaks a configured limit) and a few
