@@ -14,6 +14,10 @@
 # mean (filtered over the steps, weight 0.9), its stations (not speeds) take over from 3 s, and it is decoupled from
 # the driven plan. Seed 7 OLS / TPI: 66.3 / 0.65 m -> 82.3 / 0.77 m (GC-PGP: 76.3 / 3.03 m); CLS-NR seed 7 / 8:
 # 95.7 / 98.5 -> 95.9 / 97.4 (one TTC and one comfort failure more on seed 8).
+# Session 6 (same seeds; seed 7 CLS-R 30 as well): predictor.common_random_numbers (the same sampling seed every
+# step), tail.station_weight 5, the reference rate refit, speed-QP / ruckig fixes. Seed 7 CLS-NR / CLS-R / OLS /
+# TPI, seed 8 CLS-NR: 95.9 / - / 82.3 / 0.77 m, 97.4 -> 97.9 / 99.3 / 82.9 / 0.63 m, 98.8. Rejected: tail
+# previous_weight 0.95 (OLS 74.1, TPI 0.55 m), cost.weights.ttc 8 (seed 7 CLS-NR 95.5: TTC 90 %).
 
 horizon_s: 8.0               # [s] output horizon (nuPlan needs >= 8 s)
 dt_s: 0.1                    # [s] output step (81 samples)
