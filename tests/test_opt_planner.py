@@ -168,8 +168,8 @@ def test_speed_qp_failure_uses_ruckig_cruise_or_stop(monkeypatch: pytest.MonkeyP
 
     real = speed_qp.SpeedQP.solve
 
-    def failed(self: Any, prob: Any) -> Any:
-        return dataclasses.replace(real(self, prob), status=SolveStatus.MAX_ITER)
+    def failed(self: Any, prob: Any, tolerance_scale: float = 1.0) -> Any:  # the relaxed retry fails as well
+        return dataclasses.replace(real(self, prob, tolerance_scale), status=SolveStatus.MAX_ITER)
 
     monkeypatch.setattr(speed_qp.SpeedQP, "solve", failed)
     sc = toy_scenario()
