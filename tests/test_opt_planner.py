@@ -850,3 +850,17 @@ def test_tail_config_is_validated() -> None:
         make_gcpgp_opt(**{"tail.start_s": 7.5, "tail.ramp_s": 1.0})
     with pytest.raises(ValueError, match="reference"):
         make_gcpgp_opt(**{"tail.reference": "median"})
+    with pytest.raises(ValueError, match="station_weight"):
+        make_gcpgp_opt(**{"tail.station_weight": -1.0})
+    with pytest.raises(ValueError, match="reference_rate_max_deviation_m"):
+        make_gcpgp_opt(**{"path_qp.reference_rate_max_deviation_m": 0.0})
+
+
+def test_tail_speed_qp_twin_exists_only_with_a_station_weight() -> None:
+    from gcpgp_opt.opt.config import load_opt_config
+    from gcpgp_opt.opt.smoothing import Smoother
+    from gcpgp_opt.types import VehicleParameters
+
+    on = Smoother(load_opt_config(), VehicleParameters())
+    off = Smoother(load_opt_config(overrides={"tail.station_weight": 0.0}), VehicleParameters())
+    assert on._speed_qp_tail is not None and off._speed_qp_tail is None
