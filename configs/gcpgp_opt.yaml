@@ -17,7 +17,9 @@
 # Session 6 (same seeds; seed 7 CLS-R 30 as well): predictor.common_random_numbers (the same sampling seed every
 # step), tail.station_weight 5, the reference rate refit, speed-QP / ruckig fixes. Seed 7 CLS-NR / CLS-R / OLS /
 # TPI, seed 8 CLS-NR: 95.9 / - / 82.3 / 0.77 m, 97.4 -> 97.9 / 99.3 / 82.9 / 0.63 m, 98.8. Rejected: tail
-# previous_weight 0.95 (OLS 74.1, TPI 0.55 m), cost.weights.ttc 8 (seed 7 CLS-NR 95.5: TTC 90 %).
+# previous_weight 0.95 (OLS 74.1, TPI 0.55 m), cost.weights.ttc 8 (seed 7 CLS-NR 95.5: TTC 90 %), a yield
+# proposal candidates.yield_decel_mps2 2.0 (CLS-NR seed 7 / 8 / 9: 95.9 / 97.8 / 98.3 vs 97.9 / 98.8 / 97.0 without;
+# seed 7 CLS-R 99.3 either way).
 
 horizon_s: 8.0               # [s] output horizon (nuPlan needs >= 8 s)
 dt_s: 0.1                    # [s] output step (81 samples)
@@ -61,6 +63,7 @@ candidates:
   previous_plan: true                          # [bool] previous executed plan shifted to now
   previous_blend_s: 2.0                        # [s] pose offset of the shifted plan decays over this
   emergency_decel_mps2: 3.5                    # [m/s^2] emergency-stop candidate deceleration
+  yield_decel_mps2: 0.0                        # [m/s^2] comfortable stop proposal, scored like the others (0 = none)
   window_roadblocks: 30                        # [-] centreline search window
   path_step_m: 0.5                             # [m] centreline vertex spacing
 

@@ -856,6 +856,19 @@ def test_tail_config_is_validated() -> None:
         make_gcpgp_opt(**{"path_qp.reference_rate_max_deviation_m": 0.0})
 
 
+@pytest.mark.parametrize("decel", [0.0, 2.0])
+def test_yield_proposal_joins_the_candidates_only_when_configured(decel: float) -> None:
+    sc = toy_scenario()
+    base = _planner(sc, **NO_PRED)
+    base.compute_planner_trajectory(_input(sc))
+    p = _planner(sc, **NO_PRED, **{"candidates.yield_decel_mps2": decel})
+    _check_trajectory(p.compute_planner_trajectory(_input(sc)), sc, p)
+    extra = p.step_report()["num_candidates"] - base.step_report()["num_candidates"]
+    assert extra == (1 if decel > 0 else 0)
+    with pytest.raises(ValueError, match="yield_decel_mps2"):
+        make_gcpgp_opt(**{"candidates.yield_decel_mps2": -1.0})
+
+
 def test_tail_speed_qp_twin_exists_only_with_a_station_weight() -> None:
     from gcpgp_opt.opt.config import load_opt_config
     from gcpgp_opt.opt.smoothing import Smoother

@@ -110,3 +110,12 @@ def test_emergency_candidate_stops_along_the_centreline() -> None:
     assert c.y[0, -1] == pytest.approx(0.5)  # keeps its lateral offset
     both = CandidateSet.concatenate([c, c])
     assert both.num == 2 and both.trajectory(1).duration_s == pytest.approx(8.0)
+
+
+def test_yield_proposal_is_a_rule_based_comfortable_stop() -> None:
+    path = RoutePath(points=np.stack([np.linspace(0, 200, 401), np.zeros(401)], -1))
+    c = emergency_candidate(path, (10.0, 0.5, 0.0), 8.0, 2.0, T_GRID, 0.1, kind=CandidateKind.RULE_BASED)
+    assert int(c.kind[0]) == int(CandidateKind.RULE_BASED)
+    assert c.target_speed_mps[0] == 0.0 and c.offset_m[0] == pytest.approx(0.5)
+    assert c.x[0, -1] == pytest.approx(10.0 + 64.0 / 4.0)  # v^2 / 2a
+    assert c.velocity[0, 40] == 0.0  # at rest after 4 s

@@ -270,8 +270,10 @@ def emergency_candidate(
     decel: float,
     time_s: FloatArray,
     probability: float,
+    kind: CandidateKind = CandidateKind.EMERGENCY,
 ) -> CandidateSet:
-    """Constant-deceleration stop along the centreline at the current lateral offset."""
+    """Constant-deceleration stop along the centreline at the current lateral offset (``kind`` EMERGENCY: the
+    emergency stop; RULE_BASED: a yield proposal, scored like any other, target speed 0)."""
     s0, l0 = (float(a) for a in centerline.project(np.array(pose[:2])))
     v0 = max(speed, 0.0)
     t_stop = v0 / decel
@@ -293,10 +295,10 @@ def emergency_candidate(
         heading=heading[None],
         velocity=v[None],
         acceleration=a[None],
-        kind=np.array([int(CandidateKind.EMERGENCY)], np.int64),
+        kind=np.array([int(kind)], np.int64),
         probability=np.array([float(probability)]),
-        offset_m=np.array([np.nan]),
-        target_speed_mps=np.array([np.nan]),
+        offset_m=np.array([np.nan if kind is CandidateKind.EMERGENCY else l0]),
+        target_speed_mps=np.array([np.nan if kind is CandidateKind.EMERGENCY else 0.0]),
     )
 
 

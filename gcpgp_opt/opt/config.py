@@ -142,6 +142,8 @@ class CandidateConfig:
     previous_plan: bool = True  # add the previous executed plan, shifted to now
     previous_blend_s: float = 2.0  # [s] the offset of the shifted plan to the current pose decays over this
     emergency_decel_mps2: float = 3.5  # [m/s^2] emergency-stop candidate deceleration (positive)
+    yield_decel_mps2: float = 0.0  # [m/s^2] a comfortable stop proposal (rule-based, scored like the others: it
+    # wins when every moving candidate breaks the TTC bound); 0 = none
     window_roadblocks: int = 30  # [-] route centreline search window
     path_step_m: float = 0.5  # [m] centreline vertex spacing
 
@@ -166,6 +168,7 @@ class CandidateConfig:
         )
         if self.window_roadblocks < 1:
             raise ValueError("CandidateConfig.window_roadblocks must be >= 1")
+        _non_negative(self, "yield_decel_mps2")
 
 
 @dataclass(frozen=True)

@@ -107,6 +107,7 @@ FALLBACK_STAGES = (
 )
 VIOLATIONS = ("lon_accel", "jerk", "lat_accel", "curvature")
 _EXTEND_PREVIOUS_STEPS = 10  # [-] a previous plan ending at most this many steps early is continued at its speed
+_YIELD_MIN_SPEED_MPS = 0.1  # [m/s] no yield proposal for a standing ego (the IDM proposals hold it already)
 _REBUILD_LATERAL_M = 5.0  # [m] rebuild the centreline when the ego is this far off it
 _REBUILD_REMAINING_M = 40.0  # [m] ... or when less than this is left ahead of it (and more route exists)
 
@@ -324,6 +325,18 @@ class GCPGPOptPlanner(AbstractPlanner):
                 pc.rule_based_probability,
             )
         )
+        if cfg.candidates.yield_decel_mps2 > 0 and v > _YIELD_MIN_SPEED_MPS:
+            parts.append(
+                emergency_candidate(
+                    self._centerline,
+                    (x, y, h),
+                    v,
+                    cfg.candidates.yield_decel_mps2,
+                    t_grid,
+                    pc.rule_based_probability,
+                    kind=CandidateKind.RULE_BASED,
+                )
+            )
         parts.append(
             emergency_candidate(
                 self._centerline, (x, y, h), v, cfg.candidates.emergency_decel_mps2, t_grid, pc.rule_based_probability
