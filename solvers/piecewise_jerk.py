@@ -329,6 +329,8 @@ class PiecewiseJerkQP:
         """
         import osqp
 
+        if not (math.isfinite(tolerance_scale) and tolerance_scale > 0):
+            raise ValueError(f"tolerance_scale must be positive, got {tolerance_scale}")
         bad = self._check(q, lo, hi)
         if bad is not None:
             return _nan_solution(bad[0], self.n, self.n_slack, bad[1])
@@ -340,8 +342,6 @@ class PiecewiseJerkQP:
             self._solver = solver
         else:
             self._solver.update(q=q, l=lo, u=hi)
-        if not (math.isfinite(tolerance_scale) and tolerance_scale > 0):
-            raise ValueError(f"tolerance_scale must be positive, got {tolerance_scale}")
         relaxed = tolerance_scale != 1.0
         if relaxed:
             eps = {k: float({**DEFAULT_OSQP_SETTINGS, **self.osqp_settings}[k]) for k in ("eps_abs", "eps_rel")}

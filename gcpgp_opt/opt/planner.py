@@ -618,9 +618,10 @@ class GCPGPOptPlanner(AbstractPlanner):
         """First-order filter of the mode-mean tail stations (T,) [m] over the replanning steps.
 
         ``tail.previous_weight`` w: the new tail is (1 - w) x this step's mean + w x the previous (filtered)
-        tail at the same absolute times, continued at its last speed beyond its end. The sampled modes are
-        re-drawn every step; the filter keeps their noise out of the plan end (temporal plan instability)
-        without anchoring to the driven plan. Restarts when the reference path is rebuilt.
+        tail at the same absolute times, continued at its last speed beyond its end. The modes are sampled
+        anew every step (with common random numbers, from the same draws but new inputs); the filter keeps
+        their noise out of the plan end (temporal plan instability) without anchoring to the driven plan.
+        Restarts when the reference path is rebuilt.
         """
         w = self.config.tail.previous_weight
         prev = self._prev_tail
