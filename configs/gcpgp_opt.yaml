@@ -100,6 +100,11 @@ selector:
   emergency_ttc_s: 2.0          # [s] brake when the selection hits (at fault) within this ...
   emergency_max_speed_mps: 5.0  # [m/s] ... at or below this ego speed
   final_check: true             # [bool] re-gate the smoothed plan on a controller rollout
+  final_check_ttc: false        # [bool] ... and keep the candidate's TTC term (else the next-best is tried; a plan
+                                # that only loses TTC is driven when none keeps it, never a hard stop)
+  crossings: yield              # speed QP vs crossing objects the candidate conflicts with: yield (always) | retry
+                                # (a yielding plan failing the check is re-smoothed on the candidate's timing, kept if
+                                # it passes) | candidate (its timing first when its roll-out keeps TTC; yield = retry)
   max_retries: 2                # [-] next-best candidates tried when it fails
 
 limits:                         # executed-plan limits checked by violations.* every step

@@ -336,9 +336,9 @@ def test_failed_final_check_tries_the_next_candidates_then_stops(monkeypatch: py
     p = _planner(sc, **NO_PRED)
     calls: list[int] = []
 
-    def never_ok(self: Any, plans: Any, *args: Any) -> list[bool]:
+    def never_ok(self: Any, plans: Any, *args: Any) -> tuple[list[bool], list[bool]]:
         calls.append(1)
-        return [False] * len(plans)
+        return [False] * len(plans), [False] * len(plans)
 
     monkeypatch.setattr(GCPGPOptPlanner, "_final_check", never_ok)
     traj = p.compute_planner_trajectory(_input(sc))
@@ -877,3 +877,147 @@ def test_tail_speed_qp_twin_exists_only_with_a_station_weight() -> None:
     on = Smoother(load_opt_config(), VehicleParameters())
     off = Smoother(load_opt_config(overrides={"tail.station_weight": 0.0}), VehicleParameters())
     assert on._speed_qp_tail is not None and off._speed_qp_tail is None
+
+
+_TAIL = {"tail.enabled": True, "tail.decoupled": True, "tail.start_s": 3.0, "cost.progress_reference": "best"}
+
+
+def test_driven_plan_failing_the_check_is_replaced_by_its_tail_twin_when_that_passes(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # open loop seed 10: the driven plan failed the final check where the same candidate smoothed with the tail
+    # passed; the old code then stopped hard for one step (a 16 m jump of the plan end each way)
+    sc = toy_scenario()
+    p = _planner(sc, predictor=_SlowPredictor(), **_TAIL)
+    calls: list[int] = []
+
+    def tail_only(self: Any, plans: Any, *args: Any) -> tuple[list[bool], list[bool]]:
+        calls.append(len(plans))
+        return [False] + [True] * (len(plans) - 1), [True] * len(plans)
+
+    monkeypatch.setattr(GCPGPOptPlanner, "_final_check", tail_only)
+    traj = p.compute_planner_trajectory(_input(sc))
+    rep = p.step_report()
+    assert calls == [2]  # one batched check of both plans, no retry
+    assert rep["tail.driven"] == 1.0 and rep["tail.used"] == 1.0
+    assert rep["fallback.final_check"] == 0.0 and rep["fallback.emergency_stop"] == 0.0
+    assert p._prev_traj is not None  # the tail plan is the planner's own plan this step
+    np.testing.assert_allclose(p._prev_traj.x, traj.x)
+    _check_trajectory(traj, sc, p)
+
+
+@pytest.mark.parametrize("check_ttc", [False, True])
+def test_final_check_ttc_tries_the_next_candidates_but_never_stops_hard_for_ttc(
+    monkeypatch: pytest.MonkeyPatch, check_ttc: bool
+) -> None:
+    sc = toy_scenario()
+    p = _planner(sc, **NO_PRED, **{"selector.final_check_ttc": check_ttc})
+    calls: list[int] = []
+
+    def loses_ttc(self: Any, plans: Any, *args: Any) -> tuple[list[bool], list[bool]]:
+        calls.append(1)
+        return [True] * len(plans), [False] * len(plans)
+
+    monkeypatch.setattr(GCPGPOptPlanner, "_final_check", loses_ttc)
+    traj = p.compute_planner_trajectory(_input(sc))
+    rep = p.step_report()
+    assert p.last_scores is not None and p.last_selection is not None
+    assert p.last_scores.terms["ttc"][p.last_selection.index] == 0.0  # the candidate itself keeps TTC
+    if check_ttc:
+        # every tried plan loses TTC: the first one is driven (counted), not the emergency stop
+        assert len(calls) == 1 + p.config.selector.max_retries
+        assert rep["fallback.final_check"] == 1.0
+    else:
+        assert len(calls) == 1 and rep["fallback.final_check"] == 0.0
+    assert rep["fallback.emergency_stop"] == 0.0
+    assert rep["selected.kind"] != float(CandidateKind.EMERGENCY)
+    _check_trajectory(traj, sc, p)
+
+
+@pytest.mark.parametrize("mode", ["yield", "retry", "candidate"])
+def test_crossing_timing_modes_order_the_speed_qp_attempts(monkeypatch: pytest.MonkeyPatch, mode: str) -> None:
+    from gcpgp_opt.opt.smoothing import Smoother
+
+    sc = toy_scenario()
+    p = _planner(sc, **NO_PRED, **{"selector.crossings": mode})
+    real_bounds = Smoother.speed_bounds
+    yields: list[bool] = []
+
+    def bounds(self: Smoother, *args: Any) -> Any:
+        yields.append(bool(args[-1]))
+        return dataclasses.replace(real_bounds(self, *args), crossing_conflict=True)  # a crossing object conflicts
+
+    checks: list[int] = []
+
+    def first_fails(self: Any, plans: Any, *args: Any) -> tuple[list[bool], list[bool]]:
+        checks.append(1)
+        ok = len(checks) > 1
+        return [ok] * len(plans), [True] * len(plans)
+
+    monkeypatch.setattr(Smoother, "speed_bounds", bounds)
+    monkeypatch.setattr(GCPGPOptPlanner, "_final_check", first_fails)
+    traj = p.compute_planner_trajectory(_input(sc))
+    rep = p.step_report()
+    _check_trajectory(traj, sc, p)
+    assert rep["fallback.emergency_stop"] == 0.0
+    if mode == "yield":
+        # the yielding plan fails: the next-best candidate (yielding as well) is tried
+        assert yields[:2] == [True, True] and rep["fallback.final_check"] == 1.0
+        assert rep["selected.crossing_go"] == 0.0
+    elif mode == "retry":
+        # the same candidate on its own timing passes: kept, no next-best candidate needed
+        assert yields[:2] == [True, False] and rep["fallback.final_check"] == 0.0
+        assert rep["selected.crossing_go"] == 1.0
+    else:
+        # its own timing first; it fails, so the yielding plan of the same candidate is the retry
+        assert yields[:2] == [False, True] and rep["fallback.final_check"] == 0.0
+        assert rep["selected.crossing_go"] == 0.0
+    with pytest.raises(ValueError, match="crossings"):
+        make_gcpgp_opt(**{"selector.crossings": "always"})
+
+
+def test_speed_bounds_yield_to_a_crossing_object_only_when_asked() -> None:
+    from types import SimpleNamespace
+
+    from gcpgp_opt.opt.config import load_opt_config
+    from gcpgp_opt.opt.smoothing import ObjectsInFrame, Smoother
+    from gcpgp_opt.types import VehicleParameters
+    from solvers.reference_path import ReferencePath
+
+    cfg = load_opt_config()
+    prm = VehicleParameters()
+    sm = Smoother(cfg, prm)
+    ref = ReferencePath.from_polyline(np.array([[0.0, 0.0], [300.0, 0.0]]), ds=0.5)
+    frame = SimpleNamespace(
+        ref=ref,
+        corridor_at=lambda s: (np.full(np.shape(s), -3.5), np.full(np.shape(s), 3.5)),
+        speed_limit_at=lambda s: np.full(np.shape(s), 15.0),
+        connectors=[],
+        route_end=False,
+    )
+    t = np.arange(81) * 0.1
+    e = np.zeros((0, 81))
+    none = ObjectsInFrame(e, e, e, e, e, e, np.zeros(0, bool), np.zeros(0, bool))
+    s0, v = 5.0, 6.0
+    cand_s = s0 + v * t
+    path, _ = sm.plan_path(frame, s0, (0.0, 0.0, 0.0), cand_s, np.zeros(81), none, v)  # type: ignore[arg-type]
+
+    def crossing(l_start: float) -> ObjectsInFrame:
+        # a car crossing the path at station 30 m, 3 m/s from the right (half extents 1 m along, 2.3 m across)
+        one = np.ones((1, 81))
+        return ObjectsInFrame(
+            30.0 * one, (l_start + 3.0 * t)[None], one, 2.3 * one, 0.0 * one, 0.5 * np.pi * one,
+            np.zeros(1, bool), np.zeros(1, bool),
+        )  # fmt: skip
+
+    cand_v = np.full(81, v)
+    late = crossing(-8.0)  # on the path from about 1.6 s to 3.8 s: the candidate (6 m/s) reaches it at about 3 s
+    yes = sm.speed_bounds(frame, path, s0, v, cand_s, cand_v, late, set())  # type: ignore[arg-type]
+    no = sm.speed_bounds(frame, path, s0, v, cand_s, cand_v, late, set(), None, False)  # type: ignore[arg-type]
+    assert yes.crossing_conflict and no.crossing_conflict
+    stop = 30.0 - 1.0 - s0 - prm.front_length - cfg.speed_qp.crossing_margin_m
+    assert float(np.min(yes.s_hi)) == pytest.approx(stop)  # the QP yields before the occupied stretch
+    assert np.all(np.isinf(no.s_hi))  # the candidate's own timing: no bound
+    early = crossing(-5.0)  # gone (t <= 2.8 s) before the candidate arrives there: no conflict either way
+    clear = sm.speed_bounds(frame, path, s0, v, cand_s, cand_v, early, set())  # type: ignore[arg-type]
+    assert not clear.crossing_conflict and np.all(np.isinf(clear.s_hi))

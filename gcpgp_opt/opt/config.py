@@ -247,6 +247,12 @@ class SelectorConfig:
     emergency_ttc_s: float = 2.0  # [s] brake when the selected candidate hits (at fault) within this ...
     emergency_max_speed_mps: float = 5.0  # [m/s] ... and the ego is not faster than this (PDM)
     final_check: bool = True  # re-gate the smoothed plan on a controller rollout; else try the next candidate
+    final_check_ttc: bool = False  # the final check also keeps the candidate's TTC term (a plan that loses it
+    # is only driven when no tried candidate keeps both; never a hard stop for TTC alone)
+    crossings: str = "yield"  # speed QP and crossing / merging objects the candidate conflicts with (within the
+    # speed QP's margins): "yield" (always yield), "retry" (a yielding plan that fails the final check is re-smoothed
+    # on the candidate's own timing, kept if that passes), "candidate" (the candidate's timing first when its
+    # scored roll-out keeps the TTC term; the yielding plan is the retry)
     max_retries: int = 2  # [-] next-best candidates tried when the smoothed plan fails the final check
 
     def __post_init__(self) -> None:
@@ -256,6 +262,8 @@ class SelectorConfig:
             raise ValueError("SelectorConfig.hysteresis must be in [0, 1)")
         _positive(self, "emergency_ttc_s")
         _non_negative(self, "emergency_max_speed_mps")
+        if self.crossings not in ("yield", "retry", "candidate"):
+            raise ValueError("SelectorConfig.crossings must be one of yield, retry, candidate")
         if self.max_retries < 0:
             raise ValueError("SelectorConfig.max_retries must be >= 0")
 

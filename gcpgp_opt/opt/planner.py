@@ -120,6 +120,7 @@ class _Smoothed:
     flags: dict[str, float]
     qp_result: SpeedQPResult | None
     timings: dict[str, float]
+    crossing_conflict: bool = False  # a crossing / merging object conflicts with the candidate (speed_bounds)
 
 
 def _trajectory(plan: ComposedPlan) -> Trajectory:
@@ -446,17 +447,22 @@ class GCPGPOptPlanner(AbstractPlanner):
         # checked in one batched roll-out.
         want_tail = tail_s is not None and cfg.tail.decoupled and not emergency
         tail_st: _Smoothed | None = None
-        tail_ok = False
+        tail_ok = tail_driven = went = False
+        soft: tuple[int, _Smoothed, _Smoothed | None, bool, bool] | None = None
 
-        def smooth_tail(j: int) -> _Smoothed:
+        def smooth_tail(j: int, yield_crossings: bool = True) -> _Smoothed:
             """Candidate j smoothed with the decoupled tail's reference (stage times added)."""
             lh, init_va = (l0, h), (v_init, a_init)
-            st = self._smooth(frame, cands, j, False, s0, lh, init_va, objects, current_input, prev_s, tail_s)
+            st = self._smooth(
+                frame, cands, j, False, s0, lh, init_va, objects, current_input, prev_s, tail_s, yield_crossings
+            )
             for k, val in st.timings.items():
                 t_stage[k] += val
             return st
 
-        for j in order:
+        def attempt(j: int, yield_crossings: bool) -> tuple[_Smoothed, _Smoothed | None, list[bool], list[bool]]:
+            """Candidate j smoothed (and with the tail, for the selection), then the final check's verdicts
+            (gates kept, TTC term kept) for each plan; no verdicts without the check."""
             st = self._smooth(
                 frame,
                 cands,
@@ -469,30 +475,78 @@ class GCPGPOptPlanner(AbstractPlanner):
                 current_input,
                 prev_s,
                 tail_s if j == idx and not cfg.tail.decoupled else None,
+                yield_crossings,
             )
             for k, val in st.timings.items():
                 t_stage[k] += val
-            plan, flags, qp_result, idx = st.plan, st.flags, st.qp_result, j
             if emergency or not cfg.selector.final_check:
-                break
-            checked = [plan]
+                return st, None, [], []
+            checked, tst = [st.plan], None
             if want_tail and j == order[0]:
-                tail_st = smooth_tail(j)
-                checked.append(tail_st.plan)
+                tst = smooth_tail(j, yield_crossings)
+                checked.append(tst.plan)
             tc = time.perf_counter()
-            oks = self._final_check(checked, ego, forecast, t_grid, float(cands.probability[j]))
+            gates_ok, ttc_ok = self._final_check(checked, ego, forecast, t_grid, float(cands.probability[j]))
             t_stage["final_check"] += time.perf_counter() - tc
-            if len(oks) > 1:
-                tail_ok = oks[1]
-            if oks[0]:
+            return st, tst, gates_ok, ttc_ok
+
+        for j in order:
+            # selector.crossings: whose timing against crossing objects the speed QP keeps (the QP's yield, or the
+            # candidate's own, which its scored roll-out found clear of them)
+            cand_ttc = float(scores.terms["ttc"][j]) == 0.0
+            go_first = cfg.selector.crossings == "candidate" and cand_ttc
+            st, tst, gates_ok, ttc_ok = attempt(j, not go_first)
+            plan, flags, qp_result, idx = st.plan, st.flags, st.qp_result, j
+            if not gates_ok:
+                break  # emergency profile, or no final check
+            # a smoothed plan is accepted when it keeps every hard gate and, with selector.final_check_ttc, the
+            # TTC term its candidate kept (smoothing must not buy progress with a TTC infraction)
+            keeps_ttc = cfg.selector.final_check_ttc and cand_ttc
+            accept = [g and (t or not keeps_ttc) for g, t in zip(gates_ok, ttc_ok, strict=True)]
+            went = go_first and st.crossing_conflict
+            if (
+                not any(accept)
+                and st.crossing_conflict
+                and (go_first or (cfg.selector.crossings == "retry" and cand_ttc))
+            ):
+                # a late, partial yield is the worst of both: the other timing against the crossing object is
+                # tried and kept if it passes the same check
+                st_b, tst_b, gates_b, ttc_b = attempt(j, go_first)
+                acc_b = [g and (t or not keeps_ttc) for g, t in zip(gates_b, ttc_b, strict=True)]
+                if any(acc_b):
+                    st, tst, gates_ok, ttc_ok, accept = st_b, tst_b, gates_b, ttc_b, acc_b
+                    plan, flags, qp_result = st.plan, st.flags, st.qp_result
+                    went = not go_first
+            if tst is not None:
+                tail_st, tail_ok = tst, gates_ok[1]
+            if accept[0]:
                 break
+            if len(accept) > 1 and accept[1] and tst is not None:
+                # the driven plan fails its check but the same candidate smoothed with the tail passes it: that
+                # plan is driven and returned (the planner's state carries the tail this step)
+                plan, flags, qp_result = tst.plan, tst.flags, tst.qp_result
+                tail_driven = True
+                break
+            if soft is None and any(gates_ok):
+                # keeps the gates but not the TTC term: kept in case no other candidate passes
+                soft = (j, st, tst, bool(gates_ok[1]) if len(gates_ok) > 1 else False, bool(gates_ok[0]))
             rep["fallback.final_check"] = 1.0
         else:
-            # no smoothed plan keeps the gates: stop as hard as the configured limits allow
-            e = int(np.flatnonzero(cands.kind == int(CandidateKind.EMERGENCY))[0])
-            st = self._smooth(frame, cands, e, True, s0, (l0, h), (v_init, a_init), objects, current_input)
-            plan, flags, qp_result, idx = st.plan, st.flags, st.qp_result, e
-            rep["fallback.emergency_stop"] = 1.0
+            if soft is not None:
+                # every tried plan lost its TTC term: drive the first that keeps the gates (not a hard stop)
+                idx, st, tail_st, tail_ok, driven_ok = soft
+                if driven_ok:
+                    plan, flags, qp_result = st.plan, st.flags, st.qp_result
+                else:
+                    assert tail_st is not None
+                    plan, flags, qp_result = tail_st.plan, tail_st.flags, tail_st.qp_result
+                    tail_driven = True
+            else:
+                # no smoothed plan keeps the gates: stop as hard as the configured limits allow
+                e = int(np.flatnonzero(cands.kind == int(CandidateKind.EMERGENCY))[0])
+                st = self._smooth(frame, cands, e, True, s0, (l0, h), (v_init, a_init), objects, current_input)
+                plan, flags, qp_result, idx = st.plan, st.flags, st.qp_result, e
+                rep["fallback.emergency_stop"] = 1.0
         assert plan is not None
         out_plan = plan
         tail_used = tail_s is not None and idx == order[0]
@@ -501,8 +555,9 @@ class GCPGPOptPlanner(AbstractPlanner):
                 tail_st = smooth_tail(idx)
                 tail_ok = True
             if tail_st is not None and tail_ok:
-                out_plan = tail_st.plan
-                flags = {k: max(v, tail_st.flags[k]) for k, v in flags.items()}
+                if plan is not tail_st.plan:  # (else the tail plan is driven as well: tail.driven)
+                    out_plan = tail_st.plan
+                    flags = {k: max(v, tail_st.flags[k]) for k, v in flags.items()}
             else:
                 tail_used = False
         rep["fallback.path_qp"] = flags["path_qp"]
@@ -533,6 +588,8 @@ class GCPGPOptPlanner(AbstractPlanner):
                 "num_objects": float(forecast.num_objects),
                 "init.replanned": float(replanned),
                 "tail.used": float(tail_used),
+                "tail.driven": float(tail_driven),
+                "selected.crossing_go": float(went),
                 "tail.kind": float(cands.kind[tail_idx]) if tail_idx >= 0 else -1.0,
             }
         )
@@ -556,13 +613,15 @@ class GCPGPOptPlanner(AbstractPlanner):
         current_input: PlannerInput,
         prev_s: FloatArray | None = None,
         tail_s: FloatArray | None = None,
+        yield_crossings: bool = True,
     ) -> _Smoothed:
         """Steps 6-9 for candidate j: path QP, speed QP (or the emergency profile), ruckig, compose.
 
         ``prev_s`` (T,) [m]: stations of the previous executed plan at the same absolute times (NaN where it
         has none), blended into the speed reference with ``speed_qp.previous_weight``.
         ``tail_s`` (T,) [m]: stations of the tail selection (``tail``), the speed reference from
-        ``tail.start_s`` on.
+        ``tail.start_s`` on. ``yield_crossings`` False: the speed QP adds no bound for crossing objects
+        (:meth:`Smoother.speed_bounds`).
         """
         cfg = self.config
         tm: dict[str, float] = {}
@@ -575,7 +634,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         t1 = time.perf_counter()
         tm["path_qp"] = t1 - t0
         qp_result = None
-        fb_speed = fb_casadi = False
+        fb_speed = fb_casadi = crossing_conflict = False
         t_casadi = 0.0
         # arc length of the planned path: ruckig's profile (and so the executed plan's v, a, jerk) lives in it
         reach = max(
@@ -593,8 +652,9 @@ class GCPGPOptPlanner(AbstractPlanner):
             f0 = float(arc.factor[0])
             init_st = (init[0] / f0, init[1] / f0)  # the QPs work in station rates ds/dt
             bounds = self._smoother.speed_bounds(
-                frame, path, s0, init_st[0], cs, cand_v, objects, current_input.red_lights, arc
+                frame, path, s0, init_st[0], cs, cand_v, objects, current_input.red_lights, arc, yield_crossings
             )
+            crossing_conflict = bounds.crossing_conflict
             splan, fb_speed = self._smoother.plan_speed(bounds, init_st, tail=tail_s is not None)
             qp_result = splan.result
             reference = None
@@ -612,7 +672,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         plan = compose(frame, path, s0, prof, arc)
         tm["compose"] = time.perf_counter() - t3
         all_flags = {"path_qp": float(fb_path), "speed_qp": float(fb_speed), "casadi": float(fb_casadi), **flags}
-        return _Smoothed(plan, all_flags, qp_result, tm)
+        return _Smoothed(plan, all_flags, qp_result, tm, crossing_conflict)
 
     def _filter_tail(self, now: float, frame: RouteFrame, tail_s: FloatArray) -> FloatArray:
         """First-order filter of the mode-mean tail stations (T,) [m] over the replanning steps.
@@ -690,8 +750,8 @@ class GCPGPOptPlanner(AbstractPlanner):
         forecast: ObjectForecast,
         t_grid: FloatArray,
         probability: float,
-    ) -> list[bool]:
-        """Per composed plan: True when it, rolled through the controller, keeps every hard gate.
+    ) -> tuple[list[bool], list[bool]]:
+        """Per composed plan: (keeps every hard gate, keeps the TTC term) when rolled through the controller.
 
         The plans are rolled out and scored in one batch; each verdict is the product of the benchmark's own
         gates (at-fault collision, drivable area, direction) — exactly what a one-plan check gives, whose margin
@@ -724,7 +784,7 @@ class GCPGPOptPlanner(AbstractPlanner):
             frozenset(self._collided),
         )
         g = sc.gates["at_fault"] * sc.gates["drivable"] * sc.gates["direction"]
-        return [bool(v > 0) for v in g]
+        return [bool(v > 0) for v in g], [bool(v == 0.0) for v in sc.terms["ttc"]]
 
     # -------------------------------------------------------------------------------------------- stages
     def _ensure_frame(self, x: float, y: float, h: float) -> RouteFrame:

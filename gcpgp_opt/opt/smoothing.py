@@ -215,7 +215,9 @@ class SpeedPlan:
         result: the QP solution (None when the QP was disabled or failed);
         v_ref: (T,) [m/s] candidate speed; s_ref: (T,) [m] candidate station relative to s0;
         limit_s, limit_v: (M,) station-based speed limit (stations relative to s0 [m], [m/s]);
-        a_max: [m/s^2] acceleration bound of this cycle (lowered in turns, see ``centre_accel_max_mps2``).
+        a_max: [m/s^2] acceleration bound of this cycle (lowered in turns, see ``centre_accel_max_mps2``);
+        crossing_conflict: a crossing / merging object conflicts with the candidate (the QP yields to it unless
+        the bounds were built without crossing yields).
     """
 
     t: FloatArray
@@ -228,6 +230,7 @@ class SpeedPlan:
     limit_s: FloatArray = field(default_factory=lambda: np.zeros(0))
     limit_v: FloatArray = field(default_factory=lambda: np.zeros(0))
     a_max: float = math.inf
+    crossing_conflict: bool = False
 
 
 @dataclass(frozen=True)
@@ -488,11 +491,14 @@ class Smoother:
         objects: ObjectsInFrame,
         red_connectors: Collection[str],
         arc: ArcLength | None = None,
+        yield_crossings: bool = True,
     ) -> SpeedPlan:
         """v_max, s_hi and references on the output grid (step 2 of the module recipe).
 
         All speeds are station rates ds/dt (``v0`` included); with ``arc`` the legal and curvature limits,
         which bound the speed along the path, are divided by the Frenet factor d sigma / d s.
+        ``yield_crossings`` False: crossing / merging objects add no bound (lead vehicles still do): the
+        candidate's own timing against them stands, for the caller to check.
         """
         c = self.cfg
         sq = c.speed_qp
@@ -531,8 +537,10 @@ class Smoother:
             s_hard = np.minimum(s_hard, d)
         # objects on the path
         n = min(objects.s.shape[1], t.shape[0])
+        crossing_conflict = False
         if objects.s.shape[0]:
-            s_hard = np.minimum(s_hard, self._object_bounds(path, s0, v0, cand_s, objects, n, stop_dist))
+            bound, crossing_conflict = self._object_bounds(path, s0, v0, cand_s, objects, n, stop_dist, yield_crossings)
+            s_hard = np.minimum(s_hard, bound)
         s_hi = s_hard.copy()
         if frame.route_end:
             s_hi = np.minimum(s_hi, frame.ref.length - s0 - prm.front_length - sq.stop_margin_m)
@@ -546,7 +554,17 @@ class Smoother:
         extra = prm.rear_axle_to_center * float(np.max(np.maximum(omega**2 + np.sign(omega) * alpha, 0.0)[horizon]))
         a_max = float(np.clip(sq.centre_accel_max_mps2 - extra, 0.3, sq.a_max_mps2))
         return SpeedPlan(
-            t, vmax, s_hi, s_hard, v_ref, s_ref, None, ps - s0, np.minimum(v_station, c.limits.v_max_mps), a_max
+            t,
+            vmax,
+            s_hi,
+            s_hard,
+            v_ref,
+            s_ref,
+            None,
+            ps - s0,
+            np.minimum(v_station, c.limits.v_max_mps),
+            a_max,
+            crossing_conflict,
         )
 
     def _object_bounds(
@@ -558,11 +576,15 @@ class Smoother:
         obj: ObjectsInFrame,
         n: int,
         stop_dist: float,
-    ) -> FloatArray:
+        yield_crossings: bool = True,
+    ) -> tuple[FloatArray, bool]:
+        """s_hi bound (T,) [m] from lead and crossing objects, and whether a crossing object conflicts with the
+        candidate (it bounds s_hi only with ``yield_crossings``)."""
         sq = self.cfg.speed_qp
         prm = self.params
         t = self.t
         out = np.full(t.shape, np.inf)
+        crossing = False
         s, l, hl, hw, va = (a[:, :n] for a in (obj.s, obj.l, obj.half_lon, obj.half_lat, obj.v_along))
         l_path, _, _ = path.sample(s.ravel())
         l_path = l_path.reshape(s.shape)
@@ -596,8 +618,10 @@ class Smoother:
             stop = s_enter - prm.front_length - sq.crossing_margin_m
             if stop < stop_dist:
                 continue  # cannot yield any more: the gates of the selection decide
-            out = np.where(window, np.minimum(out, stop), out)
-        return out
+            crossing = True
+            if yield_crossings:
+                out = np.where(window, np.minimum(out, stop), out)
+        return out, crossing
 
     def plan_speed(self, plan: SpeedPlan, init: tuple[float, float], tail: bool = False) -> tuple[SpeedPlan, bool]:
         """Solve the speed QP on ``plan``'s bounds (returns (plan with result, fell_back)).
