@@ -40,7 +40,11 @@ Recipe, every 0.1 s step (numbers are ``configs/gcpgp_opt.yaml`` defaults):
    limit checks (``violations.*``). With ``tail.decoupled`` steps 6-9 run a second time on the selected
    candidate with the tail as the speed reference (its speed QP tracks stations with ``tail.station_weight``
    from ``tail.start_s`` on): that plan is returned (re-gated in the same batched roll-out), the untailed one
-   stays the planner's own (previous plan, consistency, initial state).
+   stays the planner's own (previous plan, consistency, initial state) — unless only the tail plan passes the
+   check: then it is driven as well (``tail.driven``). Optional: ``selector.final_check_ttc`` (the check also
+   keeps the candidate's TTC term; a plan that only loses TTC is driven when no retry keeps it, never a hard
+   stop) and ``selector.crossings`` (whether a plan that fails after the speed QP yielded to a crossing object
+   is retried on the candidate's own timing, or that timing comes first; ``selected.crossing_go``).
 
 :meth:`GCPGPOptPlanner.step_report` returns ``time_ms.<stage>``, ``fallback.<stage>`` (1 when that stage
 fell back this step), ``violations.<limit>`` (1 when the returned plan breaks a configured limit) and a few
