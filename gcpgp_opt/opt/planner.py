@@ -465,8 +465,10 @@ class GCPGPOptPlanner(AbstractPlanner):
             return st
 
         def attempt(j: int, yield_crossings: bool) -> tuple[_Smoothed, _Smoothed | None, list[bool], list[bool]]:
-            """Candidate j smoothed (and with the tail, for the selection), then the final check's verdicts
-            (gates kept, TTC term kept) for each plan; no verdicts without the check."""
+            """Candidate j smoothed (and with the tail, for the selection), then the final check's verdicts for
+            each plan: (keeps the gates, accepted); no verdicts without the check. A plan is accepted when it keeps
+            every hard gate and, with selector.final_check_ttc, the TTC term its candidate kept (smoothing must not
+            buy progress with a TTC infraction)."""
             st = self._smooth(
                 frame,
                 cands,
@@ -492,21 +494,19 @@ class GCPGPOptPlanner(AbstractPlanner):
             tc = time.perf_counter()
             gates_ok, ttc_ok = self._final_check(checked, ego, forecast, t_grid, float(cands.probability[j]))
             t_stage["final_check"] += time.perf_counter() - tc
-            return st, tst, gates_ok, ttc_ok
+            keeps_ttc = cfg.selector.final_check_ttc and float(scores.terms["ttc"][j]) == 0.0
+            accept = [g and (t or not keeps_ttc) for g, t in zip(gates_ok, ttc_ok, strict=True)]
+            return st, tst, gates_ok, accept
 
         for j in order:
             # selector.crossings: whose timing against crossing objects the speed QP keeps (the QP's yield, or the
             # candidate's own, which its scored roll-out found clear of them)
             cand_ttc = float(scores.terms["ttc"][j]) == 0.0
             go_first = cfg.selector.crossings == "candidate" and cand_ttc
-            st, tst, gates_ok, ttc_ok = attempt(j, not go_first)
+            st, tst, gates_ok, accept = attempt(j, not go_first)
             plan, flags, qp_result, idx = st.plan, st.flags, st.qp_result, j
             if not gates_ok:
                 break  # emergency profile, or no final check
-            # a smoothed plan is accepted when it keeps every hard gate and, with selector.final_check_ttc, the
-            # TTC term its candidate kept (smoothing must not buy progress with a TTC infraction)
-            keeps_ttc = cfg.selector.final_check_ttc and cand_ttc
-            accept = [g and (t or not keeps_ttc) for g, t in zip(gates_ok, ttc_ok, strict=True)]
             went = go_first and st.crossing_conflict
             if (
                 not any(accept)
@@ -515,10 +515,9 @@ class GCPGPOptPlanner(AbstractPlanner):
             ):
                 # a late, partial yield is the worst of both: the other timing against the crossing object is
                 # tried and kept if it passes the same check
-                st_b, tst_b, gates_b, ttc_b = attempt(j, go_first)
-                acc_b = [g and (t or not keeps_ttc) for g, t in zip(gates_b, ttc_b, strict=True)]
+                st_b, tst_b, gates_b, acc_b = attempt(j, go_first)
                 if any(acc_b):
-                    st, tst, gates_ok, ttc_ok, accept = st_b, tst_b, gates_b, ttc_b, acc_b
+                    st, tst, gates_ok, accept = st_b, tst_b, gates_b, acc_b
                     plan, flags, qp_result = st.plan, st.flags, st.qp_result
                     went = not go_first
             if tst is not None:
