@@ -452,7 +452,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         want_tail = tail_s is not None and cfg.tail.decoupled and not emergency
         tail_st: _Smoothed | None = None
         tail_ok = tail_driven = went = False
-        soft: tuple[int, _Smoothed, _Smoothed | None, bool, bool] | None = None
+        soft: tuple[int, _Smoothed, _Smoothed | None, bool, bool, bool] | None = None
 
         def smooth_tail(j: int, yield_crossings: bool = True) -> _Smoothed:
             """Candidate j smoothed with the decoupled tail's reference (stage times added)."""
@@ -532,12 +532,12 @@ class GCPGPOptPlanner(AbstractPlanner):
                 break
             if soft is None and any(gates_ok):
                 # keeps the gates but not the TTC term: kept in case no other candidate passes
-                soft = (j, st, tst, bool(gates_ok[1]) if len(gates_ok) > 1 else False, bool(gates_ok[0]))
+                soft = (j, st, tst, bool(gates_ok[1]) if len(gates_ok) > 1 else False, bool(gates_ok[0]), went)
             rep["fallback.final_check"] = 1.0
         else:
             if soft is not None:
                 # every tried plan lost its TTC term: drive the first that keeps the gates (not a hard stop)
-                idx, st, tail_st, tail_ok, driven_ok = soft
+                idx, st, tail_st, tail_ok, driven_ok, went = soft
                 if driven_ok:
                     plan, flags, qp_result = st.plan, st.flags, st.qp_result
                 else:
