@@ -174,6 +174,7 @@ speed_qp:
   crossing_margin_m: 2.0        # [m] before a crossing agent's occupied stretch
   crossing_time_buffer_s: 0.5   # [s] crossing window widening
   crossing_horizon_s: 4.0       # [s] only crossings starting within this are yielded to (CV forecasts)
+  merging: follow               # objects entering the path along it: follow (behind them at the lead gap) | stop (before their entry)
   corridor_margin_m: 0.0        # [m] lateral margin for "on the path" (margins live in the gates)
   soft_stop_weight: 1000.0      # [1/m] L1 slack weight of the station upper bound (0 = hard)
   osqp_max_iter: 4000           # [-] ADMM iteration cap per solve
@@ -204,4 +205,5 @@ tail:                           # learned long-horizon tail (PDM-Hybrid split: d
                                 # plan is the same candidate smoothed again with it (one more path/speed QP + ruckig)
   blend: station                # speed: the tail's speeds take over (never a stop) | station: its stations do
   previous_weight: 0.9          # [-] mode_mean: weight of the previous tail in a first-order filter of its speed
+  mode_set: gated               # mode_mean over: gated (modes keeping every hard gate; none -> no tail) | all (every mode)
   station_weight: 5.0           # [1/m^2] station tracking of the speed QP from start_s on (0 = speed_qp.w_s)

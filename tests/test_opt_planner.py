@@ -1021,3 +1021,129 @@ def test_speed_bounds_yield_to_a_crossing_object_only_when_asked() -> None:
     early = crossing(-5.0)  # gone (t <= 2.8 s) before the candidate arrives there: no conflict either way
     clear = sm.speed_bounds(frame, path, s0, v, cand_s, cand_v, early, set())  # type: ignore[arg-type]
     assert not clear.crossing_conflict and np.all(np.isinf(clear.s_hi))
+
+
+def _straight_frame_and_smoother(**overrides: Any) -> tuple[Any, Any, Any, Any]:
+    from types import SimpleNamespace
+
+    from gcpgp_opt.opt.config import load_opt_config
+    from gcpgp_opt.opt.smoothing import Smoother
+    from gcpgp_opt.types import VehicleParameters
+    from solvers.reference_path import ReferencePath
+
+    cfg = load_opt_config(overrides=overrides) if overrides else load_opt_config()
+    prm = VehicleParameters()
+    ref = ReferencePath.from_polyline(np.array([[0.0, 0.0], [300.0, 0.0]]), ds=0.5)
+    frame = SimpleNamespace(
+        ref=ref,
+        corridor_at=lambda s: (np.full(np.shape(s), -3.5), np.full(np.shape(s), 3.5)),
+        speed_limit_at=lambda s: np.full(np.shape(s), 15.0),
+        connectors=[],
+        route_end=False,
+    )
+    return cfg, prm, Smoother(cfg, prm), frame
+
+
+def _merging_object(s_start: float, speed: float, t_merge: float) -> Any:
+    """A car driving along the path at ``speed`` from station ``s_start``, in the next lane (l = 3.5 m) until
+    ``t_merge`` [s] and on the path (l = 0) after it."""
+    from gcpgp_opt.opt.smoothing import ObjectsInFrame
+
+    t = np.arange(81) * 0.1
+    one = np.ones((1, 81))
+    lat = np.where(t < t_merge, 3.5, 0.0)[None]
+    return ObjectsInFrame(
+        (s_start + speed * t)[None], lat, 2.3 * one, one, speed * one, 0.0 * one,
+        np.zeros(1, bool), np.zeros(1, bool),
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("merging", ["follow", "stop"])
+def test_speed_bounds_follow_a_merging_object_behind_it(merging: str) -> None:
+    cfg, prm, sm, frame = _straight_frame_and_smoother(**{"speed_qp.merging": merging})
+    from gcpgp_opt.opt.smoothing import ObjectsInFrame
+
+    t = np.arange(81) * 0.1
+    e = np.zeros((0, 81))
+    none = ObjectsInFrame(e, e, e, e, e, e, np.zeros(0, bool), np.zeros(0, bool))
+    s0, v = 5.0, 10.0
+    cand_s = s0 + v * t  # keeps 10 m/s: it would run into the car merging 25 m ahead at 8 m/s
+    path, _ = sm.plan_path(frame, s0, (0.0, 0.0, 0.0), cand_s, np.zeros(81), none, v)
+    obj = _merging_object(30.0, 8.0, 1.5)
+    b = sm.speed_bounds(frame, path, s0, v, cand_s, np.full(81, v), obj, set())
+    assert b.crossing_conflict
+    sq = cfg.speed_qp
+    rear = 30.0 + 8.0 * t - 2.3 - s0  # the car's rear relative to the ego rear axle
+    on = t >= 1.5
+    if merging == "follow":
+        # behind it at the lead gap from its entry on (and before it, behind where it enters: s never decreases)
+        want = rear - prm.front_length - sq.standstill_gap_m - sq.time_gap_s * 8.0
+        np.testing.assert_allclose(b.s_hi[on], want[on], atol=1e-9)
+        assert np.all(b.s_hi[~on] == pytest.approx(want[on][0]))
+        assert np.all(np.diff(b.s_hi) >= -1e-9)  # rises with the car
+    else:
+        stop = rear[on][0] - prm.front_length - sq.crossing_margin_m
+        assert float(np.max(b.s_hi[np.isfinite(b.s_hi)])) == pytest.approx(stop)  # a stop before the entry point
+
+
+def test_speed_bounds_leave_a_merging_object_to_the_gates_when_it_cannot_be_followed() -> None:
+    _, _, sm, frame = _straight_frame_and_smoother()
+    from gcpgp_opt.opt.smoothing import ObjectsInFrame
+
+    t = np.arange(81) * 0.1
+    e = np.zeros((0, 81))
+    none = ObjectsInFrame(e, e, e, e, e, e, np.zeros(0, bool), np.zeros(0, bool))
+    s0, v = 5.0, 15.0
+    cand_s = s0 + v * t
+    path, _ = sm.plan_path(frame, s0, (0.0, 0.0, 0.0), cand_s, np.zeros(81), none, v)
+    # slow car cutting in 14 m ahead at 0.5 s: even the hardest configured braking cannot stay behind it
+    close = sm.speed_bounds(frame, path, s0, v, cand_s, np.full(81, v), _merging_object(19.0, 2.0, 0.5), set())
+    assert not close.crossing_conflict and np.all(np.isinf(close.s_hi))
+    # the same car cutting in farther ahead can be followed: bounded
+    far = sm.speed_bounds(frame, path, s0, v, cand_s, np.full(81, v), _merging_object(70.0, 2.0, 0.5), set())
+    assert far.crossing_conflict and np.isfinite(far.s_hi).any()
+
+
+class _OffRoadSlowModePredictor(_Predictor):
+    """A constant-speed mode that leaves the road sideways (it fails the drivable-area gate) and a mode slowing at
+    1.2 m/s^2 on the lane (off the road as well with ``both_off``); probabilities 0.5 / 0.5."""
+
+    def __init__(self, both_off: bool = False) -> None:
+        self.both_off = both_off
+
+    def predict_modes(self, current_input: PlannerInput) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        ego = current_input.ego_state
+        times = np.arange(1, 17) * 0.5
+        v0 = float(ego.velocity[0])
+        x_fast = float(ego.x[0]) + v0 * times
+        x_slow = x_fast - 0.6 * times**2
+        off = np.minimum(times * 6.0, 15.0)
+        y_slow = off if self.both_off else np.zeros(16)
+        xy = np.stack([np.stack([x_fast, off], -1), np.stack([x_slow, y_slow], -1)])
+        return xy, np.array([0.5, 0.5]), times
+
+
+@pytest.mark.parametrize("both_off", [False, True])
+def test_mode_mean_tail_over_all_modes_or_only_the_gated_in(both_off: bool) -> None:
+    sc = toy_scenario()
+    ends, used = {}, {}
+    for mode_set in ("gated", "all"):
+        p = _planner(
+            sc,
+            predictor=_OffRoadSlowModePredictor(both_off),
+            **{"tail.enabled": True, "tail.reference": "mode_mean", "tail.mode_set": mode_set},
+        )
+        traj = p.compute_planner_trajectory(_input(sc))
+        _check_trajectory(traj, sc, p)
+        assert p.last_candidates is not None and p.last_scores is not None
+        modes = p.last_candidates.indices_of(CandidateKind.PREDICTOR)
+        assert p.last_scores.gate[modes[0]] == 0.0  # the off-road mode fails a gate
+        ends[mode_set], used[mode_set] = float(traj.x[-1]), p.step_report()["tail.used"]
+    assert used["all"] == 1.0  # every mode's stations make the reference, gated in or not
+    if both_off:
+        assert used["gated"] == 0.0  # no mode keeps the gates: no tail
+    else:
+        assert used["gated"] == 1.0
+        assert ends["all"] > ends["gated"] + 3.0  # the off-road fast mode's stations count in the mean
+    with pytest.raises(ValueError, match="mode_set"):
+        make_gcpgp_opt(**{"tail.mode_set": "some"})

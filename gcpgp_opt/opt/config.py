@@ -382,6 +382,8 @@ class SpeedQPConfig:
     crossing_margin_m: float = 2.0  # [m] yield this far before a crossing agent's occupied stretch
     crossing_time_buffer_s: float = 0.5  # [s] the crossing window is widened by this
     crossing_horizon_s: float = 4.0  # [s] only crossings that start within this are yielded to
+    merging: str = "follow"  # objects entering the path along it: follow (stay behind them at the lead gap from
+    # their entry on) | stop (yield before the entry point for their whole window, like a crossing object)
     corridor_margin_m: float = 0.0  # [m] objects this close laterally to the path count as on it
     soft_stop_weight: float = 1000.0  # [1/m] L1 slack weight of the station upper bound (0 = hard bound)
     osqp_max_iter: int = 2000  # [-] ADMM iteration cap per solve (a non-converged solve is a fallback)
@@ -400,6 +402,8 @@ class SpeedQPConfig:
         _positive(self, "centre_accel_max_mps2")
         _non_negative(self, "standstill_gap_m", "time_gap_s", "stop_margin_m", "crossing_margin_m")
         _non_negative(self, "crossing_time_buffer_s", "crossing_horizon_s")
+        if self.merging not in ("follow", "stop"):
+            raise ValueError("SpeedQPConfig.merging must be one of follow, stop")
 
 
 @dataclass(frozen=True)
@@ -461,6 +465,9 @@ class TailConfig:
     blend: str = "speed"  # speed: the tail's speeds (station increments) take over | station: its stations do
     previous_weight: float = 0.0  # [-] mode_mean only: weight of the previous step's tail in a first-order
     # filter of the tail's speed (re-drawn modes are noisy step to step); 0 = none
+    mode_set: str = "gated"  # mode_mean over: gated (the modes that keep every hard gate; none -> no tail) | all
+    # (every mode: the tail is a speed reference only, the speed QP bounds and the final check keep it safe, and
+    # it does not jump between single surviving modes where most modes fail a gate)
     station_weight: float = 0.0  # [1/m^2] station-tracking weight of the speed QP from start_s on (smoothstep
     # over ramp_s; a second persistent QP): the plan ends where the tail ends even when the driven part changes;
     # 0 = speed_qp.w_s throughout (one QP)
@@ -472,6 +479,8 @@ class TailConfig:
         _non_negative(self, "station_weight")
         if self.blend not in ("speed", "station"):
             raise ValueError(f"TailConfig.blend must be 'speed' or 'station', got {self.blend!r}")
+        if self.mode_set not in ("gated", "all"):
+            raise ValueError(f"TailConfig.mode_set must be 'gated' or 'all', got {self.mode_set!r}")
         if self.reference not in TAIL_REFERENCES:
             raise ValueError(f"TailConfig.reference must be one of {TAIL_REFERENCES}, got {self.reference!r}")
         if not 0 < self.progress_reference_min_fraction <= 1:

@@ -391,7 +391,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         # modes' expected progress; its stations become the speed reference from tail.start_s on
         tail_s, tail_idx = None, -1
         if cfg.tail.enabled and not sel.emergency and int(cands.kind[idx]) != int(CandidateKind.EMERGENCY):
-            modes_in = np.flatnonzero(is_mode & (scores.gate > 0))
+            modes_in = np.flatnonzero(is_mode & ((scores.gate > 0) | (cfg.tail.mode_set == "all")))
             if cfg.tail.reference == "mode_mean" and modes_in.size:
                 # probability-weighted mean station of the gated-in modes (each mode's stations monotone)
                 w_m = np.maximum(cands.probability[modes_in], 1e-9)

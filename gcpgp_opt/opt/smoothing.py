@@ -12,8 +12,9 @@ Everything is expressed in the Frenet frame of the route reference path (:class:
 2. **Speed** (:meth:`Smoother.plan_speed`): the piecewise-jerk QP s(t) on the 81-knot grid with
    ``v <= min(speed limit, sqrt(a_lat / |kappa|))`` along the smoothed path, station upper bounds from lead
    objects (gap + time gap), crossing objects (yield windows, unless the candidate clears the conflict
-   before), RED connectors on the path (stop before the stop line when that is still possible) and the path
-   end; ``s_ref`` / ``v_ref`` from the candidate. Failure -> ruckig cruise / stop (counted).
+   before), merging objects (behind them at the lead gap from their entry on: ``speed_qp.merging``), RED
+   connectors on the path (stop before the stop line when that is still possible) and the path end;
+   ``s_ref`` / ``v_ref`` from the candidate. Failure -> ruckig cruise / stop (counted).
 3. **Profile** (:meth:`Smoother.profile`): ruckig tracks the QP knots (``track``) or, after a speed-QP
    failure, cruises / stops; a profile that overruns the ST upper bound is replaced by a stop before it.
    The profile lives in the **arc length** sigma of the planned path (:class:`ArcLength`, the Frenet metric
@@ -231,6 +232,15 @@ class SpeedPlan:
     limit_v: FloatArray = field(default_factory=lambda: np.zeros(0))
     a_max: float = math.inf
     crossing_conflict: bool = False
+
+
+def _braking_stations(t: FloatArray, v0: float, a_brake: float, j_max: float) -> FloatArray:
+    """(T,) [m] the least station reachable at times ``t`` [s] from speed ``v0`` [m/s]: the deceleration ramps to
+    ``a_brake`` [m/s^2] at ``j_max`` [m/s^3] and is held until standstill (the jerk-aware stop of the yield rules)."""
+    dt = np.diff(t, prepend=t[0])
+    decel = np.minimum(j_max * t, a_brake)
+    v = np.maximum(v0 - np.cumsum(decel * dt), 0.0)
+    return np.asarray(np.cumsum(0.5 * (v + np.concatenate([[v0], v[:-1]])) * dt), np.float64)
 
 
 @dataclass(frozen=True)
@@ -592,6 +602,7 @@ class Smoother:
         rear = s - hl - s0  # object's rear edge relative to the ego rear axle
         ahead = rear > prm.front_length - 0.5
         relevant = on_path & ahead & ~obj.is_red_light[:, None]
+        s_brake = _braking_stations(t, v0, -sq.a_min_mps2, sq.j_max_mps3)
         for o in np.flatnonzero(relevant.any(axis=1)):
             mask = relevant[o]
             is_lead = bool(mask[0]) and (obj.is_static[o] or abs(float(obj.dheading[o, 0])) < np.pi / 3)
@@ -615,6 +626,21 @@ class Smoother:
             )
             if not conflict.any():
                 continue  # the selected candidate passes before the object arrives or after it left
+            if sq.merging == "follow" and abs(float(obj.dheading[o, ti[0]])) < np.pi / 3:
+                # merging object (it enters the path driving along it): yielding means staying behind it from
+                # its entry on at the lead gap, a bound that rises as it drives on (the suffix minimum over the
+                # window: the ego's station never decreases), not a stop before its entry point
+                gap = sq.standstill_gap_m + sq.time_gap_s * np.maximum(va[o], 0.0)
+                behind = np.where(mask, rear[o] - prm.front_length - gap, np.inf)  # (n,)
+                bound = np.full(t.shape, np.inf)
+                bound[:n] = np.minimum.accumulate(behind[::-1])[::-1]
+                bound[t > t_exit + sq.crossing_time_buffer_s] = np.inf
+                if np.any(s_brake > bound):
+                    continue  # cannot stay behind it any more: the gates of the selection decide
+                crossing = True
+                if yield_crossings:
+                    out = np.minimum(out, bound)
+                continue
             stop = s_enter - prm.front_length - sq.crossing_margin_m
             if stop < stop_dist:
                 continue  # cannot yield any more: the gates of the selection decide
