@@ -108,6 +108,7 @@ selector:
   hysteresis: 0.02              # [-] score margin needed to leave the previous plan
   emergency_ttc_s: 2.0          # [s] brake when the selection hits (at fault) within this ...
   emergency_max_speed_mps: 5.0  # [m/s] ... at or below this ego speed
+  emergency_hold_s: 0.0         # [s] for this long from an emergency stop, a selection losing the TTC term brakes on (0 = off)
   final_check: true             # [bool] re-gate the smoothed plan on a controller rollout
   final_check_ttc: false        # [bool] ... and keep the candidate's TTC term (else the next-best is tried; a plan
                                 # that only loses TTC is driven when none keeps it, never a hard stop)

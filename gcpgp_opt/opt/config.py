@@ -246,6 +246,8 @@ class SelectorConfig:
     hysteresis: float = 0.03  # [-] another candidate replaces the previous plan only if it scores this much more
     emergency_ttc_s: float = 2.0  # [s] brake when the selected candidate hits (at fault) within this ...
     emergency_max_speed_mps: float = 5.0  # [m/s] ... and the ego is not faster than this (PDM)
+    emergency_hold_s: float = 0.0  # [s] for this long from an emergency stop's first step, a selection that loses
+    # the TTC term keeps braking (0 = off)
     final_check: bool = True  # re-gate the smoothed plan on a controller rollout; else try the next candidate
     final_check_ttc: bool = False  # the final check also keeps the candidate's TTC term (a plan that loses it
     # is only driven when no tried candidate keeps both; never a hard stop for TTC alone)
@@ -261,7 +263,7 @@ class SelectorConfig:
         if not 0 <= self.hysteresis < 1:
             raise ValueError("SelectorConfig.hysteresis must be in [0, 1)")
         _positive(self, "emergency_ttc_s")
-        _non_negative(self, "emergency_max_speed_mps")
+        _non_negative(self, "emergency_max_speed_mps", "emergency_hold_s")
         if self.crossings not in ("yield", "retry", "candidate"):
             raise ValueError("SelectorConfig.crossings must be one of yield, retry, candidate")
         if self.max_retries < 0:

@@ -202,6 +202,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         self._prev_qp: SpeedQPResult | None = None
         self._prev_probability: float = self.config.predictor.rule_based_probability
         self._prev_emergency = False  # the previous executed plan was an emergency stop
+        self._emergency_since: float | None = None  # [s] first step of the current run of emergency stops
         self._prev_tail: tuple[float, RouteFrame, FloatArray] | None = None  # (time [s], frame, stations (T,) [m])
         self._predictor: Any = None
         self._predictor_error: str | None = None
@@ -383,7 +384,13 @@ class GCPGPOptPlanner(AbstractPlanner):
             (cands.x, cands.y),
             is_mode,
         )
-        sel = select_candidate(scores, cands.kind, v, cfg.selector)
+        # selector.emergency_hold_s: right after an emergency stop, a selection that loses the TTC term brakes on
+        hold = (
+            self._prev_emergency
+            and self._emergency_since is not None
+            and now - self._emergency_since < cfg.selector.emergency_hold_s - 1e-9
+        )
+        sel = select_candidate(scores, cands.kind, v, cfg.selector, hold)
         idx = sel.index if sel.index >= 0 else int(np.flatnonzero(cands.kind == int(CandidateKind.EMERGENCY))[0])
         if sel.emergency:
             rep["fallback.emergency_stop"] = 1.0
@@ -579,6 +586,11 @@ class GCPGPOptPlanner(AbstractPlanner):
         self._prev_qp = qp_result
         self._prev_probability = float(cands.probability[idx])
         self._prev_emergency = bool(rep["fallback.emergency_stop"] > 0)
+        if not self._prev_emergency:
+            self._emergency_since = None
+        elif self._emergency_since is None:
+            self._emergency_since = now
+        rep["selected.emergency_hold"] = float(sel.held)
         for k, val in tm.items():
             rep[f"time_ms.{k}"] = val * 1e3
         rep["time_ms.total"] = (time.perf_counter() - t0) * 1e3
