@@ -1147,3 +1147,31 @@ def test_mode_mean_tail_over_all_modes_or_only_the_gated_in(both_off: bool) -> N
         assert ends["all"] > ends["gated"] + 3.0  # the off-road fast mode's stations count in the mean
     with pytest.raises(ValueError, match="mode_set"):
         make_gcpgp_opt(**{"tail.mode_set": "some"})
+
+
+def test_emergency_hold_applies_only_within_its_window_after_an_emergency_stop(monkeypatch: pytest.MonkeyPatch) -> None:
+    import gcpgp_opt.opt.planner as planner_mod
+    from gcpgp_opt.opt.selector import select_candidate
+
+    sc = toy_scenario()
+    p = _planner(sc, **NO_PRED, **{"selector.emergency_hold_s": 0.3})
+    holds: list[bool] = []
+    forced = {"on": True}
+
+    def select(scores: Any, kinds: Any, v: float, cfg: Any, hold: bool = False) -> Any:
+        holds.append(hold)
+        sel = select_candidate(scores, kinds, v, cfg, hold)
+        if forced["on"]:  # the brake rule fires on the first two steps
+            e = int(np.flatnonzero(kinds == int(CandidateKind.EMERGENCY))[0])
+            return dataclasses.replace(sel, index=e, emergency=True, reason="forced")
+        return sel
+
+    monkeypatch.setattr(planner_mod, "select_candidate", select)
+    for it in range(6):
+        forced["on"] = it < 2
+        holds.clear()
+        p.compute_planner_trajectory(_input(sc, it))
+        # the main selection's hold flag: on after an emergency step, until 0.3 s after the first one
+        assert holds[0] == (it in (1, 2)), (it, holds)
+        if it < 2:
+            assert p.step_report()["fallback.emergency_stop"] == 1.0
