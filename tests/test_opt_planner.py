@@ -1096,12 +1096,30 @@ def test_speed_bounds_leave_a_merging_object_to_the_gates_when_it_cannot_be_foll
     s0, v = 5.0, 15.0
     cand_s = s0 + v * t
     path, _ = sm.plan_path(frame, s0, (0.0, 0.0, 0.0), cand_s, np.zeros(81), none, v)
-    # slow car cutting in 14 m ahead at 0.5 s: even the hardest configured braking cannot stay behind it
+    # slow car cutting in 14 m ahead at 0.5 s: the configured braking can neither stay behind it nor stop before it
     close = sm.speed_bounds(frame, path, s0, v, cand_s, np.full(81, v), _merging_object(19.0, 2.0, 0.5), set())
     assert not close.crossing_conflict and np.all(np.isinf(close.s_hi))
     # the same car cutting in farther ahead can be followed: bounded
     far = sm.speed_bounds(frame, path, s0, v, cand_s, np.full(81, v), _merging_object(70.0, 2.0, 0.5), set())
     assert far.crossing_conflict and np.isfinite(far.s_hi).any()
+
+
+def test_speed_bounds_yield_before_a_fast_merging_object_that_cannot_be_followed_at_the_lead_gap() -> None:
+    cfg, prm, sm, frame = _straight_frame_and_smoother()
+    from gcpgp_opt.opt.smoothing import ObjectsInFrame
+
+    t = np.arange(81) * 0.1
+    e = np.zeros((0, 81))
+    none = ObjectsInFrame(e, e, e, e, e, e, np.zeros(0, bool), np.zeros(0, bool))
+    s0, v0 = 5.0, 5.0
+    cand_s = s0 + 8.0 * t  # the candidate speeds up to 8 m/s: it meets the car where it merges
+    path, _ = sm.plan_path(frame, s0, (0.0, 0.0, 0.0), cand_s, np.zeros(81), none, v0)
+    # a 12 m/s car merging at 1 s, its rear then 17 m ahead: behind it at the lead gap (2 + 12 m) is out of reach,
+    # a stop before its entry point (2 m margin) is not
+    b = sm.speed_bounds(frame, path, s0, v0, cand_s, np.full(81, 8.0), _merging_object(12.3, 12.0, 1.0), set())
+    assert b.crossing_conflict
+    stop = 17.0 - prm.front_length - cfg.speed_qp.crossing_margin_m
+    assert float(np.min(b.s_hi)) == pytest.approx(stop, abs=1e-6)
 
 
 class _OffRoadSlowModePredictor(_Predictor):
@@ -1175,3 +1193,36 @@ def test_emergency_hold_applies_only_within_its_window_after_an_emergency_stop(m
         assert holds[0] == (it in (1, 2)), (it, holds)
         if it < 2:
             assert p.step_report()["fallback.emergency_stop"] == 1.0
+
+
+@pytest.mark.parametrize("merging", ["follow", "stop"])
+def test_crossing_conflict_is_judged_on_the_stations_a_lead_leaves_with_merging_follow(merging: str) -> None:
+    _, _, sm, frame = _straight_frame_and_smoother(**{"speed_qp.merging": merging})
+    from gcpgp_opt.opt.smoothing import ObjectsInFrame
+
+    t = np.arange(81) * 0.1
+    e = np.zeros((0, 81))
+    none = ObjectsInFrame(e, e, e, e, e, e, np.zeros(0, bool), np.zeros(0, bool))
+    s0, v0, v = 5.0, 5.0, 10.0
+    cand_s = s0 + v * t  # at 10 m/s it is past station 25 m before a car crosses there (2.5 - 3.5 s)
+    path, _ = sm.plan_path(frame, s0, (0.0, 0.0, 0.0), cand_s, np.zeros(81), none, v0)
+    one = np.ones((2, 81))
+    crossing_l = np.where((t >= 2.5) & (t <= 3.5), 0.0, 10.0)
+    objs = ObjectsInFrame(
+        np.array([30.0, 25.0])[:, None] * one,  # a stopped car at 30 m, a car crossing at 25 m
+        np.stack([np.zeros(81), crossing_l]), one, one, 0.0 * one,
+        np.stack([np.zeros(81), np.full(81, 0.5 * np.pi)]),
+        np.zeros(2, bool), np.array([True, False]),
+    )  # fmt: skip
+    b = sm.speed_bounds(frame, path, s0, v0, cand_s, np.full(81, v), objs, set())
+    lead_only = sm.speed_bounds(
+        frame, path, s0, v0, cand_s, np.full(81, v),
+        ObjectsInFrame(*(np.asarray(getattr(objs, f))[:1] for f in objs.__dataclass_fields__)), set(),
+    )  # fmt: skip
+    if merging == "follow":
+        # held behind the stopped car the ego would wait on the crossing car's path: it yields before it instead
+        assert b.crossing_conflict and float(np.min(b.s_hi)) < float(np.min(lead_only.s_hi)) - 3.0
+    else:
+        # the candidate's own timing clears the crossing car: only the lead bounds the plan
+        assert not b.crossing_conflict
+        np.testing.assert_allclose(b.s_hi, lead_only.s_hi)

@@ -603,10 +603,20 @@ class Smoother:
         ahead = rear > prm.front_length - 0.5
         relevant = on_path & ahead & ~obj.is_red_light[:, None]
         s_brake = _braking_stations(t, v0, -sq.a_min_mps2, sq.j_max_mps3)
-        for o in np.flatnonzero(relevant.any(axis=1)):
+        follow = sq.merging == "follow"
+        objs = np.flatnonzero(relevant.any(axis=1))
+        entry = np.array([int(np.argmax(relevant[o])) for o in objs], dtype=np.int64)
+        is_lead = relevant[objs, 0] & (obj.is_static[objs] | (np.abs(obj.dheading[objs, 0]) < np.pi / 3))
+        is_merge = ~is_lead & follow & (np.abs(obj.dheading[objs, entry]) < np.pi / 3)
+        # leads, then (with merging: follow) merging objects, then crossing objects, whose conflict with the
+        # candidate is judged on the stations the lead / merge bounds leave it (a candidate slowed behind a merging
+        # car may no longer clear the crossing car it would have passed before)
+        order = np.concatenate([objs[is_lead], objs[is_merge], objs[~is_lead & ~is_merge]])
+        kinds = np.concatenate([np.full(int(is_lead.sum()), 0), np.full(int(is_merge.sum()), 1)])
+        kinds = np.concatenate([kinds, np.full(order.size - kinds.size, 2)])
+        for o, kind in zip(order, kinds, strict=True):
             mask = relevant[o]
-            is_lead = bool(mask[0]) and (obj.is_static[o] or abs(float(obj.dheading[o, 0])) < np.pi / 3)
-            if is_lead:
+            if kind == 0:
                 gap = sq.standstill_gap_m + sq.time_gap_s * np.maximum(va[o], 0.0)
                 bound = np.where(mask, rear[o] - prm.front_length - gap, np.inf)
                 out[:n] = np.minimum(out[:n], bound)
@@ -620,13 +630,15 @@ class Smoother:
             window = (t >= t_enter - sq.crossing_time_buffer_s) & (t <= t_exit + sq.crossing_time_buffer_s)
             # time-resolved conflict of the selected candidate with the object's occupied stretch (+ margins)
             c_rel = cand_s[ti] - s0
+            if follow and kind == 2:
+                c_rel = np.minimum(c_rel, np.maximum(out[ti], 0.0))
             pad = sq.crossing_margin_m + np.abs(va[o, ti]) * sq.crossing_time_buffer_s
             conflict = (c_rel + prm.front_length >= rear[o, ti] - pad) & (
                 c_rel - prm.rear_length <= s[o, ti] + hl[o, ti] - s0 + pad
             )
             if not conflict.any():
                 continue  # the selected candidate passes before the object arrives or after it left
-            if sq.merging == "follow" and abs(float(obj.dheading[o, ti[0]])) < np.pi / 3:
+            if kind == 1:
                 # merging object (it enters the path driving along it): yielding means staying behind it from
                 # its entry on at the lead gap, a bound that rises as it drives on (the suffix minimum over the
                 # window: the ego's station never decreases), not a stop before its entry point
@@ -635,12 +647,13 @@ class Smoother:
                 bound = np.full(t.shape, np.inf)
                 bound[:n] = np.minimum.accumulate(behind[::-1])[::-1]
                 bound[t > t_exit + sq.crossing_time_buffer_s] = np.inf
-                if np.any(s_brake > bound):
-                    continue  # cannot stay behind it any more: the gates of the selection decide
-                crossing = True
-                if yield_crossings:
-                    out = np.minimum(out, bound)
-                continue
+                if not np.any(s_brake > bound):
+                    crossing = True
+                    if yield_crossings:
+                        out = np.minimum(out, bound)
+                    continue
+                # too close to fall in behind it at the lead gap: yield before its entry point as to a crossing
+                # object (below), while that is still possible
             stop = s_enter - prm.front_length - sq.crossing_margin_m
             if stop < stop_dist:
                 continue  # cannot yield any more: the gates of the selection decide
