@@ -175,6 +175,7 @@ speed_qp:
   crossing_margin_m: 2.0        # [m] before a crossing agent's occupied stretch
   crossing_time_buffer_s: 0.5   # [s] crossing window widening
   crossing_horizon_s: 4.0       # [s] only crossings starting within this are yielded to (CV forecasts)
+  stop_distance: approx         # yield / red-light "cannot stop any more" distance: approx (v^2/2a + v a/j) | exact (jerk-limited)
   merging: follow               # objects entering the path along it: follow (behind them at the lead gap) | stop (before their entry)
   corridor_margin_m: 0.0        # [m] lateral margin for "on the path" (margins live in the gates)
   soft_stop_weight: 1000.0      # [1/m] L1 slack weight of the station upper bound (0 = hard)

@@ -1226,3 +1226,45 @@ def test_crossing_conflict_is_judged_on_the_stations_a_lead_leaves_with_merging_
         # the candidate's own timing clears the crossing car: only the lead bounds the plan
         assert not b.crossing_conflict
         np.testing.assert_allclose(b.s_hi, lead_only.s_hi)
+
+
+def test_stop_distance_is_the_jerk_limited_braking_distance() -> None:
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from gcpgp_opt.opt.smoothing import _braking_stations, _stop_distance
+
+    t = np.arange(0, 80.0, 0.001)  # long enough to stop from 25 m/s at 0.5 m/s^2
+
+    @settings(max_examples=60, deadline=None)
+    @given(st.floats(0.0, 25.0), st.floats(0.5, 6.0), st.floats(0.5, 10.0))
+    def check(v0: float, a: float, j: float) -> None:
+        numeric = float(_braking_stations(t, v0, a, j)[-1])  # fine-grid integration of the same braking
+        assert _stop_distance(v0, a, j) == pytest.approx(numeric, abs=0.02 + 1e-3 * numeric)
+        assert _stop_distance(v0, a, j) <= v0 * v0 / (2 * a) + v0 * a / j + 1e-9  # never longer than "approx"
+
+    check()
+    # a crawl stops within the jerk ramp: a fraction of the approximation's v * a / j
+    assert _stop_distance(0.2, 3.0, 3.0) == pytest.approx(0.2 * np.sqrt(0.4 / 3) * 2 / 3, rel=1e-9)
+
+
+@pytest.mark.parametrize("rule", ["approx", "exact"])
+def test_red_light_stop_for_a_crawling_ego_depends_on_the_stopping_distance_rule(rule: str) -> None:
+    cfg, prm, sm, frame = _straight_frame_and_smoother(**{"speed_qp.stop_distance": rule})
+    from gcpgp_opt.opt.smoothing import ObjectsInFrame
+
+    t = np.arange(81) * 0.1
+    e = np.zeros((0, 81))
+    none = ObjectsInFrame(e, e, e, e, e, e, np.zeros(0, bool), np.zeros(0, bool))
+    s0, v0 = 5.0, 0.2
+    cand_s = s0 + 3.0 * t
+    path, _ = sm.plan_path(frame, s0, (0.0, 0.0, 0.0), cand_s, np.zeros(81), none, v0)
+    # the red connector starts 0.15 m beyond the stop point: the approximation (0.2 m) says too late to stop,
+    # the jerk-limited distance (0.05 m) that a stop is still possible
+    line = s0 + prm.front_length + cfg.speed_qp.stop_margin_m + 0.15
+    frame.connectors = [("c-red", line, line + 20.0)]
+    b = sm.speed_bounds(frame, path, s0, v0, cand_s, np.full(81, 3.0), none, {"c-red"})
+    if rule == "exact":
+        assert float(np.max(b.s_hi)) == pytest.approx(0.15)
+    else:
+        assert np.all(np.isinf(b.s_hi))  # goes through

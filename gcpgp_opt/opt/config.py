@@ -384,6 +384,8 @@ class SpeedQPConfig:
     crossing_margin_m: float = 2.0  # [m] yield this far before a crossing agent's occupied stretch
     crossing_time_buffer_s: float = 0.5  # [s] the crossing window is widened by this
     crossing_horizon_s: float = 4.0  # [s] only crossings that start within this are yielded to
+    stop_distance: str = "approx"  # stopping distance of the yield / red-light rules ("cannot stop any more: go"):
+    # approx (v^2 / 2a + v a / j, conservative: about v metres too long at a crawl) | exact (jerk-limited closed form)
     merging: str = "follow"  # objects entering the path along it: follow (stay behind them at the lead gap from
     # their entry on) | stop (yield before the entry point for their whole window, like a crossing object)
     corridor_margin_m: float = 0.0  # [m] objects this close laterally to the path count as on it
@@ -404,6 +406,8 @@ class SpeedQPConfig:
         _positive(self, "centre_accel_max_mps2")
         _non_negative(self, "standstill_gap_m", "time_gap_s", "stop_margin_m", "crossing_margin_m")
         _non_negative(self, "crossing_time_buffer_s", "crossing_horizon_s")
+        if self.stop_distance not in ("approx", "exact"):
+            raise ValueError("SpeedQPConfig.stop_distance must be one of approx, exact")
         if self.merging not in ("follow", "stop"):
             raise ValueError("SpeedQPConfig.merging must be one of follow, stop")
 

@@ -234,6 +234,18 @@ class SpeedPlan:
     crossing_conflict: bool = False
 
 
+def _stop_distance(v0: float, a_brake: float, j_max: float) -> float:
+    """[m] distance to standstill from ``v0`` [m/s] when the deceleration ramps to ``a_brake`` [m/s^2] at ``j_max``
+    [m/s^3] and is then held (closed form; a crawl stops within the ramp)."""
+    v0 = max(v0, 0.0)
+    if v0 <= a_brake * a_brake / (2.0 * j_max):
+        ts = math.sqrt(2.0 * v0 / j_max)
+        return v0 * ts - j_max * ts**3 / 6.0
+    t1 = a_brake / j_max
+    v1 = v0 - 0.5 * a_brake * t1
+    return v0 * t1 - j_max * t1**3 / 6.0 + v1 * v1 / (2.0 * a_brake)
+
+
 def _braking_stations(t: FloatArray, v0: float, a_brake: float, j_max: float) -> FloatArray:
     """(T,) [m] the least station reachable at times ``t`` [s] from speed ``v0`` [m/s]: the deceleration ramps to
     ``a_brake`` [m/s^2] at ``j_max`` [m/s^3] and is held until standstill (the jerk-aware stop of the yield rules)."""
@@ -535,8 +547,12 @@ class Smoother:
         v_ref = np.minimum(v_ref, vmax)
         s_hard = np.full(t.shape, np.inf)
         a_brake = -sq.a_min_mps2
-        # jerk-aware comfortable stopping distance: ramp to a_min at j_max (about v0 * a / j), then brake
-        stop_dist = v0 * v0 / (2.0 * a_brake) + v0 * a_brake / sq.j_max_mps3
+        # jerk-limited stopping distance: the deceleration ramps to a_min at j_max, then holds
+        stop_dist = (
+            _stop_distance(v0, a_brake, sq.j_max_mps3)
+            if sq.stop_distance == "exact"
+            else v0 * v0 / (2.0 * a_brake) + v0 * a_brake / sq.j_max_mps3
+        )
         # red lights: stop before the connector entry while that is still possible
         for lid, cs0, _ in frame.connectors:
             if lid not in red_connectors:
