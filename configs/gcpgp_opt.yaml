@@ -29,6 +29,17 @@
 # 0.586 / 2.96 -> 82.2 / 0.548 / 3.10 (0.925: 82.5 / 0.559 / 3.02); seed 10 (12) 75.9 / 0.562 / 3.30 -> 74.6 / 0.528 /
 # 3.55; seed 7 CLS-NR 97.9 -> 97.1. On the seed-0 measurement suite it met TPI (0.593 m) but OLS fell 80.3 -> 75.4, below
 # GC-PGP's 76.2 (miss-rate multiplier 0.96 -> 0.91), so 0.9 stays (a choice made after seeing seed 0, see issue #5).
+# Session 8 (seed 7: 20 open loop; seed 10: 40 CLS-NR, 12 open loop; seed 11: 60 CLS-NR, fresh before it): speed_qp.merging
+# follow (code + key): an object entering the path along it is followed at the lead gap from its entry on, not
+# yielded to by a stop before its entry for its whole window (in open loop that stop flickered the plan end by up to
+# 47 m); a merging object too close to follow is yielded to like a crossing one, and crossing conflicts are judged on
+# the stations the lead / merge bounds leave. Seed 7 open loop OLS / TPI 82.8 / 0.586 -> 83.7 / 0.537 m (the first
+# form), seed 10 75.9 / 0.562 -> 75.9 / 0.521; CLS-NR seed 10 / 11: 96.74 / 96.27 -> 96.74 / 96.24 (first form:
+# 95.96 / 97.36). Kept off: tail.mode_set all (open loop seed 7 / 10: 83.9 / 0.470 and 83.4 / 0.594, but CLS-NR
+# 96.16 / 95.57: the returned tail plan's own speed QP also shifts its first second, which the controller drives),
+# speed_qp.stop_distance exact (with mode_set all: CLS-NR seed 10 96.14, open loop seed 7 83.8 / 0.482),
+# selector.emergency_hold_s 2.0 (first merging form: CLS-NR seed 10 95.96 -> 96.41 with a comfort failure, seed 11
+# 97.36 either way), cost.consistency_horizon_s 3.0 (before merging, seed 11 CLS-NR 96.27 -> 95.93: progress up, TTC down).
 
 horizon_s: 8.0               # [s] output horizon (nuPlan needs >= 8 s)
 dt_s: 0.1                    # [s] output step (81 samples)
@@ -207,5 +218,6 @@ tail:                           # learned long-horizon tail (PDM-Hybrid split: d
                                 # plan is the same candidate smoothed again with it (one more path/speed QP + ruckig)
   blend: station                # speed: the tail's speeds take over (never a stop) | station: its stations do
   previous_weight: 0.9          # [-] mode_mean: weight of the previous tail in a first-order filter of its speed
+  pin_s: 0.0                    # [s] the returned plan's speed QP keeps the driven plan's stations up to this (0 = no pin)
   mode_set: gated               # mode_mean over: gated (modes keeping every hard gate; none -> no tail) | all (every mode)
   station_weight: 5.0           # [1/m^2] station tracking of the speed QP from start_s on (0 = speed_qp.w_s)

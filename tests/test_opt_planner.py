@@ -1268,3 +1268,29 @@ def test_red_light_stop_for_a_crawling_ego_depends_on_the_stopping_distance_rule
         assert float(np.max(b.s_hi)) == pytest.approx(0.15)
     else:
         assert np.all(np.isinf(b.s_hi))  # goes through
+
+
+@pytest.mark.parametrize("pin_s", [0.0, 1.5])
+def test_tail_pin_keeps_the_driven_plans_first_seconds_in_the_returned_plan(pin_s: float) -> None:
+    sc = toy_scenario()
+    p = _planner(
+        sc,
+        predictor=_SlowPredictor(),
+        **{
+            "tail.enabled": True,
+            "tail.decoupled": True,
+            "tail.start_s": 2.0,
+            "tail.pin_s": pin_s,
+            "cost.progress_reference": "best",
+        },
+    )
+    tailed = p.compute_planner_trajectory(_input(sc))
+    _check_trajectory(tailed, sc, p)
+    assert p.step_report()["tail.used"] == 1.0 and p._prev_traj is not None
+    driven = p._prev_traj
+    d = np.hypot(tailed.x - driven.x, tailed.y - driven.y)
+    assert d[-1] > 5.0  # the returned plan still ends with the slower expert-like mode
+    if pin_s > 0:
+        assert np.max(d[tailed.time_s <= 1.0]) < 0.05  # ... but the part the controller drives is the driven plan's
+    with pytest.raises(ValueError, match="pin_s"):
+        make_gcpgp_opt(**{"tail.pin_s": -1.0})

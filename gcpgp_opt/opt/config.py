@@ -471,6 +471,8 @@ class TailConfig:
     blend: str = "speed"  # speed: the tail's speeds (station increments) take over | station: its stations do
     previous_weight: float = 0.0  # [-] mode_mean only: weight of the previous step's tail in a first-order
     # filter of the tail's speed (re-drawn modes are noisy step to step); 0 = none
+    pin_s: float = 0.0  # [s] decoupled tail: its speed QP keeps the driven plan's stations up to this plan time (the
+    # controller drives the returned plan: without a pin the tail's own QP may shift its first seconds); 0 = no pin
     mode_set: str = "gated"  # mode_mean over: gated (the modes that keep every hard gate; none -> no tail) | all
     # (every mode: the tail is a speed reference only, the speed QP bounds and the final check keep it safe, and
     # it does not jump between single surviving modes where most modes fail a gate)
@@ -482,7 +484,7 @@ class TailConfig:
         _positive(self, "start_s", "ramp_s")
         if not 0.0 <= self.previous_weight < 1.0:
             raise ValueError("TailConfig.previous_weight must be in [0, 1)")
-        _non_negative(self, "station_weight")
+        _non_negative(self, "station_weight", "pin_s")
         if self.blend not in ("speed", "station"):
             raise ValueError(f"TailConfig.blend must be 'speed' or 'station', got {self.blend!r}")
         if self.mode_set not in ("gated", "all"):

@@ -461,11 +461,15 @@ class GCPGPOptPlanner(AbstractPlanner):
         tail_ok = tail_driven = went = False
         soft: tuple[int, _Smoothed, _Smoothed | None, bool, bool, bool] | None = None
 
-        def smooth_tail(j: int, yield_crossings: bool = True) -> _Smoothed:
-            """Candidate j smoothed with the decoupled tail's reference (stage times added)."""
+        def smooth_tail(j: int, yield_crossings: bool = True, driven: _Smoothed | None = None) -> _Smoothed:
+            """Candidate j smoothed with the decoupled tail's reference (stage times added); with tail.pin_s the
+            speed QP keeps the ``driven`` plan's stations up to then (the part the controller drives)."""
             lh, init_va = (l0, h), (v_init, a_init)
+            pin = None
+            if cfg.tail.pin_s > 0 and driven is not None and driven.qp_result is not None:
+                pin = np.where(t_grid <= cfg.tail.pin_s + 1e-9, driven.qp_result.s, np.nan)
             st = self._smooth(
-                frame, cands, j, False, s0, lh, init_va, objects, current_input, prev_s, tail_s, yield_crossings
+                frame, cands, j, False, s0, lh, init_va, objects, current_input, prev_s, tail_s, yield_crossings, pin
             )
             for k, val in st.timings.items():
                 t_stage[k] += val
@@ -496,7 +500,7 @@ class GCPGPOptPlanner(AbstractPlanner):
                 return st, None, [], []
             checked, tst = [st.plan], None
             if want_tail and j == order[0]:
-                tst = smooth_tail(j, yield_crossings)
+                tst = smooth_tail(j, yield_crossings, st)
                 checked.append(tst.plan)
             tc = time.perf_counter()
             gates_ok, ttc_ok = self._final_check(checked, ego, forecast, t_grid, float(cands.probability[j]))
@@ -562,7 +566,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         tail_used = tail_s is not None and idx == order[0]
         if tail_used and want_tail:
             if not cfg.selector.final_check:
-                tail_st = smooth_tail(idx)
+                tail_st = smooth_tail(idx, True, _Smoothed(plan, flags, qp_result, {}, False))
                 tail_ok = True
             if tail_st is not None and tail_ok:
                 if plan is not tail_st.plan:  # (else the tail plan is driven as well: tail.driven)
@@ -629,6 +633,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         prev_s: FloatArray | None = None,
         tail_s: FloatArray | None = None,
         yield_crossings: bool = True,
+        pin: FloatArray | None = None,
     ) -> _Smoothed:
         """Steps 6-9 for candidate j: path QP, speed QP (or the emergency profile), ruckig, compose.
 
@@ -636,7 +641,8 @@ class GCPGPOptPlanner(AbstractPlanner):
         has none), blended into the speed reference with ``speed_qp.previous_weight``.
         ``tail_s`` (T,) [m]: stations of the tail selection (``tail``), the speed reference from
         ``tail.start_s`` on. ``yield_crossings`` False: the speed QP adds no bound for crossing objects
-        (:meth:`Smoother.speed_bounds`).
+        (:meth:`Smoother.speed_bounds`). ``pin`` (T,) [m]: stations relative to ``s0`` the speed QP keeps where
+        finite (:meth:`Smoother.plan_speed`).
         """
         cfg = self.config
         tm: dict[str, float] = {}
@@ -670,7 +676,7 @@ class GCPGPOptPlanner(AbstractPlanner):
                 frame, path, s0, init_st[0], cs, cand_v, objects, current_input.red_lights, arc, yield_crossings
             )
             crossing_conflict = bounds.crossing_conflict
-            splan, fb_speed = self._smoother.plan_speed(bounds, init_st, tail=tail_s is not None)
+            splan, fb_speed = self._smoother.plan_speed(bounds, init_st, tail=tail_s is not None, pin=pin)
             qp_result = splan.result
             reference = None
             if self._refinement_on():

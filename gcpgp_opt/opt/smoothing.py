@@ -678,12 +678,34 @@ class Smoother:
                 out = np.where(window, np.minimum(out, stop), out)
         return out, crossing
 
-    def plan_speed(self, plan: SpeedPlan, init: tuple[float, float], tail: bool = False) -> tuple[SpeedPlan, bool]:
+    def plan_speed(
+        self,
+        plan: SpeedPlan,
+        init: tuple[float, float],
+        tail: bool = False,
+        pin: FloatArray | None = None,
+    ) -> tuple[SpeedPlan, bool]:
         """Solve the speed QP on ``plan``'s bounds (returns (plan with result, fell_back)).
 
         ``tail``: the reference carries the learned tail; its QP twin (``tail.station_weight``) is used when
         configured (an infeasible twin falls back to the hard, then the softened QP).
+        ``pin`` (T,) [m]: stations relative to the start that the solution keeps (within 1 mm) where finite, e.g.
+        the driven plan's first second for its tailed twin; a pinned problem without a solution is solved unpinned.
         """
+        if pin is not None and np.isfinite(pin).any():
+            k = np.isfinite(pin)
+            s_hi = plan.s_hi.copy()
+            lo = np.full(plan.t.shape, -np.inf)
+            lo[k] = np.minimum(pin[k] - 1e-3, s_hi[k])
+            s_hi[k] = np.maximum(np.minimum(s_hi[k], pin[k] + 1e-3), lo[k])
+            pinned, fell_back = self._plan_speed(dataclasses.replace(plan, s_hi=s_hi), init, tail, lo)
+            if not fell_back:
+                return dataclasses.replace(pinned, s_hi=plan.s_hi), False
+        return self._plan_speed(plan, init, tail)
+
+    def _plan_speed(
+        self, plan: SpeedPlan, init: tuple[float, float], tail: bool, s_lo: FloatArray | None = None
+    ) -> tuple[SpeedPlan, bool]:
         sq = self.cfg.speed_qp
         if not sq.enabled:
             return plan, False
@@ -702,7 +724,7 @@ class Smoother:
         prob = SpeedQPProblem(
             v_max=np.maximum(plan.v_max, 0.0),
             s_hi=plan.s_hi,
-            s_lo=np.full(plan.t.shape, -np.inf),
+            s_lo=np.full(plan.t.shape, -np.inf) if s_lo is None else s_lo,
             s_ref=plan.s_ref,
             v_ref=plan.v_ref,
             init=(0.0, v0, a0),
