@@ -36,7 +36,7 @@
 # the stations the lead / merge bounds leave. Seed 7 open loop OLS / TPI 82.8 / 0.586 -> 83.7 / 0.537 m (the first
 # form), seed 10 75.9 / 0.562 -> 75.9 / 0.521; CLS-NR seed 10 / 11: 96.74 / 96.27 -> 96.74 / 96.24 (first form:
 # 95.96 / 97.36). Kept off: tail.mode_set all (open loop seed 7 / 10: 83.9 / 0.470 and 83.4 / 0.594, but CLS-NR
-# 96.16 / 95.57: the returned tail plan's own speed QP also shifts its first second, which the controller drives),
+# 96.16 / 95.57; with tail.pin_s 1.5 seed 10 96.07: nuPlan's LQR fits its speed profile to the whole returned plan),
 # speed_qp.stop_distance exact (with mode_set all: CLS-NR seed 10 96.14, open loop seed 7 83.8 / 0.482),
 # selector.emergency_hold_s 2.0 (first merging form: CLS-NR seed 10 95.96 -> 96.41 with a comfort failure, seed 11
 # 97.36 either way), cost.consistency_horizon_s 3.0 (before merging, seed 11 CLS-NR 96.27 -> 95.93: progress up, TTC down).
