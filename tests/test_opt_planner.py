@@ -1023,6 +1023,20 @@ def test_speed_bounds_yield_to_a_crossing_object_only_when_asked() -> None:
     assert not clear.crossing_conflict and np.all(np.isinf(clear.s_hi))
 
 
+def _no_objects() -> Any:
+    """An empty ObjectsInFrame on the 81-sample grid."""
+    from gcpgp_opt.opt.smoothing import ObjectsInFrame
+
+    e = np.zeros((0, 81))
+    return ObjectsInFrame(e, e, e, e, e, e, np.zeros(0, bool), np.zeros(0, bool))
+
+
+def _centreline_path(sm: Any, frame: Any, s0: float, cand_s: np.ndarray, v0: float) -> Any:
+    """The path QP's plan along the straight test road for a candidate on the centreline, with no objects."""
+    path, _ = sm.plan_path(frame, s0, (0.0, 0.0, 0.0), cand_s, np.zeros(81), _no_objects(), v0)
+    return path
+
+
 def _straight_frame_and_smoother(**overrides: Any) -> tuple[Any, Any, Any, Any]:
     from types import SimpleNamespace
 
@@ -1061,14 +1075,10 @@ def _merging_object(s_start: float, speed: float, t_merge: float) -> Any:
 @pytest.mark.parametrize("merging", ["follow", "stop"])
 def test_speed_bounds_follow_a_merging_object_behind_it(merging: str) -> None:
     cfg, prm, sm, frame = _straight_frame_and_smoother(**{"speed_qp.merging": merging})
-    from gcpgp_opt.opt.smoothing import ObjectsInFrame
-
     t = np.arange(81) * 0.1
-    e = np.zeros((0, 81))
-    none = ObjectsInFrame(e, e, e, e, e, e, np.zeros(0, bool), np.zeros(0, bool))
     s0, v = 5.0, 10.0
     cand_s = s0 + v * t  # keeps 10 m/s: it would run into the car merging 25 m ahead at 8 m/s
-    path, _ = sm.plan_path(frame, s0, (0.0, 0.0, 0.0), cand_s, np.zeros(81), none, v)
+    path = _centreline_path(sm, frame, s0, cand_s, v)
     obj = _merging_object(30.0, 8.0, 1.5)
     b = sm.speed_bounds(frame, path, s0, v, cand_s, np.full(81, v), obj, set())
     assert b.crossing_conflict
@@ -1088,14 +1098,10 @@ def test_speed_bounds_follow_a_merging_object_behind_it(merging: str) -> None:
 
 def test_speed_bounds_leave_a_merging_object_to_the_gates_when_it_cannot_be_followed() -> None:
     _, _, sm, frame = _straight_frame_and_smoother()
-    from gcpgp_opt.opt.smoothing import ObjectsInFrame
-
     t = np.arange(81) * 0.1
-    e = np.zeros((0, 81))
-    none = ObjectsInFrame(e, e, e, e, e, e, np.zeros(0, bool), np.zeros(0, bool))
     s0, v = 5.0, 15.0
     cand_s = s0 + v * t
-    path, _ = sm.plan_path(frame, s0, (0.0, 0.0, 0.0), cand_s, np.zeros(81), none, v)
+    path = _centreline_path(sm, frame, s0, cand_s, v)
     # slow car cutting in 14 m ahead at 0.5 s: the configured braking can neither stay behind it nor stop before it
     close = sm.speed_bounds(frame, path, s0, v, cand_s, np.full(81, v), _merging_object(19.0, 2.0, 0.5), set())
     assert not close.crossing_conflict and np.all(np.isinf(close.s_hi))
@@ -1106,14 +1112,10 @@ def test_speed_bounds_leave_a_merging_object_to_the_gates_when_it_cannot_be_foll
 
 def test_speed_bounds_yield_before_a_fast_merging_object_that_cannot_be_followed_at_the_lead_gap() -> None:
     cfg, prm, sm, frame = _straight_frame_and_smoother()
-    from gcpgp_opt.opt.smoothing import ObjectsInFrame
-
     t = np.arange(81) * 0.1
-    e = np.zeros((0, 81))
-    none = ObjectsInFrame(e, e, e, e, e, e, np.zeros(0, bool), np.zeros(0, bool))
     s0, v0 = 5.0, 5.0
     cand_s = s0 + 8.0 * t  # the candidate speeds up to 8 m/s: it meets the car where it merges
-    path, _ = sm.plan_path(frame, s0, (0.0, 0.0, 0.0), cand_s, np.zeros(81), none, v0)
+    path = _centreline_path(sm, frame, s0, cand_s, v0)
     # a 12 m/s car merging at 1 s, its rear then 17 m ahead: behind it at the lead gap (2 + 12 m) is out of reach,
     # a stop before its entry point (2 m margin) is not
     b = sm.speed_bounds(frame, path, s0, v0, cand_s, np.full(81, 8.0), _merging_object(12.3, 12.0, 1.0), set())
@@ -1201,11 +1203,9 @@ def test_crossing_conflict_is_judged_on_the_stations_a_lead_leaves_with_merging_
     from gcpgp_opt.opt.smoothing import ObjectsInFrame
 
     t = np.arange(81) * 0.1
-    e = np.zeros((0, 81))
-    none = ObjectsInFrame(e, e, e, e, e, e, np.zeros(0, bool), np.zeros(0, bool))
     s0, v0, v = 5.0, 5.0, 10.0
     cand_s = s0 + v * t  # at 10 m/s it is past station 25 m before a car crosses there (2.5 - 3.5 s)
-    path, _ = sm.plan_path(frame, s0, (0.0, 0.0, 0.0), cand_s, np.zeros(81), none, v0)
+    path = _centreline_path(sm, frame, s0, cand_s, v0)
     one = np.ones((2, 81))
     crossing_l = np.where((t >= 2.5) & (t <= 3.5), 0.0, 10.0)
     objs = ObjectsInFrame(
@@ -1251,19 +1251,15 @@ def test_stop_distance_is_the_jerk_limited_braking_distance() -> None:
 @pytest.mark.parametrize("rule", ["approx", "exact"])
 def test_red_light_stop_for_a_crawling_ego_depends_on_the_stopping_distance_rule(rule: str) -> None:
     cfg, prm, sm, frame = _straight_frame_and_smoother(**{"speed_qp.stop_distance": rule})
-    from gcpgp_opt.opt.smoothing import ObjectsInFrame
-
     t = np.arange(81) * 0.1
-    e = np.zeros((0, 81))
-    none = ObjectsInFrame(e, e, e, e, e, e, np.zeros(0, bool), np.zeros(0, bool))
     s0, v0 = 5.0, 0.2
     cand_s = s0 + 3.0 * t
-    path, _ = sm.plan_path(frame, s0, (0.0, 0.0, 0.0), cand_s, np.zeros(81), none, v0)
+    path = _centreline_path(sm, frame, s0, cand_s, v0)
     # the red connector starts 0.15 m beyond the stop point: the approximation (0.2 m) says too late to stop,
     # the jerk-limited distance (0.05 m) that a stop is still possible
     line = s0 + prm.front_length + cfg.speed_qp.stop_margin_m + 0.15
     frame.connectors = [("c-red", line, line + 20.0)]
-    b = sm.speed_bounds(frame, path, s0, v0, cand_s, np.full(81, 3.0), none, {"c-red"})
+    b = sm.speed_bounds(frame, path, s0, v0, cand_s, np.full(81, 3.0), _no_objects(), {"c-red"})
     if rule == "exact":
         assert float(np.max(b.s_hi)) == pytest.approx(0.15)
     else:
