@@ -386,8 +386,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         )
         # selector.emergency_hold_s: right after an emergency stop, a selection that loses the TTC term brakes on
         hold = (
-            self._prev_emergency
-            and self._emergency_since is not None
+            self._emergency_since is not None  # (set while the previous steps were emergency stops)
             and now - self._emergency_since < cfg.selector.emergency_hold_s - 1e-9
         )
         sel = select_candidate(scores, cands.kind, v, cfg.selector, hold)
@@ -461,13 +460,13 @@ class GCPGPOptPlanner(AbstractPlanner):
         tail_ok = tail_driven = went = False
         soft: tuple[int, _Smoothed, _Smoothed | None, bool, bool, bool] | None = None
 
-        def smooth_tail(j: int, yield_crossings: bool = True, driven: _Smoothed | None = None) -> _Smoothed:
+        def smooth_tail(j: int, yield_crossings: bool, driven: SpeedQPResult | None) -> _Smoothed:
             """Candidate j smoothed with the decoupled tail's reference (stage times added); with tail.pin_s the
             speed QP keeps the ``driven`` plan's stations up to then (the part the controller drives)."""
             lh, init_va = (l0, h), (v_init, a_init)
             pin = None
-            if cfg.tail.pin_s > 0 and driven is not None and driven.qp_result is not None:
-                pin = np.where(t_grid <= cfg.tail.pin_s + 1e-9, driven.qp_result.s, np.nan)
+            if cfg.tail.pin_s > 0 and driven is not None:
+                pin = np.where(t_grid <= cfg.tail.pin_s + 1e-9, driven.s, np.nan)
             st = self._smooth(
                 frame, cands, j, False, s0, lh, init_va, objects, current_input, prev_s, tail_s, yield_crossings, pin
             )
@@ -500,7 +499,7 @@ class GCPGPOptPlanner(AbstractPlanner):
                 return st, None, [], []
             checked, tst = [st.plan], None
             if want_tail and j == order[0]:
-                tst = smooth_tail(j, yield_crossings, st)
+                tst = smooth_tail(j, yield_crossings, st.qp_result)
                 checked.append(tst.plan)
             tc = time.perf_counter()
             gates_ok, ttc_ok = self._final_check(checked, ego, forecast, t_grid, float(cands.probability[j]))
@@ -566,7 +565,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         tail_used = tail_s is not None and idx == order[0]
         if tail_used and want_tail:
             if not cfg.selector.final_check:
-                tail_st = smooth_tail(idx, True, _Smoothed(plan, flags, qp_result, {}, False))
+                tail_st = smooth_tail(idx, True, qp_result)
                 tail_ok = True
             if tail_st is not None and tail_ok:
                 if plan is not tail_st.plan:  # (else the tail plan is driven as well: tail.driven)

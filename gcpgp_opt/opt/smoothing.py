@@ -618,19 +618,18 @@ class Smoother:
         rear = s - hl - s0  # object's rear edge relative to the ego rear axle
         ahead = rear > prm.front_length - 0.5
         relevant = on_path & ahead & ~obj.is_red_light[:, None]
-        s_brake = _braking_stations(t, v0, -sq.a_min_mps2, sq.j_max_mps3)
         follow = sq.merging == "follow"
         objs = np.flatnonzero(relevant.any(axis=1))
-        entry = np.array([int(np.argmax(relevant[o])) for o in objs], dtype=np.int64)
+        entry = np.argmax(relevant[objs], axis=1)  # first sample on the path ahead
         is_lead = relevant[objs, 0] & (obj.is_static[objs] | (np.abs(obj.dheading[objs, 0]) < np.pi / 3))
         is_merge = ~is_lead & follow & (np.abs(obj.dheading[objs, entry]) < np.pi / 3)
-        # leads, then (with merging: follow) merging objects, then crossing objects, whose conflict with the
-        # candidate is judged on the stations the lead / merge bounds leave it (a candidate slowed behind a merging
-        # car may no longer clear the crossing car it would have passed before)
-        order = np.concatenate([objs[is_lead], objs[is_merge], objs[~is_lead & ~is_merge]])
-        kinds = np.concatenate([np.full(int(is_lead.sum()), 0), np.full(int(is_merge.sum()), 1)])
-        kinds = np.concatenate([kinds, np.full(order.size - kinds.size, 2)])
-        for o, kind in zip(order, kinds, strict=True):
+        # leads (0), then (with merging: follow) merging objects (1), then crossing objects (2), whose conflict with
+        # the candidate is judged on the stations the lead / merge bounds leave it (a candidate slowed behind a
+        # merging car may no longer clear the crossing car it would have passed before)
+        kind_of = np.where(is_lead, 0, np.where(is_merge, 1, 2))
+        order = np.argsort(kind_of, kind="stable")
+        s_brake = _braking_stations(t, v0, -sq.a_min_mps2, sq.j_max_mps3) if is_merge.any() else None
+        for o, kind in zip(objs[order], kind_of[order], strict=True):
             mask = relevant[o]
             if kind == 0:
                 gap = sq.standstill_gap_m + sq.time_gap_s * np.maximum(va[o], 0.0)
@@ -654,7 +653,7 @@ class Smoother:
             )
             if not conflict.any():
                 continue  # the selected candidate passes before the object arrives or after it left
-            if kind == 1:
+            if kind == 1 and s_brake is not None:
                 # merging object (it enters the path driving along it): yielding means staying behind it from
                 # its entry on at the lead gap, a bound that rises as it drives on (the suffix minimum over the
                 # window: the ego's station never decreases), not a stop before its entry point
