@@ -104,6 +104,8 @@ cost:
     mode_probability: 0.5   # [-]
     consistency: 0.5        # [-]
   ttc_shifts_s: [0.0, 0.3, 0.6, 0.9]  # [s] constant-velocity look-ahead of the TTC term
+  ttc_projection: forecast            # objects at a shifted sample: forecast (its pose at t + shift) | constant_velocity
+                                      # (its pose at t carried on at its heading and speed, cone at t: nuPlan's TTC metric)
   progress_min_m: 0.1                 # [m] best progress below this -> full progress for all
   speed_tolerance_mps: 2.23           # [m/s] overspeed normaliser (nuPlan)
   route_deviation_scale_m: 2.0        # [m] mean |lateral offset| saturating the term

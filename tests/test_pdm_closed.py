@@ -143,6 +143,57 @@ def test_scorer_ttc_counts_an_object_until_the_proposal_collides_with_it() -> No
     assert sc.time_to_ttc_infraction_s[0] < sc.time_to_collision_s[0] - 0.5
 
 
+def _turning_away() -> ObjectForecast:
+    """A car ahead-left heading south across the ego lane at 5 m/s whose forecast turns east at once (y = 3)."""
+    f = objects([(1, int(AgentType.VEHICLE), 27.0, 3.0, 0.0, 5.0)])
+    heading = f.heading.copy()
+    heading[:, 0] = -0.5 * np.pi  # pointing across the ego lane now; along its lane from the next sample on
+    return ObjectForecast(
+        time_s=f.time_s,
+        track_id=f.track_id,
+        agent_type=f.agent_type,
+        is_static=f.is_static,
+        is_red_light=f.is_red_light,
+        x=f.x,
+        y=f.y,
+        heading=heading,
+        length=f.length,
+        width=f.width,
+        speed=f.speed,
+    )
+
+
+def test_scorer_ttc_constant_velocity_projection_follows_the_current_heading() -> None:
+    """nuPlan's TTC carries an object on at its current heading: the car pointing across the lane counts, though its
+    forecast turns away (``ttc_projection: constant_velocity``); the forecast projection misses it."""
+    g = road()
+    roll = rollout_line([0.0], [3.0])
+    f = _turning_away()
+    by_forecast = score_proposals(roll, f, context(g), PDMScorerConfig(ttc_projection="forecast"))
+    by_cv = score_proposals(roll, f, context(g), PDMScorerConfig(ttc_projection="constant_velocity"))
+    assert by_forecast.no_collision[0] == 1.0 and by_cv.no_collision[0] == 1.0
+    assert by_forecast.ttc[0] == 1.0
+    assert by_cv.ttc[0] == 0.0 and by_cv.time_to_ttc_infraction_s[0] == 0.0
+    # a stopped ego is never a TTC infraction (nuPlan: ego speed <= 0.005 m/s)
+    cv = PDMScorerConfig(ttc_projection="constant_velocity")
+    still = score_proposals(rollout_line([0.0], [0.0]), f, context(g), cv)
+    assert still.ttc[0] == 1.0
+
+
+@pytest.mark.parametrize("gap", [0.3, 20.0])
+def test_scorer_ttc_projections_agree_on_constant_velocity_forecasts(gap: float) -> None:
+    g = road()
+    x_front_end = 20.0 + 8.0 * 4.0 + PARAMS.front_length
+    for f in (
+        objects([(1, int(AgentType.VEHICLE), x_front_end + gap + 2.25, 0.0, 0.0, 0.0)]),
+        objects([(2, int(AgentType.VEHICLE), 20.0 + PARAMS.front_length + 12.0 + 2.25, 0.0, 0.0, 4.0)]),
+    ):
+        roll = rollout_line([0.0], [8.0])
+        a = score_proposals(roll, f, context(g), PDMScorerConfig(ttc_projection="forecast"))
+        b = score_proposals(roll, f, context(g), PDMScorerConfig(ttc_projection="constant_velocity"))
+        assert a.ttc[0] == b.ttc[0] and a.time_to_ttc_infraction_s[0] == b.time_to_ttc_infraction_s[0]
+
+
 def test_scorer_progress_normalised_by_best() -> None:
     g = road()
     sc = score_proposals(rollout_line([0.0, 0.0, 0.0], [2.0, 4.0, 8.0]), no_objects(), context(g))
@@ -158,6 +209,8 @@ def test_scorer_config_validation() -> None:
         PDMScorerConfig(direction_compliant_m=7.0)
     with pytest.raises(ValueError):
         PDMScorerConfig(weight_progress=0.0, weight_ttc=0.0, weight_comfort=0.0)
+    with pytest.raises(ValueError, match="ttc_projection"):
+        PDMScorerConfig(ttc_projection="lane")
 
 
 # ------------------------------------------------------------------------------------------------ planner

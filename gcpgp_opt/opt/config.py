@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from gcpgp_opt.config import CONFIG_DIR, config_from_dict, load_config
+from gcpgp_opt.planners.pdm_scorer import TTC_PROJECTIONS
 
 DEFAULT_CONFIG_PATH = CONFIG_DIR / "gcpgp_opt.yaml"
 
@@ -219,6 +220,8 @@ class CostConfig:
 
     weights: CostWeights = field(default_factory=CostWeights)
     ttc_shifts_s: tuple[float, ...] = (0.0, 0.3, 0.6, 0.9)  # [s] constant-velocity look-ahead of the TTC term
+    ttc_projection: str = "forecast"  # objects at a shifted sample: "forecast" (at t + shift) | "constant_velocity"
+    # (the forecast pose at t carried on at its heading and speed, cone at t: nuPlan's TTC metric)
     progress_min_m: float = 0.1  # [m] below this best progress every candidate gets full progress
     speed_tolerance_mps: float = 2.23  # [m/s] overspeed normaliser (nuPlan)
     route_deviation_scale_m: float = 2.0  # [m] mean |lateral offset| at which the term saturates
@@ -236,6 +239,8 @@ class CostConfig:
             raise ValueError("CostConfig.progress_reference_min_fraction must be in (0, 1]")
         if any(s < 0 for s in self.ttc_shifts_s):
             raise ValueError("CostConfig.ttc_shifts_s must be >= 0")
+        if self.ttc_projection not in TTC_PROJECTIONS:
+            raise ValueError(f"CostConfig.ttc_projection must be one of {TTC_PROJECTIONS}, got {self.ttc_projection!r}")
 
 
 @dataclass(frozen=True)

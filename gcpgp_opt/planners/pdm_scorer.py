@@ -41,6 +41,9 @@ from gcpgp_opt.planners.forecast import ObjectForecast
 from gcpgp_opt.sim.controller import BicycleRollout
 from gcpgp_opt.types import AgentType, BoolArray, FloatArray, VehicleParameters, wrap_angle
 
+TTC_PROJECTIONS = ("forecast", "constant_velocity")
+"""Where the TTC check puts an object at a shifted sample (:attr:`PDMScorerConfig.ttc_projection`)."""
+
 
 @dataclass(frozen=True)
 class PDMScorerConfig:
@@ -54,6 +57,9 @@ class PDMScorerConfig:
     direction_partial_m: float = 6.0  # [m] max wrong-way distance for gate 0.5
     progress_min_m: float = 0.1  # [m] normaliser floor of the best proposal's progress
     ttc_shifts_s: tuple[float, ...] = (0.0, 0.3, 0.6, 0.9)  # [s] constant-velocity look-ahead shifts
+    ttc_projection: str = "forecast"  # objects at a shifted sample: "forecast" (the forecast at t + shift, PDM's)
+    # | "constant_velocity" (the forecast pose at t carried on at its heading and speed, and the ahead / not-behind
+    # cone taken at t: what nuPlan's TTC metric does at every iteration; the same as "forecast" for CV forecasts)
 
     def __post_init__(self) -> None:
         for name in ("weight_progress", "weight_ttc", "weight_comfort"):
@@ -67,6 +73,8 @@ class PDMScorerConfig:
             raise ValueError("need 0 < direction_compliant_m <= direction_partial_m")
         if any(s < 0 for s in self.ttc_shifts_s):
             raise ValueError("ttc_shifts_s must be >= 0")
+        if self.ttc_projection not in TTC_PROJECTIONS:
+            raise ValueError(f"ttc_projection must be one of {TTC_PROJECTIONS}, got {self.ttc_projection!r}")
 
 
 @dataclass(frozen=True)
@@ -291,8 +299,14 @@ def score_proposals(
         kidx = np.minimum(np.arange(k)[None, :] + np.round(shifts / dt).astype(np.int64)[:, None], kf - 1)  # (S, K)
         sx = cx[None] + (speed * np.cos(h))[None] * shifts[:, None, None]  # (S, B, K)
         sy = cy[None] + (speed * np.sin(h))[None] * shifts[:, None, None]
-        ox = forecast.x[:, kidx]  # (O, S, K)
-        oy = forecast.y[:, kidx]
+        if cfg.ttc_projection == "constant_velocity":  # the pose at t carried on at its heading and speed
+            ov = np.where(static_obj, 0.0, forecast.speed)[:, None, None] * shifts[None, :, None]  # (O, S, 1)
+            oh = forecast.heading[:, None, :k]  # (O, 1, K)
+            ox = forecast.x[:, None, :k] + ov * np.cos(oh)  # (O, S, K)
+            oy = forecast.y[:, None, :k] + ov * np.sin(oh)
+        else:
+            ox = forecast.x[:, kidx]  # (O, S, K)
+            oy = forecast.y[:, kidx]
         dist = np.hypot(
             sx[..., None] - np.moveaxis(ox, 0, -1)[:, None], sy[..., None] - np.moveaxis(oy, 0, -1)[:, None]
         )
@@ -305,9 +319,17 @@ def score_proposals(
         si, bi, ki, oi = np.nonzero(cand)
         if len(si):
             ec = box_corners(sx[si, bi, ki], sy[si, bi, ki], h[bi, ki], p.length, p.width)
-            hit = boxes_overlap(ec, obj_c_all[oi, kidx[si, ki]])
-            si, bi, ki, oi = si[hit], bi[hit], ki[hit], oi[hit]
-            rel = obj_xy_all[oi, kidx[si, ki]] - np.stack([rollout.x[bi, ki], rollout.y[bi, ki]], axis=-1)
+            if cfg.ttc_projection == "constant_velocity":
+                oc = box_corners(
+                    ox[oi, si, ki], oy[oi, si, ki], forecast.heading[oi, ki], forecast.length[oi], forecast.width[oi]
+                )
+                hit = boxes_overlap(ec, oc)
+                si, bi, ki, oi = si[hit], bi[hit], ki[hit], oi[hit]
+                rel = obj_xy_all[oi, ki] - np.stack([rollout.x[bi, ki], rollout.y[bi, ki]], axis=-1)
+            else:
+                hit = boxes_overlap(ec, obj_c_all[oi, kidx[si, ki]])
+                si, bi, ki, oi = si[hit], bi[hit], ki[hit], oi[hit]
+                rel = obj_xy_all[oi, kidx[si, ki]] - np.stack([rollout.x[bi, ki], rollout.y[bi, ki]], axis=-1)
             bearing = np.abs(wrap_angle(np.arctan2(rel[:, 1], rel[:, 0]) - h[bi, ki]))
             counts = np.where(loose[bi, ki], bearing <= NOT_BEHIND_ANGLE_RAD, bearing < AHEAD_ANGLE_RAD)
             ttc_hit[bi[counts], ki[counts]] = True
