@@ -222,4 +222,7 @@ tail:                           # learned long-horizon tail (PDM-Hybrid split: d
   previous_weight: 0.9          # [-] mode_mean: weight of the previous tail in a first-order filter of its speed
   pin_s: 0.0                    # [s] the returned plan's speed QP keeps the driven plan's stations up to this (0 = no pin)
   mode_set: gated               # mode_mean over: gated (modes keeping every hard gate; none -> no tail) | all (every mode)
+  gap: drop                     # mode_mean with no mode in mode_set: drop (the second selection's candidate; the filter restarts
+                                # where none is used) | hold (the previous filtered tail carried on; kept through emergency steps)
+  hold_max_s: 1.0               # [s] gap hold: an older filtered tail is not carried on (the filter restarts)
   station_weight: 5.0           # [1/m^2] station tracking of the speed QP from start_s on (0 = speed_qp.w_s)

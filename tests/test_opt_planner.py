@@ -1169,6 +1169,42 @@ def test_mode_mean_tail_over_all_modes_or_only_the_gated_in(both_off: bool) -> N
         make_gcpgp_opt(**{"tail.mode_set": "some"})
 
 
+def test_tail_hold_carries_the_filtered_tail_on_from_the_ego_station() -> None:
+    p = make_gcpgp_opt(**{"tail.enabled": True, "tail.reference": "mode_mean", "tail.gap": "hold"})
+    t = np.arange(81) * 0.1
+    frame = object()
+    assert p._hold_tail(0.0, frame, 0.0, 81) is None  # type: ignore[arg-type]  # nothing to carry on yet
+    p._filter_tail(0.0, frame, 5.0 * t)  # type: ignore[arg-type]
+    held = p._hold_tail(0.1, frame, 0.6, 81)  # type: ignore[arg-type]
+    assert held is not None and held[0] == pytest.approx(0.6)
+    np.testing.assert_allclose(np.diff(held), 0.5, atol=1e-9)  # 5 m/s on, beyond the old end as well
+    # it is the filter's state: the next held step continues from it; another reference path has none
+    again = p._hold_tail(0.2, frame, 1.1, 81)  # type: ignore[arg-type]
+    assert again is not None and np.allclose(np.diff(again), 0.5)
+    assert p._hold_tail(0.3, object(), 1.6, 81) is None  # type: ignore[arg-type]
+    assert p._hold_tail(1.25, frame, 6.0, 81) is None  # type: ignore[arg-type]  # older than tail.hold_max_s (1 s)
+    with pytest.raises(ValueError, match="gap"):
+        make_gcpgp_opt(**{"tail.gap": "skip"})
+
+
+@pytest.mark.parametrize("gap", ["drop", "hold"])
+def test_tail_gap_step_without_gated_modes(gap: str) -> None:
+    """Step 1 has a gated-in mode (the mean tail is used); at step 2 every mode fails a gate: ``hold`` carries the
+    filtered tail on (``tail.held``), ``drop`` falls back to the second selection."""
+    sc = toy_scenario()
+    pred = _OffRoadSlowModePredictor(both_off=False)
+    p = _planner(sc, predictor=pred, **{"tail.enabled": True, "tail.reference": "mode_mean", "tail.gap": gap})
+    p.compute_planner_trajectory(_input(sc, 0))
+    assert p.step_report()["tail.held"] == 0.0 and p.step_report()["tail.used"] == 1.0
+    pred.both_off = True
+    traj = p.compute_planner_trajectory(_input(sc, 1))
+    _check_trajectory(traj, sc, p, 1)
+    rep = p.step_report()
+    assert rep["tail.held"] == (1.0 if gap == "hold" else 0.0)
+    if gap == "hold":
+        assert rep["tail.used"] == 1.0
+
+
 def test_emergency_hold_applies_only_within_its_window_after_an_emergency_stop(monkeypatch: pytest.MonkeyPatch) -> None:
     import gcpgp_opt.opt.planner as planner_mod
     from gcpgp_opt.opt.selector import select_candidate

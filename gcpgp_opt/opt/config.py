@@ -481,6 +481,11 @@ class TailConfig:
     mode_set: str = "gated"  # mode_mean over: gated (the modes that keep every hard gate; none -> no tail) | all
     # (every mode: the tail is a speed reference only, the speed QP bounds and the final check keep it safe, and
     # it does not jump between single surviving modes where most modes fail a gate)
+    gap: str = "drop"  # mode_mean with no mode in mode_set this step: drop (the second selection's candidate is the
+    # tail, the filter restarts where none is used) | hold (the previous filtered tail carried on from the ego's
+    # station: no plan-end jump for the one step, and the filter runs on; an emergency step keeps the filter's
+    # state instead of restarting it)
+    hold_max_s: float = 1.0  # [s] tail.gap hold: a filtered tail older than this is not carried on (restart)
     station_weight: float = 0.0  # [1/m^2] station-tracking weight of the speed QP from start_s on (smoothstep
     # over ramp_s; a second persistent QP): the plan ends where the tail ends even when the driven part changes;
     # 0 = speed_qp.w_s throughout (one QP)
@@ -490,10 +495,13 @@ class TailConfig:
         if not 0.0 <= self.previous_weight < 1.0:
             raise ValueError("TailConfig.previous_weight must be in [0, 1)")
         _non_negative(self, "station_weight", "pin_s")
+        _positive(self, "hold_max_s")
         if self.blend not in ("speed", "station"):
             raise ValueError(f"TailConfig.blend must be 'speed' or 'station', got {self.blend!r}")
         if self.mode_set not in ("gated", "all"):
             raise ValueError(f"TailConfig.mode_set must be 'gated' or 'all', got {self.mode_set!r}")
+        if self.gap not in ("drop", "hold"):
+            raise ValueError(f"TailConfig.gap must be 'drop' or 'hold', got {self.gap!r}")
         if self.reference not in TAIL_REFERENCES:
             raise ValueError(f"TailConfig.reference must be one of {TAIL_REFERENCES}, got {self.reference!r}")
         if not 0 < self.progress_reference_min_fraction <= 1:

@@ -395,7 +395,7 @@ class GCPGPOptPlanner(AbstractPlanner):
             rep["fallback.emergency_stop"] = 1.0
         # 4b. learned tail (``tail``): a second selection over the same scores, progress normalised by the
         # modes' expected progress; its stations become the speed reference from tail.start_s on
-        tail_s, tail_idx = None, -1
+        tail_s, tail_idx, tail_held = None, -1, False
         if cfg.tail.enabled and not sel.emergency and int(cands.kind[idx]) != int(CandidateKind.EMERGENCY):
             modes_in = np.flatnonzero(is_mode & ((scores.gate > 0) | (cfg.tail.mode_set == "all")))
             if cfg.tail.reference == "mode_mean" and modes_in.size:
@@ -405,7 +405,10 @@ class GCPGPOptPlanner(AbstractPlanner):
                 st_m = np.maximum.accumulate(frame.ref.project(xy_m)[0].reshape(modes_in.size, -1), axis=1)
                 tail_s = self._filter_tail(now, frame, np.maximum.accumulate(np.average(st_m, axis=0, weights=w_m)))
                 tail_idx = int(modes_in[np.argmax(w_m)])
-            else:
+            elif cfg.tail.reference == "mode_mean" and cfg.tail.gap == "hold" and self._prev_tail is not None:
+                tail_s = self._hold_tail(now, frame, s0, t_grid.shape[0])
+                tail_held = tail_s is not None
+            if tail_s is None:  # the second selection's candidate
                 tail_scores = with_progress_reference(
                     scores,
                     cands.probability,
@@ -418,8 +421,8 @@ class GCPGPOptPlanner(AbstractPlanner):
                     tail_idx = tsel.index
                     ts = frame.ref.project(np.stack([cands.x[tail_idx], cands.y[tail_idx]], axis=-1))[0]
                     tail_s = np.maximum.accumulate(ts)
-        if tail_s is None or cfg.tail.reference != "mode_mean":
-            self._prev_tail = None  # the filter restarts when the mean tail is not used
+        if cfg.tail.reference != "mode_mean" or (tail_s is None and cfg.tail.gap == "drop"):
+            self._prev_tail = None  # the filter restarts when the mean tail is not used (hold: kept, aged out)
         t5 = time.perf_counter()
         tm["scoring"] = t5 - t4
 
@@ -609,6 +612,7 @@ class GCPGPOptPlanner(AbstractPlanner):
                 "tail.driven": float(tail_driven),
                 "selected.crossing_go": float(went),
                 "tail.kind": float(cands.kind[tail_idx]) if tail_idx >= 0 else -1.0,
+                "tail.held": float(tail_held),
             }
         )
         self._report = rep
@@ -704,20 +708,40 @@ class GCPGPOptPlanner(AbstractPlanner):
         Restarts when the reference path is rebuilt.
         """
         w = self.config.tail.previous_weight
-        prev = self._prev_tail
+        shifted = self._shifted_tail(now, frame, tail_s.shape[0]) if w > 0 else None
         out = tail_s
-        if w > 0 and prev is not None and prev[1] is frame and now > prev[0]:
-            t_prev, _, s_prev = prev
-            dt = self.config.dt_s
-            t_abs = now + np.arange(tail_s.shape[0]) * dt
-            t_old = t_prev + np.arange(s_prev.shape[0]) * dt
-            v_end = (s_prev[-1] - s_prev[-2]) / dt
-            shifted = np.interp(t_abs, t_old, s_prev) + np.maximum(t_abs - t_old[-1], 0.0) * max(v_end, 0.0)
+        if shifted is not None:
             # the filtered tail keeps this step's start (the ego's station): only the increments are filtered
             inc = (1.0 - w) * np.diff(tail_s) + w * np.maximum(np.diff(shifted), 0.0)
             out = np.concatenate([tail_s[:1], tail_s[0] + np.cumsum(inc)])
         self._prev_tail = (now, frame, out)
         return out
+
+    def _hold_tail(self, now: float, frame: RouteFrame, s_start: float, n: int) -> FloatArray | None:
+        """``tail.gap: hold``: the previous filtered tail's increments (T,) [m] carried on from ``s_start`` (the
+        ego's station) for a step with no mode to average; it stays the filter's state. None when there is no
+        previous tail on this reference path."""
+        shifted = self._shifted_tail(now, frame, n)
+        if shifted is None:
+            return None
+        out = np.concatenate([[s_start], s_start + np.cumsum(np.maximum(np.diff(shifted), 0.0))])
+        self._prev_tail = (now, frame, out)
+        return out
+
+    def _shifted_tail(self, now: float, frame: RouteFrame, n: int) -> FloatArray | None:
+        """The previous filtered tail at this step's n absolute times (continued at its last speed beyond its
+        end); None without one on this reference path."""
+        prev = self._prev_tail
+        if prev is None or prev[1] is not frame or not now > prev[0]:
+            return None
+        if self.config.tail.gap == "hold" and now - prev[0] > self.config.tail.hold_max_s + 1e-9:
+            return None  # too old to carry on: the filter restarts
+        t_prev, _, s_prev = prev
+        dt = self.config.dt_s
+        t_abs = now + np.arange(n) * dt
+        t_old = t_prev + np.arange(s_prev.shape[0]) * dt
+        v_end = (s_prev[-1] - s_prev[-2]) / dt
+        return np.asarray(np.interp(t_abs, t_old, s_prev) + np.maximum(t_abs - t_old[-1], 0.0) * max(v_end, 0.0))
 
     def _blend_tail(self, cs: FloatArray, tail_s: FloatArray | None) -> FloatArray:
         """Stations (T,) that follow ``cs`` until ``tail.start_s`` and ``tail_s`` after the ramp (monotone).
