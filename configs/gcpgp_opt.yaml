@@ -104,7 +104,7 @@ cost:
     mode_probability: 0.5   # [-]
     consistency: 0.5        # [-]
   ttc_shifts_s: [0.0, 0.3, 0.6, 0.9]  # [s] constant-velocity look-ahead of the TTC term
-  ttc_projection: forecast            # objects at a shifted sample: forecast (its pose at t + shift) | constant_velocity
+  ttc_projection: forecast            # objects at a shifted sample: forecast (its pose at t + shift) | constant_velocity | both
                                       # (its pose at t carried on at its heading and speed, cone at t: nuPlan's TTC metric)
   progress_min_m: 0.1                 # [m] best progress below this -> full progress for all
   speed_tolerance_mps: 2.23           # [m/s] overspeed normaliser (nuPlan)
@@ -223,6 +223,6 @@ tail:                           # learned long-horizon tail (PDM-Hybrid split: d
   pin_s: 0.0                    # [s] the returned plan's speed QP keeps the driven plan's stations up to this (0 = no pin)
   mode_set: gated               # mode_mean over: gated (modes keeping every hard gate; none -> no tail) | all (every mode)
   gap: drop                     # mode_mean with no mode in mode_set: drop (the second selection's candidate; the filter restarts
-                                # where none is used) | hold (the previous filtered tail carried on; kept through emergency steps)
+                                # where none is used) | hold (the previous filtered tail carried on; emergency steps restart it)
   hold_max_s: 1.0               # [s] gap hold: an older filtered tail is not carried on (the filter restarts)
   station_weight: 5.0           # [1/m^2] station tracking of the speed QP from start_s on (0 = speed_qp.w_s)

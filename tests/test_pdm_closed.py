@@ -174,6 +174,8 @@ def test_scorer_ttc_constant_velocity_projection_follows_the_current_heading() -
     assert by_forecast.no_collision[0] == 1.0 and by_cv.no_collision[0] == 1.0
     assert by_forecast.ttc[0] == 1.0
     assert by_cv.ttc[0] == 0.0 and by_cv.time_to_ttc_infraction_s[0] == 0.0
+    both = score_proposals(roll, f, context(g), PDMScorerConfig(ttc_projection="both"))
+    assert both.ttc[0] == 0.0  # an infraction under either projection counts
     # a stopped ego is never a TTC infraction (nuPlan: ego speed <= 0.005 m/s)
     cv = PDMScorerConfig(ttc_projection="constant_velocity")
     still = score_proposals(rollout_line([0.0], [0.0]), f, context(g), cv)

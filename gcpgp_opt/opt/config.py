@@ -221,7 +221,7 @@ class CostConfig:
     weights: CostWeights = field(default_factory=CostWeights)
     ttc_shifts_s: tuple[float, ...] = (0.0, 0.3, 0.6, 0.9)  # [s] constant-velocity look-ahead of the TTC term
     ttc_projection: str = "forecast"  # objects at a shifted sample: "forecast" (at t + shift) | "constant_velocity"
-    # (the forecast pose at t carried on at its heading and speed, cone at t: nuPlan's TTC metric)
+    # (the forecast pose at t carried on at its heading and speed, cone at t: nuPlan's TTC metric) | "both" (either)
     progress_min_m: float = 0.1  # [m] below this best progress every candidate gets full progress
     speed_tolerance_mps: float = 2.23  # [m/s] overspeed normaliser (nuPlan)
     route_deviation_scale_m: float = 2.0  # [m] mean |lateral offset| at which the term saturates
@@ -483,8 +483,7 @@ class TailConfig:
     # it does not jump between single surviving modes where most modes fail a gate)
     gap: str = "drop"  # mode_mean with no mode in mode_set this step: drop (the second selection's candidate is the
     # tail, the filter restarts where none is used) | hold (the previous filtered tail carried on from the ego's
-    # station: no plan-end jump for the one step, and the filter runs on; an emergency step keeps the filter's
-    # state instead of restarting it)
+    # station: no plan-end jump for the one step, and the filter runs on; an emergency step still restarts it)
     hold_max_s: float = 1.0  # [s] tail.gap hold: a filtered tail older than this is not carried on (restart)
     station_weight: float = 0.0  # [1/m^2] station-tracking weight of the speed QP from start_s on (smoothstep
     # over ramp_s; a second persistent QP): the plan ends where the tail ends even when the driven part changes;

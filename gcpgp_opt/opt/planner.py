@@ -421,8 +421,10 @@ class GCPGPOptPlanner(AbstractPlanner):
                     tail_idx = tsel.index
                     ts = frame.ref.project(np.stack([cands.x[tail_idx], cands.y[tail_idx]], axis=-1))[0]
                     tail_s = np.maximum.accumulate(ts)
-        if cfg.tail.reference != "mode_mean" or (tail_s is None and cfg.tail.gap == "drop"):
-            self._prev_tail = None  # the filter restarts when the mean tail is not used (hold: kept, aged out)
+        if tail_s is None or cfg.tail.reference != "mode_mean":
+            # the filter restarts when the mean tail is not used (an emergency stop as well: a tail carried on
+            # through one made the ego resume too early in closed loop, seed 10)
+            self._prev_tail = None
         t5 = time.perf_counter()
         tm["scoring"] = t5 - t4
 

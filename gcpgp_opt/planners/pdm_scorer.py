@@ -41,7 +41,7 @@ from gcpgp_opt.planners.forecast import ObjectForecast
 from gcpgp_opt.sim.controller import BicycleRollout
 from gcpgp_opt.types import AgentType, BoolArray, FloatArray, VehicleParameters, wrap_angle
 
-TTC_PROJECTIONS = ("forecast", "constant_velocity")
+TTC_PROJECTIONS = ("forecast", "constant_velocity", "both")
 """Where the TTC check puts an object at a shifted sample (:attr:`PDMScorerConfig.ttc_projection`)."""
 
 
@@ -60,6 +60,7 @@ class PDMScorerConfig:
     ttc_projection: str = "forecast"  # objects at a shifted sample: "forecast" (the forecast at t + shift, PDM's)
     # | "constant_velocity" (the forecast pose at t carried on at its heading and speed, and the ahead / not-behind
     # cone taken at t: what nuPlan's TTC metric does at every iteration; the same as "forecast" for CV forecasts)
+    # | "both" (an infraction under either)
 
     def __post_init__(self) -> None:
         for name in ("weight_progress", "weight_ttc", "weight_comfort"):
@@ -290,7 +291,7 @@ def score_proposals(
         is_agent = int(forecast.agent_type[oi[j]]) != int(AgentType.STATIC)
         collision_gate[bi[j]] = min(collision_gate[bi[j]], 0.0 if is_agent else cfg.static_collision_score)
 
-    # ---- TTC: constant-velocity shifted footprints against the forecast at the shifted time
+    # ---- TTC: constant-velocity shifted footprints against the objects at the shifted time
     ttc_hit = np.zeros((b, k), bool)
     moving = speed > STOPPED_EGO_SPEED_MPS
     # an overlap at shift 0 is a collision, and collided objects are excluded from TTC: only positive shifts
@@ -299,37 +300,39 @@ def score_proposals(
         kidx = np.minimum(np.arange(k)[None, :] + np.round(shifts / dt).astype(np.int64)[:, None], kf - 1)  # (S, K)
         sx = cx[None] + (speed * np.cos(h))[None] * shifts[:, None, None]  # (S, B, K)
         sy = cy[None] + (speed * np.sin(h))[None] * shifts[:, None, None]
-        if cfg.ttc_projection == "constant_velocity":  # the pose at t carried on at its heading and speed
-            ov = np.where(static_obj, 0.0, forecast.speed)[:, None, None] * shifts[None, :, None]  # (O, S, 1)
-            oh = forecast.heading[:, None, :k]  # (O, 1, K)
-            ox = forecast.x[:, None, :k] + ov * np.cos(oh)  # (O, S, K)
-            oy = forecast.y[:, None, :k] + ov * np.sin(oh)
-        else:
-            ox = forecast.x[:, kidx]  # (O, S, K)
-            oy = forecast.y[:, kidx]
-        dist = np.hypot(
-            sx[..., None] - np.moveaxis(ox, 0, -1)[:, None], sy[..., None] - np.moveaxis(oy, 0, -1)[:, None]
-        )
-        cand = dist <= 0.5 * (ego_diag + obj_diag)  # (S, B, K, O) circle pre-check
         # an object leaves the TTC check from its first collision with that proposal on, not before it
         # (nuPlan: "collided tracks are excluded from later ... TTC checks")
         not_yet = ~(collided[:, None, :] & (np.arange(k)[None, :, None] >= hit_k[:, None, :]))  # (B, K, O)
-        cand &= (valid[None, None, :] & not_yet)[None]
-        cand &= moving[None, :, :, None]
-        si, bi, ki, oi = np.nonzero(cand)
-        if len(si):
+        for cv in {"forecast": (False,), "constant_velocity": (True,), "both": (False, True)}[cfg.ttc_projection]:
+            if cv:  # the pose at t carried on at its heading and speed; the cone taken at t
+                ov = np.where(static_obj, 0.0, forecast.speed)[:, None, None] * shifts[None, :, None]  # (O, S, 1)
+                oh = forecast.heading[:, None, :k]  # (O, 1, K)
+                ox = forecast.x[:, None, :k] + ov * np.cos(oh)  # (O, S, K)
+                oy = forecast.y[:, None, :k] + ov * np.sin(oh)
+            else:  # the forecast at t + shift
+                ox = forecast.x[:, kidx]  # (O, S, K)
+                oy = forecast.y[:, kidx]
+            dist = np.hypot(
+                sx[..., None] - np.moveaxis(ox, 0, -1)[:, None], sy[..., None] - np.moveaxis(oy, 0, -1)[:, None]
+            )
+            cand = dist <= 0.5 * (ego_diag + obj_diag)  # (S, B, K, O) circle pre-check
+            cand &= (valid[None, None, :] & not_yet)[None]
+            cand &= moving[None, :, :, None]
+            si, bi, ki, oi = np.nonzero(cand)
+            if not len(si):
+                continue
             ec = box_corners(sx[si, bi, ki], sy[si, bi, ki], h[bi, ki], p.length, p.width)
-            if cfg.ttc_projection == "constant_velocity":
+            if cv:
                 oc = box_corners(
                     ox[oi, si, ki], oy[oi, si, ki], forecast.heading[oi, ki], forecast.length[oi], forecast.width[oi]
                 )
-                hit = boxes_overlap(ec, oc)
-                si, bi, ki, oi = si[hit], bi[hit], ki[hit], oi[hit]
-                rel = obj_xy_all[oi, ki] - np.stack([rollout.x[bi, ki], rollout.y[bi, ki]], axis=-1)
+                at = ki  # the cone at the unshifted sample (the metric's iteration)
             else:
-                hit = boxes_overlap(ec, obj_c_all[oi, kidx[si, ki]])
-                si, bi, ki, oi = si[hit], bi[hit], ki[hit], oi[hit]
-                rel = obj_xy_all[oi, kidx[si, ki]] - np.stack([rollout.x[bi, ki], rollout.y[bi, ki]], axis=-1)
+                at = kidx[si, ki]
+                oc = obj_c_all[oi, at]
+            hit = boxes_overlap(ec, oc)
+            bi, ki, oi, at = bi[hit], ki[hit], oi[hit], at[hit]
+            rel = obj_xy_all[oi, at] - np.stack([rollout.x[bi, ki], rollout.y[bi, ki]], axis=-1)
             bearing = np.abs(wrap_angle(np.arctan2(rel[:, 1], rel[:, 0]) - h[bi, ki]))
             counts = np.where(loose[bi, ki], bearing <= NOT_BEHIND_ANGLE_RAD, bearing < AHEAD_ANGLE_RAD)
             ttc_hit[bi[counts], ki[counts]] = True
