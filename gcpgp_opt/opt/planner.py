@@ -422,8 +422,8 @@ class GCPGPOptPlanner(AbstractPlanner):
                     ts = frame.ref.project(np.stack([cands.x[tail_idx], cands.y[tail_idx]], axis=-1))[0]
                     tail_s = np.maximum.accumulate(ts)
         if tail_s is None or cfg.tail.reference != "mode_mean":
-            # the filter restarts when the mean tail is not used (an emergency stop as well: a tail carried on
-            # through one made the ego resume too early in closed loop, seed 10)
+            # the filter restarts when the mean tail is not used (after an emergency stop as well: carrying it on
+            # through one cost a TTC failure in seed 10's closed loop, si-s10-00020)
             self._prev_tail = None
         t5 = time.perf_counter()
         tm["scoring"] = t5 - t4

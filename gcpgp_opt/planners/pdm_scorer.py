@@ -15,7 +15,9 @@ sampled at the same times (plus the TTC shifts):
     proposal's value when that exceeds 0.1 m (else 1 for every proposal whose gates are non-zero);
   - TTC: 0 if the footprint shifted at constant velocity by 0 / 0.3 / 0.6 / 0.9 s overlaps an object (at the
     shifted time) that is ahead (< 30 deg) — or not behind (<= 150 deg) when the ego is in an intersection,
-    off the route or off the drivable area; stopped ego (<= 0.005 m/s) never infringes;
+    off the route or off the drivable area; stopped ego (<= 0.005 m/s) never infringes. ``ttc_projection``
+    places the object: its forecast at the shifted time (PDM's), or its forecast pose now carried on at its
+    heading and speed with the cone taken now (nuPlan's TTC metric; the same for constant-velocity forecasts);
   - comfort: nuPlan's six comfort bounds on the simulated states, computed by :mod:`gcpgp_opt.metrics.comfort`
     so planner and evaluator judge comfort identically.
 
