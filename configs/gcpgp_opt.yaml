@@ -46,12 +46,13 @@
 # (first form, without the 1 s age limit) and 75.8 / 0.560 -> 75.8 / 0.493 m; CLS-NR seed 10 / 11 96.74 / 96.24 ->
 # 96.74 / 95.64 (si-s11-00015 loses TTC, as under tail.mode_set all). It was made the default on these figures, then
 # measured on seed 0: OLS 80.3 -> 79.5, TPI 0.626 -> 0.523 m (the issue's target met), but CLS-NR 96.44 -> 95.41 and
-# CLS-R 95.72 -> 94.83 with an at-fault collision (si-s0-00077) and one more TTC failure; closed loop weighs more, so
-# drop stays the default (a choice made after seeing seed 0). A form that also kept the filter through emergency
-# stops: seed 10 CLS-NR 95.96 (si-s10-00020 loses TTC: one emergency-stop step, then on again), seed 11 95.67. Kept
-# off as well: cost.ttc_projection constant_velocity (nuPlan's own projection of the objects; CLS-NR seed 10 / 11:
-# 95.83 / 96.26, a new at-fault collision on si-s10-00029) and both (with gap hold: seed 10 95.80, the same
-# collision), speed_qp.a_max_mps2 1.6 (with constant_velocity, seed 10: 95.69: progress not higher).
+# CLS-R 95.72 -> 94.83 with an at-fault collision in each (NR si-s0-00077, R si-s0-00085) and a TTC failure more;
+# closed loop weighs more, so drop stays the default (a choice made after seeing seed 0). A form that also kept the
+# filter through emergency stops: seed 10 CLS-NR 95.96 (si-s10-00020 loses TTC: one emergency-stop step, then on
+# again), seed 11 95.67. Kept off as well: cost.ttc_projection constant_velocity (nuPlan's own projection of the
+# objects; CLS-NR seed 10 / 11: 95.83 / 96.26, a new at-fault collision on si-s10-00029) and both (with gap hold: seed
+# 10 95.80, the same collision), speed_qp.a_max_mps2 1.6 (with constant_velocity, seed 10: 95.69: progress not
+# higher).
 
 horizon_s: 8.0               # [s] output horizon (nuPlan needs >= 8 s)
 dt_s: 0.1                    # [s] output step (81 samples)
