@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
@@ -148,19 +149,7 @@ def _turning_away() -> ObjectForecast:
     f = objects([(1, int(AgentType.VEHICLE), 27.0, 3.0, 0.0, 5.0)])
     heading = f.heading.copy()
     heading[:, 0] = -0.5 * np.pi  # pointing across the ego lane now; along its lane from the next sample on
-    return ObjectForecast(
-        time_s=f.time_s,
-        track_id=f.track_id,
-        agent_type=f.agent_type,
-        is_static=f.is_static,
-        is_red_light=f.is_red_light,
-        x=f.x,
-        y=f.y,
-        heading=heading,
-        length=f.length,
-        width=f.width,
-        speed=f.speed,
-    )
+    return dataclasses.replace(f, heading=heading)
 
 
 def test_scorer_ttc_constant_velocity_projection_follows_the_current_heading() -> None:
