@@ -221,6 +221,8 @@ casadi:
 initial_state:
   replan_velocity_deviation_mps: 0.5  # [m/s] |planned - measured| above this -> start from the measurement
   replan_position_deviation_m: 1.5    # [m] pose deviation above this -> start from the measurement
+  reference: driven                   # plan the rule compares with / starts from: driven (the selection's plan, the
+                                      # planner's own state) | returned (handed to the controller: with the decoupled tail)
 
 tail:                           # learned long-horizon tail (PDM-Hybrid split: drive the cost-based plan, forecast with the model)
   enabled: true                 # [bool] a second selection (progress / the modes' expected progress) sets the speed reference ...

@@ -71,6 +71,7 @@ def test_unknown_top_level_section(tmp_path: Path) -> None:
         ("limits", "emergency_j_max_mps3", 1.0, "emergency_j_max_mps3"),
         ("forecast", "lane_max_lateral_m", 0.0, "lane_max_lateral_m"),
         ("cost", "ttc_projection", "lane", "ttc_projection"),
+        ("initial_state", "reference", "tracked", "reference"),
     ],
 )
 def test_range_and_type_errors(tmp_path: Path, section: str, key: str, value: object, match: str) -> None:

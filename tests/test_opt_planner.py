@@ -575,6 +575,46 @@ def test_replanning_starts_from_the_measured_speed_and_acceleration() -> None:
     assert not replanned2 and v2 == pytest.approx(v_plan)
 
 
+@pytest.mark.parametrize("reference", ["driven", "returned"])
+def test_initial_state_reference_picks_the_driven_or_the_returned_plan(reference: str) -> None:
+    sc = toy_scenario(lead_gap_m=None)
+    p = _planner(sc, **NO_PRED, **{"initial_state.reference": reference})
+    p.compute_planner_trajectory(_input(sc, 0))
+    assert p._prev_traj is not None and p._prev_returned is not None
+    # a returned plan 0.3 m/s faster than the driven one (what the decoupled tail does): the rule compares the
+    # measurement with, and starts from, the plan named by initial_state.reference
+    faster = dataclasses.replace(p._prev_returned, velocity=p._prev_returned.velocity + 0.3)
+    p._prev_returned, p._prev_returned_qp = faster, None
+    xy = (float(p._prev_traj.x[1]), float(p._prev_traj.y[1]))
+    v_driven = float(np.interp(0.1, p._prev_traj.time_s, p._prev_traj.velocity))
+    v, _, replanned = p._initial_state(0.1, *xy, v_driven + 0.3, 0.0)
+    assert not replanned  # within 0.5 m/s of either plan
+    assert v == pytest.approx(v_driven + (0.3 if reference == "returned" else 0.0))
+    # 0.6 m/s above the driven plan is a replan under driven only (0.3 m/s off the returned one)
+    v2, _, replanned2 = p._initial_state(0.1, *xy, v_driven + 0.6, 0.0)
+    assert replanned2 is (reference == "driven")
+    assert v2 == pytest.approx(v_driven + (0.3 if reference == "returned" else 0.6))
+
+
+def test_after_an_exception_the_next_step_starts_from_the_measured_state(monkeypatch: pytest.MonkeyPatch) -> None:
+    sc = toy_scenario(lead_gap_m=None)
+    p = _planner(sc, **NO_PRED)
+    p.compute_planner_trajectory(_input(sc, 0))
+
+    def boom(*args: Any, **kwargs: Any) -> None:
+        raise RuntimeError("injected")
+
+    monkeypatch.setattr(p, "_plan", boom)
+    traj = p.compute_planner_trajectory(_input(sc, 1))
+    assert p.step_report()["fallback.exception"] == 1.0 and "injected" in str(p.last_error)
+    assert traj.is_finite() and np.all(np.diff(traj.velocity) <= 1e-9)  # a braking trajectory
+    # the braking plan is a reflex like an emergency stop: no earlier speed-QP state survives it
+    assert p._prev_emergency and p._prev_qp is None and p._prev_returned is traj
+    xy = (float(traj.x[1]), float(traj.y[1]))
+    v_plan = float(np.interp(0.1, traj.time_s, traj.velocity))
+    assert p._initial_state(0.2, *xy, v_plan, -0.4) == (v_plan, -0.4, True)
+
+
 @pytest.mark.parametrize("speed", [0.0, 10.0])
 def test_path_approaches_an_offset_candidate_without_a_swerve(speed: float) -> None:
     # PDM-style proposal 1 m to the left of the centreline from its first pose on, ego on the centreline: the

@@ -513,9 +513,13 @@ class InitialStateConfig:
 
     replan_velocity_deviation_mps: float = 0.5  # [m/s]
     replan_position_deviation_m: float = 1.5  # [m]
+    reference: str = "driven"  # the plan the rule compares with and starts from: driven (the selection's plan, the
+    # planner's own state) | returned (the plan handed to the controller; differs from driven by the decoupled tail)
 
     def __post_init__(self) -> None:
         _positive(self, "replan_velocity_deviation_mps", "replan_position_deviation_m")
+        if self.reference not in ("driven", "returned"):
+            raise ValueError(f"InitialStateConfig.reference must be 'driven' or 'returned', got {self.reference!r}")
 
 
 @dataclass(frozen=True)

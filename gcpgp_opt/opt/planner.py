@@ -198,6 +198,8 @@ class GCPGPOptPlanner(AbstractPlanner):
         self._context: ScoringContext | None = None
         self._collided: set[int] = set()
         self._prev_traj: Trajectory | None = None
+        self._prev_returned: Trajectory | None = None  # the plan last handed to the controller
+        self._prev_returned_qp: SpeedQPResult | None = None
         self._prev_time: float = 0.0
         self._prev_qp: SpeedQPResult | None = None
         self._prev_probability: float = self.config.predictor.rule_based_probability
@@ -592,6 +594,8 @@ class GCPGPOptPlanner(AbstractPlanner):
             rep[f"violations.{k}"] = val
         self._prev_traj, self._prev_time = (traj if out_plan is plan else _trajectory(plan)), now
         self._prev_qp = qp_result
+        self._prev_returned = traj
+        self._prev_returned_qp = tail_st.qp_result if (out_plan is not plan and tail_st is not None) else qp_result
         self._prev_probability = float(cands.probability[idx])
         self._prev_emergency = bool(rep["fallback.emergency_stop"] > 0)
         if not self._prev_emergency:
@@ -933,17 +937,19 @@ class GCPGPOptPlanner(AbstractPlanner):
         """(v0, a0, replanned): the previous plan at now unless it deviates (Autoware) or was an emergency stop
         (which the controller follows with a lag), else the measured state."""
         ic = self.config.initial_state
-        prev = self._prev_traj
+        prev, prev_qp = self._prev_traj, self._prev_qp
+        if ic.reference == "returned":
+            prev, prev_qp = self._prev_returned, self._prev_returned_qp
         if prev is None or not (0.0 <= now - self._prev_time <= float(prev.time_s[-1])):
             return max(v, 0.0), a, False
         p = sample_trajectory(prev, [now - self._prev_time])
         dev_v = abs(float(p["velocity"][0]) - v)
         dev_p = float(np.hypot(float(p["x"][0]) - x, float(p["y"][0]) - y))
         a_prev = float(p["acceleration"][0])
-        if self._prev_qp is not None:
+        if prev_qp is not None:
             # the speed QP's own (smooth) acceleration: ruckig's fixed-duration segments may start with a short
             # jerk reversal, and feeding that back every cycle would ratchet the acceleration down
-            _, _, a_qp = self._prev_qp.sample(np.array([now - self._prev_time]))
+            _, _, a_qp = prev_qp.sample(np.array([now - self._prev_time]))
             a_prev = float(a_qp[0])
         if self._prev_emergency or dev_v > ic.replan_velocity_deviation_mps or dev_p > ic.replan_position_deviation_m:
             # the vehicle did not follow the plan: start from its measured state (speed and acceleration; the
@@ -1012,6 +1018,11 @@ class GCPGPOptPlanner(AbstractPlanner):
             pdm,
         )
         self._prev_traj, self._prev_time = traj, float(current_input.time_s)
+        # a braking reflex like an emergency stop: the next step starts from the measured state (never from a
+        # speed-QP plan of an earlier step)
+        self._prev_qp = self._prev_returned_qp = None
+        self._prev_returned = traj
+        self._prev_emergency = True
         return traj
 
 
