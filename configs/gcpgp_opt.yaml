@@ -53,6 +53,19 @@
 # objects; CLS-NR seed 10 / 11: 95.83 / 96.26, a new at-fault collision on si-s10-00029) and both (with gap hold: seed
 # 10 95.80, the same collision), speed_qp.a_max_mps2 1.6 (with constant_velocity, seed 10: 95.69: progress not
 # higher).
+# Session 10 (seed 10: 40 CLS-NR; seed 11: 60 CLS-NR; seed 7: 20 open loop; seed 10: 12 open loop). Progress, the
+# largest steady loss against PDM-Closed (seed 10 / 11: 97.1 / 96.7 % of the expert's, PDM-Closed 100 %), comes from the
+# selector: under progress_reference predictor every candidate within 0.8 x the best gated progress has a progress cost
+# of 0, so the consistency term keeps re-selecting the previous plan and its slow acceleration (seed 10 si-s10-00027:
+# the fastest IDM proposal loses 0.03 on consistency alone). Measured, none shipped (baseline CLS-NR 96.74 / 96.27, open
+# loop OLS / TPI 83.48 / 0.554 and 75.77 / 0.560): progress_reference best (PDM's): CLS-NR 98.29 (progress 99.5 %) /
+# 94.84 (progress 98.2 %, two at-fault collisions: si-s11-00001, si-s11-00037), open loop 82.37 / 0.596 and 69.31 / 0.590;
+# progress_reference_min_fraction 0.9: CLS-NR seed 10 97.29 (progress 98.8 %), open loop 83.13 / 0.591 and 75.50 / 0.630.
+# initial_state.reference returned (code + key): the Autoware rule compares with the plan the controller follows
+# (with the decoupled tail, the driven plan lags it: seed 11 si-s11-00005 accelerates at 0.85 m/s^2 while its plan
+# starts 0.2 m/s below the ego): CLS-NR seed 10 97.24 (progress 97.2 %); with ruckig.knot_times_s every 0.1 s up to 1 s
+# (ruckig's fixed-duration first segment dips from a0 = 1.1 to 0.5 m/s^2 before reaching the QP's 1.2): 96.98 (97.8 %);
+# the knots alone 96.07 (97.4 %). Seed-11 / open-loop figures of returned: in issue #5's session-10 note.
 
 horizon_s: 8.0               # [s] output horizon (nuPlan needs >= 8 s)
 dt_s: 0.1                    # [s] output step (81 samples)
