@@ -65,7 +65,8 @@
 # (with the decoupled tail, the driven plan lags it: seed 11 si-s11-00005 accelerates at 0.85 m/s^2 while its plan
 # starts 0.2 m/s below the ego): CLS-NR seed 10 97.24 (progress 97.2 %); with ruckig.knot_times_s every 0.1 s up to 1 s
 # (ruckig's fixed-duration first segment dips from a0 = 1.1 to 0.5 m/s^2 before reaching the QP's 1.2): 96.98 (97.8 %);
-# the knots alone 96.07 (97.4 %). Seed-11 / open-loop figures of returned: in issue #5's session-10 note.
+# the knots alone 96.07 (97.4 %). returned on seed 11: CLS-NR 95.03 (progress 96.1 %, 5 TTC failures), open loop seed 7
+# 83.29 / 0.586: off.
 
 horizon_s: 8.0               # [s] output horizon (nuPlan needs >= 8 s)
 dt_s: 0.1                    # [s] output step (81 samples)
