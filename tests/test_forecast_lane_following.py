@@ -139,3 +139,81 @@ def test_by_default_only_objects_in_junctions_follow_their_lane(junction: LaneGr
     th = np.pi / 4
     _, lf2, moved2 = _forecast(junction, _track(R * np.sin(th), R - R * np.cos(th), th, 5.0))
     assert moved2 == 1 and lf2.x[0, -1] == pytest.approx(R, abs=0.3)
+
+
+def _accelerating_track(x: float, speed: float, accel: float, heading: float = 0.0) -> AgentTracks:
+    """One vehicle on y = 0 whose speed changed at ``accel`` [m/s^2] over its 2 s history, ending at ``speed``."""
+    n = 21
+    tt = (np.arange(n) - (n - 1)) * 0.1
+    v = np.maximum(speed + accel * tt, 0.0)
+    s = x + speed * tt + 0.5 * accel * tt**2
+    one = np.ones((1, n))
+    return AgentTracks(
+        track_id=np.array([7]),
+        agent_type=np.array([0]),
+        x=(s * np.cos(heading))[None],
+        y=(s * np.sin(heading))[None],
+        heading=np.full((1, n), heading),
+        vx=(v * np.cos(heading))[None],
+        vy=(v * np.sin(heading))[None],
+        length=4.5 * one,
+        width=2.0 * one,
+        valid=np.ones((1, n), bool),
+    )
+
+
+def test_travel_distance_of_the_decaying_acceleration() -> None:
+    from gcpgp_opt.planners.forecast import _travel
+
+    assert np.allclose(_travel(5.0, 2.0, T, 0.0), 5.0 * T)  # tau 0: constant speed
+    assert np.allclose(_travel(5.0, 0.0, T, 2.0), 5.0 * T)
+    tau = 2.0
+    d = _travel(5.0, 1.0, T, tau)
+    expected = 5.0 * T + tau * (T - tau * (1.0 - np.exp(-T / tau)))
+    assert np.allclose(d, expected)
+    # the speed gain is bounded by a tau (= 2 m/s): never more than 2 m/s x t ahead of constant speed
+    assert np.all(d - 5.0 * T <= 2.0 * T + 1e-9) and d[-1] - 40.0 > 0.5 * 1.0 * 8.0**2 / 4
+    # braking: it stops where the speed reaches 0 and stays (never backwards)
+    stop = _travel(3.0, -3.0, T, 10.0)
+    assert np.all(np.diff(stop) >= 0.0) and stop[-1] == pytest.approx(stop[40])
+    assert stop[-1] < 3.0 * 1.5  # roughly v^2 / 2a = 1.5 m with the slowly decaying deceleration
+
+
+@pytest.mark.parametrize("accel", [1.5, -1.5])
+def test_acceleration_forecast_on_and_off_the_lane(junction: LaneGraph, accel: float) -> None:
+    # on the approach lane (not a junction: junctions_only moves it straight on) and off the map alike
+    for y in (0.0, 30.0):
+        agents = _accelerating_track(-50.0, 6.0, accel)
+        agents = AgentTracks(**{**{f: getattr(agents, f) for f in agents.__dataclass_fields__}, "y": agents.y + y})
+        cv = constant_velocity_forecast(agents, (0.0, 0.0), T, radius=200.0)
+        lf, _ = lane_following_forecast(junction, agents, cv, LaneFollowingConfig(accel_decay_s=2.0))
+        k = 20  # 2 s
+        expected = 6.0 * 2.0 + accel * 2.0 * (2.0 - 2.0 * (1.0 - np.exp(-1.0)))
+        assert lf.x[0, k] - agents.x[0, -1] == pytest.approx(expected, abs=0.05)
+        assert np.allclose(lf.y[0], y, atol=1e-6)
+        # constant speed without it
+        lf0, _ = lane_following_forecast(junction, agents, cv, LaneFollowingConfig())
+        assert lf0.x[0, k] - agents.x[0, -1] == pytest.approx(12.0, abs=0.05)
+    with pytest.raises(ValueError, match="accel_decay_s"):
+        LaneFollowingConfig(accel_decay_s=-1.0)
+
+
+def test_lane_hold_keeps_last_steps_lane_while_it_matches(junction: LaneGraph) -> None:
+    from gcpgp_opt.planners.forecast import ForecastMemory, lane_following_forecast_tracked
+
+    # just past the split, 0.1 m right of the straight connector: nearer to "s" than to the left arc (0.13 m to
+    # the left there), both within the match limits, so without memory the straight one is taken
+    agents = _track(2.0, -0.1, 0.05, 6.0)
+    cv = constant_velocity_forecast(agents, (0.0, 0.0), T, radius=200.0)
+    free, _, mem = lane_following_forecast_tracked(junction, agents, cv, LaneFollowingConfig(), ForecastMemory())
+    assert mem.lanes == {7: "s"} and free.y[0, -1] == pytest.approx(0.0, abs=0.01)
+    held_cfg = LaneFollowingConfig(hold_lane=True)
+    prev = ForecastMemory({7: "l"})  # last step it was matched to the left connector
+    held, _, mem2 = lane_following_forecast_tracked(junction, agents, cv, held_cfg, prev)
+    assert mem2.lanes == {7: "l"} and held.y[0, -1] > 10.0  # it goes on turning left
+    # without hold_lane the memory is ignored
+    again, _, mem3 = lane_following_forecast_tracked(junction, agents, cv, LaneFollowingConfig(), prev)
+    assert mem3.lanes == {7: "s"} and np.array_equal(again.y, free.y)
+    # memory of the approach lane "a" (no longer matching): a successor of it that matches is taken, nearest first
+    _, _, mem4 = lane_following_forecast_tracked(junction, agents, cv, held_cfg, ForecastMemory({7: "a"}))
+    assert mem4.lanes[7] in ("s", "l")

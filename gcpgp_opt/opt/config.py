@@ -93,6 +93,8 @@ class ForecastConfig:
     lane_offset_decay_s: float = 2.0  # [s] lateral offset from the centreline decays over this
     lane_junctions_only: bool = True  # move only objects in junctions / on connectors / turning along their lane
     lane_turning_yaw_rate_radps: float = 0.1  # [rad/s] yaw rate that counts as turning
+    lane_hold: bool = False  # [bool] a track keeps last step's lane (or a successor of it) while it matches
+    accel_decay_s: float = 0.0  # [s] moving vehicles' current acceleration decays over this (0 = constant speed)
 
     def __post_init__(self) -> None:
         from gcpgp_opt.planners.forecast import FORECAST_MODES
@@ -109,7 +111,7 @@ class ForecastConfig:
             "lane_offset_decay_s",
             "lane_turning_yaw_rate_radps",
         )
-        _non_negative(self, "lane_min_speed_mps")
+        _non_negative(self, "lane_min_speed_mps", "accel_decay_s")
         if min(self.max_vehicles, self.max_pedestrians, self.max_bicycles, self.max_static) < 0:
             raise ValueError("ForecastConfig caps must be >= 0")
 
@@ -125,6 +127,8 @@ class ForecastConfig:
             offset_decay_s=self.lane_offset_decay_s,
             junctions_only=self.lane_junctions_only,
             turning_yaw_rate_radps=self.lane_turning_yaw_rate_radps,
+            hold_lane=self.lane_hold,
+            accel_decay_s=self.accel_decay_s,
         )
 
 

@@ -89,7 +89,7 @@ from gcpgp_opt.opt.smoothing import (
 )
 from gcpgp_opt.planners.base import AbstractPlanner, PlannerInitialization, PlannerInput
 from gcpgp_opt.planners.centerline import CenterlineError, RoutePath, route_centerline
-from gcpgp_opt.planners.forecast import ObjectForecast, step_forecast
+from gcpgp_opt.planners.forecast import ForecastMemory, ObjectForecast, step_forecast_tracked
 from gcpgp_opt.planners.pdm_closed import PDMClosedConfig, braking_trajectory
 from gcpgp_opt.planners.pdm_scorer import ScoringContext
 from gcpgp_opt.sim.bicycle import BicycleState, KinematicBicycle
@@ -197,6 +197,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         self._frame: RouteFrame | None = None
         self._context: ScoringContext | None = None
         self._collided: set[int] = set()
+        self._forecast_memory = ForecastMemory()  # lane associations of the previous step's forecast
         self._prev_traj: Trajectory | None = None
         self._prev_returned: Trajectory | None = None  # the plan last handed to the controller
         self._prev_returned_qp: SpeedQPResult | None = None
@@ -886,7 +887,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         assert self._init is not None
         fc = self.config.forecast
         params = self._init.ego_params
-        return step_forecast(
+        objects, self._forecast_memory = step_forecast_tracked(
             self._init.map,
             self._init.route.on_route_lane_ids,
             current_input.agent_history,
@@ -905,7 +906,9 @@ class GCPGPOptPlanner(AbstractPlanner):
             red_light_depth=fc.red_light_depth_m,
             mode=fc.mode,
             lane_following=self._lane_following,
+            memory=self._forecast_memory,
         )
+        return objects
 
     def _predict(
         self, current_input: PlannerInput, pose: tuple[float, float, float], speed: float, t_grid: FloatArray

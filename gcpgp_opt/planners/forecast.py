@@ -20,8 +20,8 @@ so the planners and the evaluator share one implementation.
 
 from __future__ import annotations
 
-from collections.abc import Collection, Sequence
-from dataclasses import dataclass
+from collections.abc import Collection, Mapping, Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -186,6 +186,17 @@ class LaneFollowingConfig:
             ordinary lanes keep the constant-velocity path, which there agrees with the lane anyway and does not
             depend on a lane match in dense traffic.
         turning_yaw_rate_radps: [rad/s] yaw rate that counts as turning.
+        hold_lane: lane-association hysteresis (needs a :class:`ForecastMemory`): a track keeps the lane it was
+            matched to at the previous step while that lane still matches, else it moves on to a matching
+            successor of it, before the nearest matching lane is taken. Overlapping connectors at a junction
+            entry otherwise swap "nearest" from one step to the next and the forecast flips between turning and
+            going straight.
+        accel_decay_s: [s] 0 = constant speed; else the track's current acceleration (its speed change over
+            ``yaw_window_s``, clipped to [``accel_min_mps2``, ``accel_max_mps2``]) decays with this time constant:
+            v(t) = v0 + a0 tau (1 - exp(-t / tau)), never below 0 (moving vehicles and bicycles, along their lane
+            where matched, else along their heading). An accelerating car leaving a junction is otherwise
+            forecast metres behind where it will be.
+        accel_min_mps2, accel_max_mps2: [m/s^2] bounds of the estimated acceleration.
     """
 
     max_lateral_m: float = 1.5
@@ -195,6 +206,10 @@ class LaneFollowingConfig:
     offset_decay_s: float = 2.0
     junctions_only: bool = True
     turning_yaw_rate_radps: float = 0.1
+    hold_lane: bool = False
+    accel_decay_s: float = 0.0
+    accel_min_mps2: float = -4.0
+    accel_max_mps2: float = 3.0
 
     def __post_init__(self) -> None:
         for name in ("max_lateral_m", "max_heading_rad", "yaw_window_s", "offset_decay_s", "turning_yaw_rate_radps"):
@@ -202,6 +217,10 @@ class LaneFollowingConfig:
                 raise ValueError(f"LaneFollowingConfig.{name} must be > 0, got {getattr(self, name)}")
         if not self.min_speed_mps >= 0:
             raise ValueError(f"LaneFollowingConfig.min_speed_mps must be >= 0, got {self.min_speed_mps}")
+        if not self.accel_decay_s >= 0:
+            raise ValueError(f"LaneFollowingConfig.accel_decay_s must be >= 0, got {self.accel_decay_s}")
+        if not self.accel_min_mps2 <= 0 <= self.accel_max_mps2:
+            raise ValueError("LaneFollowingConfig needs accel_min_mps2 <= 0 <= accel_max_mps2")
 
 
 def _turn_angle(centerline: FloatArray) -> float:
@@ -255,6 +274,44 @@ def _sample_polyline(poly: FloatArray, dist: FloatArray) -> tuple[FloatArray, Fl
     return x, y, heads[i]
 
 
+@dataclass(frozen=True)
+class ForecastMemory:
+    """What a forecast carries from one planning step to the next (returned by :func:`step_forecast_tracked`).
+
+    Attributes:
+        lanes: track id -> the lane the track was matched to at that step (lane-association hysteresis).
+    """
+
+    lanes: Mapping[int, str] = field(default_factory=dict)
+
+
+def _travel(speed: float, accel: float, t: FloatArray, tau: float) -> FloatArray:
+    """[m] distance covered at times ``t`` (K,) from ``speed`` with a decaying ``accel`` (tau [s]; 0 = none)."""
+    if tau <= 0.0 or accel == 0.0:
+        return np.asarray(speed * t, np.float64)
+    e = np.exp(-t / tau)
+    v = speed + accel * tau * (1.0 - e)
+    d = speed * t + accel * tau * (t - tau * (1.0 - e))
+    if np.any(v < 0.0):  # stops: the distance stays where the speed reached 0
+        k = int(np.argmax(v < 0.0))
+        d = d.copy()
+        d[k:] = d[k - 1] if k > 0 else 0.0
+    return np.asarray(np.maximum.accumulate(np.maximum(d, 0.0)), np.float64)
+
+
+def _pick_lane(graph: LaneGraph, matches: Sequence[str], previous: str | None) -> str:
+    """The matched lane to follow: the previous one, else a successor of it, else the nearest (matches[0])."""
+    if previous is not None:
+        if previous in matches:
+            return previous
+        prev_lane = graph.lanes.get(previous)
+        if prev_lane is not None:
+            for lid in matches:  # nearest first
+                if lid in prev_lane.successors:
+                    return lid
+    return matches[0]
+
+
 def lane_following_forecast(
     graph: LaneGraph,
     agents: AgentTracks,
@@ -272,10 +329,27 @@ def lane_following_forecast(
     Returns:
         (forecast, number of objects moved along a lane).
     """
+    out, moved, _ = lane_following_forecast_tracked(graph, agents, base, config, ForecastMemory())
+    return out, moved
+
+
+def lane_following_forecast_tracked(
+    graph: LaneGraph,
+    agents: AgentTracks,
+    base: ObjectForecast,
+    config: LaneFollowingConfig | None,
+    memory: ForecastMemory,
+) -> tuple[ObjectForecast, int, ForecastMemory]:
+    """:func:`lane_following_forecast` with the previous step's lane associations (``config.hold_lane``).
+
+    Returns:
+        (forecast, number of objects moved along a lane, this step's associations).
+    """
     cfg = config or LaneFollowingConfig()
     t = base.time_s
+    lanes: dict[int, str] = {}
     if base.num_objects == 0:
-        return base, 0
+        return base, 0, ForecastMemory(lanes)
     k = agents.num_steps - 1
     row = {int(tid): i for i, tid in enumerate(agents.track_id)}
     dt = float(t[1] - t[0]) if t.shape[0] > 1 else 0.1
@@ -284,31 +358,57 @@ def lane_following_forecast(
     decay = np.clip(1.0 - t / cfg.offset_decay_s, 0.0, 1.0)
     moved = 0
     movable = (~base.is_static) & np.isin(base.agent_type, (int(AgentType.VEHICLE), int(AgentType.BICYCLE)))
-    cand = np.flatnonzero(movable & (base.speed >= cfg.min_speed_mps))
-    inside = graph.in_intersection(np.stack([base.x[cand, 0], base.y[cand, 0]], axis=-1)) if cand.size else cand
-    for o, in_junction in zip(cand, inside, strict=True):
+    tau = cfg.accel_decay_s
+    track_speed = agents.speed if tau > 0 else None  # (N, T) [m/s]
+    objs = np.flatnonzero(movable if tau > 0 else movable & (base.speed >= cfg.min_speed_mps))
+    laned = base.speed[objs] >= cfg.min_speed_mps
+    inside = np.zeros(objs.shape, bool)
+    if laned.any():
+        inside[laned] = graph.in_intersection(np.stack([base.x[objs[laned], 0], base.y[objs[laned], 0]], axis=-1))
+    for o, in_junction, try_lane in zip(objs, inside, laned, strict=True):
         xy0 = np.array([base.x[o, 0], base.y[o, 0]])
         h0 = float(base.heading[o, 0])
-        match = [
-            m for m in graph.nearest_lanes(xy0, h0, max_heading_error=cfg.max_heading_rad) if m[1] <= cfg.max_lateral_m
-        ]
-        if not match:
-            continue
-        lane_id = match[0][0]
-        yaw_rate = 0.0
-        r = row.get(int(base.track_id[o]))
-        if r is not None and k - back >= 0 and agents.valid[r, k - back] and agents.valid[r, k]:
-            yaw_rate = float(wrap_angle(agents.heading[r, k] - agents.heading[r, k - back])) / (back * dt)
-        turning = abs(yaw_rate) >= cfg.turning_yaw_rate_radps
-        if cfg.junctions_only and not (in_junction or turning or graph.lanes[lane_id].is_connector):
-            continue
-        s_m = float(graph.lanes[lane_id].project(xy0[None])[0][0])
+        tid = int(base.track_id[o])
+        r = row.get(tid)
         speed = float(base.speed[o])
-        poly = _lane_polyline(graph, lane_id, s_m, speed * float(t[-1]) + 5.0, yaw_rate, speed)
-        px, py, ph = _sample_polyline(poly, speed * t)
-        off = xy0 - poly[0]
-        x[o], y[o], h[o] = px + off[0] * decay, py + off[1] * decay, ph
-        moved += 1
+        accel = 0.0
+        if (
+            track_speed is not None
+            and r is not None
+            and k - back >= 0
+            and agents.valid[r, k - back]
+            and agents.valid[r, k]
+        ):
+            accel = float(
+                np.clip(
+                    (track_speed[r, k] - track_speed[r, k - back]) / (back * dt), cfg.accel_min_mps2, cfg.accel_max_mps2
+                )
+            )
+        dist = _travel(speed, accel, t, tau)
+        along_lane = False
+        if try_lane:
+            match = [
+                m
+                for m in graph.nearest_lanes(xy0, h0, max_heading_error=cfg.max_heading_rad)
+                if m[1] <= cfg.max_lateral_m
+            ]
+            if match:
+                lane_id = _pick_lane(graph, [m[0] for m in match], memory.lanes.get(tid) if cfg.hold_lane else None)
+                lanes[tid] = lane_id
+                yaw_rate = 0.0
+                if r is not None and k - back >= 0 and agents.valid[r, k - back] and agents.valid[r, k]:
+                    yaw_rate = float(wrap_angle(agents.heading[r, k] - agents.heading[r, k - back])) / (back * dt)
+                turning = abs(yaw_rate) >= cfg.turning_yaw_rate_radps
+                if not cfg.junctions_only or in_junction or turning or graph.lanes[lane_id].is_connector:
+                    s_m = float(graph.lanes[lane_id].project(xy0[None])[0][0])
+                    poly = _lane_polyline(graph, lane_id, s_m, float(dist[-1]) + 5.0, yaw_rate, speed)
+                    px, py, ph = _sample_polyline(poly, dist)
+                    off = xy0 - poly[0]
+                    x[o], y[o], h[o] = px + off[0] * decay, py + off[1] * decay, ph
+                    moved += 1
+                    along_lane = True
+        if not along_lane and tau > 0:  # straight on along the (velocity) heading with the decaying acceleration
+            x[o], y[o] = xy0[0] + np.cos(h0) * dist, xy0[1] + np.sin(h0) * dist
     out = ObjectForecast(
         time_s=t,
         track_id=base.track_id,
@@ -322,7 +422,7 @@ def lane_following_forecast(
         width=base.width,
         speed=base.speed,
     )
-    return out, moved
+    return out, moved, ForecastMemory(lanes)
 
 
 def red_light_forecast(
@@ -399,6 +499,58 @@ def step_forecast(
     ``radius`` [m] (per-class caps) — moved along their lanes when ``mode == "lane_following"`` — is joined
     with the RED on-route connectors as static obstacles.
     """
+    objects, _ = step_forecast_tracked(
+        graph,
+        on_route_lane_ids,
+        agents,
+        red_lights,
+        centre,
+        heading,
+        ego_length,
+        ego_width,
+        times,
+        collided,
+        radius=radius,
+        max_vehicles=max_vehicles,
+        max_pedestrians=max_pedestrians,
+        max_bicycles=max_bicycles,
+        max_static=max_static,
+        red_light_depth=red_light_depth,
+        mode=mode,
+        lane_following=lane_following,
+    )
+    return objects
+
+
+def step_forecast_tracked(
+    graph: LaneGraph,
+    on_route_lane_ids: Collection[str],
+    agents: AgentTracks,
+    red_lights: Collection[str],
+    centre: tuple[float, float],
+    heading: float,
+    ego_length: float,
+    ego_width: float,
+    times: FloatArray,
+    collided: set[int],
+    *,
+    radius: float,
+    max_vehicles: int,
+    max_pedestrians: int,
+    max_bicycles: int,
+    max_static: int,
+    red_light_depth: float,
+    mode: str = "constant_velocity",
+    lane_following: LaneFollowingConfig | None = None,
+    memory: ForecastMemory | None = None,
+) -> tuple[ObjectForecast, ForecastMemory]:
+    """:func:`step_forecast` carrying a :class:`ForecastMemory` from the previous step: (forecast, memory).
+
+    Tracks overlapping the ego box now are added to ``collided`` (the caller's per-scenario set: a track
+    collides once and is then ignored), then the constant-velocity forecast of the remaining objects within
+    ``radius`` [m] (per-class caps) — moved along their lanes when ``mode == "lane_following"`` — is joined
+    with the RED on-route connectors as static obstacles.
+    """
     if mode not in FORECAST_MODES:
         raise ValueError(f"unknown forecast mode {mode!r}; expected one of {FORECAST_MODES}")
     from gcpgp_opt.metrics.boxes import boxes_overlap
@@ -422,8 +574,9 @@ def step_forecast(
         max_static=max_static,
         exclude_ids=collided,
     )
+    mem = memory if memory is not None else ForecastMemory()
     if mode == "lane_following":
-        objects, _ = lane_following_forecast(graph, agents, objects, lane_following)
+        objects, _, mem = lane_following_forecast_tracked(graph, agents, objects, lane_following, mem)
     connectors = [lid for lid in sorted(on_route_lane_ids) if graph.lanes[lid].is_connector]
     red = red_light_forecast(graph, connectors, red_lights, centre, times, depth=red_light_depth, radius=radius)
-    return ObjectForecast.concatenate([objects, red])
+    return ObjectForecast.concatenate([objects, red]), mem
