@@ -95,6 +95,7 @@ class ForecastConfig:
     lane_turning_yaw_rate_radps: float = 0.1  # [rad/s] yaw rate that counts as turning
     lane_hold: bool = False  # [bool] a track keeps last step's lane (or a successor of it) while it matches
     accel_decay_s: float = 0.0  # [s] moving vehicles' current acceleration decays over this (0 = constant speed)
+    accel_window_s: float = 1.0  # [s] speed history whose least-squares slope is that acceleration
 
     def __post_init__(self) -> None:
         from gcpgp_opt.planners.forecast import FORECAST_MODES
@@ -112,6 +113,7 @@ class ForecastConfig:
             "lane_turning_yaw_rate_radps",
         )
         _non_negative(self, "lane_min_speed_mps", "accel_decay_s")
+        _positive(self, "accel_window_s")
         if min(self.max_vehicles, self.max_pedestrians, self.max_bicycles, self.max_static) < 0:
             raise ValueError("ForecastConfig caps must be >= 0")
 
@@ -129,6 +131,7 @@ class ForecastConfig:
             turning_yaw_rate_radps=self.lane_turning_yaw_rate_radps,
             hold_lane=self.lane_hold,
             accel_decay_s=self.accel_decay_s,
+            accel_window_s=self.accel_window_s,
         )
 
 

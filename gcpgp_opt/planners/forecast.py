@@ -191,8 +191,9 @@ class LaneFollowingConfig:
             successor of it, before the nearest matching lane is taken. Overlapping connectors at a junction
             entry otherwise swap "nearest" from one step to the next and the forecast flips between turning and
             going straight.
-        accel_decay_s: [s] 0 = constant speed; else the track's current acceleration (its speed change over
-            ``yaw_window_s``, clipped to [``accel_min_mps2``, ``accel_max_mps2``]) decays with this time constant:
+        accel_decay_s: [s] 0 = constant speed; else the track's current acceleration (the least-squares slope of
+            its speed over ``accel_window_s``, clipped to [``accel_min_mps2``, ``accel_max_mps2``]; needs the whole
+            window valid, else 0) decays with this time constant:
             v(t) = v0 + a0 tau (1 - exp(-t / tau)), never below 0 (moving vehicles and bicycles, along their lane
             where matched, else along their heading). An accelerating car leaving a junction is otherwise
             forecast metres behind where it will be.
@@ -208,6 +209,7 @@ class LaneFollowingConfig:
     turning_yaw_rate_radps: float = 0.1
     hold_lane: bool = False
     accel_decay_s: float = 0.0
+    accel_window_s: float = 1.0
     accel_min_mps2: float = -4.0
     accel_max_mps2: float = 3.0
 
@@ -217,6 +219,8 @@ class LaneFollowingConfig:
                 raise ValueError(f"LaneFollowingConfig.{name} must be > 0, got {getattr(self, name)}")
         if not self.min_speed_mps >= 0:
             raise ValueError(f"LaneFollowingConfig.min_speed_mps must be >= 0, got {self.min_speed_mps}")
+        if not self.accel_window_s > 0:
+            raise ValueError(f"LaneFollowingConfig.accel_window_s must be > 0, got {self.accel_window_s}")
         if not self.accel_decay_s >= 0:
             raise ValueError(f"LaneFollowingConfig.accel_decay_s must be >= 0, got {self.accel_decay_s}")
         if not self.accel_min_mps2 <= 0 <= self.accel_max_mps2:
@@ -360,6 +364,9 @@ def lane_following_forecast_tracked(
     movable = (~base.is_static) & np.isin(base.agent_type, (int(AgentType.VEHICLE), int(AgentType.BICYCLE)))
     tau = cfg.accel_decay_s
     track_speed = agents.speed if tau > 0 else None  # (N, T) [m/s]
+    a_back = max(1, int(round(cfg.accel_window_s / dt)))
+    tw = np.arange(a_back + 1) * dt
+    a_w = (tw - tw.mean()) / float(np.sum((tw - tw.mean()) ** 2))  # slope weights of a least-squares line
     objs = np.flatnonzero(movable if tau > 0 else movable & (base.speed >= cfg.min_speed_mps))
     laned = base.speed[objs] >= cfg.min_speed_mps
     inside = np.zeros(objs.shape, bool)
@@ -372,18 +379,11 @@ def lane_following_forecast_tracked(
         r = row.get(tid)
         speed = float(base.speed[o])
         accel = 0.0
-        if (
-            track_speed is not None
-            and r is not None
-            and k - back >= 0
-            and agents.valid[r, k - back]
-            and agents.valid[r, k]
-        ):
-            accel = float(
-                np.clip(
-                    (track_speed[r, k] - track_speed[r, k - back]) / (back * dt), cfg.accel_min_mps2, cfg.accel_max_mps2
-                )
-            )
+        if track_speed is not None and r is not None and k - a_back >= 0 and agents.valid[r, k - a_back : k + 1].all():
+            # least-squares slope of the speed over the window (recorded speeds are noisy: a two-point difference
+            # over half a second turns NGSIM's speed noise into metres of forecast error)
+            sl = track_speed[r, k - a_back : k + 1]
+            accel = float(np.clip(np.dot(a_w, sl), cfg.accel_min_mps2, cfg.accel_max_mps2))
         dist = _travel(speed, accel, t, tau)
         along_lane = False
         if try_lane:

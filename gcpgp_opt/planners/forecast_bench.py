@@ -155,12 +155,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--suite", default="synthetic-intersections")
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--num-scenarios", type=int, default=20)
+    ap.add_argument("--scenario-dir", default=None, help="CommonRoad file or directory instead of --suite")
     ap.add_argument("--stride", type=int, default=5, help="every N-th iteration is scored")
     ap.add_argument("--config", default=None, help="gcpgp-opt YAML (default: the shipped one)")
     ap.add_argument("--variant", action="append", default=[], help="NAME:KEY=VALUE,... of the forecast section")
     args = ap.parse_args(argv)
     cfg: GCPGPOptConfig = load_opt_config(args.config) if args.config else load_opt_config()
-    scenarios = load_suite(args.suite, args.num_scenarios, args.seed)
+    if args.scenario_dir:
+        from pathlib import Path
+
+        from gcpgp_opt.benchmark.runner import BenchmarkConfig, load_scenarios
+
+        bc = BenchmarkConfig(
+            planners=("log-replay",),
+            num_scenarios=args.num_scenarios,
+            seed=args.seed,
+            scenario_dir=Path(args.scenario_dir),
+            progress=False,
+        )
+        scenarios = load_scenarios(bc)[0]
+    else:
+        scenarios = load_suite(args.suite, args.num_scenarios, args.seed)
     variants: list[tuple[str, ForecastConfig, str]] = [
         ("constant_velocity", cfg.forecast, "constant_velocity"),
         ("shipped", cfg.forecast, cfg.forecast.mode),
@@ -168,7 +183,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     for v in args.variant:
         name, sets = _parse_variant(v)
         variants.append((name, dataclasses.replace(cfg.forecast, **sets), "lane_following"))
-    print(f"{args.suite} seed {args.seed}, {len(scenarios)} scenarios, every {args.stride}th iteration")
+    source = args.scenario_dir or args.suite
+    print(f"{source} seed {args.seed}, {len(scenarios)} scenarios, every {args.stride}th iteration")
     for name, fc, mode in variants:
         r = evaluate(scenarios, fc, mode, args.stride)
         print(
