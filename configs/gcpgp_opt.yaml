@@ -97,6 +97,8 @@ forecast:
   lane_offset_decay_s: 2.0   # [s] the lateral offset from the centreline decays over this
   lane_junctions_only: true  # [bool] only objects in junctions / on connectors / turning follow their lane
   lane_turning_yaw_rate_radps: 0.1  # [rad/s] yaw rate that counts as turning
+  accel_decay_s: 1.0         # [s] moving vehicles' current acceleration decays over this (0 = constant speed) ...
+  accel_window_s: 2.0        # [s] ... the least-squares slope of their speed over this much history
   lane_hold: false           # [bool] a track keeps last step's lane (or a successor of it) while that still matches
                              # (overlapping connectors at a junction entry otherwise swap 'nearest' between steps)
 

@@ -94,8 +94,8 @@ class ForecastConfig:
     lane_junctions_only: bool = True  # move only objects in junctions / on connectors / turning along their lane
     lane_turning_yaw_rate_radps: float = 0.1  # [rad/s] yaw rate that counts as turning
     lane_hold: bool = False  # [bool] a track keeps last step's lane (or a successor of it) while it matches
-    accel_decay_s: float = 0.0  # [s] moving vehicles' current acceleration decays over this (0 = constant speed)
-    accel_window_s: float = 1.0  # [s] speed history whose least-squares slope is that acceleration
+    accel_decay_s: float = 1.0  # [s] moving vehicles' current acceleration decays over this (0 = constant speed)
+    accel_window_s: float = 2.0  # [s] speed history whose least-squares slope is that acceleration
 
     def __post_init__(self) -> None:
         from gcpgp_opt.planners.forecast import FORECAST_MODES
