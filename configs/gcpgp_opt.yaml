@@ -67,6 +67,11 @@
 # (ruckig's fixed-duration first segment dips from a0 = 1.1 to 0.5 m/s^2 before reaching the QP's 1.2): 96.98 (97.8 %);
 # the knots alone 96.07 (97.4 %). returned on seed 11: CLS-NR 95.03 (progress 96.1 %, 5 TTC failures), open loop seed 7
 # 83.29 / 0.586: off.
+# forecast.accel_decay_s 1.0 / accel_window_s 2.0 (code + keys; python -m gcpgp_opt.planners.forecast_bench): object
+# forecast error at 2 s on seed 7 1.60 -> 0.86 m (CommonRoad 26 scenes 2.22 -> 2.15 m); open loop seed 7 / 10 OLS / TPI
+# 83.48 / 0.554 -> 83.64 / 0.515 m and 75.77 / 0.560 -> 75.86 / 0.423 m; CLS-NR seed 10 / 11 96.74 / 96.27 -> 97.58 / 95.73
+# (100 scenarios: 96.46 -> 96.47). Shipped on these tuning-seed figures, before its seed-0 / seed-12 runs. Kept off:
+# forecast.lane_hold (forecast error at 2 s seed 7 1.60 -> 1.67 m, CommonRoad 2.22 -> 2.25 m).
 
 horizon_s: 8.0               # [s] output horizon (nuPlan needs >= 8 s)
 dt_s: 0.1                    # [s] output step (81 samples)
