@@ -117,6 +117,20 @@ class ForecastConfig:
         if min(self.max_vehicles, self.max_pedestrians, self.max_bicycles, self.max_static) < 0:
             raise ValueError("ForecastConfig caps must be >= 0")
 
+    def step_kwargs(self) -> dict[str, Any]:
+        """The keyword arguments of :func:`~gcpgp_opt.planners.forecast.step_forecast_tracked` these settings set
+        (radius, per-class caps, red-light depth, mode and lane following)."""
+        return {
+            "radius": self.radius_m,
+            "max_vehicles": self.max_vehicles,
+            "max_pedestrians": self.max_pedestrians,
+            "max_bicycles": self.max_bicycles,
+            "max_static": self.max_static,
+            "red_light_depth": self.red_light_depth_m,
+            "mode": self.mode,
+            "lane_following": self.lane_following(),
+        }
+
     def lane_following(self) -> Any:
         """The :class:`~gcpgp_opt.planners.forecast.LaneFollowingConfig` of these settings."""
         from gcpgp_opt.planners.forecast import LaneFollowingConfig

@@ -220,7 +220,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         params = initialization.ego_params
         self._controller = TwoStageController(LQRTracker(vehicle=params), KinematicBicycle(params))
         self._smoother = Smoother(cfg, params)
-        self._lane_following = cfg.forecast.lane_following()
+        self._forecast_kwargs = cfg.forecast.step_kwargs()
         if self._injected_predictor is not None:
             self._predictor = self._injected_predictor
         elif cfg.predictor.enabled:
@@ -885,7 +885,6 @@ class GCPGPOptPlanner(AbstractPlanner):
         self, current_input: PlannerInput, centre: tuple[float, float], heading: float, times: FloatArray
     ) -> ObjectForecast:
         assert self._init is not None
-        fc = self.config.forecast
         params = self._init.ego_params
         objects, self._forecast_memory = step_forecast_tracked(
             self._init.map,
@@ -898,14 +897,7 @@ class GCPGPOptPlanner(AbstractPlanner):
             params.width,
             times,
             self._collided,
-            radius=fc.radius_m,
-            max_vehicles=fc.max_vehicles,
-            max_pedestrians=fc.max_pedestrians,
-            max_bicycles=fc.max_bicycles,
-            max_static=fc.max_static,
-            red_light_depth=fc.red_light_depth_m,
-            mode=fc.mode,
-            lane_following=self._lane_following,
+            **self._forecast_kwargs,
             memory=self._forecast_memory,
         )
         return objects

@@ -54,13 +54,15 @@ def scenario_forecasts(
 ) -> list[tuple[int, ObjectForecast]]:
     """(iteration, forecast) at every ``stride``-th iteration (and the one after it, for flicker) of ``sc``.
 
-    The forecast memory (lane associations) is carried through the iterations in order, as a planner does.
+    With ``fc.lane_hold`` every iteration is forecast, in order, to carry the lane associations as a planner does.
     """
     out: list[tuple[int, ObjectForecast]] = []
     memory = ForecastMemory()
-    lf = fc.lane_following()
+    kwargs = {**fc.step_kwargs(), "mode": mode}
     ego = sc.ego
     for i in range(sc.num_iterations):
+        if i % stride not in (0, 1) and not fc.lane_hold:
+            continue  # only lane hold needs the steps in between (its memory)
         k = sc.num_history + i
         hist = _history(sc, i)
         objects, memory = step_forecast_tracked(
@@ -74,14 +76,7 @@ def scenario_forecasts(
             sc.ego_params.width,
             times,
             set(),
-            radius=fc.radius_m,
-            max_vehicles=fc.max_vehicles,
-            max_pedestrians=fc.max_pedestrians,
-            max_bicycles=fc.max_bicycles,
-            max_static=fc.max_static,
-            red_light_depth=fc.red_light_depth_m,
-            mode=mode,
-            lane_following=lf,
+            **kwargs,
             memory=memory,
         )
         if i % stride in (0, 1):
