@@ -63,7 +63,7 @@
 # progress_reference_min_fraction 0.9: CLS-NR seed 10 97.29 (progress 98.8 %), open loop 83.13 / 0.591 and 75.50 / 0.630.
 # initial_state.reference returned (code + key): the Autoware rule compares with the plan the controller follows
 # (with the decoupled tail, the driven plan lags it: seed 11 si-s11-00005 accelerates at 0.85 m/s^2 while its plan
-# starts 0.2 m/s below the ego): CLS-NR seed 10 97.24 (progress 97.2 %); with ruckig.knot_times_s every 0.1 s up to 1 s
+# starts 0.2 m/s below the ego, throw-away traces): CLS-NR seed 10 97.24 (progress 97.2 %); with ruckig.knot_times_s every 0.1 s up to 1 s
 # (ruckig's fixed-duration first segment dips from a0 = 1.1 to 0.5 m/s^2 before reaching the QP's 1.2): 96.98 (97.8 %);
 # the knots alone 96.07 (97.4 %). returned on seed 11: CLS-NR 95.03 (progress 96.1 %, 5 TTC failures), open loop seed 7
 # 83.29 / 0.586: off.
