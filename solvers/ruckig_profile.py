@@ -15,7 +15,10 @@ closed-form constant-deceleration stop, and the level that fired is reported in 
 (with ``status = FALLBACK``). Sampling does not call ``Trajectory.at_time`` per sample: the piecewise-
 constant-jerk phases of each profile (brake pre-profile + 7 phases) are read once and all samples are
 evaluated in closed form with numpy. After the first sample where v crosses to ≤ 0 the vehicle is held:
-s constant, v = a = jerk = 0 (the stop itself is an acceleration step, as for a real vehicle coming to rest).
+s constant, v = a = jerk = 0. Profiles reach that rest with a → 0 inside the jerk limit: knot targets are
+clamped to stoppable states (a ≥ -sqrt(2 j_max v)), and a chained segment that would dip below 0 m/s is
+replaced by a jerk-limited stop. An acceleration step to 0 remains only where the stop is inevitable from the
+given initial state (``ProfileResult.t_rest``) and in the closed-form CONSTANT_DECEL fallback.
 """
 
 from __future__ import annotations
@@ -154,6 +157,24 @@ class _Pieces:
                 return float(tt[0])
         return t_to
 
+    def min_velocity(self, t_from: float, t_to: float) -> tuple[float, float]:
+        """(lowest speed [m/s], its time [s]) on [t_from, t_to], closed form per piece (ends and vertex)."""
+        ends = np.append(self.t0[1:], np.inf)
+        best, t_best = math.inf, t_from
+        for k in range(self.t0.size):
+            lo, hi = max(self.t0[k], t_from), min(ends[k], t_to)
+            if hi < lo:
+                continue
+            v, a, j = self.v0[k], self.a0[k], self.j[k]
+            hs = [lo - self.t0[k], hi - self.t0[k]]
+            if j > 1e-12 and lo - self.t0[k] < -a / j < hi - self.t0[k]:  # vertex of a convex piece
+                hs.append(-a / j)  # v'(h) = a + j h = 0
+            for h in hs:
+                vh = v + a * h + 0.5 * j * h * h
+                if vh < best:
+                    best, t_best = float(vh), float(self.t0[k] + h)
+        return best, t_best
+
     def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         k = np.clip(np.searchsorted(self.t0, t, side="right") - 1, 0, self.t0.size - 1)
         h = t - self.t0[k]
@@ -243,9 +264,14 @@ class RuckigProfiler:
         inp.current_position = [state[0]]
         inp.current_velocity = [state[1]]
         inp.current_acceleration = [state[2]]
+        v_t = min(max(target[1], 0.0), lim.v_max)
+        a_t = min(max(target[2], lim.a_min), lim.a_max)
+        # a target decelerating faster than sqrt(2 j v) cannot be followed without reaching v = 0 at a < 0
+        # (an acceleration step, or reversing): clamp it to the stoppable boundary
+        a_t = max(a_t, -math.sqrt(2.0 * lim.j_max * v_t))
         inp.target_position = [target[0]]
-        inp.target_velocity = [min(max(target[1], 0.0), lim.v_max)]
-        inp.target_acceleration = [min(max(target[2], lim.a_min), lim.a_max)]
+        inp.target_velocity = [v_t]
+        inp.target_acceleration = [a_t]
         inp.max_velocity = [lim.v_max]
         inp.min_velocity = [0.0]
         inp.max_acceleration = [lim.a_max]
@@ -331,9 +357,12 @@ class RuckigProfiler:
         lim = self.emergency_limits
         a0 = min(max(state[2], lim.a_min), lim.a_max)
         st = (state[0], state[1], a0)
+        pre, t_star, st_go = self._pre_stop(st, lim)  # an inevitable stop under the emergency jerk limit too
         try:
-            rows, dur = self._calc(lim, st, (0.0, 0.0, 0.0), True, None, 0.0)
-            return self._sample(rows, dur, SolveStatus.FALLBACK, FallbackLevel.EMERGENCY_STOP, lim, msg)
+            rows, dur = self._calc(lim, st_go, (0.0, 0.0, 0.0), True, None, t_star)
+            return self._sample(
+                pre + rows, t_star + dur, SolveStatus.FALLBACK, FallbackLevel.EMERGENCY_STOP, lim, msg, t_star
+            )
         except ruckig.RuckigError as err:
             msg = f"{msg}; emergency velocity stop failed: {_err_text(err)}"
         # closed-form constant deceleration stop (ignores the jerk limit: a steps to a_min at t = 0)
@@ -411,7 +440,7 @@ class RuckigProfiler:
         for velocity_interface, skip, level in attempts:
             pre, t_star, st_go = self._pre_stop(st0, self.limits)
             try:
-                rows, t_end, skipped = self._chain(st_go, arrs, velocity_interface, t_star, skip)
+                rows, t_end, skipped, t_stopped = self._chain(st_go, arrs, velocity_interface, t_star, skip)
                 rows = pre + rows
             except ruckig.RuckigError as err:
                 name = "velocity chain" if velocity_interface else "position chain" + (" (skipping)" if skip else "")
@@ -419,6 +448,8 @@ class RuckigProfiler:
                 continue
             if skipped:
                 msgs.append(f"skipped unreachable knots at t = {', '.join(f'{t:.1f}' for t in skipped)} s")
+            if t_stopped is not None:
+                msgs.append(f"a knot needed v < 0: stopped (jerk-limited) at t = {t_stopped:.2f} s")
             status = SolveStatus.OPTIMAL if level is FallbackLevel.NONE else SolveStatus.FALLBACK
             return self._sample(rows, t_end, status, level, self.limits, "; ".join(msgs), t_star)
         return self._emergency(st0, "; ".join(msgs))
@@ -455,8 +486,11 @@ class RuckigProfiler:
         velocity_interface: bool,
         t0: float,
         skip_unreachable: bool = False,
-    ) -> tuple[list[tuple[float, ...]], float, list[float]]:
-        """(rows, end time, times of the knots skipped as unreachable); raises RuckigError."""
+    ) -> tuple[list[tuple[float, ...]], float, list[float], float | None]:
+        """(rows, end time, times of the knots skipped as unreachable, time of a forced stop or None); raises
+        RuckigError. A segment that would dip below v = 0 (a synchronised velocity-interface segment to a slow
+        knot; ruckig's velocity interface ignores ``min_velocity``) is replaced by a jerk-limited stop to
+        (v, a) = (0, 0) and the chain ends there: the vehicle is then held, as after any stop."""
         import ruckig
 
         kt, ks, kv, ka = knots
@@ -475,9 +509,40 @@ class RuckigProfiler:
                     raise
                 skipped.append(float(kt[k]))  # the next knot gets this one's time as well
                 continue
+            stop = self._stop_instead_of_dip(state, seg, dur, t_now)
+            if stop is not None:
+                return [*rows, *stop[0]], stop[1], skipped, stop[1]
             rows.extend(seg[:-1])
             state = _to_pieces(seg).end_state(t_now + dur)
             t_now += dur
         seg, dur = self._calc(self.limits, state, (0.0, float(kv[-1]), 0.0), True, None, t_now)
+        stop = self._stop_instead_of_dip(state, seg, dur, t_now)
+        if stop is not None:
+            return [*rows, *stop[0]], stop[1], skipped, stop[1]
         rows.extend(seg)
-        return rows, t_now + dur, skipped
+        return rows, t_now + dur, skipped, None
+
+    def _stop_instead_of_dip(
+        self, state: tuple[float, float, float], seg: list[tuple[float, ...]], dur: float, t_now: float
+    ) -> tuple[list[tuple[float, ...]], float] | None:
+        """None when ``seg`` keeps v ≥ 0; else (rows of a jerk-limited stop from ``state``, its end time [s]):
+        velocity interface to (0, 0), synchronised to the time the segment first reached v = 0 when that
+        profile stays ≥ 0, else time-optimal. ``state`` is stoppable (targets are clamped to a ≥ -sqrt(2 j v))."""
+        import ruckig
+
+        pieces = _to_pieces(seg)
+        v_min, _ = pieces.min_velocity(t_now, t_now + dur)
+        if v_min >= -_V_STOP_EPS:
+            return None
+        t_cross = pieces.first_stop_time(t_now, t_now + dur)
+        stop = (0.0, 0.0, 0.0)
+        for min_duration in (t_cross - t_now, None):
+            if min_duration is not None and min_duration <= 1e-6:
+                continue
+            try:
+                rows, d = self._calc(self.limits, state, stop, True, min_duration, t_now)
+            except ruckig.RuckigError:
+                continue
+            if _to_pieces(rows).min_velocity(t_now, t_now + d)[0] >= -_V_STOP_EPS:
+                return rows, t_now + d
+        return None  # no clean stop either: the sampler's hold at the crossing remains the last resort

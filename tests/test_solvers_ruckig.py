@@ -23,12 +23,11 @@ def _check_profile(r) -> None:
     assert r.t.shape == r.s.shape == r.v.shape == r.a.shape == r.jerk.shape == (81,)
     assert np.all(r.v >= 0.0)
     assert r.limits_ok(tol=EXACT, check_v_max=False), r
-    # independent check: a is continuous before the stop, so |Δa| <= j_max·dt between samples
+    # independent check: a is continuous, also into the stop hold, so |Δa| <= j_max·dt between samples
     # (except across the reported inevitable initial stop at t_rest, where a steps to 0)
-    end = r.stop_index if r.stop_index >= 0 else 81
     start = int(np.ceil(r.t_rest / 0.1)) if r.t_rest > 0 else 0
-    if end - start > 1 and r.fallback is not FallbackLevel.CONSTANT_DECEL:
-        assert np.all(np.abs(np.diff(r.a[start:end])) <= r.limits.j_max * 0.1 + EXACT)
+    if r.fallback is not FallbackLevel.CONSTANT_DECEL:
+        assert np.all(np.abs(np.diff(r.a[start:])) <= r.limits.j_max * 0.1 + EXACT)
     assert np.all(np.diff(r.s) >= -EXACT)  # never reverses
     if r.stop_index >= 0:
         assert np.all(r.v[r.stop_index :] == 0.0) and np.all(r.s[r.stop_index :] == r.s[r.stop_index])
@@ -163,3 +162,42 @@ def test_unreachable_intermediate_knot_is_skipped_and_the_chain_keeps_the_later_
     t_knot = float(np.interp(13.5, r.s, r.t))  # the later knot's station is passed at its speed, near its time
     assert 2.9 < t_knot < 3.6
     assert float(np.interp(t_knot, r.t, r.v)) == pytest.approx(4.6, abs=0.05)
+
+
+def test_slow_velocity_chain_knot_ends_in_a_jerk_limited_stop_not_an_acceleration_step():
+    # closed loop (si-s12-00045 step 49, reactive): the position chain cannot reach the 1 s knot, and the velocity
+    # chain's synchronised segment to the slow 2 s knot (0.086 m/s, +0.6 m/s^2) dipped below 0 m/s, so the sampler
+    # held the vehicle at a = -0.6 m/s^2: a 6 m/s^3 step. The dip is now replaced by a stop to (0, 0).
+    lim = LongitudinalLimits(v_max=10.484, a_max=1.825, a_min=-3.3, j_max=3.3)
+    prof = RuckigProfiler(limits=lim, emergency_limits=lim)
+    kt = np.arange(1.0, 9.0)
+    ks = np.array([1.323, 1.417, 1.929, 3.324, 5.56, 8.561, 12.226, 16.968])
+    kv = np.array([0.451, 0.086, 0.958, 1.824, 2.637, 3.341, 4.049, 5.517])
+    ka = np.array([-1.603, 0.6, 0.899, 0.883, 0.86, 0.822, 0.799, 0.699])
+    r = prof.track(1.884, -0.158, kt, ks, kv, ka)
+    assert r.fallback is FallbackLevel.VELOCITY_TRACK and "stopped (jerk-limited)" in r.message
+    _check_profile(r)
+    assert r.stop_index > 0 and r.a[r.stop_index - 1] > -lim.j_max * 0.1
+
+
+def test_track_target_deceleration_is_clamped_to_a_stoppable_state():
+    # a knot at 0.2 m/s decelerating at 2 m/s^2 cannot be left without v < 0 (0.2 < 2^2 / (2 * 4)); unclamped,
+    # the velocity chain reached 0 m/s at a = -1.6 m/s^2 and the hold stepped a to 0 (16 m/s^3). Clamped to
+    # a = -sqrt(2 j v) = -1.26 m/s^2, the profile passes the knot and settles at 0.2 m/s within the jerk limit.
+    r = RuckigProfiler(LIM).track(3.0, 0.0, np.array([2.0]), np.array([2.5]), np.array([0.2]), np.array([-2.0]))
+    _check_profile(r)
+    assert r.stop_index == -1 and r.v[-1] == pytest.approx(0.2, abs=1e-6)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(0.0, 5.0), st.floats(-4.0, 2.0), st.floats(-4.0, 4.0), st.floats(0.0, 3.0), st.floats(0.0, 3.0))
+def test_min_velocity_matches_dense_sampling(v0, a0, j, t_from, span):
+    from solvers.ruckig_profile import _to_pieces
+
+    pieces = _to_pieces([(0.0, 0.0, v0, a0, j), (1.5, 0.0, v0 + 1.5 * a0 + 1.125 * j, a0 + 1.5 * j, -j)])
+    v_min, t_min = pieces.min_velocity(t_from, t_from + span)
+    tt = np.linspace(t_from, t_from + span, 2001)
+    v_dense = pieces.evaluate(tt)[1]
+    assert v_min <= v_dense.min() + 1e-9
+    assert v_min >= v_dense.min() - 1e-3 * (1 + abs(j))
+    assert t_from - 1e-9 <= t_min <= t_from + span + 1e-9
