@@ -72,6 +72,14 @@
 # 83.48 / 0.554 -> 83.64 / 0.515 m and 75.77 / 0.560 -> 75.86 / 0.423 m; CLS-NR seed 10 / 11 96.74 / 96.27 -> 97.58 / 95.73
 # (100 scenarios: 96.46 -> 96.47). Shipped on these tuning-seed figures, before its seed-0 / seed-12 runs. Kept off:
 # forecast.lane_hold (forecast error at 2 s seed 7 1.60 -> 1.67 m, CommonRoad 2.22 -> 2.25 m).
+# Session 11 (seed 10: 40 CLS-NR; seed 11: 60 CLS-NR; seed 7: 20 open loop; seed 10: 12 open loop; all with the accel
+# forecast and the ruckig stop fix): cost.progress_reference_min_fraction 0.8 -> 0.9. CLS-NR seed 10 / 11 97.58 / 95.73 ->
+# 97.66 / 97.78 (100 scenarios 96.47 -> 97.73; progress 97.2 / 96.7 -> 98.5 / 97.9 %, no at-fault collision: seed 11 had
+# one); open loop OLS / TPI 83.64 / 0.515 -> 83.04 / 0.560 m and 75.86 / 0.423 -> 75.72 / 0.430 m. Measured, not shipped:
+# 0.85 (CLS-NR 96.88 / 97.64 = 97.34; open loop 83.21 / 0.544, 75.87 / 0.444), 0.9 with cost.weights.consistency 1.0
+# (CLS-NR 95.65 / 96.61 = 96.23: the consistency term holds the slower plan again; open loop 83.77 / 0.516 and 69.33 /
+# 0.410, si-s10-00000 losing its miss-rate multiplier), progress_reference best (CLS-NR 95.75 / 94.89, at-fault
+# collisions si-s10-00036, si-s11-00001, si-s11-00037).
 
 horizon_s: 8.0               # [s] output horizon (nuPlan needs >= 8 s)
 dt_s: 0.1                    # [s] output step (81 samples)
@@ -150,7 +158,7 @@ cost:
   progress_reference: predictor       # best: 1 - progress / best gated progress (PDM) | predictor: / the
                                       # modes' probability-weighted progress (the learned stand-in for the
                                       # expert nuPlan's progress metric divides by), floored at ...
-  progress_reference_min_fraction: 0.8  # [-] ... this x the best gated progress
+  progress_reference_min_fraction: 0.9  # [-] ... this x the best gated progress
 
 selector:
   rollout_steps: 40             # [-] 0.1 s steps of the controller rollout that is scored (4 s)
