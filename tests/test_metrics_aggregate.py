@@ -67,13 +67,19 @@ def _clean_scenario(agents=None):
     return make_scenario(two_lane_map(), straight_ego(t, 60.0, 0.0, 10.0), agents, num_history=0, num_future=80)
 
 
-def test_expert_replay_scores_one() -> None:
+# an exact replay of a moving expert: the devkit's expert holds the state after the last simulated iteration,
+# so the replay (60 samples, 59 m) is compared with 60 m of expert progress
+REPLAY = dict(ONES, ego_progress_along_expert_route=59.0 / 60.0)
+
+
+def test_expert_replay_scores_the_devkit_ratio() -> None:
     sc = _clean_scenario()
     res = score_closed_loop(make_history(sc, sc.expert_states()))
     assert set(res.metrics) == set(CLOSED_LOOP_KEYS)
-    assert res.metrics == ONES
-    assert res.score == 1.0 and not res.failed
-    assert res.extras["ego_progress_m"] == pytest.approx(res.extras["expert_progress_m"])
+    assert res.metrics == pytest.approx(REPLAY)
+    assert res.score == pytest.approx((5 * 59 / 60 + 11) / 16) and not res.failed
+    assert res.extras["ego_progress_m"] == pytest.approx(59.0)
+    assert res.extras["expert_progress_m"] == pytest.approx(60.0)
     assert res.extras["tpi_m"] == pytest.approx(0.0, abs=1e-9)
 
 
@@ -102,7 +108,7 @@ def test_failed_history_scores_zero_but_reports_metrics() -> None:
     hist = make_history(sc, sc.expert_states(), failures=[(3, "planner raised RuntimeError")])
     res = score_closed_loop(hist)
     assert res.failed and res.score == 0.0 and "iteration 3" in (res.failure or "")
-    assert res.metrics == ONES
+    assert res.metrics == pytest.approx(REPLAY)
     ol = score_open_loop(hist)
     assert ol.failed and ol.score == 0.0 and set(ol.metrics) == set(OPEN_LOOP_KEYS)
 

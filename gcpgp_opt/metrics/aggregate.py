@@ -33,7 +33,7 @@ from gcpgp_opt.metrics.drivable_area import compute_drivable_area
 from gcpgp_opt.metrics.driving_direction import compute_driving_direction
 from gcpgp_opt.metrics.open_loop import compute_open_loop, plan_expert_errors
 from gcpgp_opt.metrics.planning import displacement_metrics_8s, temporal_plan_instability
-from gcpgp_opt.metrics.progress import ProgressResult, compute_progress
+from gcpgp_opt.metrics.progress import ProgressResult, compute_progress, devkit_expert_states
 from gcpgp_opt.metrics.route_objects import RouteEntry, RouteObjects, assign_route, compute_route_objects
 from gcpgp_opt.metrics.speed_limit import compute_speed_limit
 from gcpgp_opt.metrics.ttc import compute_ttc
@@ -99,7 +99,9 @@ class ClosedLoopInputs:
         ego: (I,) driven rear-axle states; params: ego geometry; agents: (N, I) observed tracks.
         centers: (I, 2) [m] ego centres; corners: (I, 4, 2) [m] footprint corners (FL, RL, RR, FR).
         route: ego route objects; rear_in_intersection: (I,) rear axle inside an intersection polygon.
-        expert_centers: (Ie, 2) [m]; expert_route: (Ie,) expert centre route objects.
+        expert_centers: (I + 1, 2) [m] expert centres of iterations 0 .. I (the devkit's expert holds one state
+            more than the history, :func:`~gcpgp_opt.metrics.progress.devkit_expert_states`);
+            expert_route: (I + 1,) expert centre route objects.
         collisions: collision result; progress: progress result.
     """
 
@@ -259,7 +261,7 @@ def build_closed_loop_inputs(history: SimulationHistory) -> ClosedLoopInputs:
     corners = ego_footprint(ego, params)
     route = compute_route_objects(graph, centers, corners)
     rear_inter = graph.in_intersection(np.stack([ego.x, ego.y], axis=-1)) if len(ego) else np.zeros(0, bool)
-    expert = sc.expert_states()
+    expert = devkit_expert_states(sc, len(ego))
     expert_centers = expert.center_xy(params)
     expert_route = tuple(assign_route(graph, expert_centers))
     collisions = compute_collisions(ego, params, agents, route.single_lane, corners)

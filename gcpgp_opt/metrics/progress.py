@@ -14,6 +14,16 @@
   if no later roadblock contains the pose the frame adds 0 (the current roadblock is kept).
 * ratio = 1 if the expert route is empty; 0 if P_ego < -tau; else min(1, max(P_ego, tau) / max(P_exp, tau)),
   tau = 2 m (the devkit config, not the docs' 0.1 m). Making progress = 1 iff ratio >= 0.2.
+
+Which expert states (:func:`devkit_expert_states`): the devkit's ``EgoProgressAlongExpertRouteStatistics``
+(``nuplan/planning/metrics/evaluation_metrics/common/ego_progress_along_expert_route.py``) takes the expert from
+``scenario.get_expert_ego_trajectory()`` — all N states of the scenario (``abstract_scenario.py``) — while the
+simulation history holds N - 1 samples (``StepSimulationTimeController.reached_end`` ends the run at iteration
+N - 1, ``simulation.py`` records one sample per planner call). The expert route and the expert's progress are
+therefore taken over one state more than the ego's: an exact replay of the expert scores
+P_exp(0 .. N-2) / P_exp(0 .. N-1) < 1 unless the expert stands still at the end. A scenario here records its
+iterations directly (our I = the devkit's N - 1) and its log holds the state after the last iteration, so the
+expert is iterations 0 .. I of the log (I + 1 states) for a history of I samples.
 """
 
 from __future__ import annotations
@@ -26,12 +36,27 @@ import shapely
 
 from gcpgp_opt.maps.lane_graph import LaneGraph
 from gcpgp_opt.metrics.route_objects import RouteEntry
-from gcpgp_opt.types import FloatArray
+from gcpgp_opt.scenarios.scenario import Scenario
+from gcpgp_opt.types import EgoStates, FloatArray
 
 SCORE_PROGRESS_THRESHOLD_M = 2.0
 """[m] tau of the progress ratio."""
 MIN_PROGRESS_RATIO = 0.2
 """Making progress needs a progress ratio of at least this."""
+
+
+def devkit_expert_states(scenario: Scenario, num_simulated: int) -> EgoStates:
+    """The expert trajectory the devkit compares with a history of ``num_simulated`` samples (module docstring):
+    log states of iterations 0 .. ``num_simulated`` (``num_simulated + 1`` states, the last one is the state
+    after the last simulated iteration).
+
+    Raises:
+        ValueError: ``num_simulated`` outside [0, ``scenario.num_iterations``].
+    """
+    if not 0 <= num_simulated <= scenario.num_iterations:
+        raise ValueError(f"num_simulated must be in [0, {scenario.num_iterations}], got {num_simulated}")
+    k0 = scenario.num_history
+    return scenario.ego.slice(slice(k0, k0 + num_simulated + 1))
 
 
 @dataclass(frozen=True)
@@ -148,7 +173,10 @@ def progress_ratio(ego_progress_m: float, expert_progress_m: float, expert_route
 def compute_progress(
     graph: LaneGraph, ego_centers: FloatArray, expert_centers: FloatArray, expert_center_route: Sequence[RouteEntry]
 ) -> ProgressResult:
-    """Progress of ego centres (I, 2) vs expert centres (Ie, 2) along the expert's roadblocks."""
+    """Progress of ego centres (I, 2) vs expert centres (Ie, 2) along the expert's roadblocks.
+
+    The devkit passes Ie = I + 1 expert states (:func:`devkit_expert_states`); any Ie is accepted here.
+    """
     rbs = expert_roadblocks(graph, expert_center_route)
     if not rbs:
         return ProgressResult(1.0, 1.0, 0.0, 0.0, True)
