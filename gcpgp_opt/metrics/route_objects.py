@@ -1,12 +1,21 @@
 """Lane / lane-connector assignment of ego poses ("route objects", ``nuplan_benchmark.md`` §1.2).
 
-* :func:`assign_route` — nuPlan's ``get_route`` for centre points: keep the previous objects that still contain
-  the point (or, with exactly one previous object, its successors containing it), else re-query the map (the
-  lane containing the point, else every connector containing it); a jump from a connector into another
-  connector (or into an intersection with no connector) keeps the previous connectors within 5 m; finally a
-  backward pass prunes ambiguous multi-connector entries to the ones consistent with the next entry (shared
-  objects, or predecessors of the lane ego ends up in).
-* :func:`assign_corners` — the same map query for the four footprint corners (FL, RL, RR, FR).
+Transcribed from the devkit's ``nuplan/planning/metrics/utils/route_extractor.py`` (checked against a literal
+transcription in ``tests/test_metrics_route_extractor_oracle.py``):
+
+* :func:`assign_route` — ``get_route`` for centre points: keep the previous objects that still contain the point
+  (or, with exactly one previous object, its successors containing it), else re-query the map (the lane
+  containing the point, else every connector containing it); a jump from a connector into another connector
+  (or into an intersection with no connector) keeps the previous connectors within 5 m; finally
+  :func:`remove_extra_lane_connectors` walks backwards over the entries.
+* :func:`remove_extra_lane_connectors` — an entry with several objects is replaced by the (already reduced)
+  next entry only when that one is shorter and all its objects are in the entry (so an empty next entry clears
+  it), then, when the next entry starts with a lane, by its own objects that are predecessors of that lane.
+* :func:`extract_corners_route` — ``extract_corners_route`` for the four footprint corners (FL, RL, RR, FR):
+  each corner is first looked up among the objects found for any corner at the previous step (candidates, with
+  the single-candidate successor rule), the map is queried only when that gives nothing; at the second step
+  (index 1, as the devkit writes it) objects found by a map query are also added to that step's candidates.
+* :func:`assign_corners` — the plain per-corner map query (no candidates); not what the devkit's metrics use.
 * :func:`common_or_connected` — nuPlan's per-step "common or connected" test of the corner assignments:
   ``frozenset()`` = all corners off every lane (non-drivable), ``None`` = ambiguous (some corners off, or
   corners in unconnected objects), a non-empty set = "ego in a single lane".
@@ -17,7 +26,7 @@ centre and corner point); the per-step logic is set arithmetic on lane ids.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Container, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,6 +60,15 @@ def _is_connector(graph: LaneGraph, entry: RouteEntry) -> bool:
     return bool(entry) and graph.lanes[entry[0]].is_connector
 
 
+def route_obj_with_candidates(graph: LaneGraph, candidates: Sequence[str], containing: Container[str]) -> RouteEntry:
+    """nuPlan's ``get_route_obj_with_candidates``: the candidates containing the point, else (only with exactly
+    one candidate) its successors containing the point; ``containing`` holds the ids containing the point."""
+    found = tuple(o for o in candidates if o in containing)
+    if not found and len(candidates) == 1:
+        found = tuple(o for o in graph.lanes[candidates[0]].successors if o in containing)
+    return found
+
+
 def assign_route(
     graph: LaneGraph,
     xy: npt.ArrayLike,
@@ -72,9 +90,7 @@ def assign_route(
     for i in range(n):
         cur: RouteEntry = ()
         if prev:
-            cur = tuple(o for o in prev if o in sets[i])
-            if not cur and len(prev) == 1:
-                cur = tuple(o for o in graph.lanes[prev[0]].successors if o in sets[i])
+            cur = route_obj_with_candidates(graph, prev, sets[i])
         if not cur:
             cur = current_route_objects(graph, containing[i])
             if (
@@ -92,32 +108,77 @@ def assign_route(
                     cur = near
         out.append(cur)
         prev = cur
-    return _prune_extra_connectors(graph, out)
+    return remove_extra_lane_connectors(graph, out)
 
 
-def _prune_extra_connectors(graph: LaneGraph, route: list[RouteEntry]) -> list[RouteEntry]:
-    """Backward pass: reduce multi-connector entries to the ones consistent with the (already pruned) next."""
+def remove_extra_lane_connectors(graph: LaneGraph, route: Sequence[RouteEntry]) -> list[RouteEntry]:
+    """nuPlan's ``remove_extra_lane_connectors``: from the second-to-last entry back to the first, an entry with
+    more than one object, compared with the (already reduced) next entry ``nxt``:
+
+    1. if it is longer than ``nxt`` and holds every object of ``nxt``, it becomes ``nxt`` (an empty ``nxt``
+       clears it; a ``nxt`` sharing only some of its objects changes nothing);
+    2. then, if ``nxt`` starts with a lane, the entry's own objects (as they were before step 1) that are
+       predecessors of that lane replace it, when there are any.
+
+    Entries with at most one object are kept.
+    """
     out = list(route)
     for i in range(len(out) - 2, -1, -1):
-        cur, nxt = out[i], out[i + 1]
-        if len(cur) <= 1 or not _is_connector(graph, cur) or not nxt:
+        cur, nxt = route[i], out[i + 1]
+        if len(cur) <= 1:
             continue
-        shared = tuple(o for o in cur if o in nxt)
-        if shared:
-            out[i] = shared
-            continue
-        if not _is_connector(graph, nxt):
-            preds = set(graph.lanes[nxt[0]].predecessors)
+        if len(cur) > len(nxt) and all(o in cur for o in nxt):
+            out[i] = nxt
+        if nxt and not graph.lanes[nxt[0]].is_connector:
+            preds = graph.lanes[nxt[0]].predecessors
             keep = tuple(o for o in cur if o in preds)
             if keep:
                 out[i] = keep
     return out
 
 
+CornerEntries = tuple[RouteEntry, RouteEntry, RouteEntry, RouteEntry]
+"""Route objects of the four footprint corners (FL, RL, RR, FR) at one step."""
+
+
+def extract_corners_route(
+    graph: LaneGraph, corners: npt.ArrayLike, containing: Sequence[Sequence[str]] | None = None
+) -> list[CornerEntries]:
+    """nuPlan's ``extract_corners_route``: route objects of the corners (T, 4, 2) [m] (FL, RL, RR, FR) of a
+    footprint sequence, with the previous step's objects as candidates (module docstring).
+
+    ``containing`` (4 T lists, corner-major per step) may be passed when already computed.
+    """
+    c = np.asarray(corners, np.float64)
+    t = c.shape[0]
+    if containing is None:
+        containing = graph.lanes_containing_many(c.reshape(-1, 2)) if t else []
+    out: list[CornerEntries] = []
+    candidates: list[str] = []
+    for i in range(t):
+        next_candidates: list[str] = []
+        e: list[RouteEntry] = []
+        for j in range(4):
+            k = 4 * i + j
+            obj: RouteEntry = ()
+            if candidates:
+                obj = route_obj_with_candidates(graph, candidates, set(containing[k]))
+            if not obj:
+                obj = current_route_objects(graph, containing[k])
+                if i == 1:  # the devkit's "first pose" candidate update runs at index 1
+                    candidates += [o for o in obj if o not in candidates]
+            next_candidates += [o for o in obj if o not in next_candidates]
+            e.append(obj)
+        out.append((e[0], e[1], e[2], e[3]))
+        candidates = next_candidates
+    return out
+
+
 def assign_corners(
     graph: LaneGraph, corners: npt.ArrayLike, containing: Sequence[Sequence[str]] | None = None
-) -> list[tuple[RouteEntry, RouteEntry, RouteEntry, RouteEntry]]:
-    """Route objects of the four corners (T, 4, 2) [m] of each footprint (FL, RL, RR, FR)."""
+) -> list[CornerEntries]:
+    """Map query of each of the four corners (T, 4, 2) [m] of each footprint (FL, RL, RR, FR), step by step
+    without candidates (the metrics use :func:`extract_corners_route`)."""
     c = np.asarray(corners, np.float64)
     t = c.shape[0]
     if containing is None:
@@ -129,9 +190,7 @@ def assign_corners(
     return out
 
 
-def common_or_connected(
-    graph: LaneGraph, corner_objs: tuple[RouteEntry, RouteEntry, RouteEntry, RouteEntry]
-) -> frozenset[str] | None:
+def common_or_connected(graph: LaneGraph, corner_objs: CornerEntries) -> frozenset[str] | None:
     """nuPlan's "common or connected route objects" of one footprint (see module docstring)."""
     empty = [not c for c in corner_objs]
     if all(empty):
@@ -160,14 +219,15 @@ class RouteObjects:
 
     Attributes:
         center: (T,) route objects of the geometric centre (:func:`assign_route`).
-        corners: (T,) per-step corner assignments (FL, RL, RR, FR), each a tuple of lane ids.
+        corners: (T,) per-step corner assignments (FL, RL, RR, FR), each a tuple of lane ids
+            (:func:`extract_corners_route`).
         common: (T,) common-or-connected objects (``frozenset()`` non-drivable, ``None`` ambiguous).
         single_lane: (T,) bool, True where ``common`` is non-empty ("ego in a single lane"); False means
             "ego in multiple lanes or non-drivable area" (collision lateral fault, TTC cone).
     """
 
     center: tuple[RouteEntry, ...]
-    corners: tuple[tuple[RouteEntry, RouteEntry, RouteEntry, RouteEntry], ...]
+    corners: tuple[CornerEntries, ...]
     common: tuple[frozenset[str] | None, ...]
     single_lane: BoolArray
 
@@ -192,7 +252,7 @@ def compute_route_objects(graph: LaneGraph, centers: FloatArray, corners: FloatA
     pts = np.concatenate([centers, corners.reshape(-1, 2)])
     containing = graph.lanes_containing_many(pts)
     center = assign_route(graph, centers, containing[:t])
-    corner_objs = assign_corners(graph, corners, containing[t:])
+    corner_objs = extract_corners_route(graph, corners, containing[t:])
     common = tuple(common_or_connected(graph, c) for c in corner_objs)
     single = np.array([bool(c) for c in common], bool)
     return RouteObjects(center=tuple(center), corners=tuple(corner_objs), common=common, single_lane=single)
