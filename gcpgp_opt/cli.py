@@ -17,6 +17,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "scenarios": ("gcpgp_opt.commands.scenarios", "generate or read scenarios and print their types"),
     "render": ("gcpgp_opt.commands.render", "draw a scenario (map, route, agents, expert) to a PNG"),
     "benchmark": ("gcpgp_opt.commands.benchmark", "run planners closed/open loop and score them"),
+    "compare": ("gcpgp_opt.commands.compare", "compare two saved benchmark runs scenario by scenario"),
     "train": ("gcpgp_opt.commands.train", "train a PGP / GC-PGP variant"),
     "demo": ("gcpgp_opt.commands.demo", "the closed-loop demo on the embedded synthetic suite"),
     "tune": ("gcpgp_opt.commands.tune", "tune gcpgp-opt cost weights with Optuna"),

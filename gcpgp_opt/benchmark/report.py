@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from gcpgp_opt.benchmark.compare import comparisons_block, format_difference, verdict
 from gcpgp_opt.benchmark.runner import BenchmarkRun, ScenarioResult, finite_mean
 from gcpgp_opt.sim.history import SimulationHistory, SimulationMode
 
@@ -68,6 +69,21 @@ def _by_planner(run: BenchmarkRun) -> dict[str, list[ScenarioResult]]:
     return out
 
 
+def _by_type(rows: Sequence[ScenarioResult], keys: Sequence[str]) -> dict[str, Any]:
+    """{scenario_type: {"score", "num_scenarios", "metrics"}} of one planner's rows, sorted by type name."""
+    groups: dict[str, list[ScenarioResult]] = {}
+    for r in rows:
+        groups.setdefault(r.scenario_type, []).append(r)
+    return {
+        t: {
+            "score": float(np.mean([r.score for r in g])),
+            "num_scenarios": len(g),
+            "metrics": {k: finite_mean(r.metrics.get(k, float("nan")) for r in g) for k in keys},
+        }
+        for t, g in sorted(groups.items())
+    }
+
+
 def summarize(run: BenchmarkRun) -> tuple[dict[str, Any], dict[str, Any]]:
     """(summary, timings) documents of a run (``docs/results_schema.md``)."""
     cfg = run.config
@@ -76,7 +92,8 @@ def summarize(run: BenchmarkRun) -> tuple[dict[str, Any], dict[str, Any]]:
     planners: dict[str, Any] = {}
     timings_pl: dict[str, Any] = {}
     errors: list[dict[str, str]] = []
-    for name, rows in _by_planner(run).items():
+    by_planner = _by_planner(run)
+    for name, rows in by_planner.items():
         runtimes = [v for r in rows for v in r.runtimes_ms]
         fallbacks: dict[str, float] = {}
         violations: dict[str, float] = {}
@@ -102,6 +119,7 @@ def summarize(run: BenchmarkRun) -> tuple[dict[str, Any], dict[str, Any]]:
                 k: finite_mean(r.extras.get(k, float("nan")) for r in rows)
                 for k in sorted({k for r in rows for k in r.extras})
             },
+            "by_type": _by_type(rows, keys),
         }
         timings_pl[name] = {
             RUNTIME_KEY: _percentiles(runtimes),
@@ -123,6 +141,11 @@ def summarize(run: BenchmarkRun) -> tuple[dict[str, Any], dict[str, Any]]:
         "errors": errors,
         "notes": list(run.notes),
     }
+    if len(by_planner) >= 2:
+        # results are sorted by scenario index: every planner's scores are in the same scenario order
+        summary["comparisons"] = comparisons_block(
+            {name: [r.score for r in sorted(rows, key=lambda r: r.index)] for name, rows in by_planner.items()}
+        )
     all_metrics_ms = [r.metrics_ms for r in run.results if r.error is None]
     timings = {
         "wall_time_s": run.wall_time_s,
@@ -222,7 +245,62 @@ def format_table(summary: Mapping[str, Any], timings: Mapping[str, Any] | None =
         if j == 0:
             lines.append("  ".join("-" * w for w in widths))
     title = f"{summary['suite']}  {summary['mode']}  {summary['num_scenarios']} scenarios  seed {summary['seed']}"
-    return title + "\n" + "\n".join(lines)
+    text = title + "\n" + "\n".join(lines)
+    by_type = _format_by_type(summary, score_title)
+    if by_type:
+        text += "\n\n" + by_type
+    pairs = _format_comparisons(summary)
+    if pairs:
+        text += "\n\n" + pairs
+    return text
+
+
+def _format_by_type(summary: Mapping[str, Any], score_title: str) -> str:
+    """Scenario types as rows (with their counts), planners as columns, the mean score x100; "" for one type."""
+    planners = summary["planners"]
+    types = sorted({t for block in planners.values() for t in block.get("by_type", {})})
+    if len(types) < 2:
+        return ""
+    names = list(planners)
+    rows = [[f"{score_title} by type", "n", *names]]
+    for t in types:
+        counts = [block["by_type"][t]["num_scenarios"] for block in planners.values() if t in block.get("by_type", {})]
+        rows.append(
+            [
+                t,
+                str(max(counts)),
+                *[_fmt(planners[p].get("by_type", {}).get(t, {}).get("score"), 100.0) for p in names],
+            ]
+        )
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = []
+    for j, r in enumerate(rows):
+        lines.append("  ".join(c.ljust(widths[i]) if i == 0 else c.rjust(widths[i]) for i, c in enumerate(r)))
+        if j == 0:
+            lines.append("  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def _format_comparisons(summary: Mapping[str, Any]) -> str:
+    """One line per planner pair: ``A - B: +1.23 [-0.40, +2.91] tie (W 12 / L 9 / T 79)`` (x100)."""
+    block = summary.get("comparisons")
+    if not block or not block.get("pairs"):
+        return ""
+    method = block.get("method", {})
+    conf = method.get("confidence")
+    ci = f"{conf * 100:g} % bootstrap CI" if isinstance(conf, (int, float)) else "bootstrap CI"
+    names = list(summary["planners"])
+    lines = [f"paired score differences x100 [{ci}] (W / L / T: scenarios the first planner wins / loses / ties):"]
+    for i, a in enumerate(names):
+        for b in names[i + 1 :]:
+            d = block["pairs"].get(f"{a} vs {b}")
+            if d is None:
+                continue
+            lines.append(
+                f"  {a} - {b}: {format_difference(d)} {verdict(d, f'{a} better', f'{b} better')}"
+                f" (W {d['wins']} / L {d['losses']} / T {d['ties']})"
+            )
+    return "\n".join(lines)
 
 
 def format_timings(timings: Mapping[str, Any]) -> str:
