@@ -24,6 +24,7 @@ from gcpgp_opt.maps.lane_graph import LaneGraph
 from gcpgp_opt.metrics.boxes import ego_footprint
 from gcpgp_opt.metrics.route_objects import (
     assign_route,
+    common_or_connected,
     compute_route_objects,
     extract_corners_route,
     remove_extra_lane_connectors,
@@ -296,6 +297,19 @@ def test_corners_route_matches_devkit(seed: int) -> None:
         assert [[list(c) for c in step] for step in got] == expected
 
 
+@pytest.mark.parametrize("seed", SEEDS)
+def test_common_or_connected_matches_devkit(seed: int) -> None:
+    rng = np.random.default_rng(3000 + seed)
+    g = _random_graph(rng)
+    w = _World(g)
+    for _ in range(5):
+        n = int(rng.integers(1, 30))
+        steps = dk_extract_corners_route(w, _corner_walk(rng, g, n))
+        for step in steps:
+            res = common_or_connected(g, (tuple(step[0]), tuple(step[1]), tuple(step[2]), tuple(step[3])))
+            assert (None if res is None else set(res)) == dk_extract_common_or_connecting_route_objs(w, step)
+
+
 def _driven_cases(n_cases: int = 5):  # type: ignore[no-untyped-def]
     """A wavy drive across the two-lane map: (graph, world, route objects, centres, corners) per case."""
     g = two_lane_map()
@@ -321,6 +335,8 @@ def test_route_objects_on_a_driven_map_match_devkit() -> None:
         k_contains = g.lanes_containing_many(corners.reshape(-1, 2))
         exp_corners = dk_extract_corners_route(w, [k_contains[4 * i : 4 * i + 4] for i in range(len(centers))])
         assert [[list(c) for c in step] for step in r.corners] == exp_corners
+        exp_common = [dk_extract_common_or_connecting_route_objs(w, s) for s in exp_corners]
+        assert [None if c is None else set(c) for c in r.common] == exp_common
 
 
 # ---------------------------------------------------------------------------------------------- hand cases
@@ -335,3 +351,7 @@ def test_hand_cases_of_the_devkit_pruning_and_corner_candidates() -> None:
     flat = [["C0"]] * 4 + [both] * 4
     got = extract_corners_route(g, np.zeros((2, 4, 2)), flat)
     assert got[1] == (("C0",),) * 4
+    # connected corners: the result is the intersection (not the union) of the FL-with-RR and FR-with-RL sets;
+    # leaving C0 with the front-left corner already in B0: {B0, C0} & {C0} = {C0}
+    assert common_or_connected(g, (("C0",), ("A0",), ("A0",), ("C0",))) == frozenset({"A0", "C0"})
+    assert common_or_connected(g, (("B0",), ("C0",), ("C0",), ("C0",))) == frozenset({"C0"})

@@ -16,9 +16,12 @@ transcription in ``tests/test_metrics_route_extractor_oracle.py``):
   the single-candidate successor rule), the map is queried only when that gives nothing; at the second step
   (index 1, as the devkit writes it) objects found by a map query are also added to that step's candidates.
 * :func:`assign_corners` — the plain per-corner map query (no candidates); not what the devkit's metrics use.
-* :func:`common_or_connected` — nuPlan's per-step "common or connected" test of the corner assignments:
-  ``frozenset()`` = all corners off every lane (non-drivable), ``None`` = ambiguous (some corners off, or
-  corners in unconnected objects), a non-empty set = "ego in a single lane".
+* :func:`common_or_connected` — ``extract_common_or_connecting_route_objs``, the per-step "common or connected"
+  test of the corner assignments: ``frozenset()`` = all corners off every lane (non-drivable), ``None`` =
+  ambiguous (some corners off, or corners in unconnected objects), a non-empty set = "ego in a single lane".
+  Connected = the rear corners share an object or one's object is an outgoing edge of the other's, and the
+  objects (or incoming edges) of the front-left corner that are the rear-right corner's objects (or outgoing
+  edges) *intersected with* the same set for front-right / rear-left are not empty (``get_connecting_route_object``).
 
 All map look-ups go through one :meth:`LaneGraph.lanes_containing_many` query (one STRtree query for every
 centre and corner point); the per-step logic is set arithmetic on lane ids.
@@ -206,10 +209,9 @@ def common_or_connected(graph: LaneGraph, corner_objs: CornerEntries) -> frozens
     fl_in = fl | graph.predecessors_of(fl)
     fr_in = fr | graph.predecessors_of(fr)
     rear_connected = bool(rl & rr_out) or bool(rr & rl_out)
-    fl_conn = fl_in & rr_out
-    fr_conn = fr_in & rl_out
-    if rear_connected and fl_conn and fr_conn:
-        return frozenset(fl_conn | fr_conn)
+    connecting = (fl_in & rr_out) & (fr_in & rl_out)  # the devkit intersects the two front-corner sets
+    if rear_connected and connecting:
+        return frozenset(connecting)
     return None
 
 
