@@ -251,3 +251,61 @@ def test_planner_sees_current_traffic_lights() -> None:
     simulate(sc, planner, SimulationMode.CLOSED_LOOP_NONREACTIVE)
     assert planner.inputs[19].traffic_lights == {"straight": TrafficLightStatus.GREEN, "left": TrafficLightStatus.GREEN}
     assert planner.inputs[20].red_lights == frozenset({"straight", "left"})
+
+
+# ------------------------------------------------------------------ initial ego state (devkit)
+def _on_curve_scenario(num_iterations: int = 30):  # type: ignore[no-untyped-def]
+    from test_sim_fixtures import curved_graph, expert_along, make_scenario, time_axis
+
+    t = time_axis(num_iterations)
+    g = curved_graph()
+    ego = expert_along(g, ["a", "b", "c"], 120.0, np.full(len(t), 8.0), t)  # 20 m into the 40 m radius arc
+    return make_scenario(g, ego, ["a", "b", "c"], num_iterations=num_iterations)
+
+
+def test_closed_loop_starts_with_zero_steering_and_yaw_rate_like_the_devkit() -> None:
+    from gcpgp_opt.sim.bicycle import BicycleState
+    from gcpgp_opt.sim.controller import TwoStageController
+
+    sc = _on_curve_scenario()
+    k0 = sc.num_history
+    log0 = sc.ego.index(k0)
+    assert abs(float(log0.steering_angle[0])) > 0.03 and abs(float(log0.yaw_rate[0])) > 0.1  # the log turns
+    planner = RecordingPlanner(sc)
+    hist = simulate(sc, planner, SimulationMode.CLOSED_LOOP_NONREACTIVE)
+    assert hist.error is None and not hist.failures
+    # devkit: get_ego_state_for_lidarpc_token_from_db builds the state with tire_steering_angle = 0 and
+    # EgoState.build_from_rear_axle's angular_vel = angular_accel = 0; the two-stage controller starts from it
+    first = planner.inputs[0].ego_history.index(-1)
+    for ego0 in (hist.ego.index(0), first):
+        assert float(ego0.steering_angle[0]) == 0.0 and float(ego0.yaw_rate[0]) == 0.0
+        for f in ("x", "y", "heading", "velocity", "lateral_velocity", "acceleration", "lateral_acceleration"):
+            assert np.array_equal(getattr(ego0, f), getattr(log0, f)), f
+    # the past log states given to the planner are the log's
+    np.testing.assert_array_equal(
+        planner.inputs[0].ego_history.steering_angle[:-1], sc.ego.steering_angle[k0 - 20 : k0]
+    )
+    # the first propagated state is the controller's step from that state
+    start = BicycleState.from_ego_states(log0)
+    start = BicycleState.from_arrays(
+        **{f: getattr(start, f) for f in ("x", "y", "heading", "velocity", "acceleration")}
+    )
+    nxt = TwoStageController().step(start, hist.trajectories[0], 0.0, sc.dt)
+    assert hist.ego.steering_angle[1] == pytest.approx(float(nxt.steering_angle[0]), abs=1e-12)
+    assert hist.ego.yaw_rate[1] == pytest.approx(float(nxt.yaw_rate[0]), abs=1e-12)
+    assert hist.ego.x[1] == pytest.approx(float(nxt.x[0]), abs=1e-12)
+
+
+def test_closed_loop_can_start_from_the_logged_steering() -> None:
+    sc = _on_curve_scenario()
+    log0 = sc.ego.index(sc.num_history)
+    hist = simulate(
+        sc, LogReplayPlanner(scenario=sc), SimulationMode.CLOSED_LOOP_NONREACTIVE, initial_steering_from_log=True
+    )
+    assert hist.error is None
+    assert hist.ego.steering_angle[0] == log0.steering_angle[0] and hist.ego.yaw_rate[0] == log0.yaw_rate[0]
+    devkit = simulate(sc, LogReplayPlanner(scenario=sc), SimulationMode.CLOSED_LOOP_NONREACTIVE)
+    assert not np.array_equal(hist.ego.steering_angle[:5], devkit.ego.steering_angle[:5])
+    # open loop records the log unchanged either way
+    ol = simulate(sc, LogReplayPlanner(scenario=sc), SimulationMode.OPEN_LOOP)
+    assert ol.ego.steering_angle[0] == log0.steering_angle[0]

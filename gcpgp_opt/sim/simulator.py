@@ -15,6 +15,17 @@ I = ``scenario.num_iterations`` (or ``max_iterations``): the planner is called a
 no propagation follows the last one (nuPlan counts N frames and records N - 1 samples; a scenario here stores
 the recorded iterations directly).
 
+Initial ego state (closed loop): the log state of iteration 0 with steering angle 0 and yaw rate 0, as in the
+devkit, whose ``TwoStageController`` starts from ``scenario.initial_ego_state`` =
+``get_ego_state_for_lidarpc_token_from_db`` (``nuplan/database/nuplan_db/nuplan_scenario_queries.py``:
+``EgoState.build_from_rear_axle(..., tire_steering_angle=0.0)`` with the default ``angular_vel = 0`` and
+``angular_accel = 0``; position, heading, velocity and acceleration come from the log). That state is what the
+planner sees as its current state at iteration 0 and what is recorded as sample 0; the kinematic bicycle then
+steers up from 0, and the first propagated state's yaw acceleration (the comfort metric's backward difference
+of the yaw rate) is its yaw rate / dt, as the devkit's ``(next angular velocity - 0) / dt``. The past states
+given to the planner stay the log's. ``initial_steering_from_log=True`` keeps the log's steering angle and yaw
+rate instead (the behaviour before this was aligned with the devkit). Open loop records the log unchanged.
+
 Failure handling: a planner that raises, returns a non-Trajectory, non-finite values, a horizon shorter than
 ``MIN_HORIZON_S`` (1e-6 s tolerance) or a first sample not at t = 0 gets ``(iteration, reason)`` appended to
 ``failures`` and a safe fallback is executed: the previous valid plan shifted to the current time (extended by
@@ -165,6 +176,7 @@ def simulate(
     max_iterations: int | None = None,
     controller: TwoStageController | None = None,
     observation: AbstractObservation | None = None,
+    initial_steering_from_log: bool = False,
 ) -> SimulationHistory:
     """Simulate one scenario with one planner (see the module docstring).
 
@@ -175,6 +187,8 @@ def simulate(
         max_iterations: simulate only the first ``max_iterations`` iterations (None = all).
         controller: ego controller for closed loop (nuPlan's LQR + bicycle defaults when None).
         observation: override of the agent observation (default from ``mode``).
+        initial_steering_from_log: closed loop only: start from the log's steering angle and yaw rate instead
+            of the devkit's 0 / 0 (module docstring).
 
     Returns:
         The :class:`SimulationHistory`; ``error`` is set (and the arrays are empty) when the scenario itself
@@ -188,7 +202,9 @@ def simulate(
     mode = SimulationMode(mode)
     failures: list[tuple[int, str]] = []
     try:
-        return _simulate(scenario, planner, mode, max_iterations, controller, observation, failures)
+        return _simulate(
+            scenario, planner, mode, max_iterations, controller, observation, failures, initial_steering_from_log
+        )
     except Exception as exc:  # the simulator (not the planner) failed: never crash the caller
         return _empty_history(scenario, mode, f"simulation error: {_one_line(exc)}", failures)
 
@@ -201,6 +217,7 @@ def _simulate(
     controller: TwoStageController | None,
     observation: AbstractObservation | None,
     failures: list[tuple[int, str]],
+    initial_steering_from_log: bool = False,
 ) -> SimulationHistory:
     if not isinstance(scenario, Scenario):
         raise TypeError(f"expected a Scenario, got {type(scenario).__name__}")
@@ -220,6 +237,9 @@ def _simulate(
     ego_buf = {f: np.empty(width) for f in _EGO_FIELDS}
     for f in _EGO_FIELDS:
         ego_buf[f][: n_past + 1] = getattr(log_ego, f)[k0 - n_past : k0 + 1]
+    if closed_loop and not initial_steering_from_log:  # the devkit's initial ego state (module docstring)
+        ego_buf["steering_angle"][n_past] = 0.0
+        ego_buf["yaw_rate"][n_past] = 0.0
     log_agents = scenario.agents
     n_agents = log_agents.num_agents
     agent_buf = {f: np.zeros((n_agents, width), bool if f == "valid" else np.float64) for f in _AGENT_FIELDS}
@@ -241,7 +261,8 @@ def _simulate(
     except Exception as exc:
         failures.append((0, f"initialize raised {_one_line(exc)}"))
 
-    state = BicycleState.from_ego_states(log_ego.index(k0)) if closed_loop else None
+    initial = EgoStates(**{f: ego_buf[f][n_past : n_past + 1].copy() for f in _EGO_FIELDS})
+    state = BicycleState.from_ego_states(initial) if closed_loop else None
     tracker_lookahead = (
         controller.tracker.params.tracking_horizon * controller.tracker.params.discretization_time_s
         if controller is not None
