@@ -150,7 +150,7 @@ def extract_corners_route(
     """nuPlan's ``extract_corners_route``: route objects of the corners (T, 4, 2) [m] (FL, RL, RR, FR) of a
     footprint sequence, with the previous step's objects as candidates (module docstring).
 
-    ``containing`` (4 T lists, corner-major per step) may be passed when already computed.
+    ``containing`` (4 T lists, entry 4 i + j for corner j of step i) may be passed when already computed.
     """
     c = np.asarray(corners, np.float64)
     t = c.shape[0]
