@@ -235,16 +235,25 @@ def test_commonroad_scenario_dir(tmp_path: Path, shared_data_dir: Path) -> None:
     assert set(summary["planners"]["idm"]["metrics"]) == set(CLOSED_LOOP_KEYS)
 
 
-def test_commonroad_selection_spreads_over_files() -> None:
-    """A small CommonRoad run takes scenarios round-robin over the recorded files."""
+def test_commonroad_selection_balances_files_and_types() -> None:
+    """A small CommonRoad run takes scenarios round-robin over the recorded files and, within each file, the type
+    taken least often so far; the choice is deterministic given the seed and every scenario is taken when N is
+    large enough."""
     from types import SimpleNamespace
 
-    from gcpgp_opt.benchmark.runner import _spread_over_sources
+    from gcpgp_opt.benchmark.runner import select_balanced
 
-    scs = [SimpleNamespace(source=f"commonroad:{f}", i=i) for f in "abc" for i in range(3 if f != "b" else 1)]
-    got = _spread_over_sources(scs, 5)  # type: ignore[arg-type]
-    assert [(s.source[-1], s.i) for s in got] == [("a", 0), ("b", 0), ("c", 0), ("a", 1), ("c", 1)]
-    assert len(_spread_over_sources(scs, 100)) == len(scs)  # type: ignore[arg-type]
+    # file a: 3 x t1, 1 x t2; file b: 1 x t1; file c: 2 x t2
+    spec = [("a", "t1"), ("a", "t1"), ("a", "t1"), ("a", "t2"), ("b", "t1"), ("c", "t2"), ("c", "t2")]
+    scs = [SimpleNamespace(source=f"commonroad:{f}", scenario_type=t, i=i) for i, (f, t) in enumerate(spec)]
+    got = select_balanced(scs, 4, seed=0)  # type: ignore[arg-type]
+    # visit a (t1, least taken by name), b (t1: its only type), c (t2), then a again: t2 (taken once, t1 twice)
+    assert [(s.source[-1], s.scenario_type) for s in got] == [("a", "t1"), ("b", "t1"), ("c", "t2"), ("a", "t2")]
+    assert [s.i for s in select_balanced(scs, 4, seed=0)] == [s.i for s in got]  # type: ignore[arg-type]
+    firsts = {select_balanced(scs, 1, seed=k)[0].i for k in range(20)}  # type: ignore[arg-type]
+    assert firsts == {0, 1, 2}  # the seed shuffles within a file's type group
+    assert sorted(s.i for s in select_balanced(scs, 100, seed=3)) == list(range(7))  # type: ignore[arg-type]
+
 
 
 def test_violation_and_fallback_counters_are_summed_over_steps(

@@ -203,10 +203,10 @@ def test_synthetic_candidates_threshold(synthetic_xml: Path) -> None:
 
 def test_synthetic_scenario(synthetic_xml: Path) -> None:
     s = load_commonroad_scenario(synthetic_xml)
-    assert s.scenario_type is ScenarioType.RECORDED
+    assert s.scenario_type is ScenarioType.TRAVERSING_INTERSECTION  # straight through connector 2
     assert s.source == "commonroad:ZAM_Synthetic-1.xml"
     assert s.metadata["recorded_obstacle_id"] == EGO_ID and s.metadata["file"] == "ZAM_Synthetic-1.xml"
-    assert s.metadata["speed_limit_source"].startswith("default")
+    assert s.metadata["speed_limit_source"] == f"inferred_p85_{DEFAULT_SPEED_LIMIT_MPS:.2f}mps"  # 10 m/s < 35 mph
     # 81 samples: 20 history + 1 current + 60 future -> 30 iterations + 30 future samples
     assert (s.num_history, s.num_iterations, s.num_future) == (20, 30, 30)
     assert s.num_steps == 81 and len(s.ego) == 81
@@ -230,7 +230,7 @@ def test_synthetic_scenario(synthetic_xml: Path) -> None:
     assert s.agents.valid[i_short].sum() == 31 and s.agents.valid[i_short, 10] and not s.agents.valid[i_short, 9]
     assert s.agents.valid[i_cone].all() and np.all(s.agents.vx[i_cone] == 0)
     assert s.agents.length[i_ped, 0] == pytest.approx(0.6)
-    np.testing.assert_allclose(s.agents.vy[i_ped, :71], 1.0, atol=1e-9)
+    np.testing.assert_allclose(s.agents.vy[i_ped, :71], 1.0, atol=1e-3)  # smoothed at load (straight: ~exact)
     # light 100 (red 20, green 30, yellow 10 steps) controls connectors 2 and 3
     assert set(s.traffic_lights.lane_ids) == {"2", "3"}
     R, G, Y = TrafficLightStatus.RED, TrafficLightStatus.GREEN, TrafficLightStatus.YELLOW
@@ -302,8 +302,12 @@ def test_malformed_files(tmp_path: Path, content: str) -> None:
         load_commonroad_map(f)
     _one_line_error(exc, "broken.xml")
     with pytest.raises(CommonRoadError) as exc2:
-        load_commonroad_scenarios(tmp_path)
+        load_commonroad_scenarios(tmp_path, strict=True)
     _one_line_error(exc2, "broken.xml")
+    # without strict, a directory's unreadable file is skipped and named in the report
+    scenarios, report = load_commonroad_scenarios(tmp_path)
+    assert scenarios == [] and len(report.failed) == 1
+    assert report.failed[0][0].endswith("broken.xml") and "broken.xml" in report.failed[0][1]
 
 
 def test_empty_directory(tmp_path: Path) -> None:

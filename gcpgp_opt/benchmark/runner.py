@@ -52,7 +52,13 @@ class BenchmarkConfig:
         num_scenarios: number of scenarios (the first N of the suite; for CommonRoad, N taken round-robin
             over the recorded files).
         seed: suite seed.
-        scenario_dir: CommonRoad file or directory instead of a synthetic suite.
+        scenario_dir: CommonRoad files or directories instead of a synthetic suite (a single path is accepted
+            and stored as a 1-tuple; empty = the synthetic suite).
+        split: ``all``, ``dev`` or ``eval``: which part of the recorded files (by file,
+            :func:`gcpgp_opt.scenarios.real_traffic.split_of`); ignored for synthetic suites.
+        raw_tracks: keep the recorded tracks unsmoothed (default: smoothed at load,
+            :mod:`gcpgp_opt.scenarios.track_filter`).
+        strict: abort on an unreadable CommonRoad file instead of skipping and naming it.
         workers: local worker processes (1 = serial in this process).
         dask_scheduler: address of a Dask scheduler (overrides ``workers``).
         render: number of scenarios (the first K) for which every planner writes an animated GIF.
@@ -67,7 +73,10 @@ class BenchmarkConfig:
     suite: str = "synthetic-intersections"
     num_scenarios: int = 100
     seed: int = 0
-    scenario_dir: Path | None = None
+    scenario_dir: Path | Sequence[Path] | None = ()
+    split: str = "all"
+    raw_tracks: bool = False
+    strict: bool = False
     workers: int = 1
     dask_scheduler: str | None = None
     render: int = 0
@@ -78,6 +87,11 @@ class BenchmarkConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "mode", SimulationMode(self.mode))
+        dirs = self.scenario_dir
+        dirs = () if dirs is None else (dirs,) if isinstance(dirs, (str, os.PathLike)) else tuple(dirs)
+        object.__setattr__(self, "scenario_dir", tuple(Path(d) for d in dirs))
+        if self.split not in ("all", "dev", "eval"):
+            raise BenchmarkError(f"--split must be all, dev or eval, got {self.split!r}")
         if not self.planners:
             raise BenchmarkError("at least one planner is needed")
         if len(set(self.planners)) != len(self.planners):
@@ -92,8 +106,13 @@ class BenchmarkConfig:
             raise BenchmarkError(f"--max-iterations must be >= 2, got {self.max_iterations}")
 
     @property
+    def scenario_dirs(self) -> tuple[Path, ...]:
+        """The CommonRoad paths (empty: the synthetic suite)."""
+        return tuple(self.scenario_dir or ())  # type: ignore[arg-type]  # a tuple after __post_init__
+
+    @property
     def suite_name(self) -> str:
-        return "commonroad" if self.scenario_dir is not None else self.suite
+        return "commonroad" if self.scenario_dirs else self.suite
 
 
 @dataclass(frozen=True)
@@ -161,34 +180,59 @@ class ScenarioResult:
 
 
 # ------------------------------------------------------------------------------------------------ loading
-def _spread_over_sources(scenarios: list[Scenario], num: int) -> list[Scenario]:
-    """At most ``num`` scenarios, taken round-robin over their source files (file order, then candidate
-    order), so a small CommonRoad run covers every recorded scene instead of the first file's egos."""
-    by_source: dict[str, list[Scenario]] = {}
+def select_balanced(scenarios: Sequence[Scenario], num: int, seed: int) -> list[Scenario]:
+    """At most ``num`` scenarios, balanced over their source files and over scenario types, deterministic given
+    ``seed``.
+
+    Each file's scenarios are grouped by type and each group shuffled (``numpy.random.default_rng(seed)``);
+    then the files are visited round-robin (in their reading order) and each visit takes one scenario of the
+    type taken least often so far among the types that file still has (ties: type name). With ``num`` at
+    least the number of scenarios, every scenario is taken.
+    """
+    rng = np.random.default_rng(seed)
+    pools: dict[str, dict[str, list[Scenario]]] = {}
     for sc in scenarios:
-        by_source.setdefault(sc.source, []).append(sc)
-    queues = list(by_source.values())
+        stype = str(getattr(sc.scenario_type, "value", sc.scenario_type))
+        pools.setdefault(sc.source, {}).setdefault(stype, []).append(sc)
+    for by_type in pools.values():
+        for stype in sorted(by_type):
+            group = by_type[stype]
+            by_type[stype] = [group[i] for i in rng.permutation(len(group))]
+    taken: dict[str, int] = {}
     out: list[Scenario] = []
-    depth = 0
-    while len(out) < num and any(depth < len(q) for q in queues):
-        out.extend(q[depth] for q in queues if depth < len(q))
-        depth += 1
-    return out[:num]
+    while len(out) < num and any(any(g for g in by_type.values()) for by_type in pools.values()):
+        for by_type in pools.values():
+            avail = [t for t, g in by_type.items() if g]
+            if not avail:
+                continue
+            stype = min(avail, key=lambda t: (taken.get(t, 0), t))
+            out.append(by_type[stype].pop(0))
+            taken[stype] = taken.get(stype, 0) + 1
+            if len(out) == num:
+                break
+    return out
 
 
 def load_scenarios(config: BenchmarkConfig) -> tuple[list[Scenario], list[str]]:
-    """The scenarios of a run and the load problems worth reporting (CommonRoad skips)."""
+    """The scenarios of a run and the load problems worth reporting (CommonRoad skips, unreadable files)."""
     notes: list[str] = []
-    if config.scenario_dir is not None:
+    if config.scenario_dirs:
         from gcpgp_opt.scenarios.commonroad import load_commonroad_scenarios
+        from gcpgp_opt.scenarios.track_filter import TrackSmoothing
 
-        path = Path(config.scenario_dir)
-        if not path.exists():
-            raise FileNotFoundError(f"--scenario-dir {path} does not exist")
-        scenarios, report = load_commonroad_scenarios(path, seed=config.seed, progress=config.progress)
+        scenarios, report = load_commonroad_scenarios(
+            list(config.scenario_dirs),
+            seed=config.seed,
+            progress=config.progress,
+            smoothing=None if config.raw_tracks else TrackSmoothing(),
+            split=config.split,
+            strict=config.strict,
+        )
         for reason, n in sorted(report.skipped.items()):
             notes.append(f"commonroad: {n} candidate(s) skipped: {reason}")
-        scenarios = _spread_over_sources(scenarios, config.num_scenarios)
+        for _path, reason in report.failed:
+            notes.append(f"commonroad: file skipped: {reason}")
+        scenarios = select_balanced(scenarios, config.num_scenarios, config.seed)
     else:
         from gcpgp_opt.scenarios.suite import load_suite
 
@@ -201,7 +245,8 @@ def load_scenarios(config: BenchmarkConfig) -> tuple[list[Scenario], list[str]]:
             progress=config.progress,
         )
     if not scenarios:
-        raise BenchmarkError(f"no scenarios to run from {config.scenario_dir or config.suite}")
+        where = ", ".join(str(p) for p in config.scenario_dirs) if config.scenario_dirs else config.suite
+        raise BenchmarkError(f"no scenarios to run from {where} (split {config.split})")
     return list(scenarios), notes
 
 
@@ -414,9 +459,9 @@ def run_task(task: ScenarioTask) -> list[ScenarioResult]:
 def _progress(iterable: Iterable[Any], total: int, enabled: bool) -> Iterable[Any]:
     if not enabled:
         return iterable
-    from tqdm import tqdm
+    from gcpgp_opt.progress import progress_bar
 
-    return tqdm(iterable, total=total, desc="benchmark", unit="scenario")
+    return progress_bar(iterable, total=total, desc="benchmark", unit="scenario")
 
 
 def _run_serial(tasks: Sequence[ScenarioTask], progress: bool) -> list[list[ScenarioResult]]:

@@ -22,7 +22,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mode", default="closed-loop-nonreactive", choices=MODES)
     parser.add_argument("--planners", default="idm,pdm-closed,log-replay", help="comma-separated registry names")
     parser.add_argument("--out", required=True, help="output directory")
-    parser.add_argument("--scenario-dir", default=None, help="CommonRoad file or directory instead of --suite")
+    parser.add_argument(
+        "--scenario-dir",
+        nargs="+",
+        default=None,
+        metavar="PATH",
+        help="CommonRoad files or directories instead of --suite (recorded egos, balanced over files and types)",
+    )
+    parser.add_argument(
+        "--split",
+        default="all",
+        choices=("all", "dev", "eval"),
+        help="with --scenario-dir: the dev or eval part of the recorded files (split by file name; default all)",
+    )
+    parser.add_argument("--raw-tracks", action="store_true", help="with --scenario-dir: do not smooth recorded tracks")
+    parser.add_argument(
+        "--strict", action="store_true", help="with --scenario-dir: abort on an unreadable file instead of skipping it"
+    )
     parser.add_argument("--workers", type=int, default=1, help="local worker processes (default 1 = serial)")
     parser.add_argument("--dask-scheduler", default=None, metavar="ADDRESS", help="run on a Dask cluster")
     parser.add_argument("--render", type=int, default=0, metavar="K", help="write GIFs of the first K scenarios")
@@ -69,7 +85,10 @@ def run(args: argparse.Namespace) -> int:
             suite=args.suite,
             num_scenarios=args.num_scenarios,
             seed=args.seed,
-            scenario_dir=Path(args.scenario_dir) if args.scenario_dir else None,
+            scenario_dir=tuple(Path(p) for p in args.scenario_dir or ()),
+            split=args.split,
+            raw_tracks=args.raw_tracks,
+            strict=args.strict,
             workers=args.workers,
             dask_scheduler=args.dask_scheduler,
             render=args.render,

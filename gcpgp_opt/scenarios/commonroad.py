@@ -72,7 +72,9 @@ from gcpgp_opt.maps.lane_graph import (
     resample_polyline,
 )
 from gcpgp_opt.maps.route import Route, RouteError, repair_route
-from gcpgp_opt.scenarios.scenario import NUM_FUTURE, NUM_HISTORY, NUM_ITERATIONS, Scenario, ScenarioType
+from gcpgp_opt.scenarios.real_traffic import SPLITS, classify_recorded, split_of
+from gcpgp_opt.scenarios.scenario import NUM_FUTURE, NUM_HISTORY, NUM_ITERATIONS, Scenario
+from gcpgp_opt.scenarios.track_filter import TrackSmoothing, smooth_track
 from gcpgp_opt.types import (
     DT_S,
     AgentTracks,
@@ -87,7 +89,11 @@ from gcpgp_opt.types import (
     wrap_angle,
 )
 
-DEFAULT_SPEED_LIMIT_MPS = 15.6464  # [m/s] 35 mph, used only when a scene has no speed-limit sign at all
+MPH_TO_MPS = 0.44704  # [m/s] per mph
+DEFAULT_SPEED_LIMIT_MPS = 35 * MPH_TO_MPS  # [m/s] 35 mph, the floor of the limit inferred for scenes without signs
+DEFAULT_SMOOTHING = TrackSmoothing()  # recorded tracks are smoothed at load (module docstring); None: raw
+MIN_SCENE_DT_S = 0.01  # [s] finest recording step that is resampled to 0.1 s
+MAX_SCENE_DT_S = 0.5  # [s] coarsest recording step that is resampled to 0.1 s (linear interpolation)
 CENTERLINE_STEP_M = 1.0  # [m] centreline resampling step
 STOP_LINE_WIDTH_M = 0.5  # [m] thickness of the stop polygon built from a stop line segment
 CROSSING_MIN_AREA_M2 = 1.0  # [m^2] overlap of two unrelated lanelets that makes both connectors
@@ -135,13 +141,16 @@ class CommonRoadFileReport:
     num_selected: int
     skipped: tuple[tuple[str, int], ...] = ()
     read_time_s: float = 0.0
+    split: str = "dev"
 
 
 @dataclass(frozen=True)
 class CommonRoadReport:
-    """Summary of :func:`load_commonroad_scenarios` (one entry per file, in reading order)."""
+    """Summary of :func:`load_commonroad_scenarios` (one entry per file read, in reading order; ``failed``:
+    (path, one-line reason) of the files that could not be read and were skipped)."""
 
     files: tuple[CommonRoadFileReport, ...]
+    failed: tuple[tuple[str, str], ...] = ()
 
     @property
     def num_candidates(self) -> int:
@@ -219,6 +228,21 @@ class _UnionFind:
         ra, rb = self.find(a), self.find(b)
         if ra != rb:
             self.parent[max(ra, rb, key=int)] = min(ra, rb, key=int)
+
+
+def inferred_speed_limit(scene: Any) -> float:
+    """[m/s] speed limit of a scene without speed-limit signs (module docstring): the 85th percentile of the
+    recorded speeds of its dynamic obstacles, rounded up to the next 5 mph, at least ``DEFAULT_SPEED_LIMIT_MPS``."""
+    speeds = [
+        abs(float(v))
+        for o in scene.dynamic_obstacles
+        for st in (o.initial_state, *getattr(getattr(o.prediction, "trajectory", None), "state_list", ()))
+        if (v := getattr(st, "velocity", None)) is not None and np.isfinite(float(v))
+    ]
+    if not speeds:
+        return DEFAULT_SPEED_LIMIT_MPS
+    p85_mph = float(np.percentile(speeds, 85)) / MPH_TO_MPS
+    return max(DEFAULT_SPEED_LIMIT_MPS, math.ceil(p85_mph / 5.0 - 1e-9) * 5.0 * MPH_TO_MPS)
 
 
 def _speed_limits(network: Any) -> dict[int, float]:
@@ -344,6 +368,7 @@ def _build_map(scene: Any, path: Path) -> _MapBuild:
 
     limits = _speed_limits(network)
     has_limits = any(int(lid) in limits for lid in drivable)
+    fallback_limit = DEFAULT_SPEED_LIMIT_MPS if has_limits else inferred_speed_limit(scene)
 
     # connectors from CommonRoad intersections
     cr_intersections: list[set[str]] = []
@@ -380,7 +405,7 @@ def _build_map(scene: Any, path: Path) -> _MapBuild:
             centre = resample_polyline(centre, CENTERLINE_STEP_M)
             if len(lb) < 2 or len(rb) < 2:
                 raise CommonRoadError(f"{path}: lanelet {lid} has a degenerate boundary")
-            limit = limits.get(int(lid)) if has_limits else DEFAULT_SPEED_LIMIT_MPS
+            limit = limits.get(int(lid)) if has_limits else fallback_limit
             out[lid] = Lane(
                 id=lid,
                 centerline=centre,
@@ -433,7 +458,7 @@ def _build_map(scene: Any, path: Path) -> _MapBuild:
         map_id=str(getattr(scene, "scenario_id", path.stem)),
     )
     meta: dict[str, object] = {
-        "speed_limit_source": "traffic_signs" if has_limits else f"default_{DEFAULT_SPEED_LIMIT_MPS:g}mps",
+        "speed_limit_source": "traffic_signs" if has_limits else f"inferred_p85_{fallback_limit:.2f}mps",
         "intersections_source": source,
         "num_traffic_lights": len(light_lanes),
     }
@@ -482,8 +507,22 @@ def _agent_type(obstacle: Any) -> AgentType | None:
     return AgentType.STATIC if is_static else AgentType.VEHICLE
 
 
-def _scene_tracks(scene: Any, path: Path) -> _SceneTracks:
-    dt_scene = float(scene.dt)
+def _scene_dt(scene: Any, path: Path) -> float:
+    """The scene's time step [s], checked to be resampleable onto the 0.1 s grid (module docstring)."""
+    try:
+        dt = float(scene.dt)
+    except (TypeError, ValueError):
+        dt = float("nan")
+    if not (np.isfinite(dt) and MIN_SCENE_DT_S <= dt <= MAX_SCENE_DT_S):
+        raise CommonRoadError(
+            f"{path}: time step {scene.dt!r} s cannot be resampled to {DT_S} s "
+            f"(supported: {MIN_SCENE_DT_S} to {MAX_SCENE_DT_S} s)"
+        )
+    return dt
+
+
+def _scene_tracks(scene: Any, path: Path, smoothing: TrackSmoothing | None) -> _SceneTracks:
+    dt_scene = _scene_dt(scene, path)
     obstacles = [o for o in (*scene.dynamic_obstacles, *scene.static_obstacles) if _agent_type(o) is not None]
     per: list[tuple[Any, AgentType, np.ndarray, list[Any]]] = []
     t_max = 0.0
@@ -495,6 +534,8 @@ def _scene_tracks(scene: Any, path: Path) -> _SceneTracks:
             states += list(traj.state_list)
         steps = np.array([int(s.time_step) for s in states], float)
         order = np.argsort(steps, kind="stable")
+        if len(steps) > 1 and not np.all(np.diff(steps[order]) > 0):
+            raise CommonRoadError(f"{path}: obstacle {o.obstacle_id} has repeated time steps")
         states = [states[i] for i in order]
         t = steps[order] * dt_scene
         per.append((o, _agent_type(o), t, states))  # type: ignore[arg-type]
@@ -537,6 +578,12 @@ def _scene_tracks(scene: Any, path: Path) -> _SceneTracks:
         if shift:
             arr["x"][i, m] += shift * np.cos(arr["heading"][i, m])
             arr["y"][i, m] += shift * np.sin(arr["heading"][i, m])
+        if not static and smoothing is not None:
+            tq = grid[m].astype(np.float64)
+            sm = smooth_track(tq, arr["x"][i, m], arr["y"][i, m], arr["heading"][i, m], smoothing)
+            if sm is not None:
+                arr["x"][i, m], arr["y"][i, m], arr["heading"][i, m] = sm.x, sm.y, sm.heading
+                arr["speed"][i, m], arr["acc"][i, m] = sm.speed, sm.acceleration
         arr["vx"][i] = arr["speed"][i] * np.cos(arr["heading"][i])
         arr["vy"][i] = arr["speed"][i] * np.sin(arr["heading"][i])
         arr["length"][i], arr["width"][i] = length, width
@@ -590,21 +637,23 @@ class _Scene:
     tracks: _SceneTracks
     light_ids: tuple[str, ...]
     light_status: np.ndarray  # (L, T) int8
+    smoothing_label: str = "none"
     metadata: dict[str, object] = field(default_factory=dict)
 
 
-def _read_scene(path: str | os.PathLike[str]) -> _Scene:
+def _read_scene(path: str | os.PathLike[str], smoothing: TrackSmoothing | None = DEFAULT_SMOOTHING) -> _Scene:
     p = Path(path)
     scene, _ = _open(p)
     try:
+        tracks = _scene_tracks(scene, p, smoothing)
         build = _build_map(scene, p)
-        tracks = _scene_tracks(scene, p)
         light_ids, status = _light_status(scene, build, tracks.tracks.num_steps)
     except CommonRoadError:
         raise
     except Exception as exc:  # inconsistent geometry or states
         raise CommonRoadError(f"{p}: malformed CommonRoad content ({type(exc).__name__}: {exc})") from exc
-    return _Scene(path=p, build=build, tracks=tracks, light_ids=light_ids, light_status=status)
+    label = "none" if smoothing is None else f"smoothing_spline_lam{smoothing.lam:g}"
+    return _Scene(path=p, build=build, tracks=tracks, light_ids=light_ids, light_status=status, smoothing_label=label)
 
 
 def load_commonroad_map(path: str | os.PathLike[str]) -> LaneGraph:
@@ -649,14 +698,26 @@ def split_time_axis(num_future_samples: int) -> tuple[int, int]:
     return it, min(NUM_FUTURE, f - it)
 
 
-def _driven_roadblocks(graph: LaneGraph, xy: FloatArray, heading: FloatArray) -> list[str]:
-    """Roadblocks of the lanes a recorded (M, 2) centre path drove through, in order (consecutive repeats dropped).
+def _driven_roadblocks(graph: LaneGraph, lanes: Sequence[str | None]) -> list[str]:
+    """Roadblocks of the driven lanes (:func:`_driven_lanes`) in order, consecutive repeats dropped."""
+    rbs: list[str] = []
+    for lid in lanes:
+        if lid is None:
+            continue
+        rb = graph.lanes[lid].roadblock_id
+        if not rbs or rbs[-1] != rb:
+            rbs.append(rb)
+    return rbs
+
+
+def _driven_lanes(graph: LaneGraph, xy: FloatArray, heading: FloatArray) -> list[str | None]:
+    """The lane a recorded (M, 2) centre path drove on at each pose (None: no heading-aligned lane contains it).
 
     Per pose, the heading-aligned containing lane is chosen, preferring the previous lane, then its successors
     and neighbours (continuity), then the least heading error.
     """
     containing = graph.lanes_containing_many(xy)
-    rbs: list[str] = []
+    out: list[str | None] = []
     prev: str | None = None
     for pts, cands, h in zip(xy, containing, heading, strict=True):
         aligned: list[tuple[float, str]] = []
@@ -666,6 +727,7 @@ def _driven_roadblocks(graph: LaneGraph, xy: FloatArray, heading: FloatArray) ->
             if err < ROUTE_HEADING_TOL_RAD:
                 aligned.append((err, lid))
         if not aligned:
+            out.append(None)
             continue
         ids = [lid for _, lid in aligned]
         if prev is not None and prev in ids:
@@ -677,10 +739,8 @@ def _driven_roadblocks(graph: LaneGraph, xy: FloatArray, heading: FloatArray) ->
                 linked = [lid for lid in ids if lid in lp.successors or lid in (lp.left_neighbor, lp.right_neighbor)]
             cur = linked[0] if linked else min(aligned)[1]
         prev = cur
-        rb = graph.lanes[cur].roadblock_id
-        if not rbs or rbs[-1] != rb:
-            rbs.append(rb)
-    return rbs
+        out.append(cur)
+    return out
 
 
 def _reachable(graph: LaneGraph, src: str, dst: str, max_depth: int = 30) -> bool:
@@ -776,7 +836,8 @@ def _make_scenario(scene: _Scene, obstacle_id: int, min_history_s: float, min_fu
 
     graph = scene.build.graph
     centre = np.stack([tr.x[e, k_now : hi + 1], tr.y[e, k_now : hi + 1]], axis=-1)
-    rbs = _driven_roadblocks(graph, centre, tr.heading[e, k_now : hi + 1])
+    driven = _driven_lanes(graph, centre, tr.heading[e, k_now : hi + 1])
+    rbs = _driven_roadblocks(graph, driven)
     if not rbs:
         raise _Skip("off_map")
     start_xy = (float(x_ra[num_history]), float(y_ra[num_history]))
@@ -794,9 +855,18 @@ def _make_scenario(scene: _Scene, obstacle_id: int, min_history_s: float, min_fu
     )
     lights = TrafficLights(lane_ids=scene.light_ids, status=scene.light_status[:, sl].astype(np.int8))
     name = scene.path.name
+    stype = classify_recorded(
+        graph,
+        driven,
+        tr.heading[e, k_now : hi + 1],
+        scene.tracks.speed[e, k_now : hi + 1],
+        agents,
+        num_history,
+        (float(tr.x[e, k_now]), float(tr.y[e, k_now])),
+    )
     return Scenario(
         scenario_id=f"{scene.path.stem}_{obstacle_id}",
-        scenario_type=ScenarioType.RECORDED,
+        scenario_type=stype,
         source=f"commonroad:{name}",
         map=graph,
         agents=agents,
@@ -812,6 +882,8 @@ def _make_scenario(scene: _Scene, obstacle_id: int, min_history_s: float, min_fu
         metadata={
             "recorded_obstacle_id": int(obstacle_id),
             "file": name,
+            "split": split_of(name),
+            "track_smoothing": scene.smoothing_label,
             "scene_start_s": float(lo * DT_S),
             "route_roadblocks_dropped": int(dropped),
             "time_axis_rule": "num_iterations=min(150,max(F-80,ceil(F/2))), num_future=min(80,F-num_iterations)",
@@ -821,14 +893,20 @@ def _make_scenario(scene: _Scene, obstacle_id: int, min_history_s: float, min_fu
 
 
 def load_commonroad_scenario(
-    path: str | os.PathLike[str], obstacle_id: int | None = None, min_history_s: float = 2.0, min_future_s: float = 4.0
+    path: str | os.PathLike[str],
+    obstacle_id: int | None = None,
+    min_history_s: float = 2.0,
+    min_future_s: float = 4.0,
+    smoothing: TrackSmoothing | None = DEFAULT_SMOOTHING,
 ) -> Scenario:
     """One scenario of a file: the given recorded obstacle as the ego, or the first candidate with a route.
+
+    ``smoothing`` None keeps the recorded tracks as they are (module docstring).
 
     Raises:
         CommonRoadError: missing/malformed file, or the obstacle (any candidate) cannot be the ego.
     """
-    scene = _read_scene(path)
+    scene = _read_scene(path, smoothing)
     ids = [int(obstacle_id)] if obstacle_id is not None else _candidates(scene, min_history_s, min_future_s)
     reasons: list[str] = []
     for oid in ids:
@@ -840,16 +918,26 @@ def load_commonroad_scenario(
     raise CommonRoadError(f"{scene.path}: {what}")
 
 
-def _files(path_or_dir: str | os.PathLike[str] | Sequence[str | os.PathLike[str]]) -> list[Path]:
-    if isinstance(path_or_dir, (str, os.PathLike)):
-        p = Path(path_or_dir)
+def commonroad_files(paths: str | os.PathLike[str] | Sequence[str | os.PathLike[str]]) -> list[Path]:
+    """The CommonRoad files of a file, a directory of ``*.xml`` files, or a sequence of either (in order).
+
+    Raises:
+        CommonRoadError: a path that does not exist, or a directory without ``.xml`` files.
+    """
+    items = [paths] if isinstance(paths, (str, os.PathLike)) else list(paths)
+    out: list[Path] = []
+    for item in items:
+        p = Path(item)
         if p.is_dir():
             files = sorted(p.glob("*.xml"))
             if not files:
                 raise CommonRoadError(f"{p}: directory holds no CommonRoad .xml files")
-            return files
-        return [p]
-    return [Path(x) for x in path_or_dir]
+            out.extend(files)
+        elif p.is_file():
+            out.append(p)
+        else:
+            raise CommonRoadError(f"{p}: no such CommonRoad file or directory")
+    return out
 
 
 def load_commonroad_scenarios(
@@ -859,32 +947,49 @@ def load_commonroad_scenarios(
     max_per_file: int | None = None,
     seed: int = 0,
     progress: bool = False,
+    smoothing: TrackSmoothing | None = DEFAULT_SMOOTHING,
+    split: str = "all",
+    strict: bool = False,
 ) -> tuple[list[Scenario], CommonRoadReport]:
-    """Scenarios for every usable recorded vehicle of a file, a directory of ``*.xml`` files, or a file list.
+    """Scenarios for every usable recorded vehicle of a file, a directory of ``*.xml`` files, or a list of either.
 
     Each file is parsed once. ``max_per_file`` keeps a random subset (``numpy.random.default_rng(seed)``,
-    order of the kept scenarios preserved) of the routable candidates of each file.
+    order of the kept scenarios preserved) of the routable candidates of each file. ``split`` ``"dev"`` or
+    ``"eval"`` reads only that part's files (:func:`gcpgp_opt.scenarios.real_traffic.split_of`), ``"all"``
+    every file. A file that cannot be read is skipped and named in the report (``failed``) unless ``strict``.
 
     Raises:
-        CommonRoadError: a missing or malformed file; a single file (not a directory) with no usable ego.
+        CommonRoadError: a missing path; with ``strict`` (or a single file given) a malformed file; a single
+            file with no usable ego.
     """
     import time
 
     if max_per_file is not None and max_per_file < 1:
         raise ValueError(f"max_per_file must be >= 1, got {max_per_file}")
-    files = _files(path_or_dir)
+    if split not in ("all", *SPLITS):
+        raise ValueError(f"split must be one of all, {', '.join(SPLITS)}; got {split!r}")
+    files = commonroad_files(path_or_dir)
     single = len(files) == 1 and not (isinstance(path_or_dir, (str, os.PathLike)) and Path(path_or_dir).is_dir())
+    if split != "all":
+        files = [f for f in files if split_of(f.name) == split]
     rng = np.random.default_rng(seed)
     out: list[Scenario] = []
     reports: list[CommonRoadFileReport] = []
+    failed: list[tuple[str, str]] = []
     iterator: Iterable[Path] = files
     if progress:
-        from tqdm import tqdm
+        from gcpgp_opt.progress import progress_bar
 
-        iterator = tqdm(files, desc="commonroad", unit="file")
+        iterator = progress_bar(files, desc="commonroad", unit="file")
     for f in iterator:
         t0 = time.perf_counter()
-        scene = _read_scene(f)
+        try:
+            scene = _read_scene(f, smoothing)
+        except CommonRoadError as exc:
+            if strict or single:
+                raise
+            failed.append((str(f), str(exc)))
+            continue
         cands = _candidates(scene, min_history_s, min_future_s)
         built: list[Scenario] = []
         skipped: dict[str, int] = {}
@@ -907,9 +1012,10 @@ def load_commonroad_scenarios(
                 num_selected=len(built),
                 skipped=tuple(sorted(skipped.items())),
                 read_time_s=time.perf_counter() - t0,
+                split=split_of(f.name),
             )
         )
         if single and not built:
             why = ", ".join(f"{k}: {v}" for k, v in sorted(skipped.items())) or "no recorded vehicle is long enough"
             raise CommonRoadError(f"{f}: no usable ego ({why})")
-    return out, CommonRoadReport(files=tuple(reports))
+    return out, CommonRoadReport(files=tuple(reports), failed=tuple(failed))

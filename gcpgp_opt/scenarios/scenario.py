@@ -35,6 +35,13 @@ class ScenarioType(str, enum.Enum):
     FOLLOWING_LANE = "following_lane"
     STATIONARY_AT_RED_LIGHT = "stationary_at_red_light"
     CHANGING_LANE = "changing_lane"
+    # recorded egos (:mod:`gcpgp_opt.scenarios.real_traffic` tags them from what the ego does)
+    STARTING_LEFT_TURN = "starting_left_turn"
+    MERGING = "merging"
+    STARTING_FROM_STANDSTILL = "starting_from_standstill"
+    STOP_AND_GO = "stop_and_go"
+    STATIONARY_IN_TRAFFIC = "stationary_in_traffic"
+    FOLLOWING_LANE_WITH_LEAD = "following_lane_with_lead"
     RECORDED = "recorded"  # real-traffic scenes without a type label
 
 
