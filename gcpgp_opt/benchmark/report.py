@@ -140,6 +140,7 @@ def summarize(run: BenchmarkRun) -> tuple[dict[str, Any], dict[str, Any]]:
         "scenario_ids": [r.scenario_id for r in run.results if r.planner == cfg.planners[0]],
         "errors": errors,
         "notes": list(run.notes),
+        "dataset": dict(run.dataset),
     }
     if len(by_planner) >= 2:
         # results are sorted by scenario index: every planner's scores are in the same scenario order

@@ -213,9 +213,38 @@ def select_balanced(scenarios: Sequence[Scenario], num: int, seed: int) -> list[
     return out
 
 
-def load_scenarios(config: BenchmarkConfig) -> tuple[list[Scenario], list[str]]:
-    """The scenarios of a run and the load problems worth reporting (CommonRoad skips, unreadable files)."""
+SPLIT_RULE = "by file: eval when the first 32 bits of SHA-256(file name) are odd, else dev"
+
+
+def _dataset_record(config: BenchmarkConfig, report: Any, scenarios: Sequence[Scenario]) -> dict[str, Any]:
+    """What a CommonRoad run was drawn from (``dataset`` in summary.json): paths, split, files per part."""
+    files: dict[str, list[str]] = {"dev": [], "eval": []}
+    for f in report.files:
+        files[f.split].append(f.file)
+    types: dict[str, int] = {}
+    for sc in scenarios:
+        t = str(getattr(sc.scenario_type, "value", sc.scenario_type))
+        types[t] = types.get(t, 0) + 1
+    return {
+        "paths": [str(p) for p in config.scenario_dirs],
+        "split": config.split,
+        "split_rule": SPLIT_RULE,
+        "track_smoothing": "none" if config.raw_tracks else scenarios[0].metadata.get("track_smoothing", "")
+        if scenarios
+        else "",
+        "files_read": files,
+        "files_failed": [{"path": p, "reason": r} for p, r in report.failed],
+        "num_candidates": int(report.num_routed),
+        "selection": "balanced over files and scenario types (numpy default_rng(seed))",
+        "scenario_types": dict(sorted(types.items())),
+    }
+
+
+def load_scenarios(config: BenchmarkConfig) -> tuple[list[Scenario], list[str], dict[str, Any]]:
+    """The scenarios of a run, the load problems worth reporting (CommonRoad skips, unreadable files) and the
+    dataset record (CommonRoad: :func:`_dataset_record`; synthetic suites: ``{}``)."""
     notes: list[str] = []
+    dataset: dict[str, Any] = {}
     if config.scenario_dirs:
         from gcpgp_opt.scenarios.commonroad import load_commonroad_scenarios
         from gcpgp_opt.scenarios.track_filter import TrackSmoothing
@@ -233,6 +262,7 @@ def load_scenarios(config: BenchmarkConfig) -> tuple[list[Scenario], list[str]]:
         for _path, reason in report.failed:
             notes.append(f"commonroad: file skipped: {reason}")
         scenarios = select_balanced(scenarios, config.num_scenarios, config.seed)
+        dataset = _dataset_record(config, report, scenarios)
     else:
         from gcpgp_opt.scenarios.suite import load_suite
 
@@ -246,8 +276,9 @@ def load_scenarios(config: BenchmarkConfig) -> tuple[list[Scenario], list[str]]:
         )
     if not scenarios:
         where = ", ".join(str(p) for p in config.scenario_dirs) if config.scenario_dirs else config.suite
-        raise BenchmarkError(f"no scenarios to run from {where} (split {config.split})")
-    return list(scenarios), notes
+        why = f": {'; '.join(notes)}" if notes else ""
+        raise BenchmarkError(f"no scenarios to run from {where} (split {config.split}){why}")
+    return list(scenarios), notes, dataset
 
 
 def scenario_bytes(scenario: Scenario) -> bytes:
@@ -504,7 +535,8 @@ class BenchmarkRun:
     Attributes:
         config: the request.
         results: one :class:`ScenarioResult` per scenario x planner, sorted by (scenario index, planner order).
-        notes: load problems (CommonRoad skips).
+        notes: load problems (CommonRoad skips, unreadable files).
+        dataset: what a CommonRoad run was drawn from (paths, split, files per part; ``{}`` for synthetic).
         wall_time_s: [s] total wall time (loading excluded: ``load_time_s``).
         load_time_s: [s] scenario loading / generation time.
     """
@@ -514,6 +546,7 @@ class BenchmarkRun:
     notes: list[str]
     wall_time_s: float
     load_time_s: float
+    dataset: dict[str, Any] = field(default_factory=dict)
 
 
 def run_benchmark(
@@ -535,8 +568,9 @@ def run_benchmark(
         raise BenchmarkError(f"unknown planner(s) {unknown}; known planners: {', '.join(sorted(known))}")
     t0 = time.perf_counter()
     notes: list[str] = []
+    dataset: dict[str, Any] = {}
     if scenarios is None:
-        loaded, notes = load_scenarios(config)
+        loaded, notes, dataset = load_scenarios(config)
     else:
         loaded = list(scenarios)[: config.num_scenarios]
         if not loaded:
@@ -555,7 +589,9 @@ def run_benchmark(
     t2 = time.perf_counter()
     order = {p: i for i, p in enumerate(config.planners)}
     results = sorted((r for g in grouped for r in g), key=lambda r: (r.index, order[r.planner]))
-    return BenchmarkRun(config=config, results=results, notes=notes, wall_time_s=t2 - t1, load_time_s=t1 - t0)
+    return BenchmarkRun(
+        config=config, results=results, notes=notes, wall_time_s=t2 - t1, load_time_s=t1 - t0, dataset=dataset
+    )
 
 
 def finite_mean(values: Iterable[float]) -> float:
