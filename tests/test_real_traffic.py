@@ -228,3 +228,22 @@ def test_shared_split_sizes(shared_data_dir: Path) -> None:
     assert all(s.metadata["split"] == "eval" for s in scs)
     if len(dirs) == 2:
         assert len(scs) >= 300
+
+
+def test_drivable_area_has_shoulders_and_junction_interiors(tmp_path: Path) -> None:
+    """The synthetic T junction: 0.8 m beyond the outer lane edge is shoulder (drivable), 1.3 m is not; the inside
+    of the right-turn connector's curve, 1.2 m from any lanelet, is junction interior (drivable)."""
+    import shapely
+
+    from gcpgp_opt.scenarios.commonroad import load_commonroad_map
+    from tests.test_commonroad import write_synthetic_commonroad
+
+    g = load_commonroad_map(write_synthetic_commonroad(tmp_path / "ZAM_Synthetic-1.xml"))
+    lanes_only = shapely.union_all([ln.polygon for ln in g.lanes.values()] + list(g.intersections))
+
+    def drivable(x: float, y: float) -> bool:
+        return bool(g.drivable_area.covers(shapely.Point(x, y)))
+
+    assert drivable(25.0, -1.75 - 0.8) and not lanes_only.covers(shapely.Point(25.0, -2.55))
+    assert not drivable(25.0, -1.75 - 1.3)
+    assert drivable(55.0, -5.0) and lanes_only.distance(shapely.Point(55.0, -5.0)) > 1.0

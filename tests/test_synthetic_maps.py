@@ -195,7 +195,8 @@ def test_shoulders_widen_the_drivable_area_but_not_the_lanes() -> None:
     """A 1 m shoulder ring is drivable (0.9 m outside a lane edge) but belongs to no lane; 1.1 m is off-road."""
     import numpy as np
 
-    from gcpgp_opt.scenarios.synthetic_maps import SHOULDER_WIDTH_M, MapFamily, build_map
+    from gcpgp_opt.maps.builders import SHOULDER_WIDTH_M
+    from gcpgp_opt.scenarios.synthetic_maps import MapFamily, build_map
 
     smap = build_map(np.random.default_rng(3), MapFamily.STRAIGHT_ROAD)
     g = smap.graph

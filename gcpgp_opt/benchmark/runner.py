@@ -216,6 +216,25 @@ def select_balanced(scenarios: Sequence[Scenario], num: int, seed: int) -> list[
 SPLIT_RULE = "by file: eval when the first 32 bits of SHA-256(file name) are odd, else dev"
 
 
+EXPERT_OUTSIDE_M = 0.3
+"""[m] an expert footprint corner farther than this from the drivable area counts as outside (the metric's
+tolerance)."""
+
+
+def expert_outside_drivable_m(scenario: Scenario) -> float:
+    """[m] largest distance of the recorded expert's footprint corners from the map's drivable area over the
+    simulated iterations (0 when the expert stays on it; the expert future beyond them often leaves the mapped
+    section and is not scored)."""
+    import shapely
+
+    from gcpgp_opt.metrics.boxes import ego_footprint
+
+    k = slice(scenario.num_history, scenario.num_history + scenario.num_iterations)
+    corners = ego_footprint(scenario.ego, scenario.ego_params)[k].reshape(-1, 2)
+    dist = shapely.distance(scenario.map.drivable_area, shapely.points(corners))
+    return float(np.max(dist)) if len(dist) else 0.0
+
+
 def _dataset_record(config: BenchmarkConfig, report: Any, scenarios: Sequence[Scenario]) -> dict[str, Any]:
     """What a CommonRoad run was drawn from (``dataset`` in summary.json): paths, split, files per part."""
     files: dict[str, list[str]] = {"dev": [], "eval": []}
@@ -237,6 +256,10 @@ def _dataset_record(config: BenchmarkConfig, report: Any, scenarios: Sequence[Sc
         "num_candidates": int(report.num_routed),
         "selection": "balanced over files and scenario types (numpy default_rng(seed))",
         "scenario_types": dict(sorted(types.items())),
+        "expert_outside_drivable": {
+            "threshold_m": EXPERT_OUTSIDE_M,
+            "scenario_ids": [sc.scenario_id for sc in scenarios if expert_outside_drivable_m(sc) > EXPERT_OUTSIDE_M],
+        },
     }
 
 

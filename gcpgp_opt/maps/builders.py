@@ -5,6 +5,9 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+import shapely
+from shapely.geometry import Polygon
+from shapely.geometry.base import BaseGeometry
 
 from gcpgp_opt.maps.lane_graph import Lane, polyline_headings, resample_polyline
 from gcpgp_opt.types import FloatArray
@@ -63,3 +66,22 @@ def link_lanes(lanes: Mapping[str, Lane]) -> dict[str, Lane]:
     from dataclasses import replace
 
     return {lid: replace(lane, predecessors=tuple(preds[lid])) for lid, lane in lanes.items()}
+
+
+SHOULDER_WIDTH_M = 1.0
+"""[m] paved shoulder / curb margin around the lane surfaces (part of the drivable area, never of a lane).
+
+nuPlan's drivable area is the union of road segments, intersections and generic drivable areas, which are
+wider than the lanes they carry (shoulders, parking strips, curb corners). The synthetic maps and the
+CommonRoad reader model that with a ring of this width around the lanes and the junction interiors; lane
+polygons themselves are unchanged, so lane-level features and metrics (route objects, PGP node flags) do not
+see it.
+"""
+
+
+def shoulder_polygons(surfaces: list[BaseGeometry], width: float = SHOULDER_WIDTH_M) -> tuple[Polygon, ...]:
+    """The ring of ``width`` [m] around the union of ``surfaces``, as polygons (the surfaces excluded)."""
+    road = shapely.union_all(surfaces)
+    ring = road.buffer(width, join_style="mitre", mitre_limit=2.0).difference(road)
+    geoms = getattr(ring, "geoms", [ring])
+    return tuple(g for g in geoms if isinstance(g, Polygon) and not g.is_empty and g.area > 1e-6)

@@ -22,6 +22,11 @@ Map conversion (``nuplan_benchmark.md`` §7.2 semantics):
   the merged (buffered) crossing overlaps, clipped to the lane surfaces; crossing lanelets lying mostly
   (``CONNECTOR_MIN_INSIDE``) inside a junction are connectors.
   ``intersections_source`` in the metadata is ``"commonroad"``, ``"inferred"`` or ``"none"``.
+* drivable area: the lanes, the junction polygons, each junction's interior (the convex hull of the junction
+  polygon and the connectors touching it: turning vehicles cut across it) and a ``SHOULDER_WIDTH_M`` (1 m)
+  shoulder ring around all of them (:func:`gcpgp_opt.maps.builders.shoulder_polygons`, as on the synthetic
+  maps): recorded vehicles use the paved surface beside the mapped lanelets (freeway shoulders, curb
+  corners), which nuPlan's drivable-area layers include.
 * stop lines: a lanelet's ``stopLine`` -> a 0.5 m wide :class:`StopLine` governing that lanelet
   (``TRAFFIC_LIGHT`` kind if it refers to a light, else ``STOP_SIGN``).
 * traffic lights: a light referenced by a lanelet controls the lanelet's successors (the connectors it leads
@@ -62,6 +67,7 @@ import shapely
 from shapely.geometry import LineString, Polygon
 from shapely.strtree import STRtree
 
+from gcpgp_opt.maps.builders import shoulder_polygons
 from gcpgp_opt.maps.lane_graph import (
     Crosswalk,
     Lane,
@@ -309,6 +315,19 @@ def _infer_intersections(lanes: dict[str, Lane], roadblock_of: dict[str, str]) -
     return connectors, junctions
 
 
+def _junction_interiors(lanes: dict[str, Lane], intersections: Sequence[Polygon]) -> tuple[Polygon, ...]:
+    """Per junction, the convex hull of its polygon and the connectors touching it: the paved interior that
+    turning vehicles cut across, which the connector lanelets alone leave out (module docstring)."""
+    connectors = [ln.polygon for ln in lanes.values() if ln.is_connector]
+    out: list[Polygon] = []
+    for poly in intersections:
+        parts = [poly] + [c for c in connectors if c.intersects(poly)]
+        hull = shapely.union_all(parts).convex_hull
+        if isinstance(hull, Polygon) and hull.area > 1e-6:
+            out.append(hull)
+    return tuple(out)
+
+
 def _polygon_parts(geom: Any) -> list[Polygon]:
     if geom.is_empty:
         return []
@@ -450,11 +469,14 @@ def _build_map(scene: Any, path: Path) -> _MapBuild:
         kind = StopLineKind.TRAFFIC_LIGHT if (sl.traffic_light_ref or ll.traffic_lights) else StopLineKind.STOP_SIGN
         stop_lines.append(StopLine(f"stop{lid}", seg.buffer(STOP_LINE_WIDTH_M / 2.0, cap_style="flat"), kind, (lid,)))
 
+    interiors = _junction_interiors(lanes, intersections)
     graph = LaneGraph(
         lanes=lanes,
         stop_lines=tuple(stop_lines),
         crosswalks=tuple(crosswalks),
         intersections=tuple(intersections),
+        extra_drivable=interiors
+        + shoulder_polygons([ln.polygon for ln in lanes.values()] + list(intersections) + list(interiors)),
         map_id=str(getattr(scene, "scenario_id", path.stem)),
     )
     meta: dict[str, object] = {

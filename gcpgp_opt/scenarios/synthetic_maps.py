@@ -30,9 +30,14 @@ from math import comb
 import numpy as np
 import shapely
 from shapely.geometry import LineString, Polygon
-from shapely.geometry.base import BaseGeometry
 
-from gcpgp_opt.maps.builders import lane_from_centerline, link_lanes, offset_polyline, straight
+from gcpgp_opt.maps.builders import (
+    lane_from_centerline,
+    link_lanes,
+    offset_polyline,
+    shoulder_polygons,
+    straight,
+)
 from gcpgp_opt.maps.lane_graph import (
     Crosswalk,
     Lane,
@@ -46,24 +51,6 @@ from gcpgp_opt.types import FloatArray, wrap_angle
 
 CONNECTOR_STEP_M = 0.5
 """[m] vertex spacing of connector centrelines (lanes use 1 m)."""
-
-
-SHOULDER_WIDTH_M = 1.0
-"""[m] paved shoulder / curb margin around the lane surfaces (part of the drivable area, never of a lane).
-
-nuPlan's drivable area is the union of road segments, intersections and generic drivable areas, which are
-wider than the lanes they carry (shoulders, parking strips, curb corners). The synthetic maps model that
-with a ring of this width around the lanes and the junction box; lane polygons themselves are unchanged, so
-lane-level features and metrics (route objects, PGP node flags) do not see it.
-"""
-
-
-def shoulder_polygons(surfaces: list[BaseGeometry], width: float = SHOULDER_WIDTH_M) -> tuple[Polygon, ...]:
-    """The ring of ``width`` [m] around the union of ``surfaces``, as polygons (lane surfaces excluded)."""
-    road = shapely.union_all(surfaces)
-    ring = road.buffer(width, join_style="mitre", mitre_limit=2.0).difference(road)
-    geoms = getattr(ring, "geoms", [ring])
-    return tuple(g for g in geoms if isinstance(g, Polygon) and not g.is_empty and g.area > 1e-6)
 
 
 class MapFamily(str, enum.Enum):
