@@ -116,7 +116,11 @@ def test_end_to_end_writes_exact_schema(tmp_path: Path, scenarios: list[Scenario
         assert isinstance(block["failures"], int) and block["failures"] == 0
         assert 0.0 <= block["score"] <= 1.0
         assert all(0.0 <= v <= 1.0 for v in block["metrics"].values())
-    assert doc["planners"]["log-replay"]["metrics"]["ego_progress_along_expert_route"] == pytest.approx(1.0)
+    # the devkit's expert holds one state more than the simulated history: an exact replay of I iterations
+    # makes (I - 1) / I of the expert's progress (metrics/progress.py)
+    assert doc["planners"]["log-replay"]["metrics"]["ego_progress_along_expert_route"] == pytest.approx(
+        (ITER - 1) / ITER, abs=0.01
+    )
     rows = list(csv.DictReader((tmp_path / "scenarios.csv").open()))
     counters = [r for r in rows if r["metric"].startswith(("fallback.", "violations."))]
     assert len(rows) - len(counters) == 3 * 3 * (len(CLOSED_LOOP_KEYS) + 1)

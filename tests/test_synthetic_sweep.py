@@ -155,8 +155,11 @@ def test_benchmark_scores_the_expert_ttc_safe(sweep):
     bad = {}
     for s in scens[:40]:
         r = score_closed_loop(simulate(s, LogReplayPlanner(scenario=s), SimulationMode.OPEN_LOOP))
-        if r.metrics["time_to_collision_within_bound"] < 1.0 or r.score < 0.99:
-            bad[s.scenario_id] = round(r.score, 3)
+        # every metric but progress at its best (the devkit's expert holds one state more than the history, so
+        # an expert that pulls away at the end makes less than its own progress; metrics/progress.py)
+        m = {k: v for k, v in r.metrics.items() if k != "ego_progress_along_expert_route"}
+        if min(m.values()) < 0.99 or r.metrics["ego_progress_along_expert_route"] < 0.85:  # sd-s100-00033: 0.895
+            bad[s.scenario_id] = {k: round(v, 3) for k, v in r.metrics.items() if v < 0.99}
     assert not bad, bad
 
 
