@@ -11,17 +11,30 @@ Suite directory layout (written by :func:`generate_suite`, read by :func:`load_s
 
     <dir>/<scenario_id>.npz     one scenario each (gcpgp_opt.scenarios.io format)
     <dir>/manifest.json         {generator_version, format_version, suite, seed, num, scenario_ids, type_counts}
+
+**The cache owns only what it wrote.** A cache directory (``load_suite``'s ``cache_dir``) additionally holds
+:data:`CACHE_MARKER` (written when :func:`load_suite` creates the cache or adopts an empty directory) and
+:data:`CACHE_LOCK`. :func:`load_suite` uses a directory that is absent, empty, marked, or the default cache
+location; any other non-empty directory (a folder of the user's own ``.npz`` files, a ``gcpgp-opt scenarios
+--out`` folder) is refused with a one-line :class:`SuiteCacheError` and left untouched. Inside a marked cache
+only files named ``<scenario_id>.npz`` of the suite (and the cache's own manifest / marker / temp files) are
+ever replaced or removed. Every entry is written atomically (temp file + rename) and the manifest last, so a
+crash leaves either the old or the new entry. Processes sharing a cache serialise on an exclusive ``flock`` of
+:data:`CACHE_LOCK` for the whole check / repair / read, so two runs never delete or half-read each other's
+entries. A stale manifest with the same generator version, format, suite and seed (another ``num``) keeps the
+entries it lists; any other stale or unreadable manifest regenerates every entry.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import multiprocessing as mp
 import os
-import shutil
+import re
 import tempfile
 import zlib
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import replace
 from pathlib import Path
 
@@ -47,6 +60,15 @@ SUITES: dict[str, tuple[ScenarioType, ...]] = {
 
 _PREFIX = {"synthetic-intersections": "si", "synthetic-diverse": "sd"}
 MANIFEST = "manifest.json"
+CACHE_MARKER = ".gcpgp-opt-cache"
+"""Marks a directory as a scenario cache written by :func:`load_suite` (only such a directory is ever changed)."""
+CACHE_LOCK = ".gcpgp-opt-cache.lock"
+"""``flock``-ed by every :func:`load_suite` / :func:`clear_cache` on the cache (processes sharing it serialise)."""
+_OWN_PREFIX = ".gcpgp-opt-cache"  # marker, lock and the marker's temp files
+
+
+class SuiteCacheError(ValueError):
+    """A cache directory that is not ours (or not a directory): refused, nothing in it is changed."""
 
 
 def _check_suite(suite: str) -> tuple[ScenarioType, ...]:
@@ -203,6 +225,73 @@ def _read_manifest(cache: Path) -> dict[str, object] | None:
     return data if isinstance(data, dict) else None
 
 
+_ENTRY_PREFIXES = "|".join(sorted({*_PREFIX.values(), "sx"}))
+_ENTRY = re.compile(rf"^(?:{_ENTRY_PREFIXES})-s\d+-\d+\.npz$")  # <scenario_id>.npz of any suite
+_TEMP = re.compile(r"^tmp\w+(?:\.npz\.tmp|\.json\.tmp)$")  # save_scenario / _write_manifest temp files
+
+
+def _is_ours(name: str) -> bool:
+    """A file name the cache may replace or remove: an entry of some suite, the manifest, marker, lock, temp."""
+    return bool(_ENTRY.match(name) or _TEMP.match(name)) or name == MANIFEST or name.startswith(_OWN_PREFIX)
+
+
+def _claim(cache: Path, default: bool) -> None:
+    """Refuse ``cache`` unless it is absent, empty, marked as a cache or the default location (read-only checks).
+
+    Raises:
+        SuiteCacheError: not a directory, unreadable, or a non-empty directory that is not a cache.
+    """
+    if not cache.exists():
+        return
+    if not cache.is_dir():
+        raise SuiteCacheError(f"cache directory {cache} exists and is not a directory")
+    if default or (cache / CACHE_MARKER).is_file():
+        return
+    try:
+        others = sorted(p.name for p in cache.iterdir() if not p.name.startswith(_OWN_PREFIX))
+    except OSError as exc:
+        raise SuiteCacheError(f"cache directory {cache} cannot be read ({exc.strerror or exc})") from exc
+    if others:
+        hint = " (a `gcpgp-opt scenarios --out` folder is not a cache)" if MANIFEST in others else ""
+        raise SuiteCacheError(
+            f"{cache} is not a gcpgp-opt scenario cache (no {CACHE_MARKER} file) and is not empty ({len(others)} "
+            f"entries, e.g. {others[0]}){hint}; nothing was changed: choose a new or empty cache directory"
+        )
+
+
+@contextlib.contextmanager
+def _locked(cache: Path) -> Iterator[None]:
+    """Hold an exclusive ``flock`` of ``cache/CACHE_LOCK`` (no cross-process lock where ``fcntl`` is missing)."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield
+        return
+    fd = os.open(cache / CACHE_LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def _mark(cache: Path) -> None:
+    if (cache / CACHE_MARKER).is_file():
+        return
+    fd, tmp = tempfile.mkstemp(dir=cache, prefix=CACHE_MARKER + ".tmp")
+    with os.fdopen(fd, "w") as fh:
+        json.dump({"written_by": "gcpgp_opt.scenarios.suite.load_suite", "purpose": "scenario cache"}, fh)
+    os.replace(tmp, cache / CACHE_MARKER)
+
+
+def _cache_path(suite: str, num: int, seed: int, cache_dir: str | Path | None) -> tuple[Path, bool]:
+    if cache_dir is None:
+        return default_cache_dir(suite, int(num), int(seed)), True
+    if str(cache_dir) == "":
+        raise SuiteCacheError("the cache directory must not be an empty path")
+    return Path(cache_dir), False
+
+
 def load_suite(
     suite: str,
     num: int,
@@ -213,35 +302,54 @@ def load_suite(
 ) -> list[Scenario]:
     """The scenarios of :func:`generate_suite`, from the cache when it is valid.
 
-    The cache (``cache_dir`` or :func:`default_cache_dir`) is used when its manifest matches the generator
-    version, format version, suite, seed and num; scenario files that are missing or fail to load
-    (:class:`ScenarioFormatError`) are regenerated and rewritten. A missing, unreadable or stale manifest
-    rebuilds the whole cache.
+    The cache (``cache_dir`` or :func:`default_cache_dir`) must be absent, empty, a cache written by this
+    function (:data:`CACHE_MARKER`) or the default location; see the module docstring. Its entries are used
+    when its manifest matches the generator version, format version, suite and seed (entries it does not list
+    are generated); scenario files that are missing or fail to load (:class:`ScenarioFormatError`) are
+    regenerated and rewritten. A missing, unreadable or incompatible manifest regenerates every entry. Entries
+    of other scenario counts or seeds are removed; nothing else in the directory is touched.
+
+    Raises:
+        SuiteCacheError: ``cache_dir`` is not a directory or a non-empty directory that is not a cache.
+        ValueError: unknown suite, negative seed or num.
     """
     _check_suite(suite)
     _check_seed_index(seed)
-    cache = Path(cache_dir) if cache_dir is not None else default_cache_dir(suite, int(num), int(seed))
-    ids = [scenario_id(suite, seed, i) for i in range(int(num))]
+    if not isinstance(num, (int, np.integer)) or num < 0:
+        raise ValueError(f"num must be a non-negative integer, got {num!r}")
+    cache, default = _cache_path(suite, num, seed, cache_dir)
+    _claim(cache, default)
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SuiteCacheError(f"cache directory {cache} cannot be created ({exc.strerror or exc})") from exc
+    with _locked(cache):
+        _mark(cache)
+        return _load_locked(cache, suite, int(num), int(seed), workers, progress)
+
+
+def _load_locked(cache: Path, suite: str, num: int, seed: int, workers: int, progress: bool) -> list[Scenario]:
+    ids = [scenario_id(suite, seed, i) for i in range(num)]
     man = _read_manifest(cache)
-    fresh = man is not None and (
+    same_source = man is not None and (
         man.get("generator_version") == GENERATOR_VERSION
         and man.get("format_version") == SCENARIO_FORMAT_VERSION
         and man.get("suite") == suite
-        and man.get("seed") == int(seed)
-        and man.get("num") == int(num)
-        and man.get("scenario_ids") == ids
+        and man.get("seed") == seed
     )
+    listed_ids = man.get("scenario_ids") if man is not None and same_source else None
+    listed = set(listed_ids) if isinstance(listed_ids, list) else set()
+    fresh = same_source and man is not None and man.get("num") == num and listed_ids == ids
     if not fresh:
-        if cache.is_dir():
-            for f in cache.glob("*.npz"):
-                f.unlink()
-            stale = cache / MANIFEST
-            if stale.exists():
-                stale.unlink()
-        return generate_suite(suite, num, seed, out_dir=cache, workers=workers, progress=progress)
+        # the entries change: no manifest until they are consistent again (a crash then rebuilds, never trusts)
+        (cache / MANIFEST).unlink(missing_ok=True)
     loaded: list[Scenario | None] = []
     bad: list[int] = []
     for i, sid in enumerate(tqdm(ids, disable=not progress, desc=f"load {suite}", unit="scn")):
+        if sid not in listed:
+            loaded.append(None)
+            bad.append(i)
+            continue
         try:
             scen = load_scenario(cache / f"{sid}.npz")
             if scen.scenario_id != sid:
@@ -251,13 +359,34 @@ def load_suite(
             loaded.append(None)
             bad.append(i)
     if bad:
-        regen = _generate_indices(suite, seed, bad, cache, workers, progress, f"rebuild {suite}")
+        desc = f"rebuild {suite}" if fresh else suite
+        regen = _generate_indices(suite, seed, bad, cache, workers, progress, desc)
         for i, scen in zip(bad, regen, strict=True):
             loaded[i] = scen
-    return [s for s in loaded if s is not None]
+    scenarios = [s for s in loaded if s is not None]
+    if not fresh:
+        keep = {f"{sid}.npz" for sid in ids}
+        for f in cache.iterdir():
+            if f.is_file() and (_ENTRY.match(f.name) or _TEMP.match(f.name)) and f.name not in keep:
+                f.unlink(missing_ok=True)
+        _write_manifest(cache, suite, seed, num, scenarios)
+    return scenarios
 
 
 def clear_cache(suite: str, num: int, seed: int, cache_dir: str | Path | None = None) -> None:
-    """Delete a suite cache directory (no error if absent)."""
-    cache = Path(cache_dir) if cache_dir is not None else default_cache_dir(suite, int(num), int(seed))
-    shutil.rmtree(cache, ignore_errors=True)
+    """Delete a suite cache: its own files, then the directory if nothing else is left (no error if absent).
+
+    Raises:
+        SuiteCacheError: ``cache_dir`` is a non-empty directory that is not a cache (nothing is deleted).
+    """
+    cache, default = _cache_path(suite, num, seed, cache_dir)
+    if not cache.exists():
+        return
+    _claim(cache, default)
+    with _locked(cache):
+        for f in cache.iterdir():
+            if f.is_file() and _is_ours(f.name) and f.name != CACHE_LOCK:
+                f.unlink(missing_ok=True)
+    with contextlib.suppress(OSError):
+        (cache / CACHE_LOCK).unlink()
+        cache.rmdir()
