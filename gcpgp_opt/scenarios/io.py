@@ -15,13 +15,22 @@ One scenario = one ``<scenario_id>.npz`` file (numpy, no pickles) holding:
 A suite directory also holds ``manifest.json`` (see :mod:`gcpgp_opt.scenarios.suite`).
 Files are written atomically (temp file + rename). Any read problem raises :class:`ScenarioFormatError`
 naming the file.
+
+Reading is bounded: an archive may hold at most :data:`MAX_MEMBERS` members, each at most
+:data:`MAX_MEMBER_BYTES` and all together at most :data:`MAX_TOTAL_BYTES` uncompressed (scenarios written
+by this module are below 2 MB; a CommonRoad scene below 1 MB), checked on the sizes the archive declares
+before anything is decompressed (the zip reader stops at the declared size and fails the CRC check past it).
+Each member's ``.npy`` header must describe exactly the bytes stored (no object arrays, no shape larger than
+its data), so a small file can never make the loader allocate or decompress gigabytes.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +43,9 @@ from gcpgp_opt.scenarios.scenario import Scenario, ScenarioType
 from gcpgp_opt.types import AgentTracks, EgoStates, MissionGoal, TrafficLights, VehicleParameters
 
 SCENARIO_FORMAT_VERSION = 1
+MAX_MEMBERS = 100_000  # [-] arrays in one scenario archive (3 per lane + ~20)
+MAX_MEMBER_BYTES = 64 * 2**20  # [B] uncompressed size of one archive member
+MAX_TOTAL_BYTES = 256 * 2**20  # [B] uncompressed size of all members together
 
 
 class ScenarioFormatError(ValueError):
@@ -117,6 +129,64 @@ def save_scenario(scenario: Scenario, path: str | os.PathLike[str]) -> Path:
     return path
 
 
+def _read_member(zf: zipfile.ZipFile, info: zipfile.ZipInfo, path: Path) -> np.ndarray:
+    """One ``.npy`` member whose header must describe exactly its stored bytes (read without ``np.load``)."""
+    name = info.filename
+    with zf.open(info) as fh:
+        version = np.lib.format.read_magic(fh)
+        if version == (1, 0):
+            shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+        elif version == (2, 0):
+            shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
+        else:
+            raise ScenarioFormatError(f"{path}: member {name} has unsupported .npy version {version}")
+        if dtype.hasobject:
+            raise ScenarioFormatError(f"{path}: member {name} holds Python objects (refused)")
+        nbytes = math.prod(shape) * dtype.itemsize
+        header = fh.tell()
+        if header + nbytes != info.file_size:
+            raise ScenarioFormatError(
+                f"{path}: member {name} declares shape {shape} of {dtype} ({nbytes} B) but stores "
+                f"{info.file_size - header} B"
+            )
+        buf = bytearray(nbytes)
+        view, got = memoryview(buf), 0
+        while got < nbytes:
+            n = fh.readinto(view[got:])  # type: ignore[attr-defined]  # a ZipExtFile (BufferedIOBase)
+            if not n:
+                raise ScenarioFormatError(f"{path}: member {name} is truncated")
+            got += n
+    arr = np.frombuffer(buf, dtype=dtype)
+    return arr.reshape(shape, order="F" if fortran else "C")
+
+
+def _read_npz(path: Path) -> dict[str, np.ndarray]:
+    """The arrays of a ``.npz`` archive, within :data:`MAX_MEMBERS` / :data:`MAX_MEMBER_BYTES` /
+    :data:`MAX_TOTAL_BYTES` (checked on the declared sizes before decompressing)."""
+    with zipfile.ZipFile(path) as zf:
+        infos = zf.infolist()
+        if len(infos) > MAX_MEMBERS:
+            raise ScenarioFormatError(f"{path}: {len(infos)} archive members exceed the limit of {MAX_MEMBERS}")
+        total = 0
+        for info in infos:
+            if info.file_size > MAX_MEMBER_BYTES:
+                raise ScenarioFormatError(
+                    f"{path}: member {info.filename} would decompress to {info.file_size} B, over the limit of "
+                    f"{MAX_MEMBER_BYTES} B"
+                )
+            total += info.file_size
+        if total > MAX_TOTAL_BYTES:
+            raise ScenarioFormatError(
+                f"{path}: members would decompress to {total} B together, over the limit of {MAX_TOTAL_BYTES} B"
+            )
+        out: dict[str, np.ndarray] = {}
+        for info in infos:
+            if not info.filename.endswith(".npy"):
+                raise ScenarioFormatError(f"{path}: member {info.filename} is not a .npy array")
+            out[info.filename[: -len(".npy")]] = _read_member(zf, info, path)
+    return out
+
+
 def load_scenario(path: str | os.PathLike[str]) -> Scenario:
     """Read a scenario written by :func:`save_scenario`.
 
@@ -127,8 +197,7 @@ def load_scenario(path: str | os.PathLike[str]) -> Scenario:
     if not path.is_file():
         raise ScenarioFormatError(f"{path}: no such scenario file")
     try:
-        with np.load(path, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
+        data = _read_npz(path)
         meta = json.loads(str(data["meta"]))
         if meta.get("format_version") != SCENARIO_FORMAT_VERSION:
             raise ScenarioFormatError(
