@@ -63,7 +63,8 @@ class Scenario:
         source: "synthetic" or "commonroad:<file name>".
         map: the lane graph.
         agents: (N, T) tracks of the other objects.
-        ego: (T,) expert ego states (rear axle); ``ego.time_s`` is relative to iteration 0.
+        ego: (T,) expert ego states (rear axle); ``ego.time_s`` is relative to iteration 0, finite and strictly
+            increasing (checked).
         ego_params: ego geometry.
         route: mission route (roadblocks, lane path, on-route lanes).
         mission_goal: goal pose.
@@ -93,6 +94,13 @@ class Scenario:
         t = self.num_steps
         if len(self.ego) != t:
             raise ValueError(f"scenario {self.scenario_id}: ego has {len(self.ego)} samples, expected {t}")
+        ts = np.asarray(self.ego.time_s, np.float64)
+        if not np.all(np.isfinite(ts)) or np.any(np.diff(ts) <= 0):
+            k = int(np.argmax(~np.isfinite(ts))) if not np.all(np.isfinite(ts)) else int(np.argmax(np.diff(ts) <= 0))
+            raise ValueError(
+                f"scenario {self.scenario_id}: ego.time_s must be finite and strictly increasing "
+                f"(sample {k}: {ts[k]!r} s, next {ts[k + 1] if k + 1 < ts.size else None!r} s)"
+            )
         if self.agents.num_steps != t:
             raise ValueError(f"scenario {self.scenario_id}: agents have {self.agents.num_steps} samples, expected {t}")
         if self.traffic_lights.status.shape[1] != t:
