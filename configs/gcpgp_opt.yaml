@@ -86,7 +86,7 @@ dt_s: 0.1                    # [s] output step (81 samples)
 reference_ds_m: 0.5          # [m] route reference-path resampling
 
 predictor:
-  enabled: true              # GC-PGP modes as candidates (load failure -> rule-based proposals only, counted)
+  enabled: true              # GC-PGP modes as candidates (load failure: an error unless --allow-predictor-fallback)
   variant: gcpgp             # predictor registry name (hard route mask)
   checkpoint: ""             # weights path; "" = checkpoints/<variant>/model.pt
   probability_floor: 0.001   # [-] floor of mode probabilities in the log-probability term

@@ -131,11 +131,16 @@ def test_predictor_failure_falls_back_to_rule_based_proposals() -> None:
     _check_trajectory(traj, sc, p)
 
 
-def test_unavailable_predictor_variant_is_counted() -> None:
+def test_unavailable_predictor_variant_is_an_error_unless_the_fallback_is_allowed() -> None:
+    from gcpgp_opt.opt.planner import PredictorUnavailableError
+
     sc = toy_scenario()
-    p = _planner(sc, **{"predictor.variant": "no-such-predictor"})
+    with pytest.raises(PredictorUnavailableError, match="no-such-predictor"):
+        _planner(sc, **{"predictor.variant": "no-such-predictor"})
+    p = _planner(sc, allow_predictor_fallback=True, **{"predictor.variant": "no-such-predictor"})
     p.compute_planner_trajectory(_input(sc))
-    assert p.step_report()["fallback.predictor"] == 1.0
+    rep = p.step_report()
+    assert rep["fallback.predictor"] == 1.0 and rep["fallback.predictor_unavailable"] == 1.0
 
 
 @pytest.mark.parametrize("crn", [True, False])

@@ -43,7 +43,8 @@ class PredictorConfig:
     """GC-PGP proposals.
 
     Attributes:
-        enabled: use the learned predictor's modes as candidates (failure -> rule-based proposals only).
+        enabled: use the learned predictor's modes as candidates (a predictor that cannot be built is an
+            error unless the planner allows the fallback; a run-time failure -> rule-based proposals that step).
         variant: registry name of the predictor planner (``gcpgp`` = hard route mask).
         checkpoint: path of the weights; empty = the predictor's default (``checkpoints/<variant>/model.pt``).
         probability_floor: [-] floor of mode probabilities in the log-probability cost.

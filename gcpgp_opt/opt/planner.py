@@ -7,8 +7,12 @@ Recipe, every 0.1 s step (numbers are ``configs/gcpgp_opt.yaml`` defaults):
    every step the object forecast (constant velocity, 8 s at 0.1 s) plus RED on-route connectors as static
    boxes, and the ego's Frenet state.
 2. **GC-PGP** — the predictor's ego modes (hard route mask), sampled with common random numbers (the same
-   generator seed every step, ``predictor.common_random_numbers``). Any predictor failure (not installed, no
-   checkpoint, exception, bad output) -> rule-based candidates only, ``fallback.predictor = 1``.
+   generator seed every step, ``predictor.common_random_numbers``). A predictor that cannot be built (unknown
+   variant, missing / corrupt / refused checkpoint) raises :class:`PredictorUnavailableError` (from
+   :meth:`GCPGPOptPlanner.preflight` and ``initialize``) unless the planner was made with
+   ``allow_predictor_fallback=True``: then it runs on rule-based candidates only, counted every step as
+   ``fallback.predictor = 1`` and ``fallback.predictor_unavailable = 1``. A predictor failing at run time
+   (exception, bad output) -> rule-based candidates for that step, ``fallback.predictor = 1``.
 3. **Candidates** — modes + the previous executed plan shifted to now + PDM proposals (centreline ±1 m × IDM
    speed targets) + an emergency stop (:mod:`gcpgp_opt.opt.candidates`).
 4. **Selection** — every candidate is rolled through the simulator's own LQR tracker + kinematic bicycle
@@ -110,6 +114,11 @@ FALLBACK_STAGES = (
     "exception",
 )
 VIOLATIONS = ("lon_accel", "jerk", "lat_accel", "curvature")
+
+
+class PredictorUnavailableError(ValueError):
+    """The configured predictor cannot be built (e.g. its checkpoint is missing, corrupt or refused) and the
+    planner was not made with ``allow_predictor_fallback=True``."""
 _EXTEND_PREVIOUS_STEPS = 10  # [-] a previous plan ending at most this many steps early is continued at its speed
 _YIELD_MIN_SPEED_MPS = 0.1  # [m/s] no yield proposal for a standing ego (the IDM proposals hold it already)
 _REBUILD_LATERAL_M = 5.0  # [m] rebuild the centreline when the ego is this far off it
@@ -171,14 +180,22 @@ class GCPGPOptPlanner(AbstractPlanner):
             configured variant from the registry when ``predictor.enabled``.
         refiner: optional refinement stage (:class:`~gcpgp_opt.opt.smoothing.Refiner`); None builds the CasADi
             stage when ``casadi.enabled`` (its absence is a counted fallback).
+        allow_predictor_fallback: a configured predictor that cannot be built is a counted fallback to
+            rule-based candidates (``fallback.predictor_unavailable``) instead of a
+            :class:`PredictorUnavailableError`.
     """
 
     name = "gcpgp-opt"
 
     def __init__(
-        self, config: GCPGPOptConfig | None = None, predictor: Any = None, refiner: Refiner | None = None
+        self,
+        config: GCPGPOptConfig | None = None,
+        predictor: Any = None,
+        refiner: Refiner | None = None,
+        allow_predictor_fallback: bool = False,
     ) -> None:
         self.config = config if config is not None else load_opt_config()
+        self.allow_predictor_fallback = bool(allow_predictor_fallback)
         self._injected_predictor = predictor
         self._injected_refiner = refiner
         self._init: PlannerInitialization | None = None
@@ -209,6 +226,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         self._prev_tail: tuple[float, RouteFrame, FloatArray] | None = None  # (time [s], frame, stations (T,) [m])
         self._predictor: Any = None
         self._predictor_error: str | None = None
+        self._predictor_unavailable = False  # the configured predictor could not be built (allowed fallback)
         self._refiner: Refiner | None = None
         self._refiner_error: str | None = None
 
@@ -225,6 +243,7 @@ class GCPGPOptPlanner(AbstractPlanner):
             self._predictor = self._injected_predictor
         elif cfg.predictor.enabled:
             self._predictor = self._build_predictor()
+            self._predictor_unavailable = self._predictor is None
         if self._predictor is not None and hasattr(self._predictor, "initialize"):
             try:
                 self._predictor.initialize(initialization)
@@ -239,6 +258,22 @@ class GCPGPOptPlanner(AbstractPlanner):
             except Exception as exc:  # module missing or build failure: counted fallback every step
                 self._refiner_error = f"CasADi stage unavailable: {exc}"
 
+    def preflight(self) -> list[str]:
+        """Build the configured predictor once (loads its checkpoint) before any scenario runs.
+
+        Returns:
+            notes: one line when the predictor is unavailable and ``allow_predictor_fallback`` is set (the planner
+            then runs on rule-based proposals only); ``[]`` otherwise.
+
+        Raises:
+            PredictorUnavailableError: the predictor cannot be built and no fallback is allowed.
+        """
+        if self._injected_predictor is not None or not self.config.predictor.enabled:
+            return []
+        if self._build_predictor() is not None:
+            return []
+        return [f"{self._predictor_error}; gcpgp-opt runs on rule-based proposals only (predictor fallback allowed)"]
+
     def _build_predictor(self) -> Any:
         from gcpgp_opt.planners.registry import build_planner
 
@@ -249,12 +284,19 @@ class GCPGPOptPlanner(AbstractPlanner):
                 opts["resample_per_step"] = False
             pred = build_planner(pc.variant, **opts)
         except Exception as exc:
-            self._predictor_error = f"predictor {pc.variant!r} unavailable: {exc}"
-            return None
+            return self._unavailable(f"predictor {pc.variant!r} unavailable: {' '.join(str(exc).split())}", exc)
         if not hasattr(pred, "predict_modes"):
-            self._predictor_error = f"predictor {pc.variant!r} has no predict_modes"
-            return None
+            return self._unavailable(f"predictor {pc.variant!r} has no predict_modes", None)
         return pred
+
+    def _unavailable(self, reason: str, cause: BaseException | None) -> None:
+        """Record why the predictor is unavailable; raise unless the fallback is allowed."""
+        self._predictor_error = reason
+        if not self.allow_predictor_fallback:
+            raise PredictorUnavailableError(
+                f"gcpgp-opt: {reason} (allow_predictor_fallback / --allow-predictor-fallback runs on rule-based "
+                "proposals instead)"
+            ) from cause
 
     def step_report(self) -> dict[str, float]:
         return dict(self._report)
@@ -299,6 +341,8 @@ class GCPGPOptPlanner(AbstractPlanner):
         modes = self._predict(current_input, (x, y, h), v, t_grid)
         if modes is None:
             rep["fallback.predictor"] = 1.0
+            if self._predictor_unavailable:
+                rep["fallback.predictor_unavailable"] = 1.0
         else:
             parts.append(modes)
         t2 = time.perf_counter()
@@ -1026,7 +1070,7 @@ def make_gcpgp_opt(**options: Any) -> GCPGPOptPlanner:
 
     Options:
         config: a :class:`GCPGPOptConfig`, or a YAML path (``config_path`` is an alias).
-        predictor / refiner: injected stages (see :class:`GCPGPOptPlanner`).
+        predictor / refiner / allow_predictor_fallback: see :class:`GCPGPOptPlanner`.
         any other key: a config override, dotted (``"casadi.enabled": True``) or a section mapping
         (``casadi={"enabled": True}``).
     """
@@ -1034,11 +1078,14 @@ def make_gcpgp_opt(**options: Any) -> GCPGPOptPlanner:
     path = options.pop("config_path", None)
     predictor = options.pop("predictor", None)
     refiner = options.pop("refiner", None)
+    fallback = options.pop("allow_predictor_fallback", False)
+    if not isinstance(fallback, bool):
+        raise ValueError(f"make_gcpgp_opt: allow_predictor_fallback must be true or false, got {fallback!r}")
     if isinstance(cfg_opt, GCPGPOptConfig):
         if options:
             raise ValueError("make_gcpgp_opt: pass overrides or a config object, not both")
-        return GCPGPOptPlanner(cfg_opt, predictor=predictor, refiner=refiner)
+        return GCPGPOptPlanner(cfg_opt, predictor=predictor, refiner=refiner, allow_predictor_fallback=fallback)
     if isinstance(cfg_opt, str | Path):
         path = cfg_opt
     cfg = load_opt_config(path, overrides=options or None)
-    return GCPGPOptPlanner(cfg, predictor=predictor, refiner=refiner)
+    return GCPGPOptPlanner(cfg, predictor=predictor, refiner=refiner, allow_predictor_fallback=fallback)
