@@ -1,4 +1,10 @@
-"""Planner registry: names -> factories, imported lazily so that e.g. ``idm`` never imports torch."""
+"""Planner registry: names -> factories, imported lazily so that e.g. ``idm`` never imports torch.
+
+:func:`check_planner` is what a benchmark runs once per planner before its first scenario: build it with the
+run's options and call its ``preflight()`` when it has one (gcpgp-opt loads its predictor checkpoint there).
+Only the planners in :func:`takes_config_file` accept ``config=<YAML path>`` (the others would silently keep
+the path as their config object).
+"""
 
 from __future__ import annotations
 
@@ -12,13 +18,30 @@ PlannerFactory = Callable[..., AbstractPlanner]
 
 # name -> "module:callable". The callable takes keyword options and returns a fresh planner.
 _REGISTRY: dict[str, str | PlannerFactory] = {}
+_CONFIG_FILE: set[str] = set()  # names whose factory takes ``config=<YAML path>``
 
 
-def register_planner(name: str, factory: str | PlannerFactory) -> None:
-    """Register a factory (a callable or a lazy ``"module:attr"`` string). Duplicate names raise."""
+def register_planner(name: str, factory: str | PlannerFactory, *, config_file: bool = False) -> None:
+    """Register a factory (a callable or a lazy ``"module:attr"`` string). Duplicate names raise.
+
+    ``config_file``: the factory takes ``config=<YAML path>`` (``--planner-config NAME=YAML``).
+    """
     if name in _REGISTRY:
         raise ValueError(f"planner {name!r} is already registered")
     _REGISTRY[name] = factory
+    if config_file:
+        _CONFIG_FILE.add(name)
+
+
+def takes_config_file(name: str) -> bool:
+    """Whether planner ``name`` is configured by a YAML file (``config=<path>``)."""
+    _ensure_builtin()
+    return name in _CONFIG_FILE
+
+
+def config_file_planners() -> list[str]:
+    _ensure_builtin()
+    return sorted(_CONFIG_FILE)
 
 
 def available_planners() -> list[str]:
@@ -42,6 +65,20 @@ def build_planner(name: str, **options: Any) -> AbstractPlanner:
     return factory(**options)
 
 
+def check_planner(name: str, **options: Any) -> list[str]:
+    """Build planner ``name`` once with ``options`` and run its ``preflight()`` if it has one.
+
+    Returns:
+        the planner's notes (e.g. an allowed predictor fallback); ``[]`` when it has none.
+
+    Raises:
+        whatever building or the preflight raises (unknown name, bad option, unloadable checkpoint, ...).
+    """
+    planner = build_planner(name, **options)
+    preflight = getattr(planner, "preflight", None)
+    return [str(n) for n in preflight()] if callable(preflight) else []
+
+
 _BUILTIN: dict[str, str] = {
     "log-replay": "gcpgp_opt.planners.log_replay:LogReplayPlanner",
     "idm": "gcpgp_opt.planners.idm_planner:IDMPlanner",
@@ -59,6 +96,12 @@ _BUILTIN: dict[str, str] = {
 }
 
 
+_BUILTIN_CONFIG_FILE = ("gcpgp-opt", "pgp", "gcpgp", "filter-on-route", "node-features", "soft-mask", "hard-mask-train")
+
+
 def _ensure_builtin() -> None:
     for name, target in _BUILTIN.items():
-        _REGISTRY.setdefault(name, target)
+        if name not in _REGISTRY:
+            _REGISTRY[name] = target
+            if name in _BUILTIN_CONFIG_FILE:
+                _CONFIG_FILE.add(name)
