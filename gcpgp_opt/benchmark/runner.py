@@ -27,7 +27,7 @@ import os
 import tempfile
 import time
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +39,18 @@ from gcpgp_opt.sim.history import SimulationHistory, SimulationMode
 
 class BenchmarkError(ValueError):
     """A benchmark request that cannot run (bad option, missing optional dependency, no scenarios)."""
+
+
+MAX_NUM_SCENARIOS = 100_000
+"""Upper bound of ``--num-scenarios`` (every scenario of a run is held in memory, about 1 MB each)."""
+
+
+def min_max_iterations() -> int:
+    """Lower bound of ``--max-iterations``: ``gcpgp_opt.metrics.comfort.MIN_SAMPLES`` (4), the samples the comfort
+    metric needs; a shorter closed-loop history could never be scored."""
+    from gcpgp_opt.metrics.comfort import MIN_SAMPLES
+
+    return max(2, int(MIN_SAMPLES))
 
 
 @dataclass(frozen=True)
@@ -96,14 +108,18 @@ class BenchmarkConfig:
             raise BenchmarkError("at least one planner is needed")
         if len(set(self.planners)) != len(self.planners):
             raise BenchmarkError(f"duplicate planner names in {list(self.planners)}")
-        if self.num_scenarios < 1:
-            raise BenchmarkError(f"--num-scenarios must be >= 1, got {self.num_scenarios}")
+        if not 1 <= self.num_scenarios <= MAX_NUM_SCENARIOS:
+            raise BenchmarkError(f"--num-scenarios must be in [1, {MAX_NUM_SCENARIOS}], got {self.num_scenarios}")
         if self.workers < 1:
             raise BenchmarkError(f"--workers must be >= 1, got {self.workers}")
         if self.render < 0:
             raise BenchmarkError(f"--render must be >= 0, got {self.render}")
-        if self.max_iterations is not None and self.max_iterations < 2:
-            raise BenchmarkError(f"--max-iterations must be >= 2, got {self.max_iterations}")
+        least = min_max_iterations()
+        if self.max_iterations is not None and self.max_iterations < least:
+            raise BenchmarkError(
+                f"--max-iterations must be >= {least} (the comfort metric needs {least} samples), "
+                f"got {self.max_iterations}"
+            )
 
     @property
     def scenario_dirs(self) -> tuple[Path, ...]:
@@ -177,6 +193,111 @@ class ScenarioResult:
     render_path: str | None = None
     extras: dict[str, float] = field(default_factory=dict)
     violations: dict[str, float] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Strict-JSON form (a ``results.jsonl`` record): tuples as lists, non-finite floats as the strings
+        ``"nan"`` / ``"inf"`` / ``"-inf"``; :meth:`from_dict` restores an equal result (floats bit-exact)."""
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name in _FLOAT_FIELDS:
+                out[f.name] = _enc(v)
+            elif f.name in _FLOAT_MAPS:
+                out[f.name] = {str(k): _enc(x) for k, x in v.items()}
+            elif f.name == "runtimes_ms":
+                out[f.name] = [_enc(x) for x in v]
+            elif f.name == "stage_ms":
+                out[f.name] = {str(k): [_enc(x) for x in xs] for k, xs in v.items()}
+            else:
+                out[f.name] = v
+        return out
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> ScenarioResult:
+        """The result of a :meth:`to_dict` document.
+
+        Raises:
+            ValueError: missing or unknown keys, or values of the wrong type.
+        """
+        names = {f.name for f in fields(cls)}
+        required = {f.name for f in fields(cls) if f.default is MISSING and f.default_factory is MISSING}
+        if not isinstance(d, dict) or set(d) - names or required - set(d):
+            raise ValueError(f"not a ScenarioResult record (keys {sorted(d) if isinstance(d, dict) else d!r})")
+
+        def opt_str(v: Any) -> str | None:
+            if v is not None and not isinstance(v, str):
+                raise ValueError(f"expected a string or null, got {v!r}")
+            return v
+
+        def fmap(v: Any) -> dict[str, float]:
+            if not isinstance(v, dict):
+                raise ValueError(f"expected a mapping, got {v!r}")
+            return {str(k): _dec(x) for k, x in v.items()}
+
+        return cls(
+            planner=str(d["planner"]),
+            index=_int(d["index"]),
+            scenario_id=str(d["scenario_id"]),
+            scenario_type=str(d["scenario_type"]),
+            score=_dec(d["score"]),
+            metrics=fmap(d["metrics"]),
+            failed=_bool(d["failed"]),
+            failure=opt_str(d["failure"]),
+            error=opt_str(d["error"]),
+            num_iterations=_int(d["num_iterations"]),
+            runtimes_ms=tuple(_dec(x) for x in _list(d["runtimes_ms"])),
+            fallbacks=fmap(d["fallbacks"]),
+            stage_ms={str(k): tuple(_dec(x) for x in _list(xs)) for k, xs in _mapping(d["stage_ms"]).items()},
+            metrics_ms=_dec(d["metrics_ms"]),
+            simulate_s=_dec(d["simulate_s"]),
+            render_path=opt_str(d.get("render_path")),
+            extras=fmap(d.get("extras", {})),
+            violations=fmap(d.get("violations", {})),
+        )
+
+
+_FLOAT_FIELDS = ("score", "metrics_ms", "simulate_s")
+_FLOAT_MAPS = ("metrics", "fallbacks", "extras", "violations")
+_NON_FINITE = {"nan": float("nan"), "inf": float("inf"), "-inf": float("-inf")}
+
+
+def _enc(v: float) -> float | str:
+    v = float(v)
+    if math.isfinite(v):
+        return v
+    return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf")
+
+
+def _dec(v: Any) -> float:
+    if isinstance(v, str) and v in _NON_FINITE:
+        return _NON_FINITE[v]
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ValueError(f"expected a number, got {v!r}")
+    return float(v)
+
+
+def _int(v: Any) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise ValueError(f"expected an integer, got {v!r}")
+    return v
+
+
+def _bool(v: Any) -> bool:
+    if not isinstance(v, bool):
+        raise ValueError(f"expected true/false, got {v!r}")
+    return v
+
+
+def _list(v: Any) -> list[Any]:
+    if not isinstance(v, list):
+        raise ValueError(f"expected a list, got {v!r}")
+    return v
+
+
+def _mapping(v: Any) -> dict[str, Any]:
+    if not isinstance(v, dict):
+        raise ValueError(f"expected a mapping, got {v!r}")
+    return v
 
 
 # ------------------------------------------------------------------------------------------------ loading
