@@ -142,16 +142,24 @@ def test_end_to_end_writes_exact_schema(tmp_path: Path, scenarios: list[Scenario
 def test_failing_planners_score_zero_and_run_goes_on(
     tmp_path: Path, scenarios: list[Scenario], test_planners: None
 ) -> None:
-    cfg = _config(("test-raises", "idm", "test-nan", "test-unbuildable"))
+    cfg = _config(("test-raises", "idm", "test-nan"))
     run = run_benchmark(cfg, scenarios=scenarios)
     summary, _ = write_outputs(run, tmp_path)
     pl = summary["planners"]
-    for name in ("test-raises", "test-nan", "test-unbuildable"):
+    for name in ("test-raises", "test-nan"):
         assert pl[name]["failures"] == 3 and pl[name]["score"] == 0.0
     assert pl["idm"]["failures"] == 0 and pl["idm"]["score"] > 0.5
     reasons = {e["planner"]: e["reason"] for e in summary["errors"]}
-    assert "boom" in reasons["test-raises"] and "checkpoint missing" in reasons["test-unbuildable"]
-    assert len(summary["errors"]) == 9
+    assert "boom" in reasons["test-raises"]
+    assert len(summary["errors"]) == 6
+
+
+def test_unbuildable_planner_is_refused_before_the_first_scenario(
+    scenarios: list[Scenario], test_planners: None
+) -> None:
+    """A planner that cannot be built (e.g. a missing checkpoint) would score 0 on every scenario: refused."""
+    with pytest.raises(BenchmarkError, match="test-unbuildable.*checkpoint missing"):
+        run_benchmark(_config(("idm", "test-unbuildable")), scenarios=scenarios)
 
 
 def test_unknown_planner_is_a_clear_error(scenarios: list[Scenario]) -> None:

@@ -120,6 +120,7 @@ def summarize(run: BenchmarkRun) -> tuple[dict[str, Any], dict[str, Any]]:
                 for k in sorted({k for r in rows for k in r.extras})
             },
             "by_type": _by_type(rows, keys),
+            "notes": list(run.planner_notes.get(name, [])),
         }
         timings_pl[name] = {
             RUNTIME_KEY: _percentiles(runtimes),
@@ -131,6 +132,7 @@ def summarize(run: BenchmarkRun) -> tuple[dict[str, Any], dict[str, Any]]:
     summary = {
         "suite": cfg.suite_name,
         "mode": cfg.mode.value,
+        "partial": bool(run.partial),
         "num_scenarios": num,
         "seed": cfg.seed,
         "planners": planners,
@@ -142,7 +144,7 @@ def summarize(run: BenchmarkRun) -> tuple[dict[str, Any], dict[str, Any]]:
         "notes": list(run.notes),
         "dataset": dict(run.dataset),
     }
-    if len(by_planner) >= 2:
+    if len(by_planner) >= 2 and num > 0:
         # results are sorted by scenario index: every planner's scores are in the same scenario order
         summary["comparisons"] = comparisons_block(
             {name: [r.score for r in sorted(rows, key=lambda r: r.index)] for name, rows in by_planner.items()}
@@ -231,7 +233,7 @@ def format_table(summary: Mapping[str, Any], timings: Mapping[str, Any] | None =
         rt = block.get(RUNTIME_KEY) or (timings or {}).get("planners", {}).get(name, {}).get(RUNTIME_KEY, {})
         rows.append(
             [
-                name,
+                f"{name} *" if block.get("notes") else name,
                 _fmt(block["score"], 100.0),
                 *[_fmt(block["metrics"].get(k), s) for k, _, s in cols],
                 _fmt(rt.get("median"), 1.0),
@@ -246,7 +248,12 @@ def format_table(summary: Mapping[str, Any], timings: Mapping[str, Any] | None =
         if j == 0:
             lines.append("  ".join("-" * w for w in widths))
     title = f"{summary['suite']}  {summary['mode']}  {summary['num_scenarios']} scenarios  seed {summary['seed']}"
+    if summary.get("partial"):
+        title += f"  PARTIAL (of {summary.get('requested_scenarios')} requested)"
     text = title + "\n" + "\n".join(lines)
+    marks = [f"* {name}: {n}" for name, block in summary["planners"].items() for n in block.get("notes", [])]
+    if marks:
+        text += "\n" + "\n".join(marks)
     by_type = _format_by_type(summary, score_title)
     if by_type:
         text += "\n\n" + by_type

@@ -8,8 +8,9 @@ scenario order, then planner order).
 
 Per planner x scenario (:func:`run_task`):
 
-1. build a fresh planner by registry name (``log-replay`` gets ``scenario=``); a planner that cannot be built is
-   a failure of that scenario (score 0);
+1. build a fresh planner by registry name (``log-replay`` gets ``scenario=``); a planner that cannot be built
+   at all is refused before the run (below), one that cannot be built for a particular scenario is a failure
+   of that scenario (score 0);
 2. :func:`gcpgp_opt.sim.simulator.simulate` in the requested mode (the simulator catches planner exceptions,
    NaN or too-short trajectories, records them in ``history.failures`` and executes a fallback);
 3. score: closed loop -> :func:`~gcpgp_opt.metrics.aggregate.score_closed_loop`, open loop ->
@@ -17,16 +18,36 @@ Per planner x scenario (:func:`run_task`):
 4. a scenario the simulator cannot run (``history.error``) scores 0 and is listed in the summary's
    ``errors``; it is never dropped.
 
+**Before the first scenario** :func:`run_benchmark` checks the whole request and refuses it with one
+:class:`BenchmarkError` line (nothing written, nothing overwritten): planner names; ``--num-scenarios`` in
+[1, :data:`MAX_NUM_SCENARIOS`]; ``--max-iterations`` >= :func:`min_max_iterations` (4); every planner config file
+(only planners that take one, UTF-8, a YAML mapping, every number finite); every planner built once with its
+options and its ``preflight()`` run (a checkpoint that cannot be loaded fails here; ``log-replay`` is built on
+the first scenario); the output directory (:func:`prepare_output`).
+
+**With an output directory** the run is resumable and loses nothing: ``OUT/run.json`` records the request and
+the run's state (``running`` / ``interrupted`` / ``failed`` / ``complete``), every finished scenario is appended
+to ``OUT/results.jsonl`` (one JSON line per scenario with every planner's :meth:`ScenarioResult.to_dict`,
+flushed and fsync-ed) as it finishes, and at the end ``summary.json``, ``timings.json`` and ``scenarios.csv``
+are written (each atomically). Ctrl-C (``KeyboardInterrupt``) or an error stops the run after writing those
+files from the saved scenarios, marked ``"partial": true``; :class:`BenchmarkInterrupted` says how many were
+saved. ``resume=True`` continues such a run (the request must be the same, else one line) and runs only the
+missing scenarios; the final files equal those of an uninterrupted run (timings aside).
+
 Aggregation and the output files are in :mod:`gcpgp_opt.benchmark.report`.
 """
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
+import json
 import math
 import os
+import subprocess
 import tempfile
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -39,6 +60,14 @@ from gcpgp_opt.sim.history import SimulationHistory, SimulationMode
 
 class BenchmarkError(ValueError):
     """A benchmark request that cannot run (bad option, missing optional dependency, no scenarios)."""
+
+
+class BenchmarkInterrupted(Exception):
+    """The run was stopped (Ctrl-C) after saving ``saved`` of ``total`` scenarios in ``out_dir``."""
+
+    def __init__(self, saved: int, total: int, out_dir: Path) -> None:
+        super().__init__(f"interrupted: {saved} of {total} scenarios saved in {out_dir}")
+        self.saved, self.total, self.out_dir = saved, total, out_dir
 
 
 MAX_NUM_SCENARIOS = 100_000
@@ -443,19 +472,26 @@ def scenario_from_bytes(data: bytes) -> Scenario:
         return load_scenario(path)
 
 
-def make_tasks(config: BenchmarkConfig, scenarios: Sequence[Scenario], out_dir: Path | None) -> list[ScenarioTask]:
+def make_tasks(
+    config: BenchmarkConfig,
+    scenarios: Sequence[Scenario],
+    out_dir: Path | None,
+    indices: Sequence[int] | None = None,
+) -> list[ScenarioTask]:
+    """One task per scenario (or per scenario of ``indices``, positions in ``scenarios``)."""
     render_dir = str(out_dir / "renders") if out_dir is not None and config.render > 0 else None
+    chosen = range(len(scenarios)) if indices is None else indices
     return [
         ScenarioTask(
             index=i,
-            scenario_npz=scenario_bytes(sc),
+            scenario_npz=scenario_bytes(scenarios[i]),
             planners=tuple(config.planners),
             mode=config.mode,
             max_iterations=config.max_iterations,
             planner_options=dict(config.planner_options),
             render_dir=render_dir if i < config.render else None,
         )
-        for i, sc in enumerate(scenarios)
+        for i in chosen
     ]
 
 
@@ -639,37 +675,74 @@ def _progress(iterable: Iterable[Any], total: int, enabled: bool) -> Iterable[An
     return progress_bar(iterable, total=total, desc="benchmark", unit="scenario")
 
 
-def _run_serial(tasks: Sequence[ScenarioTask], progress: bool) -> list[list[ScenarioResult]]:
-    return [run_task(t) for t in _progress(tasks, len(tasks), progress)]
+ResultStream = Iterator[tuple[int, list[ScenarioResult]]]
 
 
-def _run_processes(tasks: Sequence[ScenarioTask], workers: int, progress: bool) -> list[list[ScenarioResult]]:
+def _iter_serial(tasks: Sequence[ScenarioTask], progress: bool) -> ResultStream:
+    for t in _progress(tasks, len(tasks), progress):
+        yield t.index, run_task(t)
+
+
+def _worker_init() -> None:
+    """Pool workers ignore SIGINT: Ctrl-C reaches the whole process group, and only the parent stops the run."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _iter_processes(tasks: Sequence[ScenarioTask], workers: int, progress: bool) -> ResultStream:
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    out: dict[int, list[ScenarioResult]] = {}
     ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
+    finished = False
+    try:
         futures = {pool.submit(run_task, t): t.index for t in tasks}
         for fut in _progress(as_completed(futures), len(futures), progress):
-            out[futures[fut]] = fut.result()
-    return [out[t.index] for t in tasks]
+            yield futures[fut], fut.result()
+        finished = True
+    finally:
+        if finished:
+            pool.shutdown(wait=True)
+        else:  # interrupted or failed: drop the queue and stop the workers now (their scenarios are not saved)
+            procs = list((getattr(pool, "_processes", None) or {}).values())
+            pool.shutdown(wait=False, cancel_futures=True)
+            for proc in procs:
+                proc.terminate()
+            for proc in procs:
+                proc.join(timeout=10)
 
 
-def _run_dask(tasks: Sequence[ScenarioTask], address: str, progress: bool) -> list[list[ScenarioResult]]:
+def _iter_dask(tasks: Sequence[ScenarioTask], address: str, progress: bool) -> ResultStream:
     try:
         from distributed import Client, as_completed
     except ImportError as exc:
         raise BenchmarkError(
             "--dask-scheduler needs dask distributed; install it with pip install 'gcpgp-opt[distributed]'"
         ) from exc
-    out: dict[int, list[ScenarioResult]] = {}
     with Client(address) as client:
         futures = client.map(run_task, list(tasks), pure=False)
         index = {f.key: t.index for f, t in zip(futures, tasks, strict=True)}
-        for fut in _progress(as_completed(futures), len(futures), progress):
-            out[index[fut.key]] = fut.result()
-    return [out[t.index] for t in tasks]
+        finished = False
+        try:
+            for fut in _progress(as_completed(futures), len(futures), progress):
+                yield index[fut.key], fut.result()
+            finished = True
+        finally:
+            if not finished:
+                client.cancel(futures)
+
+
+def _execute(config: BenchmarkConfig, tasks: Sequence[ScenarioTask]) -> ResultStream:
+    """(scenario index, its results) as each task finishes (completion order)."""
+    if not tasks:
+        return iter(())
+    if config.dask_scheduler is not None:
+        return _iter_dask(tasks, config.dask_scheduler, config.progress)
+    if config.workers > 1 and len(tasks) > 1:
+        return _iter_processes(tasks, min(config.workers, len(tasks)), config.progress)
+    return _iter_serial(tasks, config.progress)
 
 
 @dataclass(frozen=True)
@@ -679,10 +752,12 @@ class BenchmarkRun:
     Attributes:
         config: the request.
         results: one :class:`ScenarioResult` per scenario x planner, sorted by (scenario index, planner order).
-        notes: load problems (CommonRoad skips, unreadable files).
+        notes: load problems (CommonRoad skips, unreadable files), planner notes, a partial or resumed run.
         dataset: what a CommonRoad run was drawn from (paths, split, files per part; ``{}`` for synthetic).
-        wall_time_s: [s] total wall time (loading excluded: ``load_time_s``).
+        wall_time_s: [s] total wall time (loading excluded: ``load_time_s``; a resumed run adds its parts).
         load_time_s: [s] scenario loading / generation time.
+        partial: the run stopped before every scenario finished (``results`` holds the finished ones).
+        planner_notes: per planner, what its preflight reported (e.g. an allowed predictor fallback).
     """
 
     config: BenchmarkConfig
@@ -691,51 +766,536 @@ class BenchmarkRun:
     wall_time_s: float
     load_time_s: float
     dataset: dict[str, Any] = field(default_factory=dict)
+    partial: bool = False
+    planner_notes: dict[str, list[str]] = field(default_factory=dict)
 
 
-def run_benchmark(
-    config: BenchmarkConfig,
-    out_dir: str | os.PathLike[str] | None = None,
-    scenarios: Sequence[Scenario] | None = None,
-    on_loaded: Callable[[int], None] | None = None,
-) -> BenchmarkRun:
-    """Run the benchmark (scenarios are loaded from the config unless given).
-
-    Raises:
-        BenchmarkError / KeyError: bad request (unknown planner, no scenarios, dask missing).
-    """
+# ------------------------------------------------------------------------------------------------ validation
+def _check_planner_names(config: BenchmarkConfig) -> None:
     from gcpgp_opt.planners.registry import available_planners
 
     known = set(available_planners())
     unknown = [p for p in config.planners if p not in known]
     if unknown:
         raise BenchmarkError(f"unknown planner(s) {unknown}; known planners: {', '.join(sorted(known))}")
+    strays = sorted(set(config.planner_options) - set(config.planners))
+    if strays:
+        raise BenchmarkError(f"planner options for {strays}, which are not in the planners {list(config.planners)}")
+
+
+def _non_finite(node: Any, where: str = "") -> tuple[str, float] | None:
+    """The first (dotted key, value) holding a non-finite number in a YAML document."""
+    if isinstance(node, float) and not math.isfinite(node):
+        return where or "the document", node
+    items: Iterable[tuple[str, Any]] = ()
+    if isinstance(node, dict):
+        items = ((f"{where}.{k}" if where else str(k), v) for k, v in node.items())
+    elif isinstance(node, list):
+        items = ((f"{where}[{i}]", v) for i, v in enumerate(node))
+    for key, value in items:
+        hit = _non_finite(value, key)
+        if hit is not None:
+            return hit
+    return None
+
+
+def check_config_file(planner: str, path: str | os.PathLike[str]) -> str:
+    """Check a ``--planner-config`` file before any planner is built; returns its SHA-256.
+
+    The planner must take a configuration file (:func:`gcpgp_opt.planners.registry.takes_config_file`); the
+    file must exist, be UTF-8 text and a YAML mapping, and hold only finite numbers (``.inf`` / ``.nan`` are
+    refused). Keys, types and ranges are checked when the planner is built with it (:func:`check_planners`).
+
+    Raises:
+        BenchmarkError: one line naming the file.
+    """
+    import yaml
+
+    from gcpgp_opt.planners.registry import config_file_planners, takes_config_file
+
+    p = Path(path)
+    if not takes_config_file(planner):
+        raise BenchmarkError(
+            f"--planner-config {planner}={p}: planner {planner!r} takes no configuration file "
+            f"(planners that do: {', '.join(config_file_planners())})"
+        )
+    if not p.is_file():
+        raise BenchmarkError(f"--planner-config {planner}: no such file {p}")
+    try:
+        raw = p.read_bytes()
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise BenchmarkError(f"{p}: not UTF-8 text (byte {exc.start} is {raw[exc.start : exc.start + 1]!r})") from exc
+    except OSError as exc:
+        raise BenchmarkError(f"{p}: cannot be read ({exc.strerror or exc})") from exc
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise BenchmarkError(f"{p}: malformed YAML ({str(exc).splitlines()[0]})") from exc
+    if data is not None and not isinstance(data, dict):
+        raise BenchmarkError(f"{p}: top level must be a mapping, got {type(data).__name__}")
+    hit = _non_finite(data)
+    if hit is not None:
+        raise BenchmarkError(f"{p}: {hit[0]} must be a finite number, got {hit[1]}")
+    return hashlib.sha256(raw).hexdigest()
+
+
+def _config_files(config: BenchmarkConfig) -> dict[str, str]:
+    """SHA-256 of every planner's ``config`` file option (checked by :func:`check_config_file`)."""
+    out: dict[str, str] = {}
+    for name in config.planners:
+        cfg = config.planner_options.get(name, {}).get("config")
+        if isinstance(cfg, (str, os.PathLike)):
+            out[name] = check_config_file(name, cfg)
+    return out
+
+
+def check_planners(
+    config: BenchmarkConfig, names: Sequence[str], scenario: Scenario | None = None
+) -> dict[str, list[str]]:
+    """Build each planner of ``names`` once with its options and run its preflight (checkpoints load here).
+
+    ``log-replay`` needs ``scenario`` (the run's first). Returns the planners' notes.
+
+    Raises:
+        BenchmarkError: one line per the first planner that cannot be built.
+    """
+    from gcpgp_opt.planners.registry import check_planner
+
+    notes: dict[str, list[str]] = {}
+    for name in names:
+        opts = dict(config.planner_options.get(name, {}))
+        if name == "log-replay":
+            opts["scenario"] = scenario
+        try:
+            notes[name] = check_planner(name, **opts)
+        except Exception as exc:
+            raise BenchmarkError(f"planner {name!r} cannot be built: {_one_line(exc)}") from exc
+    return notes
+
+
+def request_record(config: BenchmarkConfig, config_sha256: dict[str, str]) -> dict[str, Any]:
+    """What decides a run's results (``run.json`` ``request``; ``--resume`` requires an equal one)."""
+    return {
+        "planners": list(config.planners),
+        "mode": config.mode.value,
+        "suite": config.suite_name,
+        "scenario_dirs": [str(d.resolve()) for d in config.scenario_dirs],
+        "split": config.split,
+        "raw_tracks": bool(config.raw_tracks),
+        "num_scenarios": int(config.num_scenarios),
+        "seed": int(config.seed),
+        "max_iterations": config.max_iterations,
+        "planner_options": {
+            k: {o: str(v) for o, v in sorted(opts.items())} for k, opts in sorted(config.planner_options.items())
+        },
+        "planner_config_sha256": dict(sorted(config_sha256.items())),
+    }
+
+
+# ------------------------------------------------------------------------------------------------ output
+RUN_FORMAT = "gcpgp-opt-benchmark-run-v1"
+RUN_FILE = "run.json"
+RESULTS_FILE = "results.jsonl"
+LOCK_FILE = ".gcpgp-opt-run.lock"
+OUTPUT_FILES = ("summary.json", "timings.json", "scenarios.csv", RESULTS_FILE, RUN_FILE)
+"""The files a run writes into its output directory (``renders/`` besides); nothing else there is touched."""
+
+
+def _git_commit() -> str:
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            cwd=str(Path(__file__).resolve().parent),
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=False,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return out.stdout.strip() if out.returncode == 0 and out.stdout.strip() else "unknown"
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def _read_records(path: Path, ids: Sequence[str], planners: Sequence[str]) -> dict[int, list[ScenarioResult]]:
+    """The saved scenarios of ``results.jsonl``; unreadable or foreign lines (a crash mid-write) are skipped."""
+    out: dict[int, list[ScenarioResult]] = {}
+    if not path.is_file():
+        return out
+    for line in path.read_text(encoding="utf-8", errors="replace").splitlines():
+        try:
+            rec = json.loads(line)
+            index = rec["index"]
+            results = [ScenarioResult.from_dict(r) for r in rec["results"]]
+        except (ValueError, KeyError, TypeError):
+            continue
+        if not (isinstance(index, int) and 0 <= index < len(ids)) or rec.get("scenario_id") != ids[index]:
+            continue
+        if [r.planner for r in results] != list(planners) or any(r.index != index for r in results):
+            continue
+        out.setdefault(index, results)
+    return out
+
+
+def _read_bytes(path: Path) -> bytes | None:
+    try:
+        return path.read_bytes()
+    except OSError:
+        return None
+
+
+def _record_line(index: int, scenario_id: str, results: Sequence[ScenarioResult]) -> str:
+    doc = {"index": index, "scenario_id": scenario_id, "results": [r.to_dict() for r in results]}
+    return json.dumps(doc, allow_nan=False, separators=(",", ":")) + "\n"
+
+
+def _difference(old: dict[str, Any], new: dict[str, Any]) -> str | None:
+    for key in sorted(set(old) | set(new), key=lambda k: (list(new).index(k) if k in new else len(new), k)):
+        if old.get(key) != new.get(key):
+            return f"{key}: {old.get(key)!r} then, {new.get(key)!r} now"
+    return None
+
+
+class RunOutput:
+    """An output directory checked by :func:`prepare_output`; :meth:`start` claims it, :meth:`append` saves a
+    scenario, :meth:`finish` writes the summary files. Nothing is written before :meth:`start` (but the
+    directory itself, which :meth:`discard` removes again while empty)."""
+
+    def __init__(
+        self, path: Path, request: dict[str, Any], resume: bool, overwrite: bool, created: list[Path], doc: Any
+    ) -> None:
+        self.path, self.request, self.resume, self.overwrite = path, request, resume, overwrite
+        self._created = created
+        self._doc: dict[str, Any] | None = doc
+        self._run_bytes = _read_bytes(path / RUN_FILE)
+        self._fh: Any = None
+        self._lock_fd: int | None = None
+        self._ids: list[str] = []
+        self.previous_wall_time_s = float(doc.get("wall_time_s", 0.0)) if isinstance(doc, dict) and resume else 0.0
+        self.commits: list[str] = list(doc.get("git_commits", [])) if isinstance(doc, dict) and resume else []
+
+    def discard(self) -> None:
+        """Remove the directories :func:`prepare_output` created, while they are empty (a refused request)."""
+        for d in self._created:
+            with contextlib.suppress(OSError):
+                d.rmdir()
+
+    def _lock(self) -> None:
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover - not POSIX
+            return
+        fd = os.open(self.path / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            os.close(fd)
+            raise BenchmarkError(f"--out {self.path} is in use by another benchmark run") from exc
+        self._lock_fd = fd
+
+    def _unlock(self) -> None:
+        if self._lock_fd is not None:
+            with contextlib.suppress(OSError):
+                (self.path / LOCK_FILE).unlink()
+            os.close(self._lock_fd)
+            self._lock_fd = None
+
+    def _write_run(self, state: str, wall_time_s: float, saved: int) -> None:
+        doc = {
+            "format": RUN_FORMAT,
+            "state": state,
+            "request": self.request,
+            "scenario_ids": self._ids,
+            "num_saved": saved,
+            "wall_time_s": wall_time_s,
+            "git_commits": self.commits,
+        }
+        _write_atomic(self.path / RUN_FILE, json.dumps(doc, indent=1, allow_nan=False) + "\n")
+
+    def start(self, scenario_ids: Sequence[str]) -> dict[int, list[ScenarioResult]]:
+        """Claim the directory (an exclusive lock) and open ``results.jsonl``; returns the saved scenarios of a
+        resumed run.
+
+        Raises:
+            BenchmarkError: the directory is in use, changed since it was checked, or a resumed run's scenarios
+                differ from this request's.
+        """
+        self._lock()
+        try:
+            if _read_bytes(self.path / RUN_FILE) != self._run_bytes:
+                raise BenchmarkError(f"--out {self.path} changed while the request was checked; run it again")
+            self._ids = list(scenario_ids)
+            saved: dict[int, list[ScenarioResult]] = {}
+            planners = list(self.request["planners"])
+            if self.resume:
+                assert self._doc is not None
+                old = list(self._doc.get("scenario_ids", []))
+                if old != self._ids:
+                    k = next((i for i, (a, b) in enumerate(zip(old, self._ids, strict=False)) if a != b), None)
+                    where = f"#{k}: {old[k]} then, {self._ids[k]} now" if k is not None else f"{len(old)} then, "
+                    where += "" if k is not None else f"{len(self._ids)} now"
+                    raise BenchmarkError(
+                        f"--resume: the scenarios of the run in {self.path} differ from this request's ({where})"
+                    )
+                saved = _read_records(self.path / RESULTS_FILE, self._ids, planners)
+            elif self._doc is not None or self.overwrite:
+                for name in OUTPUT_FILES:
+                    if self._doc is not None or name in (RESULTS_FILE, RUN_FILE):
+                        with contextlib.suppress(FileNotFoundError):
+                            (self.path / name).unlink()
+                if self._doc is not None and (self.path / "renders").is_dir():
+                    for gif in (self.path / "renders").glob("*.gif"):
+                        gif.unlink()
+            commit = _git_commit()
+            if not self.commits or self.commits[-1] != commit:
+                self.commits.append(commit)
+            self._write_run("running", self.previous_wall_time_s, len(saved))
+            _write_atomic(
+                self.path / RESULTS_FILE,
+                "".join(_record_line(i, self._ids[i], saved[i]) for i in sorted(saved)),
+            )
+            self._fh = (self.path / RESULTS_FILE).open("a", encoding="utf-8")
+            return saved
+        except BaseException:
+            self._unlock()
+            raise
+
+    def append(self, index: int, results: Sequence[ScenarioResult]) -> None:
+        """Save one finished scenario (flushed to disk before the next one is taken)."""
+        self._fh.write(_record_line(index, self._ids[index], results))
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+
+    def finish(self, run: BenchmarkRun, state: str) -> None:
+        """Write ``summary.json`` / ``timings.json`` / ``scenarios.csv`` and the run's state; release the lock."""
+        from gcpgp_opt.benchmark.report import write_outputs
+
+        try:
+            if self._fh is not None:
+                self._fh.close()
+                self._fh = None
+            write_outputs(run, self.path)
+            saved = len({r.index for r in run.results})
+            self._write_run(state, run.wall_time_s, saved)
+        finally:
+            self._unlock()
+
+
+def prepare_output(
+    out_dir: str | os.PathLike[str], request: dict[str, Any], *, resume: bool = False, overwrite: bool = False
+) -> RunOutput:
+    """Check (and create) a run's output directory before anything runs.
+
+    Refused with one line: an empty path; an existing file; a directory that cannot be created or written; a
+    directory holding a previous run (finished or interrupted) unless ``overwrite`` (start over) or ``resume``
+    (continue it: the request must equal the one in its ``run.json``); a non-empty directory holding no run
+    unless ``overwrite`` (its other files are kept; files named like :data:`OUTPUT_FILES` are replaced).
+
+    Raises:
+        BenchmarkError: one line; nothing was written (a directory created here is removed again by
+            :meth:`RunOutput.discard`).
+    """
+    if str(out_dir).strip() == "":
+        raise BenchmarkError("--out must name a directory, got an empty path")
+    if resume and overwrite:
+        raise BenchmarkError("--resume and --overwrite exclude each other")
+    path = Path(out_dir)
+    if path.exists() and not path.is_dir():
+        raise BenchmarkError(f"--out {path} is an existing file, not a directory; nothing was written")
+    created: list[Path] = []
+    if not path.exists():
+        if resume:
+            raise BenchmarkError(f"--resume: {path} does not exist, so there is no run to resume")
+        p = path
+        while not p.exists() and p != p.parent:
+            created.append(p)
+            p = p.parent
+        try:
+            path.mkdir(parents=True)
+        except OSError as exc:
+            raise BenchmarkError(f"--out {path} cannot be created ({exc.strerror or exc})") from exc
+    out = RunOutput(path, request, resume, overwrite, created, None)
+    try:
+        try:
+            fd, probe = tempfile.mkstemp(dir=path, prefix=".gcpgp-opt-probe-")
+            os.close(fd)
+            os.unlink(probe)
+            entries = sorted(e.name for e in path.iterdir() if e.name != LOCK_FILE)
+        except OSError as exc:
+            raise BenchmarkError(f"--out {path} is not writable ({exc.strerror or exc})") from exc
+        doc: Any = None
+        if RUN_FILE in entries:
+            try:
+                doc = json.loads((path / RUN_FILE).read_text(encoding="utf-8"))
+                ok = isinstance(doc, dict) and doc.get("format") == RUN_FORMAT and isinstance(doc.get("request"), dict)
+                if not ok:
+                    raise ValueError(f"not a {RUN_FORMAT} document")
+            except (OSError, ValueError) as exc:
+                if not overwrite:
+                    raise BenchmarkError(
+                        f"--out {path}: {RUN_FILE} is unreadable ({_one_line(exc)}); pass --overwrite to start over"
+                    ) from exc
+                doc = {"format": RUN_FORMAT, "request": {}}
+        if resume:
+            if doc is None:
+                raise BenchmarkError(f"--resume: {path} holds no benchmark run ({RUN_FILE} missing)")
+            diff = _difference(doc["request"], request)
+            if diff is not None:
+                raise BenchmarkError(
+                    f"--resume: the run in {path} was made with another request ({diff}); "
+                    "repeat its options or start over with --overwrite"
+                )
+        elif not overwrite:
+            if doc is not None:
+                if doc.get("state") == "complete":
+                    raise BenchmarkError(
+                        f"--out {path} holds a finished benchmark run; pass --overwrite to replace it "
+                        "or choose another --out"
+                    )
+                ids = [str(i) for i in doc.get("scenario_ids") or []]
+                saved = len(_read_records(path / RESULTS_FILE, ids, list(doc["request"].get("planners") or [])))
+                raise BenchmarkError(
+                    f"--out {path} holds an interrupted benchmark run ({saved} of {len(ids)} scenarios saved); "
+                    "pass --resume to continue it or --overwrite to start over"
+                )
+            if entries:
+                raise BenchmarkError(
+                    f"--out {path} is not empty ({len(entries)} entries, e.g. {entries[0]}) and holds no benchmark "
+                    "run; pass --overwrite to write into it anyway (other files are kept) or choose a new or "
+                    "empty directory"
+                )
+        out = RunOutput(path, request, resume, overwrite, created, doc)
+    except BaseException:
+        out.discard()
+        raise
+    return out
+
+
+# ------------------------------------------------------------------------------------------------ the run
+def run_benchmark(
+    config: BenchmarkConfig,
+    out_dir: str | os.PathLike[str] | None = None,
+    scenarios: Sequence[Scenario] | None = None,
+    on_loaded: Callable[[int], None] | None = None,
+    *,
+    resume: bool = False,
+    overwrite: bool = False,
+) -> BenchmarkRun:
+    """Run the benchmark (scenarios are loaded from the config unless given).
+
+    The request is checked completely before the first scenario runs (module docstring). With ``out_dir`` the
+    results are saved per scenario and the output files written at the end (:func:`prepare_output`,
+    :class:`RunOutput`); ``resume`` continues an interrupted run there, ``overwrite`` replaces a previous one.
+
+    Raises:
+        BenchmarkError: bad request (unknown planner, bad config file, unbuildable planner, bad output directory,
+            no scenarios, dask missing); one line.
+        BenchmarkInterrupted: Ctrl-C with ``out_dir`` (the finished scenarios are saved, ``partial`` files
+            written); without ``out_dir`` the ``KeyboardInterrupt`` propagates.
+    """
+    _check_planner_names(config)
+    if config.dask_scheduler is not None:
+        try:
+            import distributed  # noqa: F401
+        except ImportError as exc:
+            raise BenchmarkError(
+                "--dask-scheduler needs dask distributed; install it with pip install 'gcpgp-opt[distributed]'"
+            ) from exc
+    sha = _config_files(config)
+    if out_dir is None and (resume or overwrite):
+        raise BenchmarkError("resume / overwrite need an output directory")
+    output = None
+    if out_dir is not None:
+        output = prepare_output(out_dir, request_record(config, sha), resume=resume, overwrite=overwrite)
     t0 = time.perf_counter()
     notes: list[str] = []
     dataset: dict[str, Any] = {}
-    if scenarios is None:
-        loaded, notes, dataset = load_scenarios(config)
-    else:
-        loaded = list(scenarios)[: config.num_scenarios]
-        if not loaded:
-            raise BenchmarkError("no scenarios to run")
+    try:
+        planner_notes = check_planners(config, [p for p in config.planners if p != "log-replay"])
+        if scenarios is None:
+            loaded, notes, dataset = load_scenarios(config)
+        else:
+            loaded = list(scenarios)[: config.num_scenarios]
+            if not loaded:
+                raise BenchmarkError("no scenarios to run")
+        if "log-replay" in config.planners:
+            planner_notes.update(check_planners(config, ["log-replay"], scenario=loaded[0]))
+        ids = [sc.scenario_id for sc in loaded]
+        done = output.start(ids) if output is not None else {}
+    except BaseException:
+        if output is not None:
+            output.discard()
+        raise
     if on_loaded is not None:
         on_loaded(len(loaded))
+    planner_notes = {name: planner_notes.get(name, []) for name in config.planners}
+    notes.extend(f"{name}: {n}" for name, ns in planner_notes.items() for n in ns)
+    if output is not None and len(set(output.commits)) > 1:
+        notes.append(f"resumed run: its parts ran at commits {', '.join(output.commits)}")
     out = Path(out_dir) if out_dir is not None else None
-    tasks = make_tasks(config, loaded, out)
-    t1 = time.perf_counter()
-    if config.dask_scheduler is not None:
-        grouped = _run_dask(tasks, config.dask_scheduler, config.progress)
-    elif config.workers > 1 and len(tasks) > 1:
-        grouped = _run_processes(tasks, min(config.workers, len(tasks)), config.progress)
-    else:
-        grouped = _run_serial(tasks, config.progress)
+    todo = [i for i in range(len(loaded)) if i not in done]
+    state, failure = "complete", None
+    stream: ResultStream | None = None
+    t1: float | None = None
+    try:
+        tasks = make_tasks(config, loaded, out, indices=todo)
+        t1 = time.perf_counter()
+        stream = _execute(config, tasks)
+        for index, results in stream:
+            done[index] = results
+            if output is not None:
+                output.append(index, results)
+    except KeyboardInterrupt:
+        state = "interrupted"
+    except BaseException as exc:  # saved scenarios are kept; the partial files are written before re-raising
+        state, failure = "failed", exc
+    finally:
+        close = getattr(stream, "close", None)
+        if callable(close):
+            close()
     t2 = time.perf_counter()
+    t1 = t2 if t1 is None else t1
     order = {p: i for i, p in enumerate(config.planners)}
-    results = sorted((r for g in grouped for r in g), key=lambda r: (r.index, order[r.planner]))
-    return BenchmarkRun(
-        config=config, results=results, notes=notes, wall_time_s=t2 - t1, load_time_s=t1 - t0, dataset=dataset
+    results = sorted((r for g in done.values() for r in g), key=lambda r: (r.index, order[r.planner]))
+    partial = len(done) < len(loaded)
+    if partial:
+        notes.append(f"partial run: {len(done)} of {len(loaded)} scenarios ({state}); continue it with --resume")
+    run = BenchmarkRun(
+        config=config,
+        results=results,
+        notes=notes,
+        wall_time_s=(output.previous_wall_time_s if output is not None else 0.0) + (t2 - t1),
+        load_time_s=t1 - t0,
+        dataset=dataset,
+        partial=partial,
+        planner_notes=planner_notes,
     )
+    if output is not None:
+        try:
+            output.finish(run, "interrupted" if state == "complete" and partial else state)
+        except Exception:
+            if failure is None and state == "complete":
+                raise
+    if failure is not None:
+        raise failure
+    if state == "interrupted":
+        if output is None:
+            raise KeyboardInterrupt
+        raise BenchmarkInterrupted(len(done), len(loaded), output.path)
+    return run
 
 
 def finite_mean(values: Iterable[float]) -> float:

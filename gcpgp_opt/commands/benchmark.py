@@ -5,11 +5,18 @@
 
 Writes ``OUT/summary.json``, ``OUT/timings.json``, ``OUT/scenarios.csv`` (``docs/results_schema.md``) and, with
 ``--render K``, GIFs under ``OUT/renders/``; prints the paper-style table and the timing lines.
+
+The whole request is checked before the first scenario runs (planner configs and checkpoints loaded, the output
+directory created and writable, bounds); a bad one is one line on stderr, exit 2, nothing overwritten. Every
+finished scenario is appended to ``OUT/results.jsonl``; Ctrl-C stops with one line saying how many are saved
+(exit 130) and ``--resume`` continues the run. ``OUT`` must be new or empty unless ``--overwrite`` (a previous
+run, or a folder of other files, which are kept) or ``--resume``.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 MODES = ("open-loop", "closed-loop-nonreactive", "closed-loop-reactive")
@@ -17,11 +24,23 @@ MODES = ("open-loop", "closed-loop-nonreactive", "closed-loop-reactive")
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--suite", default="synthetic-intersections", help="synthetic suite name")
-    parser.add_argument("--num-scenarios", type=int, default=100, help="number of scenarios (default 100)")
+    parser.add_argument(
+        "--num-scenarios", type=int, default=100, help="number of scenarios (default 100, at most 100000)"
+    )
     parser.add_argument("--seed", type=int, default=0, help="suite seed (default 0)")
     parser.add_argument("--mode", default="closed-loop-nonreactive", choices=MODES)
     parser.add_argument("--planners", default="idm,pdm-closed,log-replay", help="comma-separated registry names")
-    parser.add_argument("--out", required=True, help="output directory")
+    parser.add_argument("--out", required=True, help="output directory (new or empty unless --overwrite / --resume)")
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace a previous run in --out, or write into a non-empty folder (its other files are kept)",
+    )
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the interrupted run in --out (same options; only the missing scenarios run)",
+    )
     parser.add_argument(
         "--scenario-dir",
         nargs="+",
@@ -42,7 +61,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=int, default=1, help="local worker processes (default 1 = serial)")
     parser.add_argument("--dask-scheduler", default=None, metavar="ADDRESS", help="run on a Dask cluster")
     parser.add_argument("--render", type=int, default=0, metavar="K", help="write GIFs of the first K scenarios")
-    parser.add_argument("--max-iterations", type=int, default=None, help="simulate at most N iterations")
+    parser.add_argument("--max-iterations", type=int, default=None, help="simulate at most N iterations (>= 4)")
     parser.add_argument("--cache-dir", default=None, help="scenario cache directory of the suite loader")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument(
@@ -52,10 +71,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="NAME=YAML",
         help="configuration file of planner NAME (e.g. gcpgp-opt=configs/gcpgp_opt.yaml); repeatable",
     )
+    parser.add_argument(
+        "--allow-predictor-fallback",
+        action="store_true",
+        help="gcpgp-opt: if its predictor checkpoint cannot be loaded, run on rule-based proposals only "
+        "(noted in summary.json and the table) instead of refusing the run",
+    )
 
 
-def _planner_options(items: list[str], planners: tuple[str, ...]) -> dict[str, dict[str, object]]:
-    """``NAME=YAML`` items -> {name: {"config": path}}; unknown names / missing files are a UserError."""
+def _planner_options(
+    items: list[str], planners: tuple[str, ...], allow_predictor_fallback: bool = False
+) -> dict[str, dict[str, object]]:
+    """``NAME=YAML`` items -> {name: {"config": path}} (the file itself is checked by the runner) and
+    ``--allow-predictor-fallback`` -> ``{"gcpgp-opt": {"allow_predictor_fallback": True}}``."""
     from gcpgp_opt.errors import UserError
 
     out: dict[str, dict[str, object]] = {}
@@ -66,15 +94,21 @@ def _planner_options(items: list[str], planners: tuple[str, ...]) -> dict[str, d
             raise UserError(f"--planner-config expects NAME=YAML, got {item!r}")
         if name not in planners:
             raise UserError(f"--planner-config names {name!r}, which is not in --planners {','.join(planners)}")
-        if not Path(path).is_file():
-            raise UserError(f"--planner-config {name}: no such file {path}")
+        if name in out:
+            raise UserError(f"--planner-config {name} is given twice")
         out[name] = {"config": str(Path(path))}
+    if allow_predictor_fallback:
+        if "gcpgp-opt" not in planners:
+            raise UserError(
+                f"--allow-predictor-fallback applies to gcpgp-opt, which is not in --planners {','.join(planners)}"
+            )
+        out.setdefault("gcpgp-opt", {})["allow_predictor_fallback"] = True
     return out
 
 
 def run(args: argparse.Namespace) -> int:
-    from gcpgp_opt.benchmark.report import format_table, format_timings, write_outputs
-    from gcpgp_opt.benchmark.runner import BenchmarkConfig, run_benchmark
+    from gcpgp_opt.benchmark.report import format_table, format_timings, summarize
+    from gcpgp_opt.benchmark.runner import BenchmarkConfig, BenchmarkInterrupted, run_benchmark
     from gcpgp_opt.errors import UserError
 
     planners = tuple(p.strip() for p in args.planners.split(",") if p.strip())
@@ -95,12 +129,23 @@ def run(args: argparse.Namespace) -> int:
             max_iterations=args.max_iterations,
             cache_dir=Path(args.cache_dir) if args.cache_dir else None,
             progress=not args.no_progress,
-            planner_options=_planner_options(args.planner_config, planners),
+            planner_options=_planner_options(args.planner_config, planners, args.allow_predictor_fallback),
         )
     except ValueError as exc:
         raise UserError(str(exc)) from exc
-    run_ = run_benchmark(config, out_dir=args.out)
-    summary, timings = write_outputs(run_, args.out)
+    try:
+        run_ = run_benchmark(config, out_dir=args.out, resume=args.resume, overwrite=args.overwrite)
+    except BenchmarkInterrupted as exc:
+        print(
+            f"gcpgp-opt benchmark: interrupted: {exc.saved} of {exc.total} scenarios saved in {exc.out_dir} "
+            f"(summary.json marked partial); continue with --resume",
+            file=sys.stderr,
+        )
+        return 130
+    except KeyboardInterrupt:
+        print("gcpgp-opt benchmark: interrupted before the first scenario ran; nothing was saved", file=sys.stderr)
+        return 130
+    summary, timings = summarize(run_)
     print(format_table(summary, timings))
     print(format_timings(timings))
     for note in summary["notes"]:
