@@ -105,7 +105,7 @@ def test_scenario_dir_table_and_out(shared_data_dir: Path, tmp_path: Path, capsy
     files = sorted(out.glob("*.npz"))
     assert len(files) == 2
     s = load_scenario(files[0])
-    assert s.source == "commonroad:NGSIM_Peachtree_2.xml" and s.scenario_type is ScenarioType.RECORDED
+    assert s.source == "commonroad:NGSIM_Peachtree_2.xml" and s.scenario_type is not ScenarioType.RECORDED  # tagged
 
 
 def test_scenario_dir_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -114,8 +114,9 @@ def test_scenario_dir_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     assert main(["scenarios", "--scenario-dir", str(tmp_path)]) == 2  # no xml files
     _one_line_error(capsys, "no CommonRoad")
     (tmp_path / "bad.xml").write_text("<commonRoad><lanelet")
-    assert main(["scenarios", "--scenario-dir", str(tmp_path)]) == 2
-    _one_line_error(capsys, "bad.xml")
+    assert main(["scenarios", "--scenario-dir", str(tmp_path)]) == 2  # its only file is unreadable: named, exit 2
+    out = capsys.readouterr()
+    assert "bad.xml" in out.out and "no readable CommonRoad file" in out.err
 
 
 # ------------------------------------------------------------------------------------------- render

@@ -72,6 +72,7 @@ def _run_suite(args: argparse.Namespace) -> int:
 def _run_commonroad(args: argparse.Namespace) -> int:
     from gcpgp_opt.scenarios.commonroad import load_commonroad_scenarios
     from gcpgp_opt.scenarios.io import save_scenario
+    from gcpgp_opt.scenarios.suite import type_counts
 
     if not args.scenario_dir.exists():
         raise UserError(f"{args.scenario_dir}: no such file or directory")
@@ -87,7 +88,11 @@ def _run_commonroad(args: argparse.Namespace) -> int:
         progress=True,
     )
     elapsed = time.perf_counter() - t0
-    width = max(len("file"), *(len(f.file) for f in report.files))
+    for path, reason in report.failed:
+        print(f"skipped unreadable file {path}: {reason}")
+    if not report.files:
+        raise UserError(f"{args.scenario_dir}: no readable CommonRoad file ({len(report.failed)} skipped)")
+    width = max([len("file"), *(len(f.file) for f in report.files)])
     print(f"{'file':<{width}}  objects  candidates  routed   share  skipped")
     for f in report.files:
         share = f"{f.num_routed / f.num_candidates:6.1%}" if f.num_candidates else "     -"
@@ -103,10 +108,11 @@ def _run_commonroad(args: argparse.Namespace) -> int:
         f"read {len(report.files)} files in {elapsed:.2f} s; {len(scenarios)} scenarios "
         f"(min history {args.min_history:g} s, min future {args.min_future:g} s)"
     )
+    _print_types(type_counts(scenarios))
     if args.out is not None:
-        from tqdm import tqdm
+        from gcpgp_opt.progress import progress_bar
 
-        for s in tqdm(scenarios, desc="writing", unit="scenario"):
+        for s in progress_bar(scenarios, desc="writing", unit="scenario"):
             save_scenario(s, Path(args.out) / f"{s.scenario_id}.npz")
         print(f"wrote {len(scenarios)} scenarios to {args.out}")
     return 0
