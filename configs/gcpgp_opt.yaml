@@ -108,7 +108,7 @@ forecast:
   lane_min_speed_mps: 1.0    # [m/s] slower tracks keep the constant-velocity path
   lane_yaw_window_s: 0.5     # [s] yaw-rate history that picks the successor at a split
   lane_offset_decay_s: 2.0   # [s] the lateral offset from the centreline decays over this
-  lane_junctions_only: true  # [bool] only objects in junctions / on connectors / turning follow their lane
+  lane_junctions_only: false # [bool] true: only objects in junctions / on connectors / turning follow their lane
   lane_turning_yaw_rate_radps: 0.1  # [rad/s] yaw rate that counts as turning
   accel_decay_s: 1.0         # [s] moving vehicles' current acceleration decays over this (0 = constant speed) ...
   accel_window_s: 2.0        # [s] ... the least-squares slope of their speed over this much history
@@ -173,6 +173,7 @@ selector:
                                 # (a yielding plan failing the check is re-smoothed on the candidate's timing, kept if
                                 # it passes) | candidate (its timing first when its roll-out keeps TTC; yield = retry)
   max_retries: 2                # [-] next-best candidates tried when it fails
+  final_check_horizon_s: 2.0    # [s] the final check's at-fault collisions count only this early (later: re-planned)
 
 limits:                         # executed-plan limits checked by violations.* every step
   v_max_mps: 25.0               # [m/s]
@@ -228,6 +229,8 @@ speed_qp:
   centre_accel_max_mps2: 1.8    # [m/s^2] a_max lowered so that a + d (omega^2 + alpha) stays below this
   standstill_gap_m: 2.0         # [m] gap to a stopped lead
   time_gap_s: 1.0               # [s] gap per lead speed
+  gap_recovery_s: 4.0           # [s] a lead closer than the gap: its current gap opens to the full one over this (0 = at once)
+  ignore_followers: true        # [bool] same-direction objects behind the ego now (followers, overtakers) bound no station
   stop_margin_m: 1.0            # [m] before red-light stop lines / path end
   crossing_margin_m: 2.0        # [m] before a crossing agent's occupied stretch
   crossing_time_buffer_s: 0.5   # [s] crossing window widening

@@ -92,7 +92,7 @@ class ForecastConfig:
     lane_min_speed_mps: float = 1.0  # [m/s] slower tracks keep the constant-velocity path
     lane_yaw_window_s: float = 0.5  # [s] yaw-rate history that picks the successor at a split
     lane_offset_decay_s: float = 2.0  # [s] lateral offset from the centreline decays over this
-    lane_junctions_only: bool = True  # move only objects in junctions / on connectors / turning along their lane
+    lane_junctions_only: bool = False  # move only objects in junctions / on connectors / turning along their lane
     lane_turning_yaw_rate_radps: float = 0.1  # [rad/s] yaw rate that counts as turning
     lane_hold: bool = False  # [bool] a track keeps last step's lane (or a successor of it) while it matches
     accel_decay_s: float = 1.0  # [s] moving vehicles' current acceleration decays over this (0 = constant speed)
@@ -283,6 +283,7 @@ class SelectorConfig:
     # on the candidate's own timing, kept if that passes), "candidate" (the candidate's timing first when its
     # scored roll-out keeps the TTC term; the yielding plan is the retry)
     max_retries: int = 2  # [-] next-best candidates tried when the smoothed plan fails the final check
+    final_check_horizon_s: float = 2.0  # [s] the final check's at-fault collisions count only this early
 
     def __post_init__(self) -> None:
         if not 5 <= self.rollout_steps <= 80:
@@ -295,6 +296,8 @@ class SelectorConfig:
             raise ValueError("SelectorConfig.crossings must be one of yield, retry, candidate")
         if self.max_retries < 0:
             raise ValueError("SelectorConfig.max_retries must be >= 0")
+        if not (math.isfinite(self.final_check_horizon_s) and self.final_check_horizon_s > 0):
+            raise ValueError("SelectorConfig.final_check_horizon_s must be > 0")
 
 
 @dataclass(frozen=True)
@@ -407,6 +410,8 @@ class SpeedQPConfig:
     centre_accel_max_mps2: float = 1.8  # [m/s^2] a_max is lowered so that a + d (omega^2 + alpha) stays below this
     standstill_gap_m: float = 2.0  # [m] bumper gap to a stopped lead
     time_gap_s: float = 1.0  # [s] extra gap per lead speed
+    gap_recovery_s: float = 4.0  # [s] a lead closer than the gap: its current gap opens to the full one over this
+    ignore_followers: bool = True  # [bool] same-direction objects behind the ego now bound no station
     stop_margin_m: float = 1.0  # [m] stop this far before a red-light stop line / path end
     crossing_margin_m: float = 2.0  # [m] yield this far before a crossing agent's occupied stretch
     crossing_time_buffer_s: float = 0.5  # [s] the crossing window is widened by this
@@ -431,7 +436,7 @@ class SpeedQPConfig:
             raise ValueError("SpeedQPConfig needs a_min_mps2 < 0 < a_max_mps2")
         _positive(self, "j_max_mps3", "a_lat_max_mps2", "v_curve_min_mps", "max_violation", "yaw_rate_max_radps")
         _positive(self, "centre_accel_max_mps2")
-        _non_negative(self, "standstill_gap_m", "time_gap_s", "stop_margin_m", "crossing_margin_m")
+        _non_negative(self, "standstill_gap_m", "time_gap_s", "gap_recovery_s", "stop_margin_m", "crossing_margin_m")
         _non_negative(self, "crossing_time_buffer_s", "crossing_horizon_s")
         if self.stop_distance not in ("approx", "exact"):
             raise ValueError("SpeedQPConfig.stop_distance must be one of approx, exact")

@@ -108,10 +108,11 @@ def margin_collision_gate(
         graph: lane graph for nuPlan's lateral at-fault rule (None: every lateral touch counts).
 
     A touch counts when the ego would be at fault by nuPlan's rules applied to the inflated box: never while
-    the ego stands still (<= 0.05 m/s) or when the object is behind it (bearing from the rear axle > 150 deg,
-    "active rear"); always for a stopped / static object or a touch by the ego's (inflated) front edge; a
-    lateral touch by a moving object only while the ego is not inside one lane (checked at each candidate's
-    first lateral touch; with ``graph`` None every lateral touch counts) — a vehicle drifting towards the ego
+    the ego stands still (<= 0.05 m/s) or when the object's first touch of the candidate comes from behind it
+    (bearing from the rear axle > 150 deg, "active rear": the whole contact is a rear collision, as nuPlan
+    classifies a collision at its onset); always for a stopped / static object or a touch by the ego's
+    (inflated) front edge; a lateral touch by a moving object only while the ego is not inside one lane
+    (checked at each candidate's first lateral touch; with ``graph`` None every lateral touch counts) — a vehicle drifting towards the ego
     from the next lane does not veto every candidate. Returns (gate (K,) in {0, 1}, index of the first touch
     (K,), -1 when none) — a candidate passing 0.29 m ahead of an object fails a 0.3 m margin, 0.31 m passes.
     """
@@ -135,17 +136,23 @@ def margin_collision_gate(
     cand &= (hv > STOPPED_SPEED_THRESHOLD_MPS)[:, :, None]
     if ignore is not None:
         cand &= ~ignore[None, None, :]
-    bi, ti, oi = np.nonzero(cand)
-    if bi.size == 0:
-        return gate, first
-    bearing = np.abs(wrap_angle(np.arctan2(oy[oi, ti] - hy[bi, ti], ox[oi, ti] - hx[bi, ti]) - hh[bi, ti]))
-    keep = bearing <= REAR_ANGLE_THRESHOLD_RAD
-    bi, ti, oi = bi[keep], ti[keep], oi[keep]
+    bi, ti, oi = np.nonzero(cand)  # sorted by candidate, then sample: the first hit of a pair comes first
     if bi.size == 0:
         return gate, first
     ego_c = box_corners(cx[bi, ti], cy[bi, ti], hh[bi, ti], ln, wd)
     obj_c = box_corners(ox[oi, ti], oy[oi, ti], forecast.heading[oi, ti], forecast.length[oi], forecast.width[oi])
     hit = boxes_overlap(ego_c, obj_c)
+    if not hit.any():
+        return gate, first
+    # nuPlan classifies a collision at its onset: an object whose first touch of this candidate comes from
+    # behind (bearing from the rear axle > 150 deg) is a rear collision for the rest of the contact too (a
+    # faster follower whose forecast drives through the ego), so none of that pair's touches count
+    bearing = np.abs(wrap_angle(np.arctan2(oy[oi, ti] - hy[bi, ti], ox[oi, ti] - hx[bi, ti]) - hh[bi, ti]))
+    pair = bi * o + oi
+    hp = np.flatnonzero(hit)
+    _, first_of_pair = np.unique(pair[hp], return_index=True)
+    rear_pairs = pair[hp[first_of_pair]][bearing[hp[first_of_pair]] > REAR_ANGLE_THRESHOLD_RAD]
+    hit &= ~np.isin(pair, rear_pairs)
     if not hit.any():
         return gate, first
     if graph is not None:

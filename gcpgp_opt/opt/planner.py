@@ -878,7 +878,10 @@ class GCPGPOptPlanner(AbstractPlanner):
             cfg.predictor,
             frozenset(self._collided),
         )
-        g = sc.gates["at_fault"] * sc.gates["drivable"] * sc.gates["direction"]
+        # an at-fault collision of the forecast beyond the horizon is left to the next steps' re-planning
+        late = sc.time_to_collision_s > cfg.selector.final_check_horizon_s + 1e-9
+        at_fault = np.where(late, 1.0, sc.gates["at_fault"])
+        g = at_fault * sc.gates["drivable"] * sc.gates["direction"]
         return [bool(v > 0) for v in g], [bool(v == 0.0) for v in sc.terms["ttc"]]
 
     # -------------------------------------------------------------------------------------------- stages

@@ -43,7 +43,7 @@ import numpy as np
 import shapely
 
 from gcpgp_opt.maps.lane_graph import LaneGraph
-from gcpgp_opt.opt.config import GCPGPOptConfig
+from gcpgp_opt.opt.config import GCPGPOptConfig, SpeedQPConfig
 from gcpgp_opt.planners.centerline import RoutePath
 from gcpgp_opt.planners.forecast import ObjectForecast
 from gcpgp_opt.types import FloatArray, VehicleParameters, wrap_angle
@@ -232,6 +232,17 @@ class SpeedPlan:
     limit_v: FloatArray = field(default_factory=lambda: np.zeros(0))
     a_max: float = math.inf
     crossing_conflict: bool = False
+
+
+def _lead_gap(sq: SpeedQPConfig, v_lead: FloatArray, gap_now: float, t: FloatArray) -> FloatArray:
+    """(T,) [m] bumper gap kept to a lead vehicle: ``standstill_gap_m + time_gap_s * v_lead``; a lead already
+    closer than that (dense recorded traffic follows at well under 1 s) is given the gap it has now, which opens
+    linearly to the full gap over ``gap_recovery_s`` instead of being restored at once by braking."""
+    full = sq.standstill_gap_m + sq.time_gap_s * np.maximum(v_lead, 0.0)
+    if sq.gap_recovery_s <= 0 or gap_now >= full[0]:
+        return full
+    g0 = max(gap_now, 0.0)
+    return np.minimum(full, g0 + (full - g0) * np.clip(t / sq.gap_recovery_s, 0.0, 1.0))
 
 
 def _stop_distance(v0: float, a_brake: float, j_max: float) -> float:
@@ -618,6 +629,12 @@ class Smoother:
         rear = s - hl - s0  # object's rear edge relative to the ego rear axle
         ahead = rear > prm.front_length - 0.5
         relevant = on_path & ahead & ~obj.is_red_light[:, None]
+        if sq.ignore_followers:
+            # same-direction objects whose centre is behind the ego's rear axle now (followers, overtakers from
+            # behind): a faster follower's forecast drives through the ego and would read as a lead or merging
+            # car ahead; keeping clear of the ego is theirs to do (nuPlan: rear collisions are not at fault)
+            behind = (s[:, 0] < s0) & (np.abs(obj.dheading[:, 0]) < np.pi / 3) & ~obj.is_static
+            relevant &= ~behind[:, None]
         follow = sq.merging == "follow"
         objs = np.flatnonzero(relevant.any(axis=1))
         entry = np.argmax(relevant[objs], axis=1)  # first sample on the path ahead
@@ -632,7 +649,7 @@ class Smoother:
         for o, kind in zip(objs[order], kind_of[order], strict=True):
             mask = relevant[o]
             if kind == 0:
-                gap = sq.standstill_gap_m + sq.time_gap_s * np.maximum(va[o], 0.0)
+                gap = _lead_gap(sq, va[o], rear[o, 0] - prm.front_length, t[:n])
                 bound = np.where(mask, rear[o] - prm.front_length - gap, np.inf)
                 out[:n] = np.minimum(out[:n], bound)
                 continue
