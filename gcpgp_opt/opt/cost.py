@@ -112,8 +112,9 @@ def margin_collision_gate(
     (bearing from the rear axle > 150 deg, "active rear": the whole contact is a rear collision, as nuPlan
     classifies a collision at its onset); always for a stopped / static object or a touch by the ego's
     (inflated) front edge; a lateral touch by a moving object only while the ego is not inside one lane
-    (checked at each candidate's first lateral touch; with ``graph`` None every lateral touch counts) — a vehicle drifting towards the ego
-    from the next lane does not veto every candidate. Returns (gate (K,) in {0, 1}, index of the first touch
+    (checked at each candidate's first lateral touch; with ``graph`` None every lateral touch counts) — a
+    vehicle drifting towards the ego from the next lane does not veto every candidate. Returns (gate (K,) in
+    {0, 1}, index of the first touch
     (K,), -1 when none) — a candidate passing 0.29 m ahead of an object fails a 0.3 m margin, 0.31 m passes.
     """
     k, s = x.shape
