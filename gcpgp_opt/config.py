@@ -16,9 +16,12 @@ from typing import Any, TypeVar
 
 import yaml
 
+from gcpgp_opt import resources
+
 T = TypeVar("T")
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+CONFIG_DIR = resources.CONFIG_DIR
+"""The shipped configs (see :mod:`gcpgp_opt.resources`)."""
 
 
 class ConfigError(ValueError):

@@ -29,6 +29,8 @@ import shlex
 import time
 from pathlib import Path
 
+from gcpgp_opt import resources
+
 VARIANTS: dict[str, tuple[str, bool]] = {
     # variant -> (model route_conditioning, FeatureConfig.use_route_feature)
     "pgp": ("none", False),
@@ -36,7 +38,7 @@ VARIANTS: dict[str, tuple[str, bool]] = {
     "soft-mask": ("soft", False),
     "hard-mask-train": ("hard-train", False),
 }
-DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "pgp.yaml"
+DEFAULT_CONFIG = resources.config_path("pgp.yaml")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -74,6 +74,7 @@ import shapely
 import torch
 from scipy.interpolate import CubicSpline
 
+from gcpgp_opt import resources
 from gcpgp_opt.config import load_config
 from gcpgp_opt.maps.lane_graph import LaneGraph, interpolate_polyline, project_on_polyline
 from gcpgp_opt.maps.route import Route
@@ -84,8 +85,8 @@ from gcpgp_opt.predict.features import FeatureConfig, FeatureError, MapNodeCache
 from gcpgp_opt.predict.model import PGPModel
 from gcpgp_opt.types import EgoStates, FloatArray, Trajectory, wrap_angle
 
-CHECKPOINT_DIR = Path(__file__).resolve().parents[2] / "checkpoints"
-"""Committed checkpoints: ``checkpoints/<variant>/model.pt``."""
+CHECKPOINT_DIR = resources.CHECKPOINT_DIR
+"""Committed checkpoints: ``checkpoints/<variant>/model.pt`` (see :mod:`gcpgp_opt.resources`)."""
 
 MODE_TIMES_S: FloatArray = 0.5 * np.arange(1, FUTURE_STEPS + 1, dtype=np.float64)
 """(16,) [s] times of the model's waypoints (0.5 .. 8 s)."""
@@ -513,7 +514,7 @@ class PGPPlanner(AbstractPlanner):
 
 # ---------------------------------------------------------------------- factories
 def _load(variant_dir: str, checkpoint: str | None) -> tuple[PGPModel, FeatureConfig]:
-    path = Path(checkpoint) if checkpoint is not None else CHECKPOINT_DIR / variant_dir / "model.pt"
+    path = Path(checkpoint) if checkpoint is not None else resources.checkpoint_path(variant_dir)
     ck = load_checkpoint(path)
     return ck.model, ck.feature_config
 
