@@ -233,7 +233,7 @@ def fit(
         resume: continue from ``out_dir/last.pt``.
         extra_val: name -> batches of additional validation sets (logged as ``val_<name>_<metric>``).
         log: line printer.
-        progress: show a tqdm bar per epoch.
+        progress: show a progress bar per epoch (plain lines off a terminal: :mod:`gcpgp_opt.progress`).
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -267,9 +267,10 @@ def fit(
         n_batches = 0
         it: Iterable[PGPBatch] = train_batches(epoch)
         if progress:
-            from tqdm import tqdm
+            from gcpgp_opt.progress import progress_bar
 
-            it = tqdm(it, desc=f"epoch {epoch + 1}/{cfg.epochs}{' (pre-train)' if teacher else ''}", leave=False)
+            desc = f"epoch {epoch + 1}/{cfg.epochs}{' (pre-train)' if teacher else ''}"
+            it = progress_bar(it, desc=desc, leave=False)
         for batch in it:
             res = total_loss(
                 model(batch, generator=gen, num_samples=cfg.train_num_samples, teacher_forcing=teacher),

@@ -39,9 +39,9 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from gcpgp_opt.maps.lane_graph import LaneGraph
+from gcpgp_opt.progress import progress_bar
 from gcpgp_opt.scenarios import synthetic
 from gcpgp_opt.scenarios.io import SCENARIO_FORMAT_VERSION, ScenarioFormatError, load_scenario, save_scenario
 from gcpgp_opt.scenarios.scenario import INTERSECTION_TYPES, Scenario, ScenarioType
@@ -169,22 +169,20 @@ def _generate_indices(
     suite: str, seed: int, indices: list[int], out_dir: Path | None, workers: int, progress: bool, desc: str
 ) -> list[Scenario]:
     tasks = [(suite, int(seed), i, None if out_dir is None else str(out_dir)) for i in indices]
-    bar = tqdm(total=len(tasks), disable=not progress, desc=desc, unit="scn")
-    out: list[Scenario] = []
-    try:
+
+    def results() -> Iterator[Scenario]:
         if workers <= 1 or len(tasks) <= 1:
             for t in tasks:
-                out.append(_worker(t))
-                bar.update(1)
+                yield _worker(t)
         else:
             ctx = mp.get_context("spawn")
             with ctx.Pool(processes=workers) as pool:
-                for scen in pool.imap(_worker, tasks, chunksize=max(1, min(8, len(tasks) // (4 * workers)))):
-                    out.append(scen)
-                    bar.update(1)
-    finally:
-        bar.close()
-    return out
+                yield from pool.imap(_worker, tasks, chunksize=max(1, min(8, len(tasks) // (4 * workers))))
+
+    it: Iterable[Scenario] = results()
+    if progress:
+        it = progress_bar(it, total=len(tasks), desc=desc, unit="scn")
+    return list(it)
 
 
 def generate_suite(
@@ -345,7 +343,7 @@ def _load_locked(cache: Path, suite: str, num: int, seed: int, workers: int, pro
         (cache / MANIFEST).unlink(missing_ok=True)
     loaded: list[Scenario | None] = []
     bad: list[int] = []
-    for i, sid in enumerate(tqdm(ids, disable=not progress, desc=f"load {suite}", unit="scn")):
+    for i, sid in enumerate(progress_bar(ids, desc=f"load {suite}", unit="scn") if progress else ids):
         if sid not in listed:
             loaded.append(None)
             bad.append(i)
