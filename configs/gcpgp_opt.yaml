@@ -230,7 +230,6 @@ speed_qp:
   standstill_gap_m: 2.0         # [m] gap to a stopped lead
   time_gap_s: 1.0               # [s] gap per lead speed
   gap_recovery_s: 4.0           # [s] a lead closer than the gap: its current gap opens to the full one over this (0 = at once)
-  ignore_followers: true        # [bool] same-direction objects behind the ego now (followers, overtakers) bound no station
   stop_margin_m: 1.0            # [m] before red-light stop lines / path end
   crossing_margin_m: 2.0        # [m] before a crossing agent's occupied stretch
   crossing_time_buffer_s: 0.5   # [s] crossing window widening

@@ -340,3 +340,13 @@ def test_score_candidates_ttc_projection_reaches_the_scorer() -> None:
         )
         terms[mode] = float(s.terms["ttc"][0])
     assert terms == {"forecast": 0.0, "constant_velocity": 1.0}
+
+
+@pytest.mark.parametrize(("start_x", "gate"), [(-P.rear_length - 2.5, 1.0), (P.front_length + 2.5, 0.0)])
+def test_margin_gate_classifies_a_contact_at_its_onset(start_x: float, gate: float) -> None:
+    """A faster follower whose forecast drives through the ego touches it first from behind: the whole contact
+    is a rear collision (gate 1). The same object starting ahead of a faster ego is hit by the ego's front."""
+    x, y, h, v = _straight(1, 8.0)
+    speed = 14.0 if start_x < 0 else 2.0  # the follower overtakes through the ego; the lead is caught up with
+    fc = _forecast(x=start_x, y=0.0, speed=speed)
+    assert margin_collision_gate(x, y, h, v, P, fc, 0.3, T)[0][0] == gate

@@ -1371,3 +1371,33 @@ def test_tail_pin_keeps_the_driven_plans_first_seconds_in_the_returned_plan(pin_
         assert np.max(d[tailed.time_s <= 1.0]) < 0.05  # ... but the part the controller drives is the driven plan's
     with pytest.raises(ValueError, match="pin_s"):
         make_gcpgp_opt(**{"tail.pin_s": -1.0})
+
+
+def _lane_object(s_start: float, speed: float) -> Any:
+    """A car on the path (l = 0) driving along it at ``speed`` from station ``s_start`` (half length 2.3 m)."""
+    from gcpgp_opt.opt.smoothing import ObjectsInFrame
+
+    t = np.arange(81) * 0.1
+    one = np.ones((1, 81))
+    return ObjectsInFrame(
+        (s_start + speed * t)[None], 0.0 * one, 2.3 * one, one, speed * one, 0.0 * one,
+        np.zeros(1, bool), np.zeros(1, bool),
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("recovery", [0.0, 4.0])
+def test_speed_bounds_a_close_lead_keeps_its_current_gap(recovery: float) -> None:
+    cfg, prm, sm, frame = _straight_frame_and_smoother(**{"speed_qp.gap_recovery_s": recovery})
+    sq = cfg.speed_qp
+    t = np.arange(81) * 0.1
+    s0, v = 20.0, 10.0
+    cand_s = s0 + v * t
+    path = _centreline_path(sm, frame, s0, cand_s, v)
+    gap_now = 5.0  # bumper gap; the full gap at 10 m/s is 2 m + 1 s x 10 m/s = 12 m
+    lead = _lane_object(s0 + prm.front_length + gap_now + 2.3, 10.0)
+    b = sm.speed_bounds(frame, path, s0, v, cand_s, np.full(81, v), lead, set())
+    full = sq.standstill_gap_m + sq.time_gap_s * 10.0
+    gap = full if recovery == 0 else np.minimum(full, gap_now + (full - gap_now) * np.clip(t / recovery, 0, 1))
+    want = gap_now + 10.0 * t - gap  # the lead's rear bumper gap now, driving on, minus the gap kept
+    np.testing.assert_allclose(b.s_hi, np.maximum(want, 0.0), atol=1e-9)  # (never behind the ego's station)
+    assert bool(np.all(want >= -1e-9)) == (recovery > 0)  # no braking to restore the gap at once

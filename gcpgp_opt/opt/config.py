@@ -411,7 +411,6 @@ class SpeedQPConfig:
     standstill_gap_m: float = 2.0  # [m] bumper gap to a stopped lead
     time_gap_s: float = 1.0  # [s] extra gap per lead speed
     gap_recovery_s: float = 4.0  # [s] a lead closer than the gap: its current gap opens to the full one over this
-    ignore_followers: bool = True  # [bool] same-direction objects behind the ego now bound no station
     stop_margin_m: float = 1.0  # [m] stop this far before a red-light stop line / path end
     crossing_margin_m: float = 2.0  # [m] yield this far before a crossing agent's occupied stretch
     crossing_time_buffer_s: float = 0.5  # [s] the crossing window is widened by this

@@ -629,12 +629,6 @@ class Smoother:
         rear = s - hl - s0  # object's rear edge relative to the ego rear axle
         ahead = rear > prm.front_length - 0.5
         relevant = on_path & ahead & ~obj.is_red_light[:, None]
-        if sq.ignore_followers:
-            # same-direction objects whose centre is behind the ego's rear axle now (followers, overtakers from
-            # behind): a faster follower's forecast drives through the ego and would read as a lead or merging
-            # car ahead; keeping clear of the ego is theirs to do (nuPlan: rear collisions are not at fault)
-            behind = (s[:, 0] < s0) & (np.abs(obj.dheading[:, 0]) < np.pi / 3) & ~obj.is_static
-            relevant &= ~behind[:, None]
         follow = sq.merging == "follow"
         objs = np.flatnonzero(relevant.any(axis=1))
         entry = np.argmax(relevant[objs], axis=1)  # first sample on the path ahead
