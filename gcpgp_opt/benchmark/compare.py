@@ -298,7 +298,7 @@ class RunComparison:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON document of ``gcpgp-opt compare --json`` (``docs/results_schema.md``); NaN -> None."""
-        return _json_safe(
+        return json_safe(
             {
                 "run_a": self.run_a,
                 "run_b": self.run_b,
@@ -336,13 +336,16 @@ class RunComparison:
         )
 
 
-def _json_safe(obj: Any) -> Any:
+def json_safe(obj: Any) -> Any:
+    """NaN / inf -> None (strict JSON); tuples -> lists; numpy scalars -> Python numbers."""
     if isinstance(obj, float):
         return obj if math.isfinite(obj) else None
     if isinstance(obj, Mapping):
-        return {str(k): _json_safe(v) for k, v in obj.items()}
+        return {str(k): json_safe(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_json_safe(v) for v in obj]
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, (np.floating, np.integer)):
+        return json_safe(obj.item())
     return obj
 
 
@@ -412,18 +415,6 @@ def _open_loop_score(m: Mapping[str, float]) -> float:
     return m["miss_rate"] * (m["ade"] + m["fde"] + 2.0 * m["ahe"] + 2.0 * m["fhe"]) / 6.0
 
 
-_CLOSED_LOOP_NAMES = frozenset(
-    (
-        "no_at_fault_collisions",
-        "drivable_area_compliance",
-        "driving_direction_compliance",
-        "ego_is_making_progress",
-        "ego_progress_along_expert_route",
-        "time_to_collision_within_bound",
-        "speed_limit_compliance",
-        "ego_is_comfortable",
-    )
-)
 _OPEN_LOOP_SCORE_NAMES = frozenset(("ade", "fde", "ahe", "fhe", "miss_rate"))
 
 
@@ -432,8 +423,10 @@ def _impact(metric: str, va: Mapping[str, float], vb: Mapping[str, float]) -> fl
     if metric == "ols":  # the open-loop scenario score itself, kept as a metric row
         return abs(vb[metric] - va[metric])
     names: frozenset[str]
-    if metric in _CLOSED_LOOP_NAMES:
-        names, scorer = _CLOSED_LOOP_NAMES, _closed_loop_scorer()
+    from gcpgp_opt.metrics.aggregate import CLOSED_LOOP_KEYS
+
+    if metric in CLOSED_LOOP_KEYS:
+        names, scorer = frozenset(CLOSED_LOOP_KEYS), _closed_loop_scorer()
     elif metric in _OPEN_LOOP_SCORE_NAMES:
         names, scorer = _OPEN_LOOP_SCORE_NAMES, _open_loop_score
     else:

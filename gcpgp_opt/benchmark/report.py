@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from gcpgp_opt.benchmark.compare import comparisons_block, format_difference, verdict
+from gcpgp_opt.benchmark.compare import json_safe as _json_safe
 from gcpgp_opt.benchmark.runner import BenchmarkRun, ScenarioResult, finite_mean
 from gcpgp_opt.sim.history import SimulationHistory, SimulationMode
 
@@ -169,17 +170,6 @@ def deterministic_view(summary: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _json_safe(obj: Any) -> Any:
-    """NaN / inf -> None (strict JSON); tuples -> lists."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, Mapping):
-        return {str(k): _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json_safe(v) for v in obj]
-    if isinstance(obj, (np.floating, np.integer)):
-        return _json_safe(obj.item())
-    return obj
 
 
 def _write_json(path: Path, doc: Mapping[str, Any]) -> None:
