@@ -44,7 +44,6 @@ import hashlib
 import json
 import math
 import os
-import subprocess
 import tempfile
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -54,6 +53,7 @@ from typing import Any
 
 import numpy as np
 
+from gcpgp_opt.provenance import git_commit
 from gcpgp_opt.scenarios.scenario import Scenario
 from gcpgp_opt.sim.history import SimulationHistory, SimulationMode
 
@@ -902,21 +902,6 @@ OUTPUT_FILES = ("summary.json", "timings.json", "scenarios.csv", RESULTS_FILE, R
 """The files a run writes into its output directory (``renders/`` besides); nothing else there is touched."""
 
 
-def _git_commit() -> str:
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            cwd=str(Path(__file__).resolve().parent),
-            capture_output=True,
-            text=True,
-            timeout=5,
-            check=False,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    return out.stdout.strip() if out.returncode == 0 and out.stdout.strip() else "unknown"
-
-
 def _write_atomic(path: Path, text: str) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
@@ -1059,7 +1044,7 @@ class RunOutput:
                 if self._doc is not None and (self.path / "renders").is_dir():
                     for gif in (self.path / "renders").glob("*.gif"):
                         gif.unlink()
-            commit = _git_commit()
+            commit = git_commit()
             if not self.commits or self.commits[-1] != commit:
                 self.commits.append(commit)
             self._write_run("running", self.previous_wall_time_s, len(saved))

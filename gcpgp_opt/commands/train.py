@@ -97,11 +97,12 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from gcpgp_opt.config import load_config
-    from gcpgp_opt.predict.checkpoint import CheckpointMeta, git_commit
+    from gcpgp_opt.predict.checkpoint import CheckpointMeta
     from gcpgp_opt.predict.dataset import PGPDataset, RandomFlip, make_loader
     from gcpgp_opt.predict.features import FeatureConfig
     from gcpgp_opt.predict.model import PGPModel, count_parameters
     from gcpgp_opt.predict.train import PGPFileConfig, fit, warm_start
+    from gcpgp_opt.provenance import git_commit
     from gcpgp_opt.scenarios.suite import GENERATOR_VERSION, load_suite
 
     torch.set_num_threads(args.threads)

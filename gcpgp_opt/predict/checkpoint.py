@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import subprocess
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -76,22 +75,6 @@ class LoadedCheckpoint:
     feature_config: FeatureConfig
     meta: CheckpointMeta
     train_state: dict[str, Any] | None
-
-
-def git_commit(cwd: str | os.PathLike[str] | None = None) -> str:
-    """``git rev-parse HEAD`` of the repository (``"unknown"`` when git or the repository is missing)."""
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            cwd=str(cwd or Path(__file__).resolve().parent),
-            capture_output=True,
-            text=True,
-            timeout=5,
-            check=False,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    return out.stdout.strip() if out.returncode == 0 and out.stdout.strip() else "unknown"
 
 
 def _feature_config_dict(cfg: FeatureConfig) -> dict[str, Any]:

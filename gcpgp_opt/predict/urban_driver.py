@@ -86,7 +86,7 @@ from torch import nn
 from gcpgp_opt.maps.lane_graph import LaneGraph, polyline_arclength
 from gcpgp_opt.maps.route import Route
 from gcpgp_opt.planners.base import AbstractPlanner, PlannerInitialization, PlannerInput
-from gcpgp_opt.predict.checkpoint import CheckpointError, CheckpointMeta, git_commit, read_checkpoint_payload
+from gcpgp_opt.predict.checkpoint import CheckpointError, CheckpointMeta, read_checkpoint_payload
 from gcpgp_opt.predict.features import FeatureError, to_ego_frame
 from gcpgp_opt.predict.planners import (
     CHECKPOINT_DIR,
@@ -97,6 +97,7 @@ from gcpgp_opt.predict.planners import (
     mode_to_trajectory,
     stop_trajectory,
 )
+from gcpgp_opt.provenance import git_commit
 from gcpgp_opt.scenarios.scenario import Scenario
 from gcpgp_opt.types import (
     DT_S,
