@@ -247,3 +247,21 @@ def test_drivable_area_has_shoulders_and_junction_interiors(tmp_path: Path) -> N
     assert drivable(25.0, -1.75 - 0.8) and not lanes_only.covers(shapely.Point(25.0, -2.55))
     assert not drivable(25.0, -1.75 - 1.3)
     assert drivable(55.0, -5.0) and lanes_only.distance(shapely.Point(55.0, -5.0)) > 1.0
+
+
+@pytest.mark.shared_data
+def test_benchmark_names_files_without_a_usable_ego(tmp_path: Path, shared_data_dir: Path) -> None:
+    """One usable file, one whose vehicles are all too short (USA_Lanker-1_4: no candidate) and one unreadable:
+    the usable one is run, the other two are named in the run's notes (and the broken one in the dataset)."""
+    import shutil
+
+    from gcpgp_opt.benchmark.runner import BenchmarkConfig, load_scenarios
+
+    for name in ("NGSIM_Peachtree_2.xml", "USA_Lanker-1_4_T-1.xml"):
+        shutil.copy(shared_data_dir / name, tmp_path / name)
+    (tmp_path / "broken.xml").write_text("<commonRoad><lanelet")
+    cfg = BenchmarkConfig(planners=("idm",), scenario_dir=tmp_path, num_scenarios=3)
+    scenarios, notes, dataset = load_scenarios(cfg)
+    assert {s.metadata["file"] for s in scenarios} == {"NGSIM_Peachtree_2.xml"}
+    assert any("USA_Lanker-1_4_T-1.xml: no usable ego" in n for n in notes)
+    assert any("broken.xml" in n for n in notes) and dataset["files_failed"][0]["path"].endswith("broken.xml")

@@ -434,6 +434,10 @@ def load_scenarios(config: BenchmarkConfig) -> tuple[list[Scenario], list[str], 
             notes.append(f"commonroad: {n} candidate(s) skipped: {reason}")
         for _path, reason in report.failed:
             notes.append(f"commonroad: file skipped: {reason}")
+        for f in report.files:
+            if not f.num_selected:
+                why = ", ".join(f"{k}: {v}" for k, v in f.skipped) or "no recorded vehicle drives long enough"
+                notes.append(f"commonroad: {f.file}: no usable ego ({why})")
         scenarios = select_balanced(scenarios, config.num_scenarios, config.seed)
         dataset = _dataset_record(config, report, scenarios)
     else:
