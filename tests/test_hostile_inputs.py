@@ -13,6 +13,7 @@ Every case of the issue is kept here as a regression test (each was written as a
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -566,6 +567,49 @@ def test_sigint_to_the_process_group_stops_a_pool_run(tmp_path: Path) -> None:
     assert proc.returncode == 130 and time.monotonic() - t0 < 30, err
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert len(lines) == 1 and f"{len(results.read_text().splitlines())} of 8 scenarios saved" in lines[0], err
+
+
+def _live_in_group(pgid: int) -> list[str]:
+    """'pid stat cmd' of the processes of process group ``pgid`` that are not zombies."""
+    out = subprocess.run(["ps", "-eo", "pid=,pgid=,stat=,args="], capture_output=True, text=True, check=True).stdout
+    rows = [ln.split(None, 3) for ln in out.splitlines() if len(ln.split(None, 3)) >= 3]
+    return [" ".join(r[:1] + r[2:]) for r in rows if r[1] == str(pgid) and not r[2].startswith("Z")]
+
+
+def test_pool_workers_exit_when_the_benchmark_process_is_killed(tmp_path: Path) -> None:
+    """SIGKILL of the benchmark process (the OOM killer) leaves no worker running on as an orphan; --resume
+    then completes the run (found by benchmarks/fault_injection.py: the workers waited for work forever)."""
+    out = tmp_path / "out"
+    env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
+    argv = _bench(out, "--workers", "2", num=8, planners="pdm-closed", iters=40)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "gcpgp_opt.cli", *argv],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        env=env,
+        start_new_session=True,
+    )
+    try:
+        results = out / "results.jsonl"
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline and proc.poll() is None:
+            if results.exists() and results.read_text().count("\n") >= 1:
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None, proc.communicate()
+        assert len(_live_in_group(proc.pid)) > 1  # the workers are up
+        proc.kill()
+        proc.wait()
+        deadline = time.monotonic() + 20
+        while _live_in_group(proc.pid) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert _live_in_group(proc.pid) == []
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert json.loads((out / "run.json").read_text())["state"] == "running"  # killed: no chance to say more
+    assert main(_bench(out, "--resume", num=8, planners="pdm-closed", iters=40)) == 0
+    assert json.loads((out / "summary.json").read_text())["num_scenarios"] == 8
 
 
 def test_summary_of_a_run_rebuilt_from_its_records_is_the_same(tmp_path: Path) -> None:

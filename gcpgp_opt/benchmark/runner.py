@@ -688,10 +688,26 @@ def _iter_serial(tasks: Sequence[ScenarioTask], progress: bool) -> ResultStream:
 
 
 def _worker_init() -> None:
-    """Pool workers ignore SIGINT: Ctrl-C reaches the whole process group, and only the parent stops the run."""
+    """Pool workers ignore SIGINT: Ctrl-C reaches the whole process group, and only the parent stops the run.
+
+    A worker also ends as soon as the benchmark process is gone (SIGKILL, the OOM killer): a
+    ``ProcessPoolExecutor`` worker would otherwise finish its scenario and then wait for work forever, an orphan
+    (found by ``benchmarks/fault_injection.py``)."""
+    import multiprocessing as mp
     import signal
+    import threading
+    from multiprocessing.connection import wait
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    parent = mp.parent_process()
+    if parent is not None and parent.sentinel is not None:
+        sentinel = parent.sentinel
+
+        def exit_with_parent() -> None:
+            wait([sentinel])  # ready once the parent has died
+            os._exit(1)
+
+        threading.Thread(target=exit_with_parent, name="gcpgp-opt-exit-with-parent", daemon=True).start()
 
 
 def _iter_processes(tasks: Sequence[ScenarioTask], workers: int, progress: bool) -> ResultStream:
