@@ -8,6 +8,7 @@ Every case of the issue is kept here as a regression test (each was written as a
   directory, ``--max-iterations``, ``--num-scenarios``): one line on stderr, exit 2, nothing overwritten;
 * a checkpoint that cannot be loaded is an error (an explicit ``--allow-predictor-fallback`` is counted and noted);
 * results are appended per scenario, an interrupted run is marked partial and resumable;
+* a killed run (SIGKILL) leaves no worker process and no temporary file behind (``benchmarks/fault_injection.py``);
 * ``.npz`` members are size-capped and scenario time stamps must increase strictly.
 """
 
@@ -610,6 +611,30 @@ def test_pool_workers_exit_when_the_benchmark_process_is_killed(tmp_path: Path) 
     assert json.loads((out / "run.json").read_text())["state"] == "running"  # killed: no chance to say more
     assert main(_bench(out, "--resume", num=8, planners="pdm-closed", iters=40)) == 0
     assert json.loads((out / "summary.json").read_text())["num_scenarios"] == 8
+
+
+def test_scenario_tasks_travel_without_temporary_files(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A task's scenario is encoded and decoded in memory, so a benchmark process or worker killed in the middle
+    leaves nothing in TMPDIR (found by benchmarks/fault_injection.py: gcpgp-bench-* folders holding the
+    scenario were left there by a SIGKILL of the benchmark process or of a Dask worker)."""
+    import tempfile
+
+    from gcpgp_opt.benchmark.runner import BenchmarkConfig, make_tasks, run_task, scenario_bytes, scenario_from_bytes
+    from gcpgp_opt.scenarios.io import load_scenario, save_scenario
+
+    sc = build_small_scenario(build_small_lane_graph(), num_iterations=8, num_future=80)
+    on_disk = save_scenario(sc, tmp_path / "sc.npz").read_bytes()
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "no-temporary-files-here"))  # any temp file fails
+    data = scenario_bytes(sc)
+    assert scenario_bytes(scenario_from_bytes(data)) == data
+    assert scenario_bytes(scenario_from_bytes(on_disk)) == data  # the same archive as the file's
+    [task] = make_tasks(BenchmarkConfig(planners=("idm",), num_scenarios=1), [sc], None)
+    [result] = run_task(task)
+    assert result.scenario_id == sc.scenario_id and result.error is None, result.failure
+    monkeypatch.undo()
+    assert scenario_bytes(load_scenario(tmp_path / "sc.npz")) == data
+    with pytest.raises(ValueError, match="<scenario bytes>: unreadable scenario file"):
+        scenario_from_bytes(data[: len(data) // 2])
 
 
 def test_summary_of_a_run_rebuilt_from_its_records_is_the_same(tmp_path: Path) -> None:

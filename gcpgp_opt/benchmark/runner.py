@@ -459,21 +459,18 @@ def load_scenarios(config: BenchmarkConfig) -> tuple[list[Scenario], list[str], 
 
 
 def scenario_bytes(scenario: Scenario) -> bytes:
-    """The scenario's ``.npz`` file as bytes."""
-    from gcpgp_opt.scenarios.io import save_scenario
+    """The scenario's ``.npz`` file as bytes, built in memory: no temporary file that a killed run or worker
+    could leave behind in ``TMPDIR`` (found by ``benchmarks/fault_injection.py``)."""
+    from gcpgp_opt.scenarios.io import scenario_to_bytes
 
-    with tempfile.TemporaryDirectory(prefix="gcpgp-bench-") as tmp:
-        path = save_scenario(scenario, Path(tmp) / "scenario.npz")
-        return Path(path).read_bytes()
+    return scenario_to_bytes(scenario)
 
 
 def scenario_from_bytes(data: bytes) -> Scenario:
-    from gcpgp_opt.scenarios.io import load_scenario
+    """The scenario of :func:`scenario_bytes`, read in memory."""
+    from gcpgp_opt.scenarios.io import scenario_from_bytes as decode
 
-    with tempfile.TemporaryDirectory(prefix="gcpgp-bench-") as tmp:
-        path = Path(tmp) / "scenario.npz"
-        path.write_bytes(data)
-        return load_scenario(path)
+    return decode(data)
 
 
 def make_tasks(

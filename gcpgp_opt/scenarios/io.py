@@ -14,7 +14,8 @@ One scenario = one ``<scenario_id>.npz`` file (numpy, no pickles) holding:
 
 A suite directory also holds ``manifest.json`` (see :mod:`gcpgp_opt.scenarios.suite`).
 Files are written atomically (temp file + rename). Any read problem raises :class:`ScenarioFormatError`
-naming the file.
+naming the file. :func:`scenario_to_bytes` / :func:`scenario_from_bytes` are the same archive in memory (the
+benchmark's tasks carry scenarios so; no temporary file).
 
 Reading is bounded: an archive may hold at most :data:`MAX_MEMBERS` members, each at most
 :data:`MAX_MEMBER_BYTES` and all together at most :data:`MAX_TOTAL_BYTES` uncompressed (scenarios written
@@ -26,13 +27,14 @@ its data), so a small file can never make the loader allocate or decompress giga
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
 import tempfile
 import zipfile
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 import shapely
@@ -81,10 +83,8 @@ def _map_meta(graph: LaneGraph) -> dict[str, Any]:
     }
 
 
-def save_scenario(scenario: Scenario, path: str | os.PathLike[str]) -> Path:
-    """Write a scenario to ``path`` (a ``.npz`` file) atomically; returns the path."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+def _arrays(scenario: Scenario) -> dict[str, np.ndarray]:
+    """The members of a scenario's ``.npz`` archive."""
     meta = {
         "format_version": SCENARIO_FORMAT_VERSION,
         "scenario_id": scenario.scenario_id,
@@ -117,6 +117,14 @@ def save_scenario(scenario: Scenario, path: str | os.PathLike[str]) -> Path:
         arrays[f"lane.{i}.centerline"] = lane.centerline
         arrays[f"lane.{i}.left"] = lane.left_boundary
         arrays[f"lane.{i}.right"] = lane.right_boundary
+    return arrays
+
+
+def save_scenario(scenario: Scenario, path: str | os.PathLike[str]) -> Path:
+    """Write a scenario to ``path`` (a ``.npz`` file) atomically; returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    arrays = _arrays(scenario)
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
     os.close(fd)
     try:
@@ -129,7 +137,14 @@ def save_scenario(scenario: Scenario, path: str | os.PathLike[str]) -> Path:
     return path
 
 
-def _read_member(zf: zipfile.ZipFile, info: zipfile.ZipInfo, path: Path) -> np.ndarray:
+def scenario_to_bytes(scenario: Scenario) -> bytes:
+    """The bytes of the scenario's ``.npz`` file, built in memory (no file is written)."""
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **_arrays(scenario))  # type: ignore[arg-type]
+    return buf.getvalue()
+
+
+def _read_member(zf: zipfile.ZipFile, info: zipfile.ZipInfo, path: Path | str) -> np.ndarray:
     """One ``.npy`` member whose header must describe exactly its stored bytes (read without ``np.load``)."""
     name = info.filename
     with zf.open(info) as fh:
@@ -160,10 +175,11 @@ def _read_member(zf: zipfile.ZipFile, info: zipfile.ZipInfo, path: Path) -> np.n
     return arr.reshape(shape, order="F" if fortran else "C")
 
 
-def _read_npz(path: Path) -> dict[str, np.ndarray]:
-    """The arrays of a ``.npz`` archive, within :data:`MAX_MEMBERS` / :data:`MAX_MEMBER_BYTES` /
-    :data:`MAX_TOTAL_BYTES` (checked on the declared sizes before decompressing)."""
-    with zipfile.ZipFile(path) as zf:
+def _read_npz(path: Path | str, source: Path | BinaryIO | None = None) -> dict[str, np.ndarray]:
+    """The arrays of a ``.npz`` archive (``source``, default the file ``path``; ``path`` names it in messages),
+    within :data:`MAX_MEMBERS` / :data:`MAX_MEMBER_BYTES` / :data:`MAX_TOTAL_BYTES` (checked on the declared
+    sizes before decompressing)."""
+    with zipfile.ZipFile(path if source is None else source) as zf:
         infos = zf.infolist()
         if len(infos) > MAX_MEMBERS:
             raise ScenarioFormatError(f"{path}: {len(infos)} archive members exceed the limit of {MAX_MEMBERS}")
@@ -196,8 +212,22 @@ def load_scenario(path: str | os.PathLike[str]) -> Scenario:
     path = Path(path)
     if not path.is_file():
         raise ScenarioFormatError(f"{path}: no such scenario file")
+    return _decode(path, path)
+
+
+def scenario_from_bytes(data: bytes, name: str = "<scenario bytes>") -> Scenario:
+    """The scenario of :func:`scenario_to_bytes` (or a ``.npz`` file's bytes), read in memory with the same
+    checks as :func:`load_scenario` (no file is written).
+
+    Raises:
+        ScenarioFormatError: corrupt archive, unknown format version, inconsistent content (naming ``name``).
+    """
+    return _decode(name, io.BytesIO(data))
+
+
+def _decode(path: Path | str, source: Path | BinaryIO) -> Scenario:
     try:
-        data = _read_npz(path)
+        data = _read_npz(path, source)
         meta = json.loads(str(data["meta"]))
         if meta.get("format_version") != SCENARIO_FORMAT_VERSION:
             raise ScenarioFormatError(
