@@ -5,6 +5,6 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 . .venv/bin/activate
-ruff check gcpgp_opt solvers tests examples
+ruff check gcpgp_opt solvers tests examples benchmarks
 mypy gcpgp_opt solvers
 python -m pytest -q -p no:cacheprovider "$@"
