@@ -759,3 +759,19 @@ def test_scenario_time_must_increase_strictly(tmp_path: Path) -> None:
     np.savez_compressed(bad, **arrays)  # type: ignore[arg-type]
     with pytest.raises(ScenarioFormatError, match="bad.npz"):
         load_scenario(bad)
+
+
+def test_unreachable_dask_scheduler_is_one_line(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """No scheduler at the address: one line naming it after the connect timeout, exit 2 (was a traceback)."""
+    pytest.importorskip("distributed")
+    import gcpgp_opt.benchmark.runner as runner
+    from gcpgp_opt.cli import main
+
+    monkeypatch.setattr(runner, "DASK_CONNECT_TIMEOUT_S", 1.0)
+    argv = ["benchmark", "--planners", "idm", "--num-scenarios", "1", "--max-iterations", "10", "--no-progress",
+            "--dask-scheduler", "tcp://127.0.0.1:9", "--out", str(tmp_path / "o")]  # fmt: skip
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "tcp://127.0.0.1:9" in err[0] and "no scheduler answered" in err[0]

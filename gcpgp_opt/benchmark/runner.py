@@ -731,6 +731,10 @@ def _iter_processes(tasks: Sequence[ScenarioTask], workers: int, progress: bool)
                 proc.join(timeout=10)
 
 
+DASK_CONNECT_TIMEOUT_S = 10.0
+"""[s] how long ``--dask-scheduler`` waits for the scheduler to answer before the run fails with one line."""
+
+
 def _iter_dask(tasks: Sequence[ScenarioTask], address: str, progress: bool) -> ResultStream:
     try:
         from distributed import Client, as_completed
@@ -738,7 +742,14 @@ def _iter_dask(tasks: Sequence[ScenarioTask], address: str, progress: bool) -> R
         raise BenchmarkError(
             "--dask-scheduler needs dask distributed; install it with pip install 'gcpgp-opt[distributed]'"
         ) from exc
-    with Client(address) as client:
+    try:
+        client = Client(address, timeout=DASK_CONNECT_TIMEOUT_S)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise BenchmarkError(
+            f"--dask-scheduler {address}: no scheduler answered within {DASK_CONNECT_TIMEOUT_S:g} s "
+            f"({type(exc).__name__})"
+        ) from None
+    with client:
         futures = client.map(run_task, list(tasks), pure=False)
         index = {f.key: t.index for f, t in zip(futures, tasks, strict=True)}
         finished = False
