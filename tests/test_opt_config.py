@@ -131,3 +131,9 @@ def test_parse_overrides_reads_yaml_values_and_rejects_malformed_items() -> None
     for bad in ("tail.enabled", "=1"):
         with pytest.raises(ConfigError, match="KEY=VALUE"):
             parse_overrides([bad])
+
+
+def test_code_defaults_are_the_shipped_yaml() -> None:
+    """One source of truth: GCPGPOptConfig() is the planner configs/gcpgp_opt.yaml describes (the YAML documents
+    and may override the code defaults, never silently differ from them)."""
+    assert GCPGPOptConfig() == load_opt_config()

@@ -61,7 +61,7 @@ class PredictorConfig:
     probability_floor: float = 1e-3
     rule_based_probability: float = 0.1
     max_modes: int = 6
-    common_random_numbers: bool = False
+    common_random_numbers: bool = True
 
     def __post_init__(self) -> None:
         if self.max_modes < 1:
@@ -223,11 +223,11 @@ class CostWeights:
 
     progress: float = 5.0
     ttc: float = 5.0
-    comfort: float = 2.0
+    comfort: float = 0.5
     speed_limit: float = 4.0
     route_deviation: float = 1.0
     mode_probability: float = 0.5
-    consistency: float = 1.5
+    consistency: float = 0.5
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -249,8 +249,8 @@ class CostConfig:
     route_deviation_scale_m: float = 2.0  # [m] mean |lateral offset| at which the term saturates
     consistency_scale_m: float = 6.0  # [m] mean distance to the previous plan at which the term saturates
     consistency_horizon_s: float = 8.0  # [s] compared part of the previous plan (time-weighted)
-    progress_reference: str = "best"  # "best": best gated progress; "predictor": expected progress of the modes
-    progress_reference_min_fraction: float = 0.5  # [-] the predictor reference is at least this x the best
+    progress_reference: str = "predictor"  # "best": best gated progress; "predictor": expected progress of the modes
+    progress_reference_min_fraction: float = 0.9  # [-] the predictor reference is at least this x the best
 
     def __post_init__(self) -> None:
         _positive(self, "progress_min_m", "speed_tolerance_mps", "route_deviation_scale_m", "consistency_scale_m")
@@ -270,7 +270,7 @@ class SelectorConfig:
     """Selection with hysteresis and emergency brake."""
 
     rollout_steps: int = 40  # [-] candidates are simulated through the controller for this many 0.1 s steps
-    hysteresis: float = 0.03  # [-] another candidate replaces the previous plan only if it scores this much more
+    hysteresis: float = 0.02  # [-] another candidate replaces the previous plan only if it scores this much more
     emergency_ttc_s: float = 2.0  # [s] brake when the selected candidate hits (at fault) within this ...
     emergency_max_speed_mps: float = 5.0  # [m/s] ... and the ego is not faster than this (PDM)
     emergency_hold_s: float = 0.0  # [s] for this long from an emergency stop's first step, a selection that loses
@@ -311,8 +311,8 @@ class LimitsConfig:
     lat_accel_max_mps2: float = 4.0  # [m/s^2] |v^2 kappa| (nuPlan comfort: 4.89)
     curvature_max_1pm: float = 0.3  # [1/m] |kappa| of the executed path
     tolerance: float = 1e-3  # [-] relative slack of the checks (floating point)
-    emergency_a_min_mps2: float = -4.0  # [m/s^2] deceleration of an emergency stop (<= a_min_mps2)
-    emergency_j_max_mps3: float = 4.0  # [m/s^3] |jerk| of an emergency stop (>= j_max_mps3)
+    emergency_a_min_mps2: float = -6.0  # [m/s^2] deceleration of an emergency stop (<= a_min_mps2)
+    emergency_j_max_mps3: float = 10.0  # [m/s^3] |jerk| of an emergency stop (>= j_max_mps3)
 
     def __post_init__(self) -> None:
         _positive(
@@ -352,7 +352,7 @@ class PathQPConfig:
     reference_curvature_fraction: float = 0.9  # [-] route reference curving more than this x tan(max_steer)/L
     # anywhere is refitted by a smoothing spline (0 = never; recorded maps have kinked lanelet joins)
     reference_max_deviation_m: float = 0.5  # [m] ... that moves no centreline vertex farther than this
-    reference_max_curvature_rate_1pm2: float = 0.0  # [1/m^2] ... or whose |dkappa/ds| exceeds this (a kinked join: a
+    reference_max_curvature_rate_1pm2: float = 0.01  # [1/m^2] ... or whose |dkappa/ds| exceeds this (a kinked join: a
     # curvature spike a metre long the path QP's knots cannot see; 0 = no rate bound) ...
     reference_rate_max_deviation_m: float = 0.05  # [m] ... a rate-only refit then moves no vertex farther than this
     w_l: float = 1.0
@@ -421,7 +421,7 @@ class SpeedQPConfig:
     # their entry on) | stop (yield before the entry point for their whole window, like a crossing object)
     corridor_margin_m: float = 0.0  # [m] objects this close laterally to the path count as on it
     soft_stop_weight: float = 1000.0  # [1/m] L1 slack weight of the station upper bound (0 = hard bound)
-    osqp_max_iter: int = 2000  # [-] ADMM iteration cap per solve (a non-converged solve is a fallback)
+    osqp_max_iter: int = 4000  # [-] ADMM iteration cap per solve (a non-converged solve is a fallback)
     max_violation: float = 1e-2  # [row units] accept INACCURATE solutions up to this violation
     previous_weight: float = 0.0  # [-] share of the previous executed plan in the station / speed reference
 
@@ -490,17 +490,17 @@ class TailConfig:
     the executed first ``start_s`` come from the main selection.
     """
 
-    enabled: bool = False
-    start_s: float = 2.0  # [s] the tail's reference starts here ...
+    enabled: bool = True
+    start_s: float = 3.0  # [s] the tail's reference starts here ...
     ramp_s: float = 1.0  # [s] ... and takes over fully after this (smoothstep)
     progress_reference_min_fraction: float = 0.5  # [-] the tail selection's progress floor x the best
-    reference: str = "selection"  # selection: the second selection's candidate | mode_mean: the probability-
+    reference: str = "mode_mean"  # selection: the second selection's candidate | mode_mean: the probability-
     # weighted mean station of the gated-in predictor modes (the minimum-expected-error forecast; it moves
     # smoothly as the mode probabilities change instead of jumping between modes), else the selection
-    decoupled: bool = False  # the driven plan (and the planner's own previous plan / consistency) has no tail;
+    decoupled: bool = True  # the driven plan (and the planner's own previous plan / consistency) has no tail;
     # the returned plan is the same candidate smoothed again with it (PDM-Hybrid: the tail is never driven)
-    blend: str = "speed"  # speed: the tail's speeds (station increments) take over | station: its stations do
-    previous_weight: float = 0.0  # [-] mode_mean only: weight of the previous step's tail in a first-order
+    blend: str = "station"  # speed: the tail's speeds (station increments) take over | station: its stations do
+    previous_weight: float = 0.9  # [-] mode_mean only: weight of the previous step's tail in a first-order
     # filter of the tail's speed (re-drawn modes are noisy step to step); 0 = none
     pin_s: float = 0.0  # [s] decoupled tail: its speed QP keeps the driven plan's stations up to this plan time (the
     # controller drives the returned plan: without a pin the tail's own QP may shift its first seconds); 0 = no pin
@@ -511,7 +511,7 @@ class TailConfig:
     # tail, the filter restarts where none is used) | hold (the previous filtered tail carried on from the ego's
     # station: no plan-end jump for the one step, and the filter runs on; an emergency step still restarts it)
     hold_max_s: float = 1.0  # [s] tail.gap hold: a filtered tail older than this is not carried on (restart)
-    station_weight: float = 0.0  # [1/m^2] station-tracking weight of the speed QP from start_s on (smoothstep
+    station_weight: float = 5.0  # [1/m^2] station-tracking weight of the speed QP from start_s on (smoothstep
     # over ramp_s; a second persistent QP): the plan ends where the tail ends even when the driven part changes;
     # 0 = speed_qp.w_s throughout (one QP)
 
