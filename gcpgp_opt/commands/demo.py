@@ -2,7 +2,8 @@
 
 Runs the benchmark command on a handful of ``synthetic-intersections`` scenarios with ``idm``, ``pdm-closed``,
 ``gcpgp`` (committed checkpoint) and ``gcpgp-opt``, prints the paper-style table and writes an animated GIF
-of the first scenario per planner. Everything it does is the ``benchmark`` command with small defaults:
+of the first scenario per planner. Everything it does is the ``benchmark`` command with small defaults (its own
+default folder ``runs/demo`` is replaced by the next demo; another ``--out`` needs ``--overwrite`` for that):
 
     gcpgp-opt benchmark --suite synthetic-intersections --num-scenarios 8 --seed 0 \
         --mode closed-loop-nonreactive --planners idm,pdm-closed,gcpgp,gcpgp-opt --render 1 --out runs/demo
@@ -13,6 +14,7 @@ from __future__ import annotations
 import argparse
 
 DEFAULT_PLANNERS = "idm,pdm-closed,gcpgp,gcpgp-opt"
+DEFAULT_OUT = "runs/demo"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -26,7 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
     parser.add_argument("--render", type=int, default=1, help="GIFs to write per planner (default 1)")
-    parser.add_argument("--out", default="runs/demo", help="output directory (default runs/demo)")
+    parser.add_argument("--out", default=DEFAULT_OUT, help=f"output directory (default {DEFAULT_OUT}: replaced)")
+    parser.add_argument("--overwrite", action="store_true", help="replace a previous run in --out")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -51,5 +54,7 @@ def run(args: argparse.Namespace) -> int:
         "--out",
         args.out,
     ]
+    if args.overwrite or args.out == DEFAULT_OUT:
+        argv.append("--overwrite")
     print("gcpgp-opt " + " ".join(argv))
     return main(argv)
