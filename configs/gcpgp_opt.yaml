@@ -153,6 +153,8 @@ speed_qp:
   time_gap_s: 1.0               # [s] gap per lead speed
   gap_recovery_s: 4.0           # [s] a lead closer than the gap: its current gap opens to the full one over this (0 = at once)
   stop_margin_m: 1.0            # [m] before red-light stop lines / path end
+  route_end_decel_mps2: 2.0     # [m/s^2] the stop before the route end is planned once it needs this deceleration;
+                                # until then the road is taken to go on (a recorded map ends where the recording does)
   crossing_margin_m: 2.0        # [m] before a crossing agent's occupied stretch
   crossing_time_buffer_s: 0.5   # [s] crossing window widening
   crossing_horizon_s: 4.0       # [s] only crossings starting within this are yielded to (CV forecasts)

@@ -1401,3 +1401,55 @@ def test_speed_bounds_a_close_lead_keeps_its_current_gap(recovery: float) -> Non
     want = gap_now + 10.0 * t - gap  # the lead's rear bumper gap now, driving on, minus the gap kept
     np.testing.assert_allclose(b.s_hi, np.maximum(want, 0.0), atol=1e-9)  # (never behind the ego's station)
     assert bool(np.all(want >= -1e-9)) == (recovery > 0)  # no braking to restore the gap at once
+
+
+def _route_end_frame(extension_m: float) -> Any:
+    """RouteFrame of a 100 m straight one-lane route that ends with its lane."""
+    from gcpgp_opt.maps.builders import lane_from_centerline, link_lanes, straight
+    from gcpgp_opt.maps.lane_graph import LaneGraph
+    from gcpgp_opt.opt.smoothing import RouteFrame
+    from gcpgp_opt.planners.centerline import RoutePath
+
+    lanes = {"E": lane_from_centerline("E", straight((0, 0), (100, 0)), 3.5, roadblock_id="re", speed_limit_mps=15.0)}
+    graph = LaneGraph(lanes=link_lanes(lanes))
+    cl = RoutePath.from_lanes(graph, ["E"])
+    return RouteFrame.build(graph, cl, {"E"}, 0.5, 15.0, "re", extension_m=extension_m)
+
+
+def test_route_frame_extends_the_reference_straight_past_a_route_end_and_keeps_the_end_station() -> None:
+    plain = _route_end_frame(0.0)
+    longer = _route_end_frame(40.0)
+    assert plain.route_end and longer.route_end
+    assert plain.end_s == pytest.approx(plain.ref.length)
+    assert longer.end_s == pytest.approx(plain.end_s, abs=0.05)
+    assert longer.ref.length == pytest.approx(plain.ref.length + 40.0, abs=0.6)
+    x, y, h, _ = longer.ref.interpolate(np.array([longer.end_s + 30.0]))
+    assert (float(x[0]), float(y[0]), float(h[0])) == pytest.approx((130.0, 0.0, 0.0), abs=0.05)  # straight on
+    assert longer.grid_s[-1] <= longer.end_s + 1e-9  # the corridor is the mapped lane's only
+    lo, hi = longer.corridor_at(np.array([longer.end_s + 20.0]))
+    assert float(hi[0] - lo[0]) == pytest.approx(3.5, abs=0.1)  # and carries on past the end
+
+
+def _route_end_bounds(d_end: float, v0: float, **overrides: Any) -> Any:
+    """Speed bounds on the straight test road when the route ends ``d_end`` [m] ahead of the front bumper's stop
+    point (front length and stop margin included)."""
+    cfg, prm, sm, frame = _straight_frame_and_smoother(**overrides)
+    s0 = 5.0
+    frame.route_end = True
+    frame.end_s = s0 + prm.front_length + cfg.speed_qp.stop_margin_m + d_end
+    t = np.arange(81) * 0.1
+    cand_s = s0 + v0 * t
+    path = _centreline_path(sm, frame, s0, cand_s, v0)
+    return cfg, sm.speed_bounds(frame, path, s0, v0, cand_s, np.full(81, v0), _no_objects(), set())
+
+
+def test_route_end_stop_is_planned_only_once_it_needs_the_configured_deceleration() -> None:
+    cfg, _ = _route_end_bounds(1.0, 10.0)
+    sq = cfg.speed_qp
+    need = 10.0**2 / (2 * sq.route_end_decel_mps2) + 10.0 * sq.route_end_decel_mps2 / sq.j_max_mps3
+    _, far = _route_end_bounds(need + 1.0, 10.0)  # farther than the stop at route_end_decel_mps2 needs
+    assert np.all(np.isinf(far.s_hi))  # the road is taken to go on
+    _, near = _route_end_bounds(need - 1.0, 10.0)
+    assert float(np.max(near.s_hi)) == pytest.approx(need - 1.0)  # the stop before the end is planned
+    _, always = _route_end_bounds(need + 50.0, 10.0, **{"speed_qp.route_end_decel_mps2": 0.0})
+    assert float(np.max(always.s_hi)) == pytest.approx(need + 50.0)  # 0: planned at any distance

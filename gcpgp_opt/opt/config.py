@@ -412,6 +412,8 @@ class SpeedQPConfig:
     time_gap_s: float = 1.0  # [s] extra gap per lead speed
     gap_recovery_s: float = 4.0  # [s] a lead closer than the gap: its current gap opens to the full one over this
     stop_margin_m: float = 1.0  # [m] stop this far before a red-light stop line / path end
+    route_end_decel_mps2: float = 2.0  # [m/s^2] the stop before the route end is planned once it needs this
+    # deceleration (v^2 / 2a + v a / j); until then the road is taken to go on (0 = planned at any distance)
     crossing_margin_m: float = 2.0  # [m] yield this far before a crossing agent's occupied stretch
     crossing_time_buffer_s: float = 0.5  # [s] the crossing window is widened by this
     crossing_horizon_s: float = 4.0  # [s] only crossings that start within this are yielded to
@@ -436,6 +438,7 @@ class SpeedQPConfig:
         _positive(self, "j_max_mps3", "a_lat_max_mps2", "v_curve_min_mps", "max_violation", "yaw_rate_max_radps")
         _positive(self, "centre_accel_max_mps2")
         _non_negative(self, "standstill_gap_m", "time_gap_s", "gap_recovery_s", "stop_margin_m", "crossing_margin_m")
+        _non_negative(self, "route_end_decel_mps2")
         _non_negative(self, "crossing_time_buffer_s", "crossing_horizon_s")
         if self.stop_distance not in ("approx", "exact"):
             raise ValueError("SpeedQPConfig.stop_distance must be one of approx, exact")

@@ -917,6 +917,7 @@ class GCPGPOptPlanner(AbstractPlanner):
             max_deviation=cfg.path_qp.reference_max_deviation_m,
             max_curvature_rate=cfg.path_qp.reference_max_curvature_rate_1pm2 or None,
             rate_max_deviation=cfg.path_qp.reference_rate_max_deviation_m,
+            extension_m=cfg.limits.v_max_mps * cfg.horizon_s,
         )
         return self._frame
 

@@ -73,6 +73,8 @@ class RouteFrame:
         speed_limit: (L,) [m/s] speed limit of each centreline lane (inf when unknown).
         connectors: ((lane id, s_start [m], s_end [m]), ...) lane connectors along the path.
         route_end: the path ends where the route ends (the ego must stop before it).
+        end_s: [m] station of the centreline's end; the reference path runs on straight beyond it when the
+            route ends there (:meth:`build` ``extension_m``: plans may look past the end of a cropped map).
     """
 
     ref: ReferencePath
@@ -84,6 +86,7 @@ class RouteFrame:
     speed_limit: FloatArray
     connectors: tuple[tuple[str, float, float], ...]
     route_end: bool
+    end_s: float = np.inf
 
     def __post_init__(self) -> None:
         g = self.grid_s.shape
@@ -105,17 +108,29 @@ class RouteFrame:
         max_deviation: float = 0.5,
         max_curvature_rate: float | None = None,
         rate_max_deviation: float | None = None,
+        extension_m: float = 0.0,
     ) -> RouteFrame:
         """Reference path (spline at ``ds``), lane corridor, speed limits and connector spans of a centreline.
+
+        ``extension_m`` [m]: where the route ends with the centreline, its reference path continues straight for
+        this long past the end (the corridor and speed limit of the last lane carry on): whether the plan may
+        enter it is the speed plan's route-end rule (:meth:`Smoother.speed_bounds`).
 
         ``max_curvature`` [1/m] / ``max_deviation`` [m] / ``max_curvature_rate`` [1/m^2] / ``rate_max_deviation``
         [m]: see
         :meth:`ReferencePath.from_polyline` (a smoothing fit where the interpolating spline curves more than the
         car can steer, or its curvature jumps at a kinked join).
         """
-        ref = ReferencePath.from_polyline(
-            centerline.points, ds, max_curvature, max_deviation, max_curvature_rate, rate_max_deviation
-        )
+        last = centerline.lane_ids[-1]
+        route_end = route_last_roadblock is not None and graph.lanes[last].roadblock_id == route_last_roadblock
+        points = centerline.points
+        if route_end and extension_m > 0.0:
+            d = points[-1] - points[-2]
+            d = d / max(float(np.hypot(*d)), 1e-9)
+            steps = np.arange(1, int(np.ceil(extension_m / ds)) + 1)[:, None] * ds
+            points = np.vstack([points, points[-1] + steps * d[None]])
+        ref = ReferencePath.from_polyline(points, ds, max_curvature, max_deviation, max_curvature_rate, rate_max_deviation)
+        end_s = float(ref.project(centerline.points[-1:])[0][0]) if points is not centerline.points else ref.length
         on = set(on_route)
         lanes = set(centerline.lane_ids)
         for lid in centerline.lane_ids:
@@ -124,9 +139,9 @@ class RouteFrame:
                 if nb is not None and nb in on:
                     lanes.add(nb)
         area = shapely.union_all([graph.lanes[lid].polygon for lid in sorted(lanes)])
-        grid = np.arange(0.0, ref.length + 1e-9, _CORRIDOR_STEP_M)
+        grid = np.arange(0.0, end_s + 1e-9, _CORRIDOR_STEP_M)
         left, right = _corridor_extent(ref, area, grid)
-        ends = centerline.lane_end_s(graph) * (ref.length / max(centerline.length, 1e-9))
+        ends = centerline.lane_end_s(graph) * (end_s / max(centerline.length, 1e-9))
         limits = np.array(
             [
                 lim if (lim := graph.speed_limit(lid)) is not None else default_speed_limit
@@ -140,9 +155,7 @@ class RouteFrame:
             for lid, s0, s1 in zip(centerline.lane_ids, starts, ends, strict=True)
             if graph.lanes[lid].is_connector
         )
-        last = centerline.lane_ids[-1]
-        route_end = route_last_roadblock is not None and graph.lanes[last].roadblock_id == route_last_roadblock
-        return cls(ref, centerline, grid, left, right, ends, limits, conns, bool(route_end))
+        return cls(ref, centerline, grid, left, right, ends, limits, conns, bool(route_end), end_s)
 
     def speed_limit_at(self, s: FloatArray) -> FloatArray:
         """[m/s] speed limit at stations s (the last lane's beyond the end)."""
@@ -580,7 +593,12 @@ class Smoother:
             s_hard = np.minimum(s_hard, bound)
         s_hi = s_hard.copy()
         if frame.route_end:
-            s_hi = np.minimum(s_hi, frame.ref.length - s0 - prm.front_length - sq.stop_margin_m)
+            # the stop before the route end is planned once it takes route_end_decel_mps2 (farther away the
+            # road is taken to go on: a recorded map ends where the recording does)
+            d_end = frame.end_s - s0 - prm.front_length - sq.stop_margin_m
+            a_end = sq.route_end_decel_mps2
+            if a_end <= 0.0 or d_end <= v0 * v0 / (2.0 * a_end) + v0 * a_end / sq.j_max_mps3:
+                s_hi = np.minimum(s_hi, d_end)
         s_hi = np.maximum(s_hi, 0.0)
         s_hi[0] = max(s_hi[0], 0.0)
         # the centre's longitudinal acceleration is a + d (omega^2 + alpha): leave room for the turn terms
