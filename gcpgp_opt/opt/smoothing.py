@@ -129,7 +129,9 @@ class RouteFrame:
             d = d / max(float(np.hypot(*d)), 1e-9)
             steps = np.arange(1, int(np.ceil(extension_m / ds)) + 1)[:, None] * ds
             points = np.vstack([points, points[-1] + steps * d[None]])
-        ref = ReferencePath.from_polyline(points, ds, max_curvature, max_deviation, max_curvature_rate, rate_max_deviation)
+        ref = ReferencePath.from_polyline(
+            points, ds, max_curvature, max_deviation, max_curvature_rate, rate_max_deviation
+        )
         end_s = float(ref.project(centerline.points[-1:])[0][0]) if points is not centerline.points else ref.length
         on = set(on_route)
         lanes = set(centerline.lane_ids)
