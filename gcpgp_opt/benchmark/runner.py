@@ -29,10 +29,19 @@ the first scenario); the output directory (:func:`prepare_output`).
 the run's state (``running`` / ``interrupted`` / ``failed`` / ``complete``), every finished scenario is appended
 to ``OUT/results.jsonl`` (one JSON line per scenario with every planner's :meth:`ScenarioResult.to_dict`,
 flushed and fsync-ed) as it finishes, and at the end ``summary.json``, ``timings.json`` and ``scenarios.csv``
-are written (each atomically). Ctrl-C (``KeyboardInterrupt``) or an error stops the run after writing those
-files from the saved scenarios, marked ``"partial": true``; :class:`BenchmarkInterrupted` says how many were
-saved. ``resume=True`` continues such a run (the request must be the same, else one line) and runs only the
-missing scenarios; the final files equal those of an uninterrupted run (timings aside).
+are written (each atomically). Ctrl-C (``KeyboardInterrupt``; SIGTERM arrives as its subclass
+:class:`Terminated`), lost workers or an error stop the run after writing those files from the saved scenarios,
+marked ``"partial": true``; :class:`BenchmarkInterrupted` / :class:`BenchmarkFailed` say how many were saved.
+``resume=True`` continues such a run (the request must be the same, else one line) and runs only the missing
+scenarios; the final files equal those of an uninterrupted run (timings aside).
+
+**Lost workers** never hang a run. A ``--workers`` pool that loses a worker process (SIGKILL, the OOM killer) is
+replaced and its unfinished scenarios run again, at most :data:`POOL_RESTARTS` times (a one-line warning each);
+on Dask the scheduler reruns the tasks of a worker that died (``distributed.scheduler.allowed-failures``) and
+every task gets ``retries=`` :data:`DASK_TASK_RETRIES` for exceptions. A run that cannot go on (the pool broke
+once more, the Dask cluster has had no worker or no answering scheduler for ``dask_worker_timeout_s``, the
+scheduler gave up on a task: ``KilledWorker``) fails with :class:`BenchmarkFailed`, one line, its finished
+scenarios saved as for Ctrl-C.
 
 Aggregation and the output files are in :mod:`gcpgp_opt.benchmark.report`.
 """
@@ -42,8 +51,10 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import logging
 import math
 import os
+import signal
 import tempfile
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -62,12 +73,54 @@ class BenchmarkError(ValueError):
     """A benchmark request that cannot run (bad option, missing optional dependency, no scenarios)."""
 
 
-class BenchmarkInterrupted(Exception):
-    """The run was stopped (Ctrl-C) after saving ``saved`` of ``total`` scenarios in ``out_dir``."""
+class Terminated(KeyboardInterrupt):
+    """A stop signal other than SIGINT (``gcpgp-opt benchmark`` raises it for SIGTERM in the main thread): handled
+    exactly like Ctrl-C, with the signal's number kept for the exit status (128 + ``signum``)."""
 
-    def __init__(self, saved: int, total: int, out_dir: Path) -> None:
-        super().__init__(f"interrupted: {saved} of {total} scenarios saved in {out_dir}")
-        self.saved, self.total, self.out_dir = saved, total, out_dir
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal_name(signum))
+        self.signum = int(signum)
+
+
+def signal_name(signum: int) -> str:
+    """``SIGTERM`` for 15 (``signal <n>`` for a number without a name)."""
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
+
+
+class BenchmarkInterrupted(Exception):
+    """The run was stopped (Ctrl-C, or the signal ``signum``: SIGTERM) after saving ``saved`` of ``total`` scenarios
+    in ``out_dir``."""
+
+    def __init__(self, saved: int, total: int, out_dir: Path, signum: int = signal.SIGINT) -> None:
+        how = "interrupted" if signum == signal.SIGINT else f"terminated ({signal_name(signum)})"
+        super().__init__(f"{how}: {saved} of {total} scenarios saved in {out_dir}")
+        self.saved, self.total, self.out_dir, self.signum = saved, total, out_dir, int(signum)
+        self.how = how
+
+
+class WorkersLost(RuntimeError):
+    """The run's workers are gone and it cannot go on (one line, raised by the executors): a process pool that
+    lost a worker process more than :data:`POOL_RESTARTS` times, a Dask cluster without a worker (or without an
+    answering scheduler) for ``BenchmarkConfig.dask_worker_timeout_s``, a scenario on which the Dask scheduler gave
+    up (``KilledWorker``). :func:`run_benchmark` turns it into :class:`BenchmarkFailed`."""
+
+
+class BenchmarkFailed(Exception):
+    """The run stopped part-way because its workers were lost (``reason``, one line) after ``saved`` of ``total``
+    scenarios; with an output directory they are saved there (``results.jsonl``, partial ``summary.json``) and
+    ``--resume`` continues the run. ``run`` holds the finished scenarios."""
+
+    def __init__(self, reason: str, saved: int, total: int, out_dir: Path | None, run: BenchmarkRun) -> None:
+        where = (
+            f"{saved} of {total} scenarios saved in {out_dir} (summary.json marked partial); continue with --resume"
+            if out_dir is not None
+            else f"{saved} of {total} scenarios finished"
+        )
+        super().__init__(f"{reason}; {where}")
+        self.reason, self.saved, self.total, self.out_dir, self.run = reason, saved, total, out_dir, run
 
 
 MAX_NUM_SCENARIOS = 100_000
@@ -102,6 +155,9 @@ class BenchmarkConfig:
         strict: abort on an unreadable CommonRoad file instead of skipping and naming it.
         workers: local worker processes (1 = serial in this process).
         dask_scheduler: address of a Dask scheduler (overrides ``workers``).
+        dask_worker_timeout_s: [s] with ``dask_scheduler``: the run fails (:class:`WorkersLost`, the finished
+            scenarios kept) once the cluster has had no worker, or the scheduler has not answered, for this long
+            while scenarios are left (an adaptive cluster that starts its workers slowly needs more).
         render: number of scenarios (the first K) for which every planner writes an animated GIF.
         max_iterations: simulate at most this many iterations per scenario.
         cache_dir: scenario cache directory for the synthetic suite loader.
@@ -120,6 +176,7 @@ class BenchmarkConfig:
     strict: bool = False
     workers: int = 1
     dask_scheduler: str | None = None
+    dask_worker_timeout_s: float = 60.0
     render: int = 0
     max_iterations: int | None = None
     cache_dir: Path | None = None
@@ -141,6 +198,10 @@ class BenchmarkConfig:
             raise BenchmarkError(f"--num-scenarios must be in [1, {MAX_NUM_SCENARIOS}], got {self.num_scenarios}")
         if self.workers < 1:
             raise BenchmarkError(f"--workers must be >= 1, got {self.workers}")
+        if not (math.isfinite(self.dask_worker_timeout_s) and self.dask_worker_timeout_s > 0):
+            raise BenchmarkError(
+                f"--dask-worker-timeout must be a positive number of seconds, got {self.dask_worker_timeout_s}"
+            )
         if self.render < 0:
             raise BenchmarkError(f"--render must be >= 0, got {self.render}")
         least = min_max_iterations()
@@ -170,6 +231,7 @@ class ScenarioTask:
         planners: registry names; planner_options: per-name build options.
         mode / max_iterations: simulation settings.
         render_dir: write one GIF per planner there (None: no rendering).
+        scenario_id: the scenario's id (for messages only).
     """
 
     index: int
@@ -179,6 +241,7 @@ class ScenarioTask:
     max_iterations: int | None = None
     planner_options: dict[str, dict[str, Any]] = field(default_factory=dict)
     render_dir: str | None = None
+    scenario_id: str = ""
 
 
 @dataclass(frozen=True)
@@ -491,6 +554,7 @@ def make_tasks(
             max_iterations=config.max_iterations,
             planner_options=dict(config.planner_options),
             render_dir=render_dir if i < config.render else None,
+            scenario_id=scenarios[i].scenario_id,
         )
         for i in chosen
     ]
@@ -707,37 +771,120 @@ def _worker_init() -> None:
         threading.Thread(target=exit_with_parent, name="gcpgp-opt-exit-with-parent", daemon=True).start()
 
 
+POOL_RESTARTS = 2
+"""How often a ``--workers`` run replaces its process pool after losing a worker process (SIGKILL, the
+out-of-memory killer, a crash): the unfinished scenarios run again in a new pool; the next loss fails the run with
+one line (:class:`WorkersLost`, the finished scenarios kept)."""
+
+_log = logging.getLogger("gcpgp_opt.benchmark")
+
+
+def _ordinal(n: int) -> str:
+    return f"{n}{'th' if 10 <= n % 100 <= 20 else {1: 'st', 2: 'nd', 3: 'rd'}.get(n % 10, 'th')}"
+
+
+def _exit_reason(exitcodes: Sequence[int | None]) -> str:
+    """Why a pool broke, from its worker processes' exit codes: the first that is not the SIGTERM with which the
+    pool stops the survivors (``killed by SIGKILL``, ``exit code 3``)."""
+    codes = [c for c in exitcodes if c is not None]
+    code = next((c for c in codes if c != -signal.SIGTERM), codes[0] if codes else None)
+    if code is None:
+        return "exit status unknown"
+    if code < 0:
+        hint = ", e.g. by the out-of-memory killer" if -code == signal.SIGKILL else ""
+        return f"killed by {signal_name(-code)}{hint}"
+    return f"exit code {code}"
+
+
+def _stop_pool(pool: Any, wait: bool) -> None:
+    """Shut a process pool down; unless ``wait``, drop its queue and stop its workers now."""
+    if wait:
+        pool.shutdown(wait=True)
+        return
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        proc.terminate()
+    for proc in procs:
+        proc.join(timeout=10)
+
+
 def _iter_processes(tasks: Sequence[ScenarioTask], workers: int, progress: bool) -> ResultStream:
+    """Run the tasks in a pool of ``workers`` spawned processes; a pool that loses a worker process is replaced
+    (at most :data:`POOL_RESTARTS` times) and its unfinished tasks run again in the new one."""
+    yield from _progress(_pool_results(tasks, workers), len(tasks), progress)
+
+
+def _pool_results(tasks: Sequence[ScenarioTask], workers: int) -> ResultStream:
     import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
 
     ctx = mp.get_context("spawn")
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
-    finished = False
-    try:
-        futures = {pool.submit(run_task, t): t.index for t in tasks}
-        for fut in _progress(as_completed(futures), len(futures), progress):
-            yield futures[fut], fut.result()
-        finished = True
-    finally:
-        if finished:
-            pool.shutdown(wait=True)
-        else:  # interrupted or failed: drop the queue and stop the workers now (their scenarios are not saved)
-            procs = list((getattr(pool, "_processes", None) or {}).values())
-            pool.shutdown(wait=False, cancel_futures=True)
-            for proc in procs:
-                proc.terminate()
-            for proc in procs:
-                proc.join(timeout=10)
+    pending = {t.index: t for t in tasks}
+    losses = 0
+    while pending:
+        pool = ProcessPoolExecutor(max_workers=min(workers, len(pending)), mp_context=ctx, initializer=_worker_init)
+        finished = False
+        futures: dict[Future[list[ScenarioResult]], int] = {}
+        try:
+            try:
+                for i, t in pending.items():
+                    futures[pool.submit(run_task, t)] = i
+                for fut in as_completed(futures):
+                    results = fut.result()
+                    del pending[futures[fut]]
+                    yield futures[fut], results
+            except BrokenProcessPool:
+                losses += 1
+                why = _exit_reason([p.exitcode for p in (getattr(pool, "_processes", None) or {}).values()])
+                for fut, i in futures.items():  # scenarios finished before the pool broke are kept
+                    if i in pending and fut.done() and not fut.cancelled() and fut.exception() is None:
+                        del pending[i]
+                        yield i, fut.result()
+                if losses > POOL_RESTARTS:
+                    raise WorkersLost(
+                        f"--workers {workers}: a worker process died for the {_ordinal(losses)} time ({why}); "
+                        f"the pool is not restarted again (at most {POOL_RESTARTS} restarts)"
+                    ) from None
+                if pending:
+                    _log.warning(
+                        "gcpgp-opt benchmark: a worker process died (%s); a new pool runs the %d unfinished "
+                        "scenario(s) again (restart %d of at most %d)",
+                        why,
+                        len(pending),
+                        losses,
+                        POOL_RESTARTS,
+                    )
+                continue
+            finished = True
+        finally:  # interrupted, failed or broken: drop the queue and stop the workers now (unsaved work is lost)
+            _stop_pool(pool, wait=finished)
 
 
 DASK_CONNECT_TIMEOUT_S = 10.0
 """[s] how long ``--dask-scheduler`` waits for the scheduler to answer before the run fails with one line."""
 
+DASK_TASK_RETRIES = 2
+"""Dask ``retries=`` of every task: a task that raises on a worker (a ``MemoryError``, say) runs again up to
+twice. A task whose *worker dies* is rerun by the scheduler itself, up to ``distributed.scheduler.allowed-failures``
+times (3 by default); then its future raises ``KilledWorker`` and the run fails with one line (:class:`WorkersLost`)."""
 
-def _iter_dask(tasks: Sequence[ScenarioTask], address: str, progress: bool) -> ResultStream:
+DASK_POLL_S = 0.1
+"""[s] how often the Dask client looks for finished tasks."""
+
+DASK_WORKER_CHECK_S = 1.0
+"""[s] how often the Dask client asks the scheduler for its workers while no task finishes."""
+
+
+def _iter_dask(
+    tasks: Sequence[ScenarioTask], address: str, progress: bool, worker_timeout_s: float = 60.0
+) -> ResultStream:
+    """Run the tasks on the Dask scheduler at ``address``; fails with :class:`WorkersLost` once the cluster has had
+    no worker (or the scheduler has not answered) for ``worker_timeout_s`` while tasks are left, and when the
+    scheduler gives up on a task (``KilledWorker``)."""
     try:
-        from distributed import Client, as_completed
+        from distributed import Client
     except ImportError as exc:
         raise BenchmarkError(
             "--dask-scheduler needs dask distributed; install it with pip install 'gcpgp-opt[distributed]'"
@@ -750,16 +897,75 @@ def _iter_dask(tasks: Sequence[ScenarioTask], address: str, progress: bool) -> R
             f"({type(exc).__name__})"
         ) from None
     with client:
-        futures = client.map(run_task, list(tasks), pure=False)
-        index = {f.key: t.index for f, t in zip(futures, tasks, strict=True)}
+        futures = client.map(run_task, list(tasks), pure=False, retries=DASK_TASK_RETRIES)
+        index = {f.key: t for f, t in zip(futures, tasks, strict=True)}
         finished = False
         try:
-            for fut in _progress(as_completed(futures), len(futures), progress):
-                yield index[fut.key], fut.result()
+            results = _dask_results(client, futures, index, address, worker_timeout_s)
+            yield from _progress(results, len(futures), progress)
             finished = True
         finally:
-            if not finished:
-                client.cancel(futures)
+            if not finished and client.status == "running":
+                with contextlib.suppress(Exception):
+                    client.cancel(futures)
+
+
+def _dask_problem(client: Any) -> str | None:
+    """Why the cluster cannot run tasks now (no worker, no answer from the scheduler), or None."""
+    if client.status != "running":
+        return "the client lost its connection to the scheduler"
+    try:
+        workers = client.nthreads(callback_timeout=DASK_CONNECT_TIMEOUT_S)
+    except Exception:  # TimeoutError, a comm error, a client closed meanwhile
+        return "the scheduler does not answer"
+    return None if workers else "no worker is connected to the scheduler"
+
+
+def _dask_results(
+    client: Any, futures: Sequence[Any], tasks: dict[Any, ScenarioTask], address: str, worker_timeout_s: float
+) -> ResultStream:
+    from concurrent.futures import CancelledError
+
+    from distributed import KilledWorker, as_completed
+
+    pending = as_completed(futures)
+    checked, since = -math.inf, None  # time of the last worker check; since when the cluster cannot run tasks
+    while not pending.is_empty():
+        batch = pending.next_batch(block=False)
+        for fut in batch:
+            t = tasks[fut.key]
+            try:
+                results = fut.result()
+            except KilledWorker as exc:
+                n = int(getattr(exc, "allowed_failures", 0)) + 1
+                raise WorkersLost(
+                    f"--dask-scheduler {address}: scenario {t.scenario_id or '#' + str(t.index)}: {n} Dask worker(s) "
+                    "died while running it and the scheduler gave up on it (KilledWorker; "
+                    "distributed.scheduler.allowed-failures)"
+                ) from None
+            except CancelledError:
+                raise WorkersLost(
+                    f"--dask-scheduler {address}: scenario {t.scenario_id or '#' + str(t.index)} was cancelled "
+                    "on the cluster (the scheduler lost it, or was restarted)"
+                ) from None
+            yield t.index, results
+        if batch:
+            since = None
+            continue
+        now = time.monotonic()
+        if now - checked >= DASK_WORKER_CHECK_S:
+            checked = now
+            problem = _dask_problem(client)
+            if problem is None:
+                since = None
+            elif since is None:
+                since = now
+            elif time.monotonic() - since >= worker_timeout_s:
+                raise WorkersLost(
+                    f"--dask-scheduler {address}: {problem} for {worker_timeout_s:g} s (--dask-worker-timeout), "
+                    f"with {pending.count()} scenario(s) left"
+                )
+        time.sleep(DASK_POLL_S)
 
 
 def _execute(config: BenchmarkConfig, tasks: Sequence[ScenarioTask]) -> ResultStream:
@@ -767,7 +973,7 @@ def _execute(config: BenchmarkConfig, tasks: Sequence[ScenarioTask]) -> ResultSt
     if not tasks:
         return iter(())
     if config.dask_scheduler is not None:
-        return _iter_dask(tasks, config.dask_scheduler, config.progress)
+        return _iter_dask(tasks, config.dask_scheduler, config.progress, config.dask_worker_timeout_s)
     if config.workers > 1 and len(tasks) > 1:
         return _iter_processes(tasks, min(config.workers, len(tasks)), config.progress)
     return _iter_serial(tasks, config.progress)
@@ -1216,8 +1422,11 @@ def run_benchmark(
     Raises:
         BenchmarkError: bad request (unknown planner, bad config file, unbuildable planner, bad output directory,
             no scenarios, dask missing); one line.
-        BenchmarkInterrupted: Ctrl-C with ``out_dir`` (the finished scenarios are saved, ``partial`` files
-            written); without ``out_dir`` the ``KeyboardInterrupt`` propagates.
+        BenchmarkInterrupted: Ctrl-C or :class:`Terminated` (SIGTERM) with ``out_dir`` (the finished scenarios
+            are saved, ``partial`` files written); without ``out_dir`` the ``KeyboardInterrupt`` propagates.
+        BenchmarkFailed: the workers were lost (:class:`WorkersLost`: a process pool that kept losing worker
+            processes, a Dask cluster without workers for ``dask_worker_timeout_s``, ``KilledWorker``); the
+            finished scenarios are saved and the ``partial`` files written as for Ctrl-C.
     """
     _check_planner_names(config)
     if config.dask_scheduler is not None:
@@ -1261,6 +1470,8 @@ def run_benchmark(
     out = Path(out_dir) if out_dir is not None else None
     todo = [i for i in range(len(loaded)) if i not in done]
     state, failure = "complete", None
+    stop: KeyboardInterrupt | None = None  # Ctrl-C, or Terminated (SIGTERM)
+    lost: WorkersLost | None = None
     stream: ResultStream | None = None
     t1: float | None = None
     try:
@@ -1271,8 +1482,10 @@ def run_benchmark(
             done[index] = results
             if output is not None:
                 output.append(index, results)
-    except KeyboardInterrupt:
-        state = "interrupted"
+    except KeyboardInterrupt as exc:
+        state, stop = "interrupted", exc
+    except WorkersLost as exc:
+        state, lost = "failed", exc
     except BaseException as exc:  # saved scenarios are kept; the partial files are written before re-raising
         state, failure = "failed", exc
     finally:
@@ -1285,7 +1498,10 @@ def run_benchmark(
     results = sorted((r for g in done.values() for r in g), key=lambda r: (r.index, order[r.planner]))
     partial = len(done) < len(loaded)
     if partial:
-        notes.append(f"partial run: {len(done)} of {len(loaded)} scenarios ({state}); continue it with --resume")
+        why = f"{state}: {lost}" if lost is not None else state
+        if isinstance(stop, Terminated):
+            why = f"{state} by {signal_name(stop.signum)}"
+        notes.append(f"partial run: {len(done)} of {len(loaded)} scenarios ({why}); continue it with --resume")
     run = BenchmarkRun(
         config=config,
         results=results,
@@ -1304,10 +1520,12 @@ def run_benchmark(
                 raise
     if failure is not None:
         raise failure
-    if state == "interrupted":
+    if lost is not None:
+        raise BenchmarkFailed(str(lost), len(done), len(loaded), output.path if output is not None else None, run)
+    if stop is not None:
         if output is None:
-            raise KeyboardInterrupt
-        raise BenchmarkInterrupted(len(done), len(loaded), output.path)
+            raise stop
+        raise BenchmarkInterrupted(len(done), len(loaded), output.path, getattr(stop, "signum", signal.SIGINT))
     return run
 
 

@@ -9,14 +9,26 @@ Writes ``OUT/summary.json``, ``OUT/timings.json``, ``OUT/scenarios.csv`` (``docs
 The whole request is checked before the first scenario runs (planner configs and checkpoints loaded, the output
 directory created and writable, bounds); a bad one is one line on stderr, exit 2, nothing overwritten. Every
 finished scenario is appended to ``OUT/results.jsonl``; Ctrl-C stops with one line saying how many are saved
-(exit 130) and ``--resume`` continues the run. ``OUT`` must be new or empty unless ``--overwrite`` (a previous
-run, or a folder of other files, which are kept) or ``--resume``.
+(exit 130), SIGTERM likewise (exit 143), and ``--resume`` continues the run. ``OUT`` must be new or empty unless
+``--overwrite`` (a previous run, or a folder of other files, which are kept) or ``--resume``.
+
+Lost workers: a ``--workers`` pool that loses a worker process is restarted (a warning line) and its unfinished
+scenarios run again; Dask reruns the tasks of a dead worker. A run that cannot go on (the pool keeps losing
+workers, the Dask cluster has had no worker for ``--dask-worker-timeout`` seconds, ``KilledWorker``) stops with one
+line saying how many scenarios are saved, exit 3; ``--resume`` continues it.
+
+Exit status: 0 done, 2 bad request (nothing run or overwritten), 3 workers lost (partial, resumable),
+130 Ctrl-C / 143 SIGTERM (partial, resumable).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
 import sys
+import threading
+from collections.abc import Iterator
 from pathlib import Path
 
 MODES = ("open-loop", "closed-loop-nonreactive", "closed-loop-reactive")
@@ -60,6 +72,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--workers", type=int, default=1, help="local worker processes (default 1 = serial)")
     parser.add_argument("--dask-scheduler", default=None, metavar="ADDRESS", help="run on a Dask cluster")
+    parser.add_argument(
+        "--dask-worker-timeout",
+        type=float,
+        default=60.0,
+        metavar="SECONDS",
+        help="with --dask-scheduler: fail the run (finished scenarios kept) once the cluster has had no worker, or "
+        "the scheduler has not answered, for this long (default 60)",
+    )
     parser.add_argument("--render", type=int, default=0, metavar="K", help="write GIFs of the first K scenarios")
     parser.add_argument("--max-iterations", type=int, default=None, help="simulate at most N iterations (>= 4)")
     parser.add_argument("--cache-dir", default=None, help="scenario cache directory of the suite loader")
@@ -106,9 +126,41 @@ def _planner_options(
     return out
 
 
+EXIT_WORKERS_LOST = 3
+"""Exit status of a run stopped because its workers were lost (finished scenarios saved; ``--resume``)."""
+
+
+@contextlib.contextmanager
+def sigterm_stops_the_run() -> Iterator[None]:
+    """While inside: SIGTERM raises :class:`gcpgp_opt.benchmark.runner.Terminated` in the main thread, so the run
+    stops as on Ctrl-C (workers stopped, finished scenarios saved, partial summary). A second SIGTERM while it
+    stops is ignored (SIGKILL still ends it at once). Outside the main thread nothing is changed."""
+    from gcpgp_opt.benchmark.runner import Terminated
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: object) -> None:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        raise Terminated(signum)
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def run(args: argparse.Namespace) -> int:
     from gcpgp_opt.benchmark.report import format_table, format_timings, summarize
-    from gcpgp_opt.benchmark.runner import BenchmarkConfig, BenchmarkInterrupted, run_benchmark
+    from gcpgp_opt.benchmark.runner import (
+        BenchmarkConfig,
+        BenchmarkFailed,
+        BenchmarkInterrupted,
+        run_benchmark,
+        signal_name,
+    )
     from gcpgp_opt.errors import UserError
 
     planners = tuple(p.strip() for p in args.planners.split(",") if p.strip())
@@ -125,6 +177,7 @@ def run(args: argparse.Namespace) -> int:
             strict=args.strict,
             workers=args.workers,
             dask_scheduler=args.dask_scheduler,
+            dask_worker_timeout_s=args.dask_worker_timeout,
             render=args.render,
             max_iterations=args.max_iterations,
             cache_dir=Path(args.cache_dir) if args.cache_dir else None,
@@ -134,17 +187,23 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise UserError(str(exc)) from exc
     try:
-        run_ = run_benchmark(config, out_dir=args.out, resume=args.resume, overwrite=args.overwrite)
+        with sigterm_stops_the_run():
+            run_ = run_benchmark(config, out_dir=args.out, resume=args.resume, overwrite=args.overwrite)
     except BenchmarkInterrupted as exc:
         print(
-            f"gcpgp-opt benchmark: interrupted: {exc.saved} of {exc.total} scenarios saved in {exc.out_dir} "
+            f"gcpgp-opt benchmark: {exc.how}: {exc.saved} of {exc.total} scenarios saved in {exc.out_dir} "
             f"(summary.json marked partial); continue with --resume",
             file=sys.stderr,
         )
-        return 130
-    except KeyboardInterrupt:
-        print("gcpgp-opt benchmark: interrupted before the first scenario ran; nothing was saved", file=sys.stderr)
-        return 130
+        return 128 + exc.signum
+    except BenchmarkFailed as exc:
+        print(f"gcpgp-opt benchmark: error: {exc}", file=sys.stderr)
+        return EXIT_WORKERS_LOST
+    except KeyboardInterrupt as exc:
+        signum = int(getattr(exc, "signum", signal.SIGINT))
+        how = "interrupted" if signum == signal.SIGINT else f"terminated ({signal_name(signum)})"
+        print(f"gcpgp-opt benchmark: {how} before the first scenario ran; nothing was saved", file=sys.stderr)
+        return 128 + signum
     summary, timings = summarize(run_)
     print(format_table(summary, timings))
     print(format_timings(timings))
