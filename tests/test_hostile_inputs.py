@@ -15,6 +15,7 @@ Every case of the issue is kept here as a regression test (each was written as a
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import math
 import os
@@ -570,6 +571,74 @@ def test_sigint_to_the_process_group_stops_a_pool_run(tmp_path: Path) -> None:
     assert len(lines) == 1 and f"{len(results.read_text().splitlines())} of 8 scenarios saved" in lines[0], err
 
 
+def _start_bench(argv: list[str], stderr: int = subprocess.PIPE) -> subprocess.Popen[str]:
+    """``gcpgp-opt`` with ``argv`` in a process group of its own."""
+    env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
+    cmd = [sys.executable, "-m", "gcpgp_opt.cli", *argv]
+    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=stderr, text=True, env=env, start_new_session=True)
+
+
+def _wait_saved(proc: subprocess.Popen[str], results: Path, timeout_s: float = 240) -> None:
+    """Wait until ``results`` holds a scenario, the process still running."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and proc.poll() is None:
+        if results.exists() and results.read_text().count("\n") >= 1:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, proc.communicate()
+
+
+def test_sigterm_stops_a_real_run_like_ctrl_c_and_resume_completes_it(tmp_path: Path) -> None:
+    """SIGTERM (``kill PID``, a service manager, a batch system's time limit) stops the run as Ctrl-C does: one
+    line with the number of saved scenarios, a partial summary.json, exit 143 (128 + 15); --resume completes it."""
+    out = tmp_path / "out"
+    argv = _bench(out, num=6, planners="pdm-closed", iters=30)
+    proc = _start_bench(argv)
+    _wait_saved(proc, out / "results.jsonl")
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    saved = len((out / "results.jsonl").read_text().splitlines())
+    assert len(lines) == 1 and f"terminated (SIGTERM): {saved} of 6 scenarios saved" in lines[0], err
+    assert "--resume" in lines[0]
+    partial = json.loads((out / "summary.json").read_text())
+    assert partial["partial"] is True and partial["num_scenarios"] == saved
+    assert any("by SIGTERM" in n for n in partial["notes"]), partial["notes"]
+    assert json.loads((out / "run.json").read_text())["state"] == "interrupted"
+    assert main([*argv, "--resume"]) == 0
+    assert json.loads((out / "summary.json").read_text())["num_scenarios"] == 6
+    assert len((out / "results.jsonl").read_text().splitlines()) == 6
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("target", ["process", "group"])
+def test_sigterm_stops_a_pool_run_and_leaves_no_worker(tmp_path: Path, target: str) -> None:
+    """SIGTERM of the benchmark process (``kill PID``) or of its whole process group (``kill -TERM -PGID``, a
+    service manager stopping the control group) stops a --workers run with one line, exit 143, and no pool
+    process left (about 20 s)."""
+    out = tmp_path / "out"
+    proc = _start_bench(_bench(out, "--workers", "2", num=8, planners="pdm-closed", iters=40))
+    try:
+        _wait_saved(proc, out / "results.jsonl")
+        assert len(_live_in_group(proc.pid)) > 1  # the workers are up
+        if target == "group":
+            os.killpg(proc.pid, signal.SIGTERM)
+        else:
+            proc.send_signal(signal.SIGTERM)
+        t0 = time.monotonic()
+        _, err = proc.communicate(timeout=120)
+        assert proc.returncode == 143 and time.monotonic() - t0 < 30, err
+        assert _live_in_group(proc.pid) == []
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    saved = len((out / "results.jsonl").read_text().splitlines())
+    assert len(lines) == 1 and f"terminated (SIGTERM): {saved} of 8 scenarios saved" in lines[0], err
+    assert json.loads((out / "summary.json").read_text())["partial"] is True
+
+
 def _live_in_group(pgid: int) -> list[str]:
     """'pid stat cmd' of the processes of process group ``pgid`` that are not zombies."""
     out = subprocess.run(["ps", "-eo", "pid=,pgid=,stat=,args="], capture_output=True, text=True, check=True).stdout
@@ -690,6 +759,130 @@ def test_scenario_result_round_trips_through_a_record() -> None:
     assert replace(back, metrics={}, runtimes_ms=(), stage_ms={}, extras={}) == replace(
         r, metrics={}, runtimes_ms=(), stage_ms={}, extras={}
     )
+
+
+# ===================================================================================== 5. lost workers (pool, Dask)
+def _small_scenarios(n: int = 2) -> list:  # type: ignore[type-arg]
+    base = build_small_scenario(build_small_lane_graph(), num_iterations=8, num_future=80)
+    return [replace(base, scenario_id=f"small_{i}") for i in range(n)]
+
+
+def _scores(run) -> list[tuple[str, str, float]]:  # type: ignore[no-untyped-def]
+    return [(r.scenario_id, r.planner, r.score) for r in run.results]
+
+
+def _fault(monkeypatch: pytest.MonkeyPatch, name: str, *args: object) -> None:
+    """Replace run_task by ``tests/_faults.py``'s ``name`` bound to this process's pid and ``args``."""
+    import gcpgp_opt.benchmark.runner as runner
+    from tests import _faults
+
+    monkeypatch.setattr(runner, "run_task", functools.partial(getattr(_faults, name), os.getpid(), *args))
+
+
+def test_pool_reruns_the_scenarios_of_a_killed_worker(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    """A --workers pool that loses a worker process (SIGKILL, the OOM killer) is replaced and the unfinished
+    scenarios run again: the results equal a serial run's, with one warning line."""
+    from gcpgp_opt.benchmark.runner import BenchmarkConfig, run_benchmark
+
+    scs = _small_scenarios()
+    serial = run_benchmark(BenchmarkConfig(planners=("idm",), num_scenarios=2), scenarios=scs)
+    _fault(monkeypatch, "die_once", signal.SIGKILL, str(tmp_path), 0)
+    pool = run_benchmark(BenchmarkConfig(planners=("idm",), num_scenarios=2, workers=2), scenarios=scs)
+    assert _scores(pool) == _scores(serial) and not pool.partial
+    warnings = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    assert len(warnings) == 1 and "killed by SIGKILL" in warnings[0] and "restart 1 of at most 2" in warnings[0]
+
+
+@pytest.mark.parametrize(("signum", "rc", "message"), [
+    (signal.SIGKILL, 3, "died for the 2nd time (killed by SIGKILL"),
+    (signal.SIGTERM, 143, "terminated (SIGTERM): 0 of 2 scenarios saved"),
+])  # fmt: skip
+def test_pool_that_keeps_losing_workers_fails_with_one_line(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+    caplog: pytest.LogCaptureFixture, signum: int, rc: int, message: str,
+) -> None:  # fmt: skip
+    """Workers killed again and again: after POOL_RESTARTS new pools the run fails with one line, exit 3, its
+    summary partial; a worker ended by SIGTERM stops the run at once as SIGTERM of the benchmark does (exit 143).
+    --resume continues either."""
+    import gcpgp_opt.benchmark.runner as runner
+
+    out = tmp_path / "out"
+    monkeypatch.setattr(runner, "POOL_RESTARTS", 1)
+    _fault(monkeypatch, "die", signum)
+    assert main(_bench(out, "--workers", "2")) == rc
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert message in err[-1] and "--resume" in err[-1], err
+    assert len(err) == 1, err  # (the restart's warning line goes to caplog here)
+    warnings = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    assert len(warnings) == (1 if signum == signal.SIGKILL else 0), warnings
+    assert json.loads((out / "summary.json").read_text())["partial"] is True
+    monkeypatch.setattr(runner, "run_task", _REAL_RUN_TASK)
+    assert main(_bench(out, "--workers", "2", "--resume")) == 0
+
+
+@contextlib.contextmanager
+def _local_cluster(workers: int, **config: object):  # type: ignore[no-untyped-def]
+    """A LocalCluster of ``workers`` worker processes (nannies) on 127.0.0.1 with the dask ``config`` set."""
+    import dask
+    import distributed
+
+    with (
+        dask.config.set(config),
+        distributed.LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+        ) as cluster,
+    ):
+        yield cluster
+
+
+def test_dask_reruns_the_task_of_a_killed_worker(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A Dask worker that dies mid-scenario (its nanny starts a new one): the scheduler runs the scenario again on
+    a worker that is left; the results equal a serial run's."""
+    pytest.importorskip("distributed")
+    from gcpgp_opt.benchmark.runner import BenchmarkConfig, run_benchmark
+
+    scs = _small_scenarios()
+    serial = run_benchmark(BenchmarkConfig(planners=("idm",), num_scenarios=2), scenarios=scs)
+    _fault(monkeypatch, "die_once", signal.SIGKILL, str(tmp_path), 0)
+    with _local_cluster(2) as cluster:
+        cfg = BenchmarkConfig(planners=("idm",), num_scenarios=2, dask_scheduler=cluster.scheduler_address)
+        dask = run_benchmark(cfg, scenarios=scs)
+    assert (tmp_path / "attempted-0").exists()  # a worker was killed
+    assert _scores(dask) == _scores(serial) and not dask.partial
+
+
+def test_dask_run_whose_only_worker_died_fails_within_the_timeout(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The only Dask worker dies and none comes back: the run fails with one line after --dask-worker-timeout
+    (was: the client waited forever), exit 3, its summary partial."""
+    pytest.importorskip("distributed")
+    out = tmp_path / "out"
+    _fault(monkeypatch, "die", signal.SIGKILL)
+    with _local_cluster(1) as cluster:
+        for nanny in cluster.workers.values():
+            nanny.close_gracefully()  # its worker is not restarted when it dies
+        t0 = time.monotonic()
+        argv = _bench(out, "--dask-scheduler", cluster.scheduler_address, "--dask-worker-timeout", "2")
+        assert main(argv) == 3
+        assert time.monotonic() - t0 < 30
+    line = _one_line_error(capsys, "no worker is connected to the scheduler for 2 s", "0 of 2 scenarios saved")
+    assert "--resume" in line and "2 scenario(s) left" in line
+    assert json.loads((out / "summary.json").read_text())["partial"] is True
+
+
+def test_dask_gives_up_on_a_scenario_that_kills_its_workers(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A scenario whose worker dies more often than distributed.scheduler.allowed-failures (0 here, 3 by default)
+    fails the run with one line naming it (KilledWorker), exit 3."""
+    pytest.importorskip("distributed")
+    _fault(monkeypatch, "die", signal.SIGKILL)
+    with _local_cluster(1, **{"distributed.scheduler.allowed-failures": 0}) as cluster:
+        assert main(_bench(tmp_path / "out", "--dask-scheduler", cluster.scheduler_address, num=1)) == 3
+    _one_line_error(capsys, "KilledWorker", "scenario si-s0-", "0 of 1 scenarios saved")
 
 
 # ================================================================================================ 6. bounds

@@ -783,11 +783,24 @@ def _ordinal(n: int) -> str:
     return f"{n}{'th' if 10 <= n % 100 <= 20 else {1: 'st', 2: 'nd', 3: 'rd'}.get(n % 10, 'th')}"
 
 
-def _exit_reason(exitcodes: Sequence[int | None]) -> str:
-    """Why a pool broke, from its worker processes' exit codes: the first that is not the SIGTERM with which the
-    pool stops the survivors (``killed by SIGKILL``, ``exit code 3``)."""
-    codes = [c for c in exitcodes if c is not None]
-    code = next((c for c in codes if c != -signal.SIGTERM), codes[0] if codes else None)
+POOL_EXIT_WAIT_S = 5.0
+"""[s] how long a broken pool's worker processes may take to end (the pool stops the survivors with SIGTERM)."""
+
+
+def _lost_exitcode(procs: Sequence[Any]) -> int | None:
+    """The exit code of the worker process whose end broke a pool: the first that is not the SIGTERM with which the
+    pool stops the survivors (SIGTERM when all ended by it; None when none has ended within
+    :data:`POOL_EXIT_WAIT_S`). Waits for them to end: a dead worker's exit code is known a moment after the pool
+    has seen its end."""
+    deadline = time.monotonic() + POOL_EXIT_WAIT_S
+    for proc in procs:
+        proc.join(timeout=max(0.0, deadline - time.monotonic()))
+    codes = [p.exitcode for p in procs if p.exitcode is not None]
+    return next((c for c in codes if c != -signal.SIGTERM), codes[0] if codes else None)
+
+
+def _exit_reason(code: int | None) -> str:
+    """``killed by SIGKILL, e.g. by the out-of-memory killer``, ``exit code 3``, ``exit status unknown``."""
     if code is None:
         return "exit status unknown"
     if code < 0:
@@ -809,57 +822,77 @@ def _stop_pool(pool: Any, wait: bool) -> None:
         proc.join(timeout=10)
 
 
+class _PoolBroken(Exception):
+    """A worker process of the pool ended; ``exitcode`` is its exit code (:func:`_lost_exitcode`)."""
+
+    def __init__(self, exitcode: int | None) -> None:
+        super().__init__(_exit_reason(exitcode))
+        self.exitcode = exitcode
+
+
 def _iter_processes(tasks: Sequence[ScenarioTask], workers: int, progress: bool) -> ResultStream:
     """Run the tasks in a pool of ``workers`` spawned processes; a pool that loses a worker process is replaced
-    (at most :data:`POOL_RESTARTS` times) and its unfinished tasks run again in the new one."""
+    (at most :data:`POOL_RESTARTS` times) and its unfinished tasks run again in the new one. A worker ended by
+    SIGTERM stops the run as SIGTERM of the benchmark process does (:class:`Terminated`): it was asked to stop
+    (``kill`` of the process group, a service manager stopping the whole control group)."""
     yield from _progress(_pool_results(tasks, workers), len(tasks), progress)
 
 
 def _pool_results(tasks: Sequence[ScenarioTask], workers: int) -> ResultStream:
+    pending = {t.index: t for t in tasks}  # removed as they finish
+    losses = 0
+    while pending:
+        try:
+            yield from _one_pool(pending, workers)
+        except _PoolBroken as broken:
+            if broken.exitcode == -signal.SIGTERM:
+                raise Terminated(signal.SIGTERM) from None
+            losses += 1
+            if losses > POOL_RESTARTS:
+                raise WorkersLost(
+                    f"--workers {workers}: a worker process died for the {_ordinal(losses)} time ({broken}); "
+                    f"the pool is not restarted again (at most {POOL_RESTARTS} restarts)"
+                ) from None
+            if pending:
+                _log.warning(
+                    "gcpgp-opt benchmark: a worker process died (%s); a new pool runs the %d unfinished "
+                    "scenario(s) again (restart %d of at most %d)",
+                    broken,
+                    len(pending),
+                    losses,
+                    POOL_RESTARTS,
+                )
+
+
+def _one_pool(pending: dict[int, ScenarioTask], workers: int) -> ResultStream:
+    """Run the ``pending`` tasks in one new pool, deleting each from ``pending`` as it is yielded; raises
+    :class:`_PoolBroken` (after yielding the tasks finished until then) when a worker process ends."""
     import multiprocessing as mp
     from concurrent.futures import Future, ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
 
     ctx = mp.get_context("spawn")
-    pending = {t.index: t for t in tasks}
-    losses = 0
-    while pending:
-        pool = ProcessPoolExecutor(max_workers=min(workers, len(pending)), mp_context=ctx, initializer=_worker_init)
-        finished = False
-        futures: dict[Future[list[ScenarioResult]], int] = {}
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(pending)), mp_context=ctx, initializer=_worker_init)
+    futures: dict[Future[list[ScenarioResult]], int] = {}
+    finished = False
+    try:
         try:
-            try:
-                for i, t in pending.items():
-                    futures[pool.submit(run_task, t)] = i
-                for fut in as_completed(futures):
-                    results = fut.result()
-                    del pending[futures[fut]]
-                    yield futures[fut], results
-            except BrokenProcessPool:
-                losses += 1
-                why = _exit_reason([p.exitcode for p in (getattr(pool, "_processes", None) or {}).values()])
-                for fut, i in futures.items():  # scenarios finished before the pool broke are kept
-                    if i in pending and fut.done() and not fut.cancelled() and fut.exception() is None:
-                        del pending[i]
-                        yield i, fut.result()
-                if losses > POOL_RESTARTS:
-                    raise WorkersLost(
-                        f"--workers {workers}: a worker process died for the {_ordinal(losses)} time ({why}); "
-                        f"the pool is not restarted again (at most {POOL_RESTARTS} restarts)"
-                    ) from None
-                if pending:
-                    _log.warning(
-                        "gcpgp-opt benchmark: a worker process died (%s); a new pool runs the %d unfinished "
-                        "scenario(s) again (restart %d of at most %d)",
-                        why,
-                        len(pending),
-                        losses,
-                        POOL_RESTARTS,
-                    )
-                continue
-            finished = True
-        finally:  # interrupted, failed or broken: drop the queue and stop the workers now (unsaved work is lost)
-            _stop_pool(pool, wait=finished)
+            for i, t in pending.items():
+                futures[pool.submit(run_task, t)] = i
+            for fut in as_completed(futures):
+                results = fut.result()
+                del pending[futures[fut]]
+                yield futures[fut], results
+        except BrokenProcessPool:
+            code = _lost_exitcode(list((getattr(pool, "_processes", None) or {}).values()))
+            for fut, i in futures.items():  # scenarios finished before the pool broke are kept
+                if i in pending and fut.done() and not fut.cancelled() and fut.exception() is None:
+                    del pending[i]
+                    yield i, fut.result()
+            raise _PoolBroken(code) from None
+        finished = True
+    finally:  # interrupted, failed or broken: drop the queue and stop the workers now (unsaved work is lost)
+        _stop_pool(pool, wait=finished)
 
 
 DASK_CONNECT_TIMEOUT_S = 10.0
