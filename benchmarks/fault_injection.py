@@ -8,7 +8,9 @@
    the reference's too).
 2. ``N`` runs, each a subprocess in its own process group (session), killed after ``u * T`` seconds (``u`` uniform
    in [0, 1) from ``numpy.random.default_rng(S)``) by one of: ``sigint`` (SIGINT to the process group, like
-   Ctrl-C in a terminal), ``sigkill`` (SIGKILL of the benchmark process only, like the OOM killer) or, with
+   Ctrl-C in a terminal), ``sigterm`` (SIGTERM of the benchmark process only, like ``kill PID``, a service
+   manager or a batch system's time limit; it stops the run as Ctrl-C does, exit 143), ``sigkill`` (SIGKILL of
+   the benchmark process only, like the OOM killer) or, with
    ``--dask`` (a ``distributed.LocalCluster`` on 127.0.0.1 started here and passed as ``--dask-scheduler``),
    ``worker-kill`` (SIGKILL of the busiest Dask worker process, ``u`` times the warm run's simulation time after
    the first task reached a worker; its nanny restarts it). A share of the runs
@@ -45,6 +47,10 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 NOTHING_TO_RESUME = ("there is no run to resume", "holds no benchmark run")
 """Phrases of ``--resume`` refusals that mean nothing was saved yet (the run is then started afresh)."""
+SIGNAL_OF = {"sigterm": signal.SIGTERM, "sigkill": signal.SIGKILL}
+"""Kill kinds that signal the benchmark process only (``sigint`` goes to its process group)."""
+KINDS = ("sigint", "sigterm", "sigkill")
+"""The kill kinds drawn for every run (``worker-kill`` too with ``--dask``)."""
 
 
 @dataclass
@@ -340,8 +346,8 @@ def inject(
         row.kill_at_s = time.monotonic() - t0
         if row.kind == "sigint":
             os.killpg(proc.pid, signal.SIGINT)
-        elif row.kind == "sigkill":
-            os.kill(proc.pid, signal.SIGKILL)
+        elif row.kind in SIGNAL_OF:
+            os.kill(proc.pid, SIGNAL_OF[row.kind])
         else:  # worker-kill: a worker running one of the run's tasks if there is one
             assert cluster is not None
             try:
@@ -475,7 +481,7 @@ def fmt_table(rows: list[Row]) -> str:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     rng = np.random.default_rng(args.seed)
-    kinds = ["sigint", "sigkill"] + (["worker-kill"] if args.dask else [])
+    kinds = list(KINDS) + (["worker-kill"] if args.dask else [])
     plan = [
         (str(rng.choice(kinds)), float(rng.random()), bool(rng.random() < args.cold_cache_share))
         for _ in range(args.runs)
