@@ -82,6 +82,12 @@ class Terminated(KeyboardInterrupt):
         self.signum = int(signum)
 
 
+def stopped_how(signum: int) -> str:
+    """``interrupted`` (SIGINT, Ctrl-C) or ``terminated (SIGTERM)``: how a run stopped by the signal ``signum`` is
+    named in messages."""
+    return "interrupted" if signum == signal.SIGINT else f"terminated ({signal_name(signum)})"
+
+
 def signal_name(signum: int) -> str:
     """``SIGTERM`` for 15 (``signal <n>`` for a number without a name)."""
     try:
@@ -95,10 +101,8 @@ class BenchmarkInterrupted(Exception):
     in ``out_dir``."""
 
     def __init__(self, saved: int, total: int, out_dir: Path, signum: int = signal.SIGINT) -> None:
-        how = "interrupted" if signum == signal.SIGINT else f"terminated ({signal_name(signum)})"
-        super().__init__(f"{how}: {saved} of {total} scenarios saved in {out_dir}")
+        super().__init__(f"{stopped_how(signum)}: {saved} of {total} scenarios saved in {out_dir}")
         self.saved, self.total, self.out_dir, self.signum = saved, total, out_dir, int(signum)
-        self.how = how
 
 
 class WorkersLost(RuntimeError):

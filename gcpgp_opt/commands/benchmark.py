@@ -159,7 +159,7 @@ def run(args: argparse.Namespace) -> int:
         BenchmarkFailed,
         BenchmarkInterrupted,
         run_benchmark,
-        signal_name,
+        stopped_how,
     )
     from gcpgp_opt.errors import UserError
 
@@ -190,19 +190,15 @@ def run(args: argparse.Namespace) -> int:
         with sigterm_stops_the_run():
             run_ = run_benchmark(config, out_dir=args.out, resume=args.resume, overwrite=args.overwrite)
     except BenchmarkInterrupted as exc:
-        print(
-            f"gcpgp-opt benchmark: {exc.how}: {exc.saved} of {exc.total} scenarios saved in {exc.out_dir} "
-            f"(summary.json marked partial); continue with --resume",
-            file=sys.stderr,
-        )
+        print(f"gcpgp-opt benchmark: {exc} (summary.json marked partial); continue with --resume", file=sys.stderr)
         return 128 + exc.signum
     except BenchmarkFailed as exc:
         print(f"gcpgp-opt benchmark: error: {exc}", file=sys.stderr)
         return EXIT_WORKERS_LOST
-    except KeyboardInterrupt as exc:
+    except KeyboardInterrupt as exc:  # before the run's output was set up
         signum = int(getattr(exc, "signum", signal.SIGINT))
-        how = "interrupted" if signum == signal.SIGINT else f"terminated ({signal_name(signum)})"
-        print(f"gcpgp-opt benchmark: {how} before the first scenario ran; nothing was saved", file=sys.stderr)
+        print(f"gcpgp-opt benchmark: {stopped_how(signum)} before the first scenario ran; nothing was saved",
+              file=sys.stderr)  # fmt: skip
         return 128 + signum
     summary, timings = summarize(run_)
     print(format_table(summary, timings))
