@@ -7,7 +7,10 @@ Every case of the issue is kept here as a regression test (each was written as a
 * a benchmark request is validated before the first scenario runs (planner configs, checkpoints, the output
   directory, ``--max-iterations``, ``--num-scenarios``): one line on stderr, exit 2, nothing overwritten;
 * a checkpoint that cannot be loaded is an error (an explicit ``--allow-predictor-fallback`` is counted and noted);
-* results are appended per scenario, an interrupted run is marked partial and resumable;
+* results are appended per scenario, an interrupted run (Ctrl-C, SIGTERM) is marked partial and resumable;
+* lost workers: a ``--workers`` pool or a Dask cluster reruns a dead worker's scenarios (bounded), and a run that
+  cannot go on (no Dask worker for ``--dask-worker-timeout``, ``KilledWorker``, a pool that keeps breaking) fails
+  with one line, its finished scenarios saved (``tests/_faults.py`` kills the workers; LocalClusters on 127.0.0.1);
 * a killed run (SIGKILL) leaves no worker process and no temporary file behind (``benchmarks/fault_injection.py``);
 * ``.npz`` members are size-capped and scenario time stamps must increase strictly.
 """
@@ -588,9 +591,11 @@ def _wait_saved(proc: subprocess.Popen[str], results: Path, timeout_s: float = 2
     assert proc.poll() is None, proc.communicate()
 
 
+@pytest.mark.slow
 def test_sigterm_stops_a_real_run_like_ctrl_c_and_resume_completes_it(tmp_path: Path) -> None:
     """SIGTERM (``kill PID``, a service manager, a batch system's time limit) stops the run as Ctrl-C does: one
-    line with the number of saved scenarios, a partial summary.json, exit 143 (128 + 15); --resume completes it."""
+    line with the number of saved scenarios, a partial summary.json, exit 143 (128 + 15); --resume completes it
+    (about 18 s)."""
     out = tmp_path / "out"
     argv = _bench(out, num=6, planners="pdm-closed", iters=30)
     proc = _start_bench(argv)
@@ -837,9 +842,10 @@ def _local_cluster(workers: int, **config: object):  # type: ignore[no-untyped-d
         yield cluster
 
 
+@pytest.mark.slow
 def test_dask_reruns_the_task_of_a_killed_worker(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """A Dask worker that dies mid-scenario (its nanny starts a new one): the scheduler runs the scenario again on
-    a worker that is left; the results equal a serial run's."""
+    a worker that is left; the results equal a serial run's (about 15 s: two worker processes start)."""
     pytest.importorskip("distributed")
     from gcpgp_opt.benchmark.runner import BenchmarkConfig, run_benchmark
 
