@@ -685,14 +685,19 @@ def run_planner_on_scenario(
 
 def _history_extras(history: Any) -> dict[str, float]:
     """Per-scenario statistics beyond the nuPlan metrics (``extras`` in summary.json): the share of plans whose
-    8 s point is > 5 m from every on-route lane centreline (route compliance, GC-PGP paper)."""
-    from gcpgp_opt.metrics.planning import off_route_plan_share
+    8 s point is > 5 m from every on-route lane centreline (route compliance, GC-PGP paper) and ``tpi_m``, the
+    temporal plan instability [m] of the run's consecutive plans (nan with fewer than 2 plans)."""
+    from gcpgp_opt.metrics.planning import off_route_plan_share, temporal_plan_instability
 
     if history.error is not None or not history.trajectories:
         return {}
     sc = history.scenario
     lines = [sc.map.lanes[lid].centerline for lid in sorted(sc.route.on_route_lane_ids) if lid in sc.map.lanes]
-    return {"off_route_plan_share": off_route_plan_share(history.trajectories, lines)}
+    try:
+        tpi = float(temporal_plan_instability(history.trajectories, history.dt))
+    except (ValueError, IndexError):  # plans without comparable samples: not computable
+        tpi = float("nan")
+    return {"off_route_plan_share": off_route_plan_share(history.trajectories, lines), "tpi_m": tpi}
 
 
 def run_task(task: ScenarioTask) -> list[ScenarioResult]:
