@@ -1,120 +1,108 @@
-"""``gcpgp-opt tune``: Optuna search over the gcpgp-opt cost weights on a tuning seed; writes the best YAML.
+"""``gcpgp-opt tune``: Optuna search over gcpgp-opt settings; writes a YAML overlay and says whether it is better.
 
-    gcpgp-opt tune --seed 7 --num-scenarios 10 --trials 20 --out configs/gcpgp_opt.tuned.yaml
+    gcpgp-opt tune --scenario-dir ../shared/data/commonroad --split dev --num-scenarios 20 --seed 7 \\
+        --num-synthetic 20 --objectives cls_nr,tpi --trials 60 --workers 2 --out runs/tune
 
-Objective (maximised): the mean closed-loop (non-reactive) nuPlan score over the scenarios, minus
-``--tpi-weight`` x the mean temporal plan instability [m] of the same runs. Each trial samples the seven cost
-weights and the selector hysteresis; everything else comes from ``--base`` (default ``configs/gcpgp_opt.yaml``).
-The output is the base YAML with the sampled lines replaced, so its comments and units survive. Never tune on
-the measurement seed (0): the command refuses it unless ``--allow-seed-0`` is given.
+The searched keys and ranges are data (``--space``, default ``configs/tune_space.yaml``). The study lives in
+``--storage`` (default ``sqlite:///OUT/study.db``): run the same command again to resume a killed run (finished
+trials are kept) or to add trials (a larger ``--trials``). At the end the picked config (``--pick``) and the base
+run on validation scenarios the study never saw and are compared with the paired bootstrap CI. Everything is in
+:mod:`gcpgp_opt.tuning` (Python API: ``tune(TuneConfig(...))``).
 """
 
 from __future__ import annotations
 
 import argparse
-import re
+import sys
 from pathlib import Path
-from typing import Any
 
 from gcpgp_opt.opt.config import DEFAULT_CONFIG_PATH
 
-WEIGHT_RANGES = {
-    "progress": (1.0, 10.0),
-    "ttc": (1.0, 10.0),
-    "comfort": (0.5, 5.0),
-    "speed_limit": (1.0, 8.0),
-    "route_deviation": (0.0, 3.0),
-    "mode_probability": (0.0, 3.0),
-    "consistency": (0.0, 4.0),
-}
-HYSTERESIS_RANGE = (0.0, 0.1)
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--suite", default="synthetic-intersections")
-    parser.add_argument("--seed", type=int, default=7, help="tuning seed (default 7; never the measurement seed 0)")
-    parser.add_argument("--num-scenarios", type=int, default=10)
-    parser.add_argument("--trials", type=int, default=20)
-    parser.add_argument("--max-iterations", type=int, default=None, help="simulate at most N iterations per scenario")
-    parser.add_argument("--tpi-weight", type=float, default=0.05, help="objective penalty per metre of TPI")
-    parser.add_argument("--base", default=str(DEFAULT_CONFIG_PATH), help="YAML the trials start from")
-    parser.add_argument("--out", required=True, help="where to write the best YAML")
-    parser.add_argument("--sampler-seed", type=int, default=0, help="seed of Optuna's TPE sampler")
-    parser.add_argument("--allow-seed-0", action="store_true", help="permit tuning on the measurement seed")
+    from gcpgp_opt.tuning.space import DEFAULT_SPACE_PATH
+    from gcpgp_opt.tuning.study import OBJECTIVES, PRUNERS, SAMPLERS
+
+    a = parser.add_argument
+    a("--out", required=True, help="output folder (new, empty, or holding this study: then it resumes)")
+    a("--trials", type=int, default=20, help="finished trials the study should hold (default 20)")
+    a("--objectives", default="cls_nr", help=f"comma-separated, from {','.join(OBJECTIVES)} (default cls_nr)")
+    a("--space", default=str(DEFAULT_SPACE_PATH), help="search-space YAML (default configs/tune_space.yaml)")
+    a("--base", default=str(DEFAULT_CONFIG_PATH), help="config the trials start from and validation compares with")
+    a("--scenario-dir", nargs="+", default=[], metavar="PATH", help="CommonRoad files / directories (dev part)")
+    a("--split", default="dev", help="part of the recorded files to tune on: only dev is accepted")
+    a("--num-scenarios", type=int, default=20, help="with --scenario-dir: dev egos to tune on (default 20)")
+    a("--suite", default="synthetic-intersections", help="synthetic suite of --seed")
+    a("--seed", type=int, default=None, help="synthetic tuning seed (default 7 without --scenario-dir; never 0)")
+    a("--num-synthetic", type=int, default=10, help="synthetic tuning scenarios (default 10)")
+    a("--validation", type=int, default=10, help="validation scenarios per data source (default 10; 0 = none)")
+    a("--validation-seed", type=int, default=None, help="synthetic validation seed (default --seed + 1)")
+    a("--max-iterations", type=int, default=None, help="simulate at most N iterations per scenario (>= 4)")
+    a("--chunk-size", type=int, default=5, help="scenarios per intermediate value (pruning step, default 5)")
+    a("--sampler", default="tpe", choices=SAMPLERS, help="tpe (multi-objective TPE with several), nsga2, random")
+    a("--pruner", default="median", choices=PRUNERS, help="median (single objective only) or none")
+    a("--sampler-seed", type=int, default=0)
+    a("--storage", default=None, help="sqlite:///PATH (or another RDB URL) or a journal file path")
+    a("--study-name", default="gcpgp-opt-tune")
+    a("--workers", type=int, default=1, help="local worker processes sharing the study (default 1)")
+    a("--dask-scheduler", default=None, metavar="ADDRESS", help="run trials on a Dask cluster ('local': start one)")
+    a("--pick", default="first", help="first | knee | trial:N: which trial's config is written")
+    a("--no-progress", action="store_true", help="no progress line")
+    a("--no-plots", action="store_true", help="do not draw the pictures")
+    a("--cache-dir", default=None, help="scenario cache directory of the suite loader")
 
 
-def write_yaml(base_text: str, params: dict[str, float]) -> str:
-    """The base YAML text with the tuned values substituted (comments kept).
+def config_from_args(args: argparse.Namespace) -> object:
+    """The :class:`gcpgp_opt.tuning.TuneConfig` of the command line."""
+    from gcpgp_opt.tuning import TuneConfig
 
-    Raises:
-        ValueError: a tuned key is missing from the base text.
-    """
-    out = base_text
-    for name, value in params.items():
-        key = "hysteresis" if name == "hysteresis" else name
-        indent = r"  " if name == "hysteresis" else r"    "
-        pat = re.compile(rf"^({indent}{key}:\s*)([-+0-9.eE]+)", re.MULTILINE)
-        out, n = pat.subn(rf"\g<1>{value:.4g}", out, count=1)
-        if n != 1:
-            raise ValueError(f"tune: key {key!r} not found in the base YAML")
-    return out
+    return TuneConfig(
+        out=Path(args.out),
+        trials=args.trials,
+        objectives=tuple(args.objectives.split(",")),
+        space=Path(args.space),
+        base=Path(args.base),
+        scenario_dir=tuple(Path(p) for p in args.scenario_dir),
+        split=args.split,
+        num_real=args.num_scenarios,
+        suite=args.suite,
+        synthetic_seed=args.seed,
+        num_synthetic=args.num_synthetic,
+        validation=args.validation,
+        validation_seed=args.validation_seed,
+        max_iterations=args.max_iterations,
+        chunk_size=args.chunk_size,
+        sampler=args.sampler,
+        pruner=args.pruner,
+        sampler_seed=args.sampler_seed,
+        storage=args.storage,
+        study_name=args.study_name,
+        workers=args.workers,
+        dask_scheduler=args.dask_scheduler,
+        pick=args.pick,
+        progress=not args.no_progress,
+        plots=not args.no_plots,
+        cache_dir=Path(args.cache_dir) if args.cache_dir else None,
+    )
 
 
 def run(args: argparse.Namespace) -> int:
-    import numpy as np
-    import optuna
+    from gcpgp_opt.tuning import TuneConfig, tune
 
-    from gcpgp_opt.errors import UserError
-    from gcpgp_opt.metrics.aggregate import score_closed_loop
-    from gcpgp_opt.metrics.planning import temporal_plan_instability
-    from gcpgp_opt.opt.config import load_opt_config
-    from gcpgp_opt.opt.planner import GCPGPOptPlanner
-    from gcpgp_opt.scenarios.suite import load_suite
-    from gcpgp_opt.sim.history import SimulationMode
-    from gcpgp_opt.sim.simulator import simulate
-
-    if args.seed == 0 and not args.allow_seed_0:
-        raise UserError("seed 0 is the measurement seed; tune on another seed (e.g. --seed 7)")
-    if args.trials < 1 or args.num_scenarios < 1:
-        raise UserError("--trials and --num-scenarios must be >= 1")
-    base = Path(args.base)
-    base_text = base.read_text()
-    load_opt_config(base)  # fail early on a broken base
-    scenarios = load_suite(args.suite, args.num_scenarios, args.seed)
-    if args.max_iterations is not None:
-        scenarios = [s.with_iterations(min(max(args.max_iterations, 2), s.num_iterations)) for s in scenarios]
-
-    def objective(trial: optuna.Trial) -> float:
-        params: dict[str, Any] = {
-            f"cost.weights.{k}": trial.suggest_float(k, lo, hi) for k, (lo, hi) in WEIGHT_RANGES.items()
-        }
-        params["selector.hysteresis"] = trial.suggest_float("hysteresis", *HYSTERESIS_RANGE)
-        cfg = load_opt_config(base, overrides=params)
-        scores, tpis = [], []
-        for sc in scenarios:
-            hist = simulate(sc, GCPGPOptPlanner(cfg), SimulationMode.CLOSED_LOOP_NONREACTIVE)
-            scores.append(score_closed_loop(hist).score)
-            if len(hist.trajectories) > 1:
-                tpis.append(temporal_plan_instability(hist.trajectories, sc.dt))
-        tpi = float(np.nanmean(tpis)) if tpis else 0.0
-        trial.set_user_attr("score", float(np.mean(scores)))
-        trial.set_user_attr("tpi_m", tpi)
-        return float(np.mean(scores)) - args.tpi_weight * tpi
-
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = optuna.create_study(direction="maximize", sampler=optuna.samplers.TPESampler(seed=args.sampler_seed))
-    study.optimize(objective, n_trials=args.trials)
-    best = study.best_trial
-    text = write_yaml(base_text, {k: float(v) for k, v in best.params.items()})
-    header = (
-        f"# tuned by `gcpgp-opt tune` on {args.suite} seed {args.seed}, {len(scenarios)} scenarios, "
-        f"{args.trials} trials: score {best.user_attrs['score']:.4f}, TPI {best.user_attrs['tpi_m']:.3f} m\n"
-    )
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(header + text)
-    load_opt_config(out)  # the written file must load
-    print(header.strip())
-    print("best parameters: " + ", ".join(f"{k} {v:.4g}" for k, v in best.params.items()))
-    print(f"written to {out}")
+    cfg = config_from_args(args)
+    assert isinstance(cfg, TuneConfig)
+    try:
+        result = tune(cfg)
+    except KeyboardInterrupt:
+        print(
+            f"gcpgp-opt tune: interrupted; finished trials are in {cfg.storage_url}: run the same command to resume",
+            file=sys.stderr,
+        )
+        return 130
+    values = ", ".join(f"{v:.4f}" for v in result.values)
+    print(f"picked trial {result.trial} ({values}); overlay {result.overlay}")
+    for line in result.validation["lines"]:
+        print(f"  {line}")
+    print(result.validation["sentence"])
+    print(f"report: {result.out / 'report.md'}")
     return 0

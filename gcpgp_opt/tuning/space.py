@@ -60,9 +60,10 @@ class Parameter:
         """The value of this key in ``trial`` (an ``optuna.Trial``)."""
         if self.kind == "categorical":
             return trial.suggest_categorical(self.key, list(self.choices))
+        low, high = float(self.low or 0), float(self.high or 0)  # both set for a range (checked at load)
         if self.kind == "int":
-            return trial.suggest_int(self.key, int(self.low), int(self.high), step=int(self.step or 1), log=self.log)
-        return trial.suggest_float(self.key, float(self.low), float(self.high), step=self.step, log=self.log)
+            return trial.suggest_int(self.key, int(low), int(high), step=int(self.step or 1), log=self.log)
+        return trial.suggest_float(self.key, low, high, step=self.step, log=self.log)
 
     def probe_values(self) -> tuple[Any, ...]:
         """The values checked against the config before any trial: both ends, or every choice."""

@@ -1,0 +1,363 @@
+"""``tune(TuneConfig(...))``: the whole tuning run that ``gcpgp-opt tune`` makes (Python API).
+
+Steps: check the request (search space against the base config, objectives, data, output folder) -> load the
+tuning and validation scenarios through the benchmark's loader -> create or load the study -> run the missing
+trials (this process, ``workers`` local processes or Dask tasks, all on one storage) with a progress line ->
+pick a trial -> write the overlay, the pictures, ``report.md`` and ``tune.json`` -> run the picked config and the
+base on the validation scenarios and compare them with the benchmark's paired bootstrap.
+
+Data: the real-traffic **dev** part (``scenario_dir``; the eval part is refused) and/or a synthetic tuning seed
+(never the measurement seed 0). Validation: the next ``validation`` dev egos of the same balanced selection
+(other egos, same recordings) and/or ``validation`` synthetic scenarios of ``validation_seed``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from gcpgp_opt.opt.config import DEFAULT_CONFIG_PATH
+from gcpgp_opt.tuning import output
+from gcpgp_opt.tuning import study as st
+from gcpgp_opt.tuning.space import DEFAULT_SPACE_PATH, SearchSpace, load_space
+from gcpgp_opt.tuning.study import PRUNERS, SAMPLERS, TuneError
+
+POLL_S = 2.0
+"""[s] how often the progress line reads the study while workers run."""
+
+
+@dataclass(frozen=True)
+class TuneConfig:
+    """One tuning run (checked in ``__post_init__``, one-line :class:`TuneError`).
+
+    Attributes:
+        out: output folder (new, empty, or holding this study: then the run resumes it).
+        trials: finished (complete or pruned) trials the study should hold at the end.
+        objectives: names from :data:`gcpgp_opt.tuning.study.OBJECTIVES`; one = single-objective.
+        space / base: search-space YAML; config YAML the trials start from (and the validation baseline).
+        scenario_dir / num_real: CommonRoad paths (dev part only) and how many dev egos to tune on.
+        suite / synthetic_seed / num_synthetic: synthetic tuning scenarios (seed None: none, unless no
+            ``scenario_dir``, then seed 7).
+        validation / validation_seed: validation scenarios per data source (0: no validation); synthetic seed
+            (None: ``synthetic_seed + 1``).
+        max_iterations: simulated iterations per scenario (None: all).
+        chunk_size: scenarios per intermediate value (pruning step).
+        sampler / pruner / sampler_seed: :func:`gcpgp_opt.tuning.study.make_sampler` / ``make_pruner``.
+        storage / study_name: Optuna storage (None: ``sqlite:///OUT/study.db``) and study name.
+        workers / dask_scheduler: local worker processes; a Dask scheduler address (``local``: a LocalCluster
+            of ``workers`` processes started here) instead.
+        pick: rule choosing the written trial (:mod:`gcpgp_opt.tuning.output`).
+        progress / plots: show the progress line; draw the pictures.
+    """
+
+    out: Path
+    trials: int = 20
+    objectives: tuple[str, ...] = ("cls_nr",)
+    space: Path = DEFAULT_SPACE_PATH
+    base: Path = DEFAULT_CONFIG_PATH
+    scenario_dir: tuple[Path, ...] = ()
+    split: str = "dev"
+    num_real: int = 20
+    suite: str = "synthetic-intersections"
+    synthetic_seed: int | None = None
+    num_synthetic: int = 10
+    validation: int = 10
+    validation_seed: int | None = None
+    max_iterations: int | None = None
+    chunk_size: int = 5
+    sampler: str = "tpe"
+    pruner: str = "median"
+    sampler_seed: int = 0
+    storage: str | None = None
+    study_name: str = "gcpgp-opt-tune"
+    workers: int = 1
+    dask_scheduler: str | None = None
+    pick: str = "first"
+    progress: bool = True
+    plots: bool = True
+    cache_dir: Path | None = field(default=None, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "out", Path(self.out))
+        object.__setattr__(self, "scenario_dir", tuple(Path(p) for p in self.scenario_dir))
+        object.__setattr__(self, "objectives", st.check_objectives(self.objectives))
+        if self.split != "dev":
+            raise TuneError(f"--split {self.split}: tuning reads only the dev part of the recorded files (never eval)")
+        if self.synthetic_seed is None and not self.scenario_dir:
+            object.__setattr__(self, "synthetic_seed", 7)
+        if 0 in (self.synthetic_seed, self.validation_seed):
+            raise TuneError("seed 0 is the measurement seed; tune and validate on other seeds (e.g. --seed 7)")
+        for name in ("trials", "num_real", "num_synthetic", "chunk_size", "workers"):
+            if getattr(self, name) < 1:
+                raise TuneError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.validation < 0 or (self.max_iterations is not None and self.max_iterations < 4):
+            raise TuneError("validation must be >= 0 and max_iterations >= 4 (the comfort metric needs 4 samples)")
+        if self.sampler not in SAMPLERS or self.pruner not in PRUNERS:
+            raise TuneError(f"sampler must be one of {SAMPLERS} and pruner one of {PRUNERS}")
+
+    @property
+    def storage_url(self) -> str:
+        return self.storage or f"sqlite:///{(self.out / 'study.db').resolve()}"
+
+    @property
+    def val_seed(self) -> int | None:
+        if self.synthetic_seed is None:
+            return None
+        return self.validation_seed if self.validation_seed is not None else self.synthetic_seed + 1
+
+
+@dataclass(frozen=True)
+class TuneResult:
+    """What a run produced: the picked trial, the overlay and the validation verdict."""
+
+    out: Path
+    overlay: Path
+    trial: int
+    values: tuple[float, ...]
+    params: dict[str, Any]
+    validation: dict[str, Any]
+    files: tuple[Path, ...]
+
+
+def _bench(cfg: TuneConfig, **kw: Any) -> Any:
+    from gcpgp_opt.benchmark.runner import BenchmarkConfig
+
+    return BenchmarkConfig(
+        planners=(st.PLANNER,), max_iterations=cfg.max_iterations, cache_dir=cfg.cache_dir, progress=False, **kw
+    )
+
+
+def load_data(cfg: TuneConfig) -> tuple[list[Any], list[Any], str]:
+    """(tuning scenarios, validation scenarios, a one-line description), through ``runner.load_scenarios``."""
+    from gcpgp_opt.benchmark.runner import load_scenarios
+
+    tuning: list[Any] = []
+    val: list[Any] = []
+    what = []
+    if cfg.scenario_dir:
+        n = cfg.num_real + cfg.validation
+        real, _, _ = load_scenarios(_bench(cfg, scenario_dir=cfg.scenario_dir, split="dev", num_scenarios=n))
+        tuning, val = real[: cfg.num_real], real[cfg.num_real :]
+        what.append(f"{len(tuning)} real dev egos")
+    if cfg.synthetic_seed is not None:
+        kw = {"suite": cfg.suite, "seed": cfg.synthetic_seed, "num_scenarios": cfg.num_synthetic}
+        tuning += load_scenarios(_bench(cfg, **kw))[0]
+        what.append(f"{cfg.num_synthetic} {cfg.suite} seed {cfg.synthetic_seed}")
+        if cfg.validation:
+            val += load_scenarios(_bench(cfg, suite=cfg.suite, seed=cfg.val_seed, num_scenarios=cfg.validation))[0]
+    if cfg.scenario_dir and len(val) < cfg.validation and cfg.synthetic_seed is None:
+        what.append(f"only {len(val)} dev egos left for validation")
+    return tuning, val, ", ".join(what)
+
+
+def _request(cfg: TuneConfig, space: SearchSpace, tuning: Sequence[Any]) -> dict[str, Any]:
+    """What must not change when a study is resumed (``tune.json``)."""
+    return {
+        "study_name": cfg.study_name,
+        "storage": cfg.storage_url,
+        "objectives": list(cfg.objectives),
+        "space": [
+            {k: v for k, v in vars(p).items() if v not in (None, (), False)} | {"choices": list(p.choices)}
+            for p in space.parameters
+        ],
+        "base_sha256": output.sha256_file(cfg.base),
+        "tuning_scenarios": [sc.scenario_id for sc in tuning],
+        "max_iterations": cfg.max_iterations,
+        "chunk_size": cfg.chunk_size,
+        "sampler": cfg.sampler,
+        "pruner": cfg.pruner,
+        "sampler_seed": cfg.sampler_seed,
+    }
+
+
+def open_study(cfg: TuneConfig) -> Any:
+    """Create the study (or load it: a resume); its directions must match the objectives."""
+    import optuna
+
+    directions = [st.OBJECTIVES[o].direction for o in cfg.objectives]
+    study = optuna.create_study(
+        study_name=cfg.study_name,
+        storage=st.open_storage(cfg.storage_url),
+        directions=directions,  # type: ignore[arg-type]  # "maximize" / "minimize"
+        load_if_exists=True,
+    )
+    have = [d.name.lower() for d in study.directions]
+    if have != directions:
+        raise TuneError(f"study {cfg.study_name!r} in {cfg.storage_url} optimises {have}, not {directions}")
+    return study
+
+
+def _postfix(study: Any, objectives: Sequence[str]) -> str:
+    from optuna.trial import TrialState
+
+    done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+    if not done:
+        return ""
+    best = []
+    for i, o in enumerate(objectives):
+        pick = max if st.OBJECTIVES[o].direction == "maximize" else min
+        best.append(f"{st.OBJECTIVES[o].label} {pick(t.values[i] for t in done):.4f}")
+    return "best " + ", ".join(best)
+
+
+@contextlib.contextmanager
+def _progress(cfg: TuneConfig, study: Any, start: int) -> Iterator[Any]:
+    from gcpgp_opt.progress import ProgressCounter
+
+    counter = ProgressCounter(cfg.trials, desc="tune", unit="trial", initial=start) if cfg.progress else None
+
+    def refresh() -> None:
+        if counter is not None:
+            counter.update(st.finished(study), _postfix(study, cfg.objectives))
+
+    try:
+        yield refresh
+    finally:
+        if counter is not None:
+            refresh()
+            counter.close()
+
+
+@contextlib.contextmanager
+def _one_thread_env() -> Iterator[None]:
+    """Spawned workers inherit one-thread BLAS / OpenMP settings (set before they import numpy or torch)."""
+    old = {v: os.environ.get(v) for v in st.THREAD_VARS}
+    os.environ.update({v: "1" for v in st.THREAD_VARS})
+    try:
+        yield
+    finally:
+        for v, val in old.items():
+            if val is None:
+                os.environ.pop(v, None)
+            else:
+                os.environ[v] = val
+
+
+def _wait(futures: Sequence[Any], refresh: Any, done: Any) -> None:
+    """Poll until every future is done, refreshing the progress line; re-raises a worker's error."""
+    while not all(done(f) for f in futures):
+        refresh()
+        time.sleep(POLL_S)
+    for f in futures:
+        f.result()
+
+
+def _run_local(job: st.TrialJob, shares: Sequence[int], refresh: Any) -> None:
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    from gcpgp_opt.benchmark.runner import _stop_pool, _worker_init
+
+    with _one_thread_env():
+        pool = ProcessPoolExecutor(len(shares), mp_context=mp.get_context("spawn"), initializer=_worker_init)
+        futures = [pool.submit(st.run_trials, job, n, i) for i, n in enumerate(shares)]
+    ok = False
+    try:
+        _wait(futures, refresh, lambda f: f.done())
+        ok = True
+    finally:
+        _stop_pool(pool, wait=ok)
+
+
+@contextlib.contextmanager
+def dask_client(address: str, workers: int) -> Iterator[Any]:
+    """A Dask client of the scheduler at ``address`` (``local``: a LocalCluster of ``workers`` processes)."""
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError as exc:
+        raise TuneError("--dask-scheduler needs dask distributed (pip install 'gcpgp-opt[distributed]')") from exc
+    if address == "local":
+        with _one_thread_env(), LocalCluster(n_workers=workers, threads_per_worker=1) as cluster:
+            with Client(cluster) as client:
+                yield client
+        return
+    try:
+        client = Client(address, timeout=10)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise TuneError(
+            f"--dask-scheduler {address}: no scheduler answered within 10 s ({type(exc).__name__})"
+        ) from None
+    with client:
+        yield client
+
+
+def _run_dask(job: st.TrialJob, cfg: TuneConfig, remaining: int, refresh: Any) -> None:
+    assert cfg.dask_scheduler is not None
+    with dask_client(cfg.dask_scheduler, cfg.workers) as client:
+        n = cfg.workers if cfg.workers > 1 else max(1, len(client.nthreads()))
+        shares = st.quotas(remaining, n)
+        futures = [
+            client.submit(
+                st.run_trials, job, k, i, pure=False, retries=1, key=f"tune-{job.study_name}-{i}-{time.time_ns()}"
+            )
+            for i, k in enumerate(shares)
+        ]
+        _wait(futures, refresh, lambda f: f.done())
+
+
+def run_study(cfg: TuneConfig, job: st.TrialJob, study: Any) -> None:
+    """Run the trials still missing: here (1 worker), in local processes, or on Dask."""
+    import optuna
+
+    from gcpgp_opt.benchmark.runner import scenario_from_bytes
+
+    start = st.finished(study)
+    remaining = max(0, cfg.trials - start)
+    with _progress(cfg, study, start) as refresh:
+        if remaining == 0:
+            return
+        if cfg.dask_scheduler is not None:
+            _run_dask(job, cfg, remaining, refresh)
+        elif cfg.workers > 1 and remaining > 1:
+            _run_local(job, st.quotas(remaining, cfg.workers), refresh)
+        else:
+            scenarios = [scenario_from_bytes(b) for b in job.scenarios_npz]
+            seed = cfg.sampler_seed + start
+            study.sampler = st.make_sampler(cfg.sampler, seed, len(cfg.objectives), cfg.trials)
+            study.pruner = st.make_pruner(cfg.pruner, len(cfg.objectives))
+            optuna.logging.set_verbosity(optuna.logging.WARNING)
+            study.optimize(
+                lambda t: st.evaluate(t, job, scenarios), n_trials=remaining, callbacks=[lambda s, t: refresh()]
+            )
+
+
+def tune(cfg: TuneConfig) -> TuneResult:
+    """Run (or resume) the tuning study ``cfg`` and write its outputs (module docstring)."""
+    from gcpgp_opt.benchmark.runner import scenario_bytes
+    from gcpgp_opt.tuning import validate
+
+    space = load_space(cfg.space, cfg.base)
+    tuning, val, data = load_data(cfg)
+    output.prepare_out(cfg.out, _request(cfg, space, tuning))
+    study = open_study(cfg)
+    job = st.TrialJob(
+        storage=cfg.storage_url,
+        study_name=cfg.study_name,
+        space=space,
+        base=str(cfg.base),
+        objectives=cfg.objectives,
+        scenarios_npz=tuple(scenario_bytes(sc) for sc in tuning),
+        max_iterations=cfg.max_iterations,
+        chunk_size=cfg.chunk_size,
+        sampler=cfg.sampler,
+        pruner=cfg.pruner,
+        sampler_seed=cfg.sampler_seed,
+        num_trials=cfg.trials,
+    )
+    run_study(cfg, job, study)
+    picked = output.pick_trial(study, cfg.objectives, cfg.pick)
+    verdict = validate.validate(cfg, val, dict(picked.params))
+    return validate.write_outputs(cfg, study, picked, verdict, data, len(tuning), len(val))
+
+
+def summary_json(out: Path, doc: dict[str, Any]) -> None:
+    """Merge ``doc`` into ``OUT/tune.json`` next to the request."""
+    path = out / output.REQUEST_FILE
+    old = json.loads(path.read_text())
+    path.write_text(json.dumps({**old, **doc}, indent=2, default=str) + "\n")
