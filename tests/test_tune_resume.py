@@ -1,0 +1,100 @@
+"""A killed ``gcpgp-opt tune`` resumes without losing a finished trial; the Dask path on an in-process
+LocalCluster shares the study and writes the outputs (tiny: 2 synthetic scenarios, 4 iterations)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ["--num-synthetic", "2", "--max-iterations", "4", "--no-progress", "--no-plots", "--pruner", "none"]
+
+
+def _finished(db: Path) -> dict[int, tuple[tuple[float, ...], dict[str, object]]]:
+    import optuna
+
+    from gcpgp_opt.tuning.study import open_storage
+
+    if not db.is_file():
+        return {}
+    try:
+        study = optuna.load_study(study_name="gcpgp-opt-tune", storage=open_storage(f"sqlite:///{db}", heartbeat=False))
+    except KeyError:  # the study is not created yet
+        return {}
+    done = study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))
+    return {t.number: (tuple(t.values), dict(t.params)) for t in done}
+
+
+def test_killed_run_resumes_without_losing_a_finished_trial(tmp_path: Path) -> None:
+    out = tmp_path / "tune"
+    cmd = [
+        sys.executable,
+        "-m",
+        "gcpgp_opt.cli",
+        "tune",
+        "--out",
+        str(out),
+        "--trials",
+        "4",
+        "--validation",
+        "0",
+        *TINY,
+    ]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 240
+        while not _finished(out / "study.db") and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.3)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    before = _finished(out / "study.db")
+    assert before, "no trial finished before the kill"
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    after = _finished(out / "study.db")
+    assert all(after.get(n) == v for n, v in before.items())  # nothing finished is lost or changed
+    assert len(after) == 4  # the resumed run added only the missing trials
+    assert "No validation scenarios" in done.stdout and (out / "tuned.yaml").is_file()
+
+
+def test_dask_local_cluster_shares_one_study(tmp_path: Path) -> None:
+    pytest.importorskip("distributed")
+    from distributed import LocalCluster
+
+    from gcpgp_opt.opt.config import load_opt_config
+    from gcpgp_opt.tuning import TuneConfig, tune
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
+        cfg = TuneConfig(
+            out=tmp_path / "tune",
+            trials=2,
+            objectives=("cls_nr", "tpi"),
+            num_synthetic=2,
+            validation=1,
+            max_iterations=4,
+            workers=2,
+            dask_scheduler=cluster.scheduler_address,
+            progress=False,
+        )
+        result = tune(cfg)
+    trials = _finished(tmp_path / "tune" / "study.db")
+    assert len(trials) == 2 and all(len(v) == 2 for v, _ in trials.values())
+    assert result.trial in trials and load_opt_config(result.overlay) is not None
+    assert {"history.png", "pareto.png", "report.md"} <= {p.name for p in result.files}
+    assert result.validation["num_scenarios"] == 1 and result.validation["sentence"]
+    import optuna
+
+    from gcpgp_opt.tuning.study import open_storage
+
+    db = f"sqlite:///{tmp_path / 'tune' / 'study.db'}"
+    study = optuna.load_study(study_name="gcpgp-opt-tune", storage=open_storage(db, heartbeat=False))
+    per = study.trials[0].user_attrs["per_scenario"]
+    assert set(per) == {"cls_nr", "tpi"} and len(per["cls_nr"]) == 2  # per-scenario values kept with the trial
