@@ -20,7 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "compare": ("gcpgp_opt.commands.compare", "compare two saved benchmark runs scenario by scenario"),
     "train": ("gcpgp_opt.commands.train", "train a PGP / GC-PGP variant"),
     "demo": ("gcpgp_opt.commands.demo", "the closed-loop demo on the embedded synthetic suite"),
-    "tune": ("gcpgp_opt.commands.tune", "tune gcpgp-opt settings with Optuna: resumable, parallel, validated on unseen scenarios"),
+    "tune": ("gcpgp_opt.commands.tune", "tune gcpgp-opt settings with Optuna (resumable, parallel, validated)"),
 }
 
 

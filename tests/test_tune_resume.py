@@ -19,13 +19,12 @@ TINY = ["--num-synthetic", "2", "--max-iterations", "4", "--no-progress", "--no-
 def _finished(db: Path) -> dict[int, tuple[tuple[float, ...], dict[str, object]]]:
     import optuna
 
-    from gcpgp_opt.tuning.study import open_storage
-
     if not db.is_file():
         return {}
-    try:
-        study = optuna.load_study(study_name="gcpgp-opt-tune", storage=open_storage(f"sqlite:///{db}", heartbeat=False))
-    except KeyError:  # the study is not created yet
+    try:  # read only: never create tables while the tune process may be creating them
+        storage = optuna.storages.RDBStorage(f"sqlite:///{db}", skip_table_creation=True, skip_compatibility_check=True)
+        study = optuna.load_study(study_name="gcpgp-opt-tune", storage=storage)
+    except Exception:  # the tables or the study are not created yet
         return {}
     done = study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))
     return {t.number: (tuple(t.values), dict(t.params)) for t in done}
@@ -53,8 +52,10 @@ def test_killed_run_resumes_without_losing_a_finished_trial(tmp_path: Path) -> N
         while not _finished(out / "study.db") and proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.3)
     finally:
-        os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        _, err = proc.communicate()
+    assert proc.returncode == -signal.SIGKILL, err.decode(errors="replace")[-2000:]
     before = _finished(out / "study.db")
     assert before, "no trial finished before the kill"
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)

@@ -14,8 +14,10 @@ Data: the real-traffic **dev** part (``scenario_dir``; the eval part is refused)
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import os
+import sys
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -162,10 +164,7 @@ def _request(cfg: TuneConfig, space: SearchSpace, tuning: Sequence[Any]) -> dict
         "study_name": cfg.study_name,
         "storage": cfg.storage_url,
         "objectives": list(cfg.objectives),
-        "space": [
-            {k: v for k, v in vars(p).items() if v not in (None, (), False)} | {"choices": list(p.choices)}
-            for p in space.parameters
-        ],
+        "space": [{**dataclasses.asdict(p), "choices": list(p.choices)} for p in space.parameters],
         "base_sha256": output.sha256_file(cfg.base),
         "tuning_scenarios": [sc.scenario_id for sc in tuning],
         "max_iterations": cfg.max_iterations,
@@ -239,10 +238,20 @@ def _one_thread_env() -> Iterator[None]:
                 os.environ[v] = val
 
 
-def _wait(futures: Sequence[Any], refresh: Any, done: Any) -> None:
-    """Poll until every future is done, refreshing the progress line; re-raises a worker's error."""
-    while not all(done(f) for f in futures):
+DASK_WORKER_TIMEOUT_S = 60.0
+"""[s] a Dask run stops (finished trials kept) once the cluster has had no worker for this long."""
+
+
+def _wait(futures: Sequence[Any], refresh: Any, problem: Any = None) -> None:
+    """Poll until every future is done, refreshing the progress line; re-raises a worker's error. ``problem()``
+    (Dask) says why the cluster cannot run trials; one lasting :data:`DASK_WORKER_TIMEOUT_S` stops the wait."""
+    since = None
+    while not all(f.done() for f in futures):
         refresh()
+        why = problem() if problem is not None else None
+        since = None if why is None else since or time.monotonic()
+        if since is not None and time.monotonic() - since >= DASK_WORKER_TIMEOUT_S:
+            raise TuneError(f"Dask: {why} for {DASK_WORKER_TIMEOUT_S:g} s; finished trials are kept, rerun to resume")
         time.sleep(POLL_S)
     for f in futures:
         f.result()
@@ -259,7 +268,7 @@ def _run_local(job: st.TrialJob, shares: Sequence[int], refresh: Any) -> None:
         futures = [pool.submit(st.run_trials, job, n, i) for i, n in enumerate(shares)]
     ok = False
     try:
-        _wait(futures, refresh, lambda f: f.done())
+        _wait(futures, refresh)
         ok = True
     finally:
         _stop_pool(pool, wait=ok)
@@ -298,7 +307,9 @@ def _run_dask(job: st.TrialJob, cfg: TuneConfig, remaining: int, refresh: Any) -
             )
             for i, k in enumerate(shares)
         ]
-        _wait(futures, refresh, lambda f: f.done())
+        from gcpgp_opt.benchmark.runner import _dask_problem
+
+        _wait(futures, refresh, lambda: _dask_problem(client))
 
 
 def run_study(cfg: TuneConfig, job: st.TrialJob, study: Any) -> None:
@@ -334,8 +345,13 @@ def tune(cfg: TuneConfig) -> TuneResult:
 
     space = load_space(cfg.space, cfg.base)
     tuning, val, data = load_data(cfg)
-    output.prepare_out(cfg.out, _request(cfg, space, tuning))
+    resumed = output.prepare_out(cfg.out, _request(cfg, space, tuning))
     study = open_study(cfg)
+    if resumed and cfg.progress:
+        print(
+            f"tune: resuming study {cfg.study_name!r}: {st.finished(study)} of {cfg.trials} trials finished",
+            file=sys.stderr,
+        )
     job = st.TrialJob(
         storage=cfg.storage_url,
         study_name=cfg.study_name,
