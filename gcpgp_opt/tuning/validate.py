@@ -21,6 +21,10 @@ if TYPE_CHECKING:
     from gcpgp_opt.tuning.api import TuneConfig, TuneResult
 
 
+MIN_VALIDATION = 10
+"""Fewer validation scenarios than this: the verdict says the interval means little."""
+
+
 def _label(cfg: TuneConfig) -> str:
     return "shipped" if cfg.base.resolve() == DEFAULT_CONFIG_PATH.resolve() else "base"
 
@@ -99,6 +103,8 @@ def validate(cfg: TuneConfig, val: Sequence[Any], params: dict[str, Any]) -> dic
         )
     else:
         sentence = f"The tuned config is WORSE than the {label} one on {obj.label} beyond the CI, on {where}."
+    if len(val) < MIN_VALIDATION:
+        sentence += f" Only {len(val)} scenarios: the interval says little; validate on {MIN_VALIDATION} or more."
     return {**doc, "better": bool(pair and pair["verdict"] == "tuned"), "num_scenarios": len(val), "sentence": sentence}
 
 
