@@ -235,7 +235,7 @@ class SpeedQP:
         scale: Solver-variable scaling of (s, v, a) (Apollo uses 1, 10, 100; (1, 1, 1) measured slightly
             better here at Δt = 0.1 s). Cold solves of random 81-knot problems
             need ~500 median / up to 4000 ADMM iterations with either (1, 10, 100) or (1, 1, 1); warm-started
-            cycles need far fewer (see ``python -m solvers.bench``). Non-converged solves are reported as
+            cycles need far fewer (see ``benchmarks/solver_timing.py``). Non-converged solves are reported as
             INACCURATE / MAX_ITER, never silently.
         osqp_settings: Overrides of :data:`solvers.piecewise_jerk.DEFAULT_OSQP_SETTINGS`.
         station_weights: (n,) [1/m^2] per-knot weights of the station tracking, replacing ``weights.w_s``

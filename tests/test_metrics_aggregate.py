@@ -2,6 +2,14 @@
 
 import numpy as np
 import pytest
+from handbuilt import (
+    benchmark_history,
+    make_history,
+    make_scenario,
+    straight_ego,
+    tracks,
+    two_lane_map,
+)
 
 from gcpgp_opt.metrics.aggregate import (
     CLOSED_LOOP_KEYS,
@@ -15,14 +23,6 @@ from gcpgp_opt.metrics.aggregate import (
     closed_loop_score,
     score_closed_loop,
     score_open_loop,
-)
-from gcpgp_opt.metrics.synthetic import (
-    benchmark_history,
-    make_history,
-    make_scenario,
-    straight_ego,
-    tracks,
-    two_lane_map,
 )
 
 ONES = dict.fromkeys(CLOSED_LOOP_KEYS, 1.0)

@@ -2,6 +2,7 @@
 
 import numpy as np
 import shapely
+from handbuilt import ego_states
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -17,7 +18,6 @@ from gcpgp_opt.metrics.boxes import (
     oriented_boxes_overlap,
     segment_box_overlap,
 )
-from gcpgp_opt.metrics.synthetic import ego_states
 from gcpgp_opt.types import VehicleParameters
 
 

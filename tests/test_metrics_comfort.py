@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from handbuilt import ego_states
 from scipy.signal import savgol_filter
 
 from gcpgp_opt.metrics.comfort import (
@@ -12,7 +13,6 @@ from gcpgp_opt.metrics.comfort import (
     comfort_within_bounds,
     is_comfortable,
 )
-from gcpgp_opt.metrics.synthetic import ego_states
 from gcpgp_opt.types import VehicleParameters
 
 P = VehicleParameters()

@@ -4,6 +4,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from handbuilt import LANE_WIDTH_M, ego_states, two_lane_map
 from shapely.geometry import box
 
 from gcpgp_opt.metrics.boxes import ego_footprint
@@ -11,7 +12,6 @@ from gcpgp_opt.metrics.drivable_area import compute_drivable_area
 from gcpgp_opt.metrics.driving_direction import compute_driving_direction, windowed_sum
 from gcpgp_opt.metrics.route_objects import compute_route_objects
 from gcpgp_opt.metrics.speed_limit import compute_speed_limit, entry_speed_limit
-from gcpgp_opt.metrics.synthetic import LANE_WIDTH_M, ego_states, two_lane_map
 from gcpgp_opt.types import VehicleParameters
 
 P = VehicleParameters()

@@ -2,11 +2,11 @@
 
 import numpy as np
 import pytest
+from handbuilt import hold_trajectory, make_history, make_scenario, straight_ego, two_lane_map
 
 from gcpgp_opt.metrics.aggregate import score_open_loop
 from gcpgp_opt.metrics.open_loop import compute_open_loop, plan_expert_errors
 from gcpgp_opt.metrics.planning import MISS_THRESHOLD_M, displacement_metrics_8s, temporal_plan_instability
-from gcpgp_opt.metrics.synthetic import hold_trajectory, make_history, make_scenario, straight_ego, two_lane_map
 from gcpgp_opt.sim.history import SimulationMode
 from gcpgp_opt.types import Trajectory, VehicleParameters
 

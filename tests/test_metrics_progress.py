@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from handbuilt import two_lane_map
 
 from gcpgp_opt.metrics.progress import (
     compute_progress,
@@ -10,7 +11,6 @@ from gcpgp_opt.metrics.progress import (
     progress_ratio,
 )
 from gcpgp_opt.metrics.route_objects import assign_route
-from gcpgp_opt.metrics.synthetic import two_lane_map
 
 G = two_lane_map()
 
@@ -80,7 +80,7 @@ def test_making_progress_threshold(ego_m: float, making: float) -> None:
 # over one step more than the ego. Here a scenario of I iterations records I samples (the devkit's N - 1) and
 # its log holds the state after the last iteration: the expert is iterations 0 .. I (I + 1 states).
 def _replay_setup(speed: float = 10.0, iterations: int = 60):
-    from gcpgp_opt.metrics.synthetic import make_scenario, straight_ego
+    from handbuilt import make_scenario, straight_ego
 
     t = np.arange(iterations + 80 + 1) * 0.1
     sc = make_scenario(G, straight_ego(t, 20.0, 0.0, speed), num_history=0, num_future=80)
@@ -101,8 +101,9 @@ def test_devkit_expert_states_hold_one_state_more_than_the_history() -> None:
 
 @pytest.mark.parametrize(("ego_speed", "ego_m"), [(10.0, 59.0), (5.0, 29.5)])
 def test_replay_and_slower_ego_against_the_devkit_expert(ego_speed: float, ego_m: float) -> None:
+    from handbuilt import make_history, straight_ego
+
     from gcpgp_opt.metrics.aggregate import score_closed_loop
-    from gcpgp_opt.metrics.synthetic import make_history, straight_ego
 
     sc = _replay_setup()
     ego = sc.expert_states() if ego_speed == 10.0 else straight_ego(np.arange(60) * 0.1, 20.0, 0.0, ego_speed)
@@ -114,8 +115,9 @@ def test_replay_and_slower_ego_against_the_devkit_expert(ego_speed: float, ego_m
 
 
 def test_replay_of_a_stopped_expert_scores_one_and_truncated_history_uses_its_own_end() -> None:
+    from handbuilt import ego_states, make_history, make_scenario
+
     from gcpgp_opt.metrics.aggregate import score_closed_loop
-    from gcpgp_opt.metrics.synthetic import ego_states, make_history, make_scenario
 
     t = np.arange(60 + 80 + 1) * 0.1
     v = np.maximum(10.0 - 2.0 * t, 0.0)  # stops at t = 5 s, long before the last iteration

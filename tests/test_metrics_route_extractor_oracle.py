@@ -18,6 +18,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import pytest
 import shapely
+from handbuilt import ego_states, two_lane_map
 
 from gcpgp_opt.maps.builders import lane_from_centerline, link_lanes, straight
 from gcpgp_opt.maps.lane_graph import LaneGraph
@@ -29,7 +30,6 @@ from gcpgp_opt.metrics.route_objects import (
     extract_corners_route,
     remove_extra_lane_connectors,
 )
-from gcpgp_opt.metrics.synthetic import ego_states, two_lane_map
 from gcpgp_opt.types import VehicleParameters
 
 Ids = list[str]

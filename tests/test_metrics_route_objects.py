@@ -1,10 +1,10 @@
 """Route-object assignment: centre route, corner assignment and the common-or-connected test."""
 
 import numpy as np
+from handbuilt import ego_states, two_lane_map
 
 from gcpgp_opt.metrics.boxes import ego_footprint
 from gcpgp_opt.metrics.route_objects import assign_route, common_or_connected, compute_route_objects
-from gcpgp_opt.metrics.synthetic import ego_states, two_lane_map
 from gcpgp_opt.types import VehicleParameters
 
 P = VehicleParameters()

@@ -2,11 +2,11 @@
 
 import numpy as np
 import pytest
+from handbuilt import ego_states, tracks, two_lane_map
 
 from gcpgp_opt.metrics.boxes import ego_footprint
 from gcpgp_opt.metrics.collisions import compute_collisions
 from gcpgp_opt.metrics.route_objects import compute_route_objects
-from gcpgp_opt.metrics.synthetic import ego_states, tracks, two_lane_map
 from gcpgp_opt.metrics.ttc import compute_ttc, ttc_times
 from gcpgp_opt.types import AgentType, VehicleParameters
 

@@ -175,7 +175,7 @@ def test_speed_limit_route_probability_consistency_terms() -> None:
 
 
 def _context() -> tuple[ScoringContext, RoutePath]:
-    from gcpgp_opt.opt.bench import toy_scenario
+    from handbuilt import toy_scenario
 
     sc = toy_scenario(lead_gap_m=None)
     cl = RoutePath.from_lanes(sc.map, ["r1", "r2"])

@@ -7,9 +7,9 @@ from typing import Any
 
 import numpy as np
 import pytest
+from handbuilt import toy_scenario
 
 from gcpgp_opt.metrics.aggregate import score_closed_loop
-from gcpgp_opt.opt.bench import toy_scenario
 from gcpgp_opt.opt.candidates import CandidateKind
 from gcpgp_opt.opt.planner import FALLBACK_STAGES, GCPGPOptPlanner, make_gcpgp_opt
 from gcpgp_opt.planners.base import PlannerInitialization, PlannerInput

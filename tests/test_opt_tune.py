@@ -6,10 +6,10 @@ import argparse
 from pathlib import Path
 
 import pytest
+from handbuilt import toy_scenario
 
 from gcpgp_opt.commands import tune
 from gcpgp_opt.errors import UserError
-from gcpgp_opt.opt.bench import toy_scenario
 from gcpgp_opt.opt.config import DEFAULT_CONFIG_PATH, load_opt_config
 
 

@@ -145,13 +145,3 @@ def test_default_cache_dir(tmp_path, monkeypatch):
     monkeypatch.setenv("HOME", str(tmp_path))
     d = suite_mod.default_cache_dir("synthetic-diverse", 10, 4)
     assert d == tmp_path / ".cache" / "gcpgp-opt" / "scenarios" / f"synthetic-diverse-s4-n10-{GENERATOR_VERSION}"
-
-
-def test_generation_bench_prints_speed_cpu_time_and_rejections(capsys):
-    from gcpgp_opt.scenarios import bench
-
-    assert bench.main(["--num", "2", "--workers", "1"]) == 0
-    out = capsys.readouterr().out
-    assert "2 scenarios" in out and "scenarios/s" in out and "rejections:" in out
-    assert "cpu time" in out and "load average" in out
-    assert bench.main(["--num", "0"]) == 2

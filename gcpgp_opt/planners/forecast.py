@@ -16,7 +16,7 @@ in a junction is then forecast to finish its turn instead of driving straight ac
 With ``accel_decay_s > 0`` (``gcpgp-opt``'s default: 1 s) moving vehicles and bicycles keep their current
 acceleration (the least-squares slope of the speed over ``accel_window_s``) decaying with that time constant
 instead of a constant speed, along their lane where they follow one, else along their heading
-(:func:`gcpgp_opt.planners.forecast_bench` measures both against the logs).
+(``benchmarks/forecast_accuracy.py`` measures both against the logs).
 
 Box geometry (corners FL, RL, RR, FR; separating-axis tests) comes from :mod:`gcpgp_opt.metrics.boxes`,
 so the planners and the evaluator share one implementation.

@@ -1,4 +1,4 @@
-"""The inspection examples run end to end on one scenario and print their breakdowns."""
+"""The scripts of ``benchmarks/`` run end to end on tiny inputs and print what they measure."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 
 
 def test_open_loop_breakdown_prints_every_stage(
@@ -16,7 +16,7 @@ def test_open_loop_breakdown_prints_every_stage(
 ) -> None:
     argv = ["open_loop_breakdown.py", "--num", "1", "--seed", "7", "--set", "tail.enabled=false"]
     monkeypatch.setattr(sys, "argv", argv)
-    runpy.run_path(str(EXAMPLES / "open_loop_breakdown.py"), run_name="__main__")
+    runpy.run_path(str(BENCHMARKS / "open_loop_breakdown.py"), run_name="__main__")
     out = capsys.readouterr().out
     assert "evaluated steps" in out and "selected kind:" in out
     for name in ("final", "selected", "top mode"):
@@ -29,7 +29,7 @@ def test_tpi_breakdown_jumps_reproduce_the_tpi_metric() -> None:
     from gcpgp_opt.metrics.planning import temporal_plan_instability
     from gcpgp_opt.types import Trajectory
 
-    mod = runpy.run_path(str(EXAMPLES / "tpi_breakdown.py"))
+    mod = runpy.run_path(str(BENCHMARKS / "tpi_breakdown.py"))
     t = np.arange(81) * 0.1
     rng = np.random.default_rng(0)
     plans = []
@@ -49,6 +49,15 @@ def test_tpi_breakdown_jumps_reproduce_the_tpi_metric() -> None:
 
 def test_tpi_breakdown_prints_the_split(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
     monkeypatch.setattr(sys, "argv", ["tpi_breakdown.py", "--num", "1", "--seed", "7"])
-    runpy.run_path(str(EXAMPLES / "tpi_breakdown.py"), run_name="__main__")
+    runpy.run_path(str(BENCHMARKS / "tpi_breakdown.py"), run_name="__main__")
     out = capsys.readouterr().out
     assert "plan pairs; TPI" in out and "kind kept" in out
+
+
+def test_suite_generation_prints_speed_cpu_time_and_rejections(capsys: pytest.CaptureFixture[str]) -> None:
+    main = runpy.run_path(str(BENCHMARKS / "suite_generation.py"))["main"]
+    assert main(["--num", "2", "--workers", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "2 scenarios" in out and "scenarios/s" in out and "rejections:" in out
+    assert "cpu time" in out and "load average" in out
+    assert main(["--num", "0"]) == 2

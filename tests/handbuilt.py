@@ -1,10 +1,15 @@
-"""Hand-built maps, scenarios and simulation histories for metric tests and the metric benchmark.
+"""Hand-built maps, scenarios and simulation histories for the tests and the benchmark scripts.
 
-Independent of the simulator: histories are assembled directly from ego states, tracks and plans.
+Not part of the package: the tests import it as ``handbuilt`` (``tests/`` is on ``sys.path`` under pytest), the
+scripts in ``benchmarks/`` put ``tests/`` on ``sys.path`` first. Independent of the simulator: histories are
+assembled directly from ego states, tracks and plans.
 
 :func:`two_lane_map` — two parallel eastbound lanes per roadblock (lane width 3.5 m, centrelines y = 0 and
 y = 3.5), three roadblocks in a row: lanes ``A0``/``A1`` (x 0..100, roadblock ``RA``), connectors ``C0``/``C1``
 (x 100..120, roadblock ``RC``, inside an intersection polygon), lanes ``B0``/``B1`` (x 120..300, ``RB``).
+
+:func:`toy_scenario` — two same-direction lanes along +x with an optional lead vehicle, for planner tests that do
+not want a generated suite.
 """
 
 from __future__ import annotations
@@ -18,7 +23,7 @@ from shapely.geometry import box
 from gcpgp_opt.maps.builders import lane_from_centerline, link_lanes, straight
 from gcpgp_opt.maps.lane_graph import LaneGraph
 from gcpgp_opt.maps.route import route_from_lane_path
-from gcpgp_opt.scenarios.scenario import Scenario, ScenarioType
+from gcpgp_opt.scenarios.scenario import NUM_FUTURE, NUM_HISTORY, Scenario, ScenarioType
 from gcpgp_opt.sim.history import SimulationHistory, SimulationMode
 from gcpgp_opt.types import (
     AgentTracks,
@@ -264,3 +269,89 @@ def benchmark_history(num_iterations: int = 150, num_agents: int = 30, seed: int
         yaw_rate=np.gradient(np.arctan2(0.8 * 0.3 * np.cos(0.3 * drive_t), ego.velocity), drive_t),
     )
     return make_history(sc, ego)
+
+
+def toy_scenario(
+    *,
+    ego_speed: float = 10.0,
+    lead_gap_m: float | None = 30.0,
+    lead_speed: float = 5.0,
+    num_iterations: int = 60,
+    lane_width: float = 3.5,
+    speed_limit: float = 15.0,
+    scenario_id: str = "toy-straight",
+) -> Scenario:
+    """Two same-direction lanes along +x (right lane y = 0, left lane y = lane width), 2 x 200 m long.
+
+    The ego starts at x = 20 m in the right lane at ``ego_speed``; an optional lead vehicle drives
+    ``lead_gap_m`` ahead (centre to ego rear axle) at constant ``lead_speed``. The expert keeps its speed.
+    """
+    w = lane_width
+    lanes = {
+        "r1": lane_from_centerline(
+            "r1",
+            straight((0, 0), (200, 0)),
+            w,
+            successors=("r2",),
+            left_neighbor="l1",
+            roadblock_id="rb1",
+            speed_limit_mps=speed_limit,
+        ),
+        "r2": lane_from_centerline(
+            "r2", straight((200, 0), (400, 0)), w, left_neighbor="l2", roadblock_id="rb2", speed_limit_mps=speed_limit
+        ),
+        "l1": lane_from_centerline(
+            "l1",
+            straight((0, w), (200, w)),
+            w,
+            successors=("l2",),
+            right_neighbor="r1",
+            roadblock_id="rb1",
+            speed_limit_mps=speed_limit,
+        ),
+        "l2": lane_from_centerline(
+            "l2", straight((200, w), (400, w)), w, right_neighbor="r2", roadblock_id="rb2", speed_limit_mps=speed_limit
+        ),
+    }
+    graph = LaneGraph(lanes=link_lanes(lanes), map_id="toy-straight")
+    route = route_from_lane_path(graph, ["r1", "r2"])
+    n_t = NUM_HISTORY + num_iterations + NUM_FUTURE + 1
+    t = (np.arange(n_t, dtype=np.float64) - NUM_HISTORY) * 0.1
+    x = 20.0 + ego_speed * t
+    ego = EgoStates.from_kinematics(t, x, np.zeros(n_t), np.zeros(n_t), np.full(n_t, ego_speed), np.zeros(n_t))
+    params = VehicleParameters()
+    if lead_gap_m is None:
+        agents = AgentTracks.empty(n_t)
+    else:
+        ax = 20.0 + lead_gap_m + lead_speed * t
+
+        def row(v: float) -> np.ndarray:
+            return np.full((1, n_t), v)
+
+        agents = AgentTracks(
+            track_id=np.array([1], np.int64),
+            agent_type=np.array([int(AgentType.VEHICLE)], np.int64),
+            x=ax[None],
+            y=row(0.0),
+            heading=row(0.0),
+            vx=row(lead_speed),
+            vy=row(0.0),
+            length=row(4.5),
+            width=row(1.9),
+            valid=np.ones((1, n_t), bool),
+        )
+    return Scenario(
+        scenario_id=scenario_id,
+        scenario_type=ScenarioType.FOLLOWING_LANE,
+        source="synthetic",
+        map=graph,
+        agents=agents,
+        ego=ego,
+        ego_params=params,
+        route=route,
+        mission_goal=MissionGoal(390.0, 0.0, 0.0),
+        traffic_lights=TrafficLights.none(n_t),
+        num_iterations=num_iterations,
+    )
+
+

@@ -1,16 +1,20 @@
-"""Forecast-accuracy benchmark: analytic cases (constant speed, constant acceleration) and the CLI."""
+"""`benchmarks/forecast_accuracy.py`: analytic cases (constant speed, constant acceleration) and the CLI."""
 
 from __future__ import annotations
 
 import dataclasses
+import runpy
+from pathlib import Path
 
 import numpy as np
 import pytest
+from handbuilt import toy_scenario
 
-from gcpgp_opt.opt.bench import toy_scenario
 from gcpgp_opt.opt.config import load_opt_config
-from gcpgp_opt.planners.forecast_bench import evaluate, main
 from gcpgp_opt.scenarios.scenario import Scenario
+
+_SCRIPT = runpy.run_path(str(Path(__file__).resolve().parents[1] / "benchmarks" / "forecast_accuracy.py"))
+evaluate, main = _SCRIPT["evaluate"], _SCRIPT["main"]
 
 
 def _accelerating_lead(accel: float) -> Scenario:

@@ -1,6 +1,6 @@
 """Generation-speed benchmark of the synthetic suites.
 
-``python -m gcpgp_opt.scenarios.bench --num 1000 --workers 2`` prints scenarios/s, total wall time and the
+``python benchmarks/suite_generation.py --num 1000 --workers 2`` prints scenarios/s, total wall time and the
 regeneration statistics (attempts per scenario, rejection reasons), plus the CPU time of the main process and
 its workers and the load average before / after (wall time on a shared machine depends on the other jobs; the
 CPU time much less).
@@ -21,7 +21,7 @@ from gcpgp_opt.scenarios.suite import GENERATOR_VERSION, SUITES, generate_suite,
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m gcpgp_opt.scenarios.bench", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python benchmarks/suite_generation.py", description=__doc__.splitlines()[0])
     parser.add_argument("--suite", default="synthetic-intersections", choices=sorted(SUITES))
     parser.add_argument("--num", type=int, default=200, help="scenarios to generate")
     parser.add_argument("--seed", type=int, default=0)
@@ -30,7 +30,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--progress", action="store_true")
     args = parser.parse_args(argv)
     if args.num < 1 or args.workers < 1:
-        print("bench: --num and --workers must be >= 1", file=sys.stderr)
+        print("suite_generation: --num and --workers must be >= 1", file=sys.stderr)
         return 2
     load0 = os.getloadavg()[0]
     t0 = time.perf_counter()

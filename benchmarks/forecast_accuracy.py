@@ -1,4 +1,4 @@
-"""Object-forecast accuracy on the logs: ``python -m gcpgp_opt.planners.forecast_bench``.
+"""Object-forecast accuracy on the logs: ``python benchmarks/forecast_accuracy.py``.
 
 Closed-loop scores hinge on single decisions and diverge chaotically, so a forecast change is first measured here,
 where nothing feeds back: at every ``--stride``-th iteration of each scenario the forecast that a planner at the

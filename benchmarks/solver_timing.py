@@ -1,4 +1,4 @@
-"""Warm-start timing of the solver stages: ``python -m solvers.bench`` (prints median / p95 ms per stage).
+"""Warm-start timing of the solver stages: ``python benchmarks/solver_timing.py`` (prints median / p95 ms per stage).
 
 Includes the CasADi kinematic-bicycle refinement (IPOPT, N = 40, warm-started).
 """

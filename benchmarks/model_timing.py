@@ -2,7 +2,7 @@
 
 ::
 
-    python -m gcpgp_opt.predict.model_bench [--checkpoint checkpoints/pgp/model.pt] [--suite synthetic-diverse]
+    python benchmarks/model_timing.py [--checkpoint checkpoints/pgp/model.pt] [--suite synthetic-diverse]
         [--num-scenarios 4] [--seed 0] [--steps 30] [--train-steps 6] [--batch-size 32]
 
 Planning step: the ``gcpgp`` planner (hard mask, K = 1000) on ``--steps`` planner inputs taken from the
@@ -57,7 +57,7 @@ def _stats(name: str, values: Sequence[float]) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m gcpgp_opt.predict.model_bench", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python benchmarks/model_timing.py", description=__doc__)
     parser.add_argument("--checkpoint", default=None, help="model checkpoint (default: committed pgp, else random)")
     parser.add_argument("--suite", default="synthetic-diverse")
     parser.add_argument("--num-scenarios", type=int, default=4)

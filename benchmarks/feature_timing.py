@@ -1,4 +1,4 @@
-"""Benchmark of one planning-step PGP feature build (``python -m gcpgp_opt.predict.feature_bench``).
+"""Benchmark of one planning-step PGP feature build (``python benchmarks/feature_timing.py``).
 
 Scene (default): a procedural grid of two-lane bidirectional roads (block ``--block`` m, ``--grid`` x ``--grid`` blocks)
 with straight / left / right lane connectors at every intersection, crosswalks and stop lines, and
@@ -28,7 +28,7 @@ from gcpgp_opt.types import AgentTracks, AgentType, EgoStates
 
 
 def grid_map(n_blocks: int = 4, block_m: float = 120.0, lane_w: float = 3.5, map_id: str = "bench-grid") -> LaneGraph:
-    """A grid of bidirectional single-lane roads with connectors at every intersection (bench / tests)."""
+    """A grid of bidirectional single-lane roads with connectors at every intersection."""
     lanes: dict[str, Lane] = {}
     half = 8.0  # [m] intersection half-size
     nodes = [(i * block_m, j * block_m) for i in range(n_blocks + 1) for j in range(n_blocks + 1)]

@@ -1,6 +1,6 @@
 """Where does gcpgp-opt's open-loop error come from? Plan vs expert, split by stage and direction.
 
-    python examples/open_loop_breakdown.py [--num 5] [--seed 7] [--set tail.enabled=false ...]
+    python benchmarks/open_loop_breakdown.py [--num 5] [--seed 7] [--set tail.enabled=false ...]
 
 Runs gcpgp-opt open loop (the ego is put on the expert's state every step) and, at every 1 Hz evaluated step,
 compares three trajectories with the expert at +3 s and +8 s, in the expert's frame (longitudinal: along its

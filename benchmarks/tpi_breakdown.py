@@ -1,6 +1,6 @@
 """Where does gcpgp-opt's temporal plan instability (TPI) come from? End-point jumps, split by direction and cause.
 
-    python examples/tpi_breakdown.py [--num 5] [--seed 7] [--set tail.previous_weight=0.8 ...]
+    python benchmarks/tpi_breakdown.py [--num 5] [--seed 7] [--set tail.previous_weight=0.8 ...]
 
 Runs gcpgp-opt open loop (as the benchmark's TPI does) and, for every pair of consecutive plans (tau, tau + 1),
 takes the metric's jump: the end point of plan tau against plan tau + 1 at the same absolute time

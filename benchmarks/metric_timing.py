@@ -1,6 +1,6 @@
-"""Metric timing benchmark: ``python -m gcpgp_opt.metrics.bench [--iterations 150] [--agents 30] [--repeats 20]``.
+"""Metric timing benchmark: ``python benchmarks/metric_timing.py [--iterations 150] [--agents 30] [--repeats 20]``.
 
-Builds a synthetic history (:func:`gcpgp_opt.metrics.synthetic.benchmark_history`: hand-built two-lane map,
+Builds a synthetic history (``benchmark_history`` of ``tests/handbuilt.py``: hand-built two-lane map,
 moving agents) and prints the median wall time [ms] of each stage and of the full closed- and open-loop scoring.
 Map spatial indices are built once before timing (they are cached per map in real runs too).
 """
@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import argparse
 import functools
+import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
@@ -21,7 +23,6 @@ from gcpgp_opt.metrics.aggregate import (
     score_open_loop,
 )
 from gcpgp_opt.metrics.planning import temporal_plan_instability
-from gcpgp_opt.metrics.synthetic import benchmark_history
 
 
 def _median_ms(fn: Callable[[], object], repeats: int) -> float:
@@ -39,6 +40,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--agents", type=int, default=30)
     ap.add_argument("--repeats", type=int, default=20)
     args = ap.parse_args(argv)
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from handbuilt import benchmark_history
+
     hist = benchmark_history(args.iterations, args.agents)
     score_closed_loop(hist)  # warm the map's spatial indices
     inputs = build_closed_loop_inputs(hist)
