@@ -19,7 +19,7 @@ import numpy as np
 
 from gcpgp_opt.benchmark.compare import comparisons_block, format_difference, verdict
 from gcpgp_opt.benchmark.compare import json_safe as _json_safe
-from gcpgp_opt.benchmark.runner import BenchmarkRun, ScenarioResult, finite_mean
+from gcpgp_opt.benchmark.results import BenchmarkRun, ScenarioResult, finite_mean
 from gcpgp_opt.sim.history import SimulationHistory, SimulationMode
 
 CLOSED_LOOP_COLUMNS: tuple[tuple[str, str, float], ...] = (
