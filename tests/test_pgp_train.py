@@ -138,7 +138,7 @@ def test_evaluate_metrics_are_consistent(real_batch: PGPBatch) -> None:
 
 def test_train_command_end_to_end(small_scenario: Scenario, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from gcpgp_opt.cli import main
-    from gcpgp_opt.commands.train import split_scenarios
+    from gcpgp_opt.predict.dataset import split_scenarios
 
     def load_suite(suite: str, num: int, seed: int, cache_dir=None, workers=1, progress=False):  # type: ignore[no-untyped-def]
         return [replace(small_scenario, scenario_id=f"s{i}") for i in range(num)]

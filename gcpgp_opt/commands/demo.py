@@ -33,10 +33,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gcpgp_opt.cli import main
+    from gcpgp_opt.commands import benchmark
 
     argv = [
-        "benchmark",
         "--suite",
         "synthetic-intersections",
         "--num-scenarios",
@@ -56,5 +55,7 @@ def run(args: argparse.Namespace) -> int:
     ]
     if args.overwrite or args.out == DEFAULT_OUT:
         argv.append("--overwrite")
-    print("gcpgp-opt " + " ".join(argv))
-    return main(argv)
+    print("gcpgp-opt benchmark " + " ".join(argv))
+    parser = argparse.ArgumentParser(prog="gcpgp-opt benchmark")
+    benchmark.add_arguments(parser)
+    return int(benchmark.run(parser.parse_args(argv)) or 0)

@@ -10,13 +10,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from gcpgp_opt.cli import UserError as _CliUserError
+from gcpgp_opt.errors import UserError
 from gcpgp_opt.scenarios.scenario import Scenario
-
-
-class UserError(_CliUserError, ValueError):
-    """Bad command-line input (also a ValueError, so ``python -m gcpgp_opt.cli`` reports it as one line too)."""
-
 
 COMMONROAD_PREFIX = "commonroad:"
 

@@ -21,11 +21,7 @@ import time
 from collections.abc import Mapping
 from pathlib import Path
 
-from gcpgp_opt.cli import UserError as _CliUserError
-
-
-class UserError(_CliUserError, ValueError):
-    """Bad command-line input (also a ValueError, so ``python -m gcpgp_opt.cli`` reports it as one line too)."""
+from gcpgp_opt.errors import UserError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

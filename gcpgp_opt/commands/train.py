@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
 import shlex
 import time
 from pathlib import Path
@@ -77,19 +76,8 @@ def command_line(args: argparse.Namespace) -> str:
     return shlex.join(parts)
 
 
-def split_scenarios(num: int, val_fraction: float, seed: int) -> tuple[list[int], list[int]]:
-    """(train indices, val indices): a seeded split by scenario (>= 1 val scenario when num >= 2)."""
-    import numpy as np
-
-    if not 0.0 <= val_fraction < 1.0:
-        raise ValueError(f"--val-fraction must be in [0, 1), got {val_fraction}")
-    order = np.random.default_rng([seed, 7]).permutation(num)
-    n_val = 0 if val_fraction == 0 or num < 2 else max(1, int(math.ceil(val_fraction * num)))
-    return sorted(order[n_val:].tolist()), sorted(order[:n_val].tolist())
-
-
 def run(args: argparse.Namespace) -> int:
-    from gcpgp_opt.cli import UserError
+    from gcpgp_opt.errors import UserError
 
     for name in ("num_scenarios", "workers", "threads", "every"):
         if getattr(args, name) < 1:
@@ -98,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
 
     from gcpgp_opt.config import load_config
     from gcpgp_opt.predict.checkpoint import CheckpointMeta
-    from gcpgp_opt.predict.dataset import PGPDataset, RandomFlip, make_loader
+    from gcpgp_opt.predict.dataset import PGPDataset, RandomFlip, make_loader, split_scenarios
     from gcpgp_opt.predict.features import FeatureConfig
     from gcpgp_opt.predict.model import PGPModel, count_parameters
     from gcpgp_opt.predict.train import PGPFileConfig, fit, warm_start

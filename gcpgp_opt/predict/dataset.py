@@ -1,4 +1,5 @@
-"""PGP training data: samples from scenarios, an on-disk npz cache, flip augmentation, seeded loaders.
+"""Training data: samples from scenarios, an on-disk npz cache, flip augmentation, seeded loaders, the seeded
+train / validation split by scenario (shared by the PGP and Urban Driver trainers).
 
 Cache layout (``build_or_load_cache``)::
 
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -74,6 +76,15 @@ def scenario_samples(
         except FeatureError as exc:
             skipped.append((it, str(exc)))
     return samples, its, skipped
+
+
+def split_scenarios(num: int, val_fraction: float, seed: int) -> tuple[list[int], list[int]]:
+    """(train indices, val indices): a seeded split by scenario (>= 1 val scenario when num >= 2)."""
+    if not 0.0 <= val_fraction < 1.0:
+        raise ValueError(f"--val-fraction must be in [0, 1), got {val_fraction}")
+    order = np.random.default_rng([seed, 7]).permutation(num)
+    n_val = 0 if val_fraction == 0 or num < 2 else max(1, int(math.ceil(val_fraction * num)))
+    return sorted(order[n_val:].tolist()), sorted(order[:n_val].tolist())
 
 
 def scenario_fingerprint(scenario: Scenario) -> str:

@@ -1487,8 +1487,8 @@ def load_suite_dir(path: str | os.PathLike[str], num: int) -> tuple[list[Scenari
 
 
 def _train(args: argparse.Namespace, argv: Sequence[str]) -> int:
-    from gcpgp_opt.commands.train import split_scenarios
     from gcpgp_opt.errors import UserError
+    from gcpgp_opt.predict.dataset import split_scenarios
     from gcpgp_opt.scenarios.suite import load_suite
 
     if args.seed == 0:
