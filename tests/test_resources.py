@@ -34,7 +34,8 @@ def test_every_default_path_comes_from_the_resolver() -> None:
     from gcpgp_opt import config
     from gcpgp_opt.commands import train
     from gcpgp_opt.opt.config import DEFAULT_CONFIG_PATH, load_opt_config
-    from gcpgp_opt.predict import planners, urban_driver
+    from gcpgp_opt.predict import planners
+    from gcpgp_opt.predict.urban_driver import planner as urban_driver
 
     assert config.CONFIG_DIR == resources.CONFIG_DIR
     assert DEFAULT_CONFIG_PATH == resources.config_path("gcpgp_opt.yaml")

@@ -13,21 +13,27 @@ import torch
 from gcpgp_opt.maps.lane_graph import LaneGraph
 from gcpgp_opt.planners.base import PlannerInitialization, PlannerInput
 from gcpgp_opt.planners.registry import build_planner
-from gcpgp_opt.predict import urban_driver as ud
 from gcpgp_opt.predict.checkpoint import CheckpointError, CheckpointMeta
+from gcpgp_opt.predict.urban_driver import checkpoint as udk
+from gcpgp_opt.predict.urban_driver import config as udc
+from gcpgp_opt.predict.urban_driver import features as udf
+from gcpgp_opt.predict.urban_driver import loss as udl
+from gcpgp_opt.predict.urban_driver import model as udm
+from gcpgp_opt.predict.urban_driver import planner as udp
+from gcpgp_opt.predict.urban_driver import train as udt
 from gcpgp_opt.scenarios.scenario import Scenario
 from gcpgp_opt.sim.simulator import check_trajectory
 from gcpgp_opt.types import AgentTracks, EgoStates, TrafficLightStatus
 
-TINY = ud.UrbanDriverConfig(embedding_dim=32, mlp_hidden=64, num_heads=4)
-FCFG = ud.UrbanDriverFeatureConfig()
+TINY = udc.UrbanDriverConfig(embedding_dim=32, mlp_hidden=64, num_heads=4)
+FCFG = udc.UrbanDriverFeatureConfig()
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
-def _feats(scenario: Scenario, iteration: int, config: ud.UrbanDriverFeatureConfig = FCFG) -> ud.UrbanDriverFeatures:
-    return ud.features_from_scenario(scenario, iteration, config)
+def _feats(scenario: Scenario, iteration: int, config: udc.UrbanDriverFeatureConfig = FCFG) -> udf.UrbanDriverFeatures:
+    return udf.features_from_scenario(scenario, iteration, config)
 
 
 def planner_input(scenario: Scenario, iteration: int, ego: EgoStates | None = None) -> PlannerInput:
@@ -44,7 +50,7 @@ def planner_input(scenario: Scenario, iteration: int, ego: EgoStates | None = No
     return PlannerInput(iteration, iteration * 0.1, hist, agents, scenario.traffic_lights.at(k))
 
 
-def _layer(f: ud.UrbanDriverFeatures, t: ud.PolylineType) -> tuple[np.ndarray, np.ndarray]:
+def _layer(f: udf.UrbanDriverFeatures, t: udc.PolylineType) -> tuple[np.ndarray, np.ndarray]:
     sl = f.map_types == int(t)
     return f.map[0, sl], f.map_valid[0, sl]
 
@@ -54,8 +60,8 @@ def _layer(f: ud.UrbanDriverFeatures, t: ud.PolylineType) -> tuple[np.ndarray, n
     ("name", "target"), [("urban-driver", 2_222_384), ("urban-driver-520k", 520_000), ("urban-driver-150k", 150_000)]
 )
 def test_preset_parameter_counts(name: str, target: int) -> None:
-    cfg = ud.PRESETS[name]
-    n = ud.count_parameters(ud.build_model(cfg))
+    cfg = udc.PRESETS[name]
+    n = udm.count_parameters(udm.build_model(cfg))
     print(f"{name}: {n:,} parameters (d={cfg.embedding_dim}, h={cfg.mlp_hidden})")
     assert n == cfg.expected_parameters
     assert abs(n - target) <= 0.1 * target
@@ -65,13 +71,13 @@ def test_preset_parameter_counts(name: str, target: int) -> None:
 
 def test_config_validation() -> None:
     with pytest.raises(ValueError, match="num_heads"):
-        ud.UrbanDriverConfig(embedding_dim=30, num_heads=8)
+        udc.UrbanDriverConfig(embedding_dim=30, num_heads=8)
     with pytest.raises(ValueError, match="num_future_poses"):
-        ud.UrbanDriverConfig(num_future_poses=12)
+        udc.UrbanDriverConfig(num_future_poses=12)
     with pytest.raises(ValueError, match="past_num_poses"):
-        ud.UrbanDriverFeatureConfig(past_num_poses=20)
+        udc.UrbanDriverFeatureConfig(past_num_poses=20)
     with pytest.raises(ValueError):
-        ud.UrbanDriverTrainConfig(xy_loss="huber")
+        udt.UrbanDriverTrainConfig(xy_loss="huber")
 
 
 # ------------------------------------------------------------------ features
@@ -80,7 +86,7 @@ def test_feature_shapes_and_layout(small_scenario: Scenario) -> None:
     assert f.ego.shape == (1, 20, 8) and f.agents.shape == (1, 30, 20, 8) and f.map.shape == (1, 160, 20, 8)
     assert f.num_polylines == 191
     types = f.polyline_types()
-    assert types[0] == ud.PolylineType.EGO and np.all(types[1:31] == ud.PolylineType.VEHICLE)
+    assert types[0] == udc.PolylineType.EGO and np.all(types[1:31] == udc.PolylineType.VEHICLE)
     assert list(np.bincount(f.map_types, minlength=11)[[4, 5, 6, 7, 8, 9]]) == [30, 30, 30, 20, 20, 30]
 
 
@@ -115,7 +121,7 @@ def test_map_elements_inside_radius_and_clipped(small_scenario: Scenario) -> Non
     f = _feats(small_scenario, 0)  # ego at x = 26, y = 0, heading 0
     pts = f.map[0][f.map_valid[0]]
     assert np.hypot(pts[:, 0], pts[:, 1]).max() <= FCFG.map_radius_m + FCFG.densify_step_m + 1e-4
-    lanes, lv = _layer(f, ud.PolylineType.LANE)
+    lanes, lv = _layer(f, udc.PolylineType.LANE)
     assert np.all(lv.all(-1) | ~lv.any(-1))  # a selected element has all 20 points
     # A0, B0 (x 0..50), A1, B1, R (start at x = 50, 24 m ahead); not A2/B2 (44 m), S (starts 35.4 m away), Z
     assert lv.any(-1).sum() == 5
@@ -125,7 +131,7 @@ def test_map_elements_inside_radius_and_clipped(small_scenario: Scenario) -> Non
     assert np.allclose(np.diff(lanes[0, :, 0]), 50.0 / 19, atol=1e-4)  # 20 points evenly by arc length
     # clipping: at the last iteration (ego x = 49.2) A2 (x 70 .. 120) is cut at the radius (+ one step)
     g = _feats(small_scenario, small_scenario.num_iterations - 1)
-    gl, gv = _layer(g, ud.PolylineType.LANE)
+    gl, gv = _layer(g, udc.PolylineType.LANE)
     a2 = np.flatnonzero(gv.any(-1) & np.isclose(gl[:, 0, 1], 0.0, atol=1e-6) & np.isclose(gl[:, 0, 0], 20.8, atol=1e-3))
     assert len(a2) == 1
     assert 35.0 - 1e-4 <= gl[a2[0], -1, 0] <= 35.0 + FCFG.densify_step_m + 1e-4
@@ -135,7 +141,7 @@ def test_map_elements_inside_radius_and_clipped(small_scenario: Scenario) -> Non
 def test_stop_line_radius_threshold(small_scenario: Scenario, radius: float, present: bool) -> None:
     # the stop polygon spans x = 49.5 .. 50 around y = 0; the ego (x = 26) is 23.5 m from it
     f = _feats(small_scenario, 0, dataclasses.replace(FCFG, map_radius_m=radius))
-    pts, v = _layer(f, ud.PolylineType.STOP_LINE)
+    pts, v = _layer(f, udc.PolylineType.STOP_LINE)
     assert v.any(-1).sum() == int(present)
     if present:
         assert np.isclose(pts[0, :, 0].min(), 23.5, atol=0.6)
@@ -145,14 +151,14 @@ def test_stop_line_radius_threshold(small_scenario: Scenario, radius: float, pre
 def test_crosswalk_radius_threshold(small_scenario: Scenario, radius: float, present: bool) -> None:
     # the crosswalk spans x = 72 .. 75: 46 m ahead of the ego at iteration 0
     f = _feats(small_scenario, 0, dataclasses.replace(FCFG, map_radius_m=radius))
-    _, v = _layer(f, ud.PolylineType.CROSSWALK)
+    _, v = _layer(f, udc.PolylineType.CROSSWALK)
     assert v.any(-1).sum() == int(present)
 
 
 @pytest.mark.parametrize(("iteration", "status"), [(5, TrafficLightStatus.RED), (25, TrafficLightStatus.GREEN)])
 def test_traffic_light_one_hot(small_scenario: Scenario, iteration: int, status: TrafficLightStatus) -> None:
     f = _feats(small_scenario, iteration)  # red for the first second, then green (A1 and R signalised)
-    lanes, lv = _layer(f, ud.PolylineType.LANE)
+    lanes, lv = _layer(f, udc.PolylineType.LANE)
     sel = lanes[lv.any(-1)]
     onehot = sel[:, 0, 2:6]
     assert np.all(onehot.sum(-1) == 1.0) and np.all(sel[..., 6:] == 0.0)
@@ -167,8 +173,8 @@ def test_traffic_light_one_hot(small_scenario: Scenario, iteration: int, status:
 
 def test_route_lanes(small_scenario: Scenario) -> None:
     f = _feats(small_scenario, 25)  # ego at x = 46: A0 B0 A1 B1 R A2 B2 S within 35 m
-    route, rv = _layer(f, ud.PolylineType.ROUTE_LANES)
-    _, lv = _layer(f, ud.PolylineType.LANE)
+    route, rv = _layer(f, udc.PolylineType.ROUTE_LANES)
+    _, lv = _layer(f, udc.PolylineType.LANE)
     assert lv.any(-1).sum() == 8
     # route roadblocks in -> cs -> out: A0, B0, A1, B1, A2, B2 (not the right turn R nor S)
     assert rv.any(-1).sum() == 6
@@ -193,45 +199,45 @@ def test_feature_errors(small_scenario: Scenario, small_lane_graph: LaneGraph) -
     far = EgoStates.from_kinematics(
         inp.ego_history.time_s, inp.ego_history.x, inp.ego_history.y + 500.0, inp.ego_history.heading, np.full(21, 8.0)
     )
-    with pytest.raises(ud.UrbanDriverFeatureError, match="no lane within 35 m"):
-        ud.build_features(small_lane_graph, small_scenario.route, far, inp.agent_history, {}, FCFG)
-    with pytest.raises(ud.UrbanDriverFeatureError, match="empty"):
-        ud.build_features(
+    with pytest.raises(udf.UrbanDriverFeatureError, match="no lane within 35 m"):
+        udf.build_features(small_lane_graph, small_scenario.route, far, inp.agent_history, {}, FCFG)
+    with pytest.raises(udf.UrbanDriverFeatureError, match="empty"):
+        udf.build_features(
             small_lane_graph, small_scenario.route, inp.ego_history.slice(slice(0, 0)), inp.agent_history, {}, FCFG
         )
-    with pytest.raises(ud.UrbanDriverFeatureError, match="time axis"):
-        ud.build_features(
+    with pytest.raises(udf.UrbanDriverFeatureError, match="time axis"):
+        udf.build_features(
             small_lane_graph, small_scenario.route, inp.ego_history.slice(slice(1, None)), inp.agent_history, {}, FCFG
         )
     other = LaneGraph(lanes=dict(small_lane_graph.lanes), map_id="other")
-    cache = ud.MapPolylineCache.build(other, FCFG.densify_step_m)
-    with pytest.raises(ud.UrbanDriverFeatureError, match="does not belong"):
-        ud.build_features(small_lane_graph, small_scenario.route, inp.ego_history, inp.agent_history, {}, FCFG, cache)
+    cache = udf.MapPolylineCache.build(other, FCFG.densify_step_m)
+    with pytest.raises(udf.UrbanDriverFeatureError, match="does not belong"):
+        udf.build_features(small_lane_graph, small_scenario.route, inp.ego_history, inp.agent_history, {}, FCFG, cache)
 
 
 def test_features_concatenate_select_and_save(small_scenario: Scenario, tmp_path: Path) -> None:
     a, b = _feats(small_scenario, 0), _feats(small_scenario, 10)
-    ab = ud.UrbanDriverFeatures.concatenate([a, b])
+    ab = udf.UrbanDriverFeatures.concatenate([a, b])
     assert ab.batch_size == 2 and np.array_equal(ab.select([1]).map, b.map)
     ab.save(tmp_path / "f.npz")
-    back = ud.UrbanDriverFeatures.load(tmp_path / "f.npz")
+    back = udf.UrbanDriverFeatures.load(tmp_path / "f.npz")
     assert all(np.array_equal(getattr(back, f.name), getattr(ab, f.name)) for f in dataclasses.fields(ab))
 
 
 def test_build_dataset_cache(small_scenario: Scenario, tmp_path: Path) -> None:
-    d1, info = ud.build_dataset([small_scenario], FCFG, every=10, cache_dir=tmp_path)
+    d1, info = udt.build_dataset([small_scenario], FCFG, every=10, cache_dir=tmp_path)
     assert d1.batch_size == 3 and info.num_samples == 3 and not info.skipped
     assert len(list(tmp_path.glob("ud-*.npz"))) == 1
-    d2, _ = ud.build_dataset([small_scenario], FCFG, every=10, cache_dir=tmp_path)
+    d2, _ = udt.build_dataset([small_scenario], FCFG, every=10, cache_dir=tmp_path)
     assert np.array_equal(d1.map, d2.map) and np.array_equal(d1.target, d2.target)
 
 
 # ------------------------------------------------------------------ network
 def test_init_is_seeded_and_leaves_global_rng_alone(small_scenario: Scenario) -> None:
     state = torch.random.get_rng_state()
-    m1 = ud.init_model(TINY, torch.Generator().manual_seed(3))
-    m2 = ud.init_model(TINY, torch.Generator().manual_seed(3))
-    m3 = ud.init_model(TINY, torch.Generator().manual_seed(4))
+    m1 = udm.init_model(TINY, torch.Generator().manual_seed(3))
+    m2 = udm.init_model(TINY, torch.Generator().manual_seed(3))
+    m3 = udm.init_model(TINY, torch.Generator().manual_seed(4))
     assert torch.equal(torch.random.get_rng_state(), state)
     b = _feats(small_scenario, 0).to_torch()
     with torch.no_grad():
@@ -240,9 +246,9 @@ def test_init_is_seeded_and_leaves_global_rng_alone(small_scenario: Scenario) ->
 
 
 def test_batched_forward_equals_single_and_ignores_padding(small_scenario: Scenario) -> None:
-    model = ud.init_model(TINY, torch.Generator().manual_seed(0)).eval()
+    model = udm.init_model(TINY, torch.Generator().manual_seed(0)).eval()
     a, b = _feats(small_scenario, 0), _feats(small_scenario, 12)
-    ab = ud.UrbanDriverFeatures.concatenate([a, b])
+    ab = udf.UrbanDriverFeatures.concatenate([a, b])
     with torch.no_grad():
         out = model(ab.to_torch())
         oa, ob = model(a.to_torch()), model(b.to_torch())
@@ -264,23 +270,23 @@ def test_loss_masks_invalid_targets(small_scenario: Scenario) -> None:
     b = _feats(small_scenario, small_scenario.num_iterations - 1).to_torch()  # 4 of 16 targets valid
     pred = b.target.clone()
     pred[:, 4:] += 100.0  # errors only at invalid poses
-    res = ud.imitation_loss(pred, b)
+    res = udl.imitation_loss(pred, b)
     assert float(res["loss"]) == pytest.approx(0.0, abs=1e-6) and float(res["fde"]) == pytest.approx(0.0, abs=1e-5)
     pred[:, 0, 0] += 2.0
-    res = ud.imitation_loss(pred, b, xy_loss="l1")
+    res = udl.imitation_loss(pred, b, xy_loss="l1")
     assert float(res["xy"]) == pytest.approx(2.0 / 2 / 4, rel=1e-5)  # mean over x, y and the 4 valid poses
     # heading error is wrapped: 2 pi - 0.1 counts as 0.1
     pred2 = b.target.clone()
     pred2[:, :4, 2] += 2 * np.pi - 0.1
-    assert float(ud.imitation_loss(pred2, b)["heading"]) == pytest.approx(0.1, abs=1e-4)
+    assert float(udl.imitation_loss(pred2, b)["heading"]) == pytest.approx(0.1, abs=1e-4)
 
 
 def test_tiny_overfit_and_deterministic_fit(small_scenario: Scenario, tmp_path: Path) -> None:
-    data, _ = ud.build_dataset([small_scenario], FCFG, every=10)
-    cfg = ud.UrbanDriverTrainConfig(max_steps=120, batch_size=3, lr=3e-3, eval_every=60, agent_dropout=0.0)
-    model = ud.init_model(TINY, torch.Generator().manual_seed(0))
-    before = ud.evaluate(model, data)["ade"]
-    res = ud.fit(model, FCFG, data, data, cfg, tmp_path / "a", CheckpointMeta(variant="tiny"), log=lambda _: None)
+    data, _ = udt.build_dataset([small_scenario], FCFG, every=10)
+    cfg = udt.UrbanDriverTrainConfig(max_steps=120, batch_size=3, lr=3e-3, eval_every=60, agent_dropout=0.0)
+    model = udm.init_model(TINY, torch.Generator().manual_seed(0))
+    before = udt.evaluate(model, data)["ade"]
+    res = udt.fit(model, FCFG, data, data, cfg, tmp_path / "a", CheckpointMeta(variant="tiny"), log=lambda _: None)
     assert res.steps == 120 and (tmp_path / "a" / "model.pt").is_file() and (tmp_path / "a" / "metrics.csv").is_file()
     print(f"overfit: val ADE {before:.2f} m -> {res.best_val_ade:.2f} m")
     assert res.best_val_ade < 0.2 * before
@@ -288,8 +294,8 @@ def test_tiny_overfit_and_deterministic_fit(small_scenario: Scenario, tmp_path: 
     cfg2 = dataclasses.replace(cfg, max_steps=5, eval_every=5, agent_dropout=0.3)
     ws = []
     for run in ("b", "c"):
-        m = ud.init_model(TINY, torch.Generator().manual_seed(0))
-        ud.fit(m, FCFG, data, None, cfg2, tmp_path / run, CheckpointMeta(), log=lambda _: None)
+        m = udm.init_model(TINY, torch.Generator().manual_seed(0))
+        udt.fit(m, FCFG, data, None, cfg2, tmp_path / run, CheckpointMeta(), log=lambda _: None)
         ws.append(torch.cat([p.detach().flatten() for p in m.parameters()]))
     assert torch.equal(ws[0], ws[1])
 
@@ -297,22 +303,22 @@ def test_tiny_overfit_and_deterministic_fit(small_scenario: Scenario, tmp_path: 
 # ------------------------------------------------------------------ checkpoints
 @pytest.fixture(scope="module")
 def ckpt_150k(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    model = ud.init_model(ud.PRESETS["urban-driver-150k"], torch.Generator().manual_seed(0))
+    model = udm.init_model(udc.PRESETS["urban-driver-150k"], torch.Generator().manual_seed(0))
     path = tmp_path_factory.mktemp("ud") / "model.pt"
-    ud.save_checkpoint(path, model, FCFG, CheckpointMeta(variant="urban-driver-150k", data_seed=1000))
+    udk.save_checkpoint(path, model, FCFG, CheckpointMeta(variant="urban-driver-150k", data_seed=1000))
     return path
 
 
 def test_checkpoint_round_trip_and_float16(small_scenario: Scenario, tmp_path: Path, ckpt_150k: Path) -> None:
-    ck = ud.load_checkpoint(ckpt_150k, expected_model_config=ud.PRESETS["urban-driver-150k"])
+    ck = udk.load_checkpoint(ckpt_150k, expected_model_config=udc.PRESETS["urban-driver-150k"])
     assert ck.meta.data_seed == 1000 and ck.meta.num_parameters == 150_128 and ck.feature_config == FCFG
-    ref = ud.init_model(ud.PRESETS["urban-driver-150k"], torch.Generator().manual_seed(0)).eval()
+    ref = udm.init_model(udc.PRESETS["urban-driver-150k"], torch.Generator().manual_seed(0)).eval()
     b = _feats(small_scenario, 0).to_torch()
     with torch.no_grad():
         assert torch.equal(ck.model(b), ref(b))
-    half = ud.save_checkpoint(tmp_path / "h.pt", ref, FCFG, CheckpointMeta(), storage_dtype="float16")
+    half = udk.save_checkpoint(tmp_path / "h.pt", ref, FCFG, CheckpointMeta(), storage_dtype="float16")
     assert half.stat().st_size < 0.6 * ckpt_150k.stat().st_size
-    hk = ud.load_checkpoint(half)
+    hk = udk.load_checkpoint(half)
     assert all(p.dtype == torch.float32 for p in hk.model.parameters())
     with torch.no_grad():
         assert torch.allclose(hk.model(b), ref(b), atol=0.05, rtol=0.01)
@@ -320,25 +326,25 @@ def test_checkpoint_round_trip_and_float16(small_scenario: Scenario, tmp_path: P
 
 def test_checkpoint_mismatch_errors(tmp_path: Path, ckpt_150k: Path) -> None:
     with pytest.raises(CheckpointError, match="model config mismatch in embedding_dim, mlp_hidden"):
-        ud.load_checkpoint(ckpt_150k, expected_model_config=ud.PRESETS["urban-driver"])
+        udk.load_checkpoint(ckpt_150k, expected_model_config=udc.PRESETS["urban-driver"])
     with pytest.raises(CheckpointError, match="feature config mismatch in map_radius_m"):
-        ud.load_checkpoint(ckpt_150k, expected_feature_config=dataclasses.replace(FCFG, map_radius_m=50.0))
+        udk.load_checkpoint(ckpt_150k, expected_feature_config=dataclasses.replace(FCFG, map_radius_m=50.0))
     payload = torch.load(ckpt_150k, weights_only=True)
     payload["feature_version"] = "urban-driver-features-v0-old"
     torch.save(payload, tmp_path / "old.pt")
     with pytest.raises(CheckpointError, match="feature version"):
-        ud.load_checkpoint(tmp_path / "old.pt")
+        udk.load_checkpoint(tmp_path / "old.pt")
     payload["format"] = "gcpgp-opt-pgp-checkpoint-v1"
     torch.save(payload, tmp_path / "pgp.pt")
     with pytest.raises(CheckpointError, match="not a gcpgp-opt-urban-driver"):
-        ud.load_checkpoint(tmp_path / "pgp.pt")
+        udk.load_checkpoint(tmp_path / "pgp.pt")
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(CheckpointError, match="not a readable"):
-        ud.load_checkpoint(tmp_path / "junk.pt")
+        udk.load_checkpoint(tmp_path / "junk.pt")
     with pytest.raises(FileNotFoundError):
-        ud.load_checkpoint(tmp_path / "missing.pt")
+        udk.load_checkpoint(tmp_path / "missing.pt")
     with pytest.raises(CheckpointError):  # the registry factory checks the preset
-        ud.make_urban_driver(checkpoint=str(ckpt_150k))
+        udp.make_urban_driver(checkpoint=str(ckpt_150k))
 
 
 # ------------------------------------------------------------------ planner
@@ -348,7 +354,7 @@ def _init(s: Scenario) -> PlannerInitialization:
 
 def test_planner_output_is_valid_trajectory(small_scenario: Scenario, ckpt_150k: Path) -> None:
     planner = build_planner("urban-driver-150k", checkpoint=str(ckpt_150k), seed=0)
-    assert isinstance(planner, ud.UrbanDriverPlanner) and planner.name == "urban-driver-150k"
+    assert isinstance(planner, udp.UrbanDriverPlanner) and planner.name == "urban-driver-150k"
     planner.initialize(_init(small_scenario))
     inp = planner_input(small_scenario, 4)
     traj = planner.compute_planner_trajectory(inp)
@@ -361,7 +367,7 @@ def test_planner_output_is_valid_trajectory(small_scenario: Scenario, ckpt_150k:
     assert rep["time_ms.features"] > 0 and rep["time_ms.model"] > 0
     # the model's waypoints are what the trajectory passes through (0.5 s -> index 5)
     pred = planner.predict(planner.features(inp))
-    xy = ud.ego_to_map(pred[:, :2], float(ego.x[0]), float(ego.y[0]), float(ego.heading[0]))
+    xy = udp.ego_to_map(pred[:, :2], float(ego.x[0]), float(ego.y[0]), float(ego.heading[0]))
     assert np.allclose(np.stack([traj.x[5::5][:16], traj.y[5::5][:16]], -1), xy, atol=1e-6)
     # deterministic
     traj2 = planner.compute_planner_trajectory(inp)
@@ -369,7 +375,7 @@ def test_planner_output_is_valid_trajectory(small_scenario: Scenario, ckpt_150k:
 
 
 def test_planner_feature_fallback(small_scenario: Scenario, ckpt_150k: Path) -> None:
-    planner = ud.make_urban_driver_150k(checkpoint=str(ckpt_150k))
+    planner = udp.make_urban_driver_150k(checkpoint=str(ckpt_150k))
     planner.initialize(_init(small_scenario))
     inp = planner_input(small_scenario, 3)
     h = inp.ego_history
@@ -381,7 +387,7 @@ def test_planner_feature_fallback(small_scenario: Scenario, ckpt_150k: Path) -> 
 
 
 def test_planner_model_fallback(small_scenario: Scenario, ckpt_150k: Path) -> None:
-    planner = ud.make_urban_driver_150k(checkpoint=str(ckpt_150k))
+    planner = udp.make_urban_driver_150k(checkpoint=str(ckpt_150k))
     with torch.no_grad():
         last = planner.model.head[-1]
         assert isinstance(last, torch.nn.Linear)
@@ -397,21 +403,21 @@ def test_planner_model_fallback(small_scenario: Scenario, ckpt_150k: Path) -> No
 
 
 def test_planner_requires_initialize(small_scenario: Scenario, ckpt_150k: Path) -> None:
-    planner = ud.make_urban_driver_150k(checkpoint=str(ckpt_150k))
+    planner = udp.make_urban_driver_150k(checkpoint=str(ckpt_150k))
     with pytest.raises(RuntimeError, match="initialize"):
         planner.compute_planner_trajectory(planner_input(small_scenario, 0))
 
 
-@pytest.mark.parametrize("name", sorted(ud.PRESETS))
+@pytest.mark.parametrize("name", sorted(udc.PRESETS))
 def test_committed_checkpoints_load_and_plan(name: str, small_scenario: Scenario) -> None:
-    path = ud.CHECKPOINT_DIR / name / "model.pt"
+    path = udp.CHECKPOINT_DIR / name / "model.pt"
     if not path.is_file():
         pytest.skip(f"{path} not trained")
     assert path.stat().st_size < 10 * 2**20
     planner = build_planner(name)  # default checkpoint path, preset config checked
     assert all(p.dtype == torch.float32 for p in planner.model.parameters())  # type: ignore[attr-defined]
-    ck = ud.load_checkpoint(path)
-    assert ck.meta.data_seed != 0 and ck.meta.num_parameters == ud.PRESETS[name].expected_parameters
+    ck = udk.load_checkpoint(path)
+    assert ck.meta.data_seed != 0 and ck.meta.num_parameters == udc.PRESETS[name].expected_parameters
     planner.initialize(_init(small_scenario))
     traj = planner.compute_planner_trajectory(planner_input(small_scenario, 2))
     assert check_trajectory(traj) is None and planner.step_report()["fallback.model"] == 0.0

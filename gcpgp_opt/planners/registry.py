@@ -90,9 +90,9 @@ _BUILTIN: dict[str, str] = {
     "soft-mask": "gcpgp_opt.predict.planners:make_soft_mask",
     "hard-mask-train": "gcpgp_opt.predict.planners:make_hard_mask_train",
     "gcpgp-opt": "gcpgp_opt.opt.planner:make_gcpgp_opt",
-    "urban-driver": "gcpgp_opt.predict.urban_driver:make_urban_driver",
-    "urban-driver-520k": "gcpgp_opt.predict.urban_driver:make_urban_driver_520k",
-    "urban-driver-150k": "gcpgp_opt.predict.urban_driver:make_urban_driver_150k",
+    "urban-driver": "gcpgp_opt.predict.urban_driver.planner:make_urban_driver",
+    "urban-driver-520k": "gcpgp_opt.predict.urban_driver.planner:make_urban_driver_520k",
+    "urban-driver-150k": "gcpgp_opt.predict.urban_driver.planner:make_urban_driver_150k",
 }
 
 
