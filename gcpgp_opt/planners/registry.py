@@ -9,7 +9,7 @@ the path as their config object).
 from __future__ import annotations
 
 import importlib
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from gcpgp_opt.planners.base import AbstractPlanner
@@ -49,12 +49,26 @@ def available_planners() -> list[str]:
     return sorted(_REGISTRY)
 
 
-def build_planner(name: str, **options: Any) -> AbstractPlanner:
+def build_planner(name: str, *, overrides: Mapping[str, Any] | None = None, **options: Any) -> AbstractPlanner:
     """A fresh planner instance by registry name.
+
+    Args:
+        name: a registry name (:func:`available_planners`).
+        overrides: settings of the planner, as nested mappings or dotted keys (gcpgp-opt:
+            ``{"cost": {"weights": {"progress": 6.0}}}`` or ``{"cost.weights.progress": 6.0}``, any key of
+            ``configs/gcpgp_opt.yaml``); the same as passing them as keyword options.
+        **options: the factory's options, e.g. ``config=<YAML path>`` for the planners of
+            :func:`takes_config_file`.
 
     Raises:
         KeyError: unknown name (the message lists the known names).
+        ValueError: a key given both in ``overrides`` and as a keyword option.
     """
+    if overrides:
+        both = sorted(set(overrides) & set(options))
+        if both:
+            raise ValueError(f"build_planner: {', '.join(both)} given both in overrides and as an option")
+        options = {**options, **overrides}
     _ensure_builtin()
     if name not in _REGISTRY:
         raise KeyError(f"unknown planner {name!r}; known planners: {', '.join(sorted(_REGISTRY))}")
