@@ -1126,6 +1126,9 @@ def _simulate(
                 ped_valid[:, kr] = (ped_state == 1) | (ped_state == 2)
 
         # ---- lane changes (after recording the pre-step state)
+        veh = _Vehicles(
+            pid, s, v, length, front_off, rear_off, occ_lane, occ_pos, s0g, t_h, a_max, b_comf, v0, a_cmd, is_ego
+        )
         if any_lc:
             lc_done = in_lc & (np.abs(dlat) < 0.3)
             src_pid[lc_done] = -1
@@ -1133,26 +1136,7 @@ def _simulate(
             blend_over = (F["lc_len"] > 0) & (s > F["lc_s0"] + F["lc_len"])
             F["lc_len"][blend_over] = 0.0
         if ego.lane_change_to is not None and ego_lc_k < 0 and t_rel[k] >= ego.lane_change_after_s and v[0] > 3.0:
-            ok = _lane_change_ok(
-                paths,
-                lc_pid,
-                0,
-                pid,
-                s,
-                v,
-                length,
-                front_off,
-                rear_off,
-                occ_lane,
-                occ_pos,
-                s0g,
-                t_h,
-                a_max,
-                b_comf,
-                v0,
-                ego_follow_decel=1.5,
-                strict=True,
-            )
+            ok = _lane_change_ok(paths, lc_pid, 0, veh, ego_follow_decel=1.5, strict=True)
             lc_waiting = ok is None
             if ok is not None:
                 s_t = ok
@@ -1193,27 +1177,7 @@ def _simulate(
                 if nb is None or nb not in full_of:
                     continue
                 tp = full_of[nb]
-                res = _mobil(
-                    paths,
-                    tp,
-                    i,
-                    pid,
-                    s,
-                    v,
-                    length,
-                    front_off,
-                    rear_off,
-                    occ_lane,
-                    occ_pos,
-                    s0g,
-                    t_h,
-                    a_max,
-                    b_comf,
-                    v0,
-                    a_cmd,
-                    is_ego,
-                    bias=0.1 if sgn < 0 else 0.0,
-                )
+                res = _mobil(paths, tp, i, veh, bias=0.1 if sgn < 0 else 0.0)
                 if res is not None and (best is None or res[1] > best[1]):
                     best = (tp, res[1], res[0], sgn, float(g.lanes[nb].width))
             if best is not None:
@@ -1349,22 +1313,44 @@ def _target_s(paths: PathTable, tp: int, i: int, pid: np.ndarray, s: np.ndarray)
     return None
 
 
-def _gaps_on(
-    paths: PathTable,
-    tp: int,
-    i: int,
-    s_t: float,
-    length: np.ndarray,
-    front_off: np.ndarray,
-    rear_off: np.ndarray,
-    occ_lane: np.ndarray,
-    occ_pos: np.ndarray,
-    v: np.ndarray,
-) -> tuple[float, float, int, float]:
+@dataclass(frozen=True)
+class _Vehicles:
+    """The per-vehicle arrays (N,) of one step that the lane-change decisions read (index 0 is the ego).
+
+    The arrays are the simulation's own (not copies): a lane change written into ``pid`` / ``s`` is seen by the
+    next decision of the same step.
+    """
+
+    pid: np.ndarray  # path index
+    s: np.ndarray  # [m] arc length on the path
+    v: np.ndarray  # [m/s]
+    length: np.ndarray  # [m]
+    front_off: np.ndarray  # [m] rear axle -> front bumper
+    rear_off: np.ndarray  # [m] rear axle -> rear bumper
+    occ_lane: np.ndarray  # (N, P) lane of every occupancy point (P = 2 or 4; sentinel lanes are absent)
+    occ_pos: np.ndarray  # (N, P) [m] rear position of every occupancy point on its lane
+    s0g: np.ndarray  # [m] IDM standstill gap
+    t_h: np.ndarray  # [s] IDM time headway
+    a_max: np.ndarray  # [m/s^2] IDM maximum acceleration
+    b_comf: np.ndarray  # [m/s^2] IDM comfortable deceleration
+    v0: np.ndarray  # [m/s] desired speed
+    a_cmd: np.ndarray  # [m/s^2] this step's commanded acceleration
+    is_ego: np.ndarray  # bool
+
+
+def _gaps_on(paths: PathTable, tp: int, i: int, s_t: float, veh: _Vehicles) -> tuple[float, float, int, float]:
     """(gap to new leader, leader speed, new follower index or -1, gap of the new follower) on path tp.
 
-    ``occ_lane``/``occ_pos`` (N, P): occupancy points of every vehicle (P = 2 or 4; sentinel lanes are absent).
+    ``veh.occ_lane`` / ``veh.occ_pos``: the occupancy points of every vehicle.
     """
+    length, front_off, rear_off, occ_lane, occ_pos, v = (
+        veh.length,
+        veh.front_off,
+        veh.rear_off,
+        veh.occ_lane,
+        veh.occ_pos,
+        veh.v,
+    )
     tab = paths.lane_off[tp]
     pos = tab[occ_lane] + occ_pos  # (N, P) rear positions of every vehicle on tp
     pos[i] = np.nan
@@ -1382,30 +1368,14 @@ def _gaps_on(
 
 
 def _lane_change_ok(
-    paths: PathTable,
-    tp: int,
-    i: int,
-    pid: np.ndarray,
-    s: np.ndarray,
-    v: np.ndarray,
-    length: np.ndarray,
-    front_off: np.ndarray,
-    rear_off: np.ndarray,
-    occ_lane: np.ndarray,
-    occ_pos: np.ndarray,
-    s0g: np.ndarray,
-    t_h: np.ndarray,
-    a_max: np.ndarray,
-    b_comf: np.ndarray,
-    v0: np.ndarray,
-    ego_follow_decel: float,
-    strict: bool,
+    paths: PathTable, tp: int, i: int, veh: _Vehicles, ego_follow_decel: float, strict: bool
 ) -> float | None:
     """Target arc length if vehicle i can safely change to path tp, else None."""
-    s_t = _target_s(paths, tp, i, pid, s)
+    v, s0g, t_h, a_max, b_comf, v0 = veh.v, veh.s0g, veh.t_h, veh.a_max, veh.b_comf, veh.v0
+    s_t = _target_s(paths, tp, i, veh.pid, veh.s)
     if s_t is None:
         return None
-    gl, vl, jf, gf = _gaps_on(paths, tp, i, s_t, length, front_off, rear_off, occ_lane, occ_pos, v)
+    gl, vl, jf, gf = _gaps_on(paths, tp, i, s_t, veh)
     # gap acceptance of a human driver: a short headway behind the new leader is accepted for a while (the
     # IDM then opens the gap gently), the new follower must not need to brake harder than ego_follow_decel
     min_lead = max(6.0, 0.5 * v[i]) if strict else 2.0
@@ -1438,30 +1408,18 @@ def _mobil(
     paths: PathTable,
     tp: int,
     i: int,
-    pid: np.ndarray,
-    s: np.ndarray,
-    v: np.ndarray,
-    length: np.ndarray,
-    front_off: np.ndarray,
-    rear_off: np.ndarray,
-    occ_lane: np.ndarray,
-    occ_pos: np.ndarray,
-    s0g: np.ndarray,
-    t_h: np.ndarray,
-    a_max: np.ndarray,
-    b_comf: np.ndarray,
-    v0: np.ndarray,
-    a_cmd: np.ndarray,
-    is_ego: np.ndarray,
+    veh: _Vehicles,
     bias: float,
     politeness: float = 0.3,
     threshold: float = 0.3,
 ) -> tuple[float, float] | None:
     """MOBIL (Kesting et al. 2007): (target s, incentive) if safe and worthwhile, else None."""
-    s_t = _target_s(paths, tp, i, pid, s)
+    v, s0g, t_h, a_max, b_comf, v0 = veh.v, veh.s0g, veh.t_h, veh.a_max, veh.b_comf, veh.v0
+    a_cmd, is_ego = veh.a_cmd, veh.is_ego
+    s_t = _target_s(paths, tp, i, veh.pid, veh.s)
     if s_t is None:
         return None
-    gl, vl, jf, gf = _gaps_on(paths, tp, i, s_t, length, front_off, rear_off, occ_lane, occ_pos, v)
+    gl, vl, jf, gf = _gaps_on(paths, tp, i, s_t, veh)
     if gl < 3.0:
         return None
     one = slice(i, i + 1)
