@@ -479,20 +479,25 @@ def simulate(
         return _simulate(smap, conflicts, ego, spec, rng, monitor, checkpoints)
 
 
-def _simulate(
-    smap: SyntheticMap,
-    conflicts: ConflictTable | None,
-    ego: EgoPlan,
-    spec: TrafficSpec,
-    rng: np.random.Generator,
-    monitor: Callable[[SimResult], None] | None,
-    checkpoints: Sequence[int],
-) -> SimResult:
+@dataclass(frozen=True)
+class _Paths:
+    """The paths vehicles drive on and what the simulation looks up on them."""
+
+    table: PathTable
+    route_choices: dict[int, list[int]]  # entry chain index -> path ids
+    full_of: dict[str, int]  # lane id -> path id of the full lane chain through it (lane-change targets)
+    ego_pid0: int  # the ego's path
+    lc_pid: int  # the ego's lane-change target path (-1: none)
+    path_conn: np.ndarray  # (n_paths,) connector index of each path (-1: none)
+    path_c0: np.ndarray  # (n_paths,) [m] arc length where that connector starts (inf: none)
+    path_c1: np.ndarray  # (n_paths,) [m] and where it ends
+
+
+def _build_paths(smap: SyntheticMap, ego: EgoPlan) -> _Paths:
+    """Every entry chain through every connector, every exit chain, the full lane chains and the ego's paths."""
     g = smap.graph
-    dt = DT_S
     paths = PathTable(g)
     conn_index = smap.connector_index
-    # -------- paths: every entry chain through every connector, every exit chain, road chains, the ego's
     route_choices: dict[int, list[int]] = {}  # entry chain index -> path ids
     for ci, chain in enumerate(smap.entry_chains):
         last = g.lanes[chain[-1]]
@@ -532,40 +537,55 @@ def _simulate(
                 off = paths.lane_off[pi, g.lane_index[lid]]
                 path_c0[pi] = off
                 path_c1[pi] = off + g.lanes[lid].length
-    n_conn = len(smap.connectors)
-    conn_rank = np.array([c.rank for c in smap.connectors] + [0], np.int64)
-    conn_stop = np.array([c.stop_kind is not None for c in smap.connectors] + [False])
-    stop_sign_kind = np.array(
-        [c.stop_kind is not None and c.stop_kind.name == "STOP_SIGN" for c in smap.connectors] + [False]
-    )
-    # pad conflict tables with a NaN row/column for "no connector"
+    return _Paths(paths, route_choices, full_of, ego_pid0, lc_pid, path_conn, path_c0, path_c1)
+
+
+@dataclass(frozen=True)
+class _ConflictTables:
+    """The connector conflict tables padded with a NaN row / column (kind: -1) for "no connector"."""
+
+    c_in: np.ndarray
+    c_out: np.ndarray
+    kind: np.ndarray
+    w_in: np.ndarray
+    w_out: np.ndarray
+    w_lo: np.ndarray
+    w_hi: np.ndarray
+
+
+def _conflict_tables(conflicts: ConflictTable | None, n_conn: int, n_crosswalks: int) -> _ConflictTables:
     if conflicts is not None and n_conn:
-        ci_tab = np.pad(conflicts.c_in, ((0, 1), (0, 1)), constant_values=np.nan)
-        co_tab = np.pad(conflicts.c_out, ((0, 1), (0, 1)), constant_values=np.nan)
-        kind_tab = np.pad(conflicts.kind, ((0, 1), (0, 1)), constant_values=-1)
-        wi_tab = np.pad(conflicts.w_in, ((0, 1), (0, 0)), constant_values=np.nan)
-        wo_tab = np.pad(conflicts.w_out, ((0, 1), (0, 0)), constant_values=np.nan)
-        wlo_tab = np.pad(conflicts.w_lo, ((0, 1), (0, 0)), constant_values=np.nan)
-        whi_tab = np.pad(conflicts.w_hi, ((0, 1), (0, 0)), constant_values=np.nan)
-    else:
-        ci_tab = co_tab = np.full((1, 1), np.nan)
-        kind_tab = np.full((1, 1), -1)
-        wi_tab = wo_tab = wlo_tab = whi_tab = np.full((1, max(len(smap.crosswalks), 1)), np.nan)
+        return _ConflictTables(
+            np.pad(conflicts.c_in, ((0, 1), (0, 1)), constant_values=np.nan),
+            np.pad(conflicts.c_out, ((0, 1), (0, 1)), constant_values=np.nan),
+            np.pad(conflicts.kind, ((0, 1), (0, 1)), constant_values=-1),
+            np.pad(conflicts.w_in, ((0, 1), (0, 0)), constant_values=np.nan),
+            np.pad(conflicts.w_out, ((0, 1), (0, 0)), constant_values=np.nan),
+            np.pad(conflicts.w_lo, ((0, 1), (0, 0)), constant_values=np.nan),
+            np.pad(conflicts.w_hi, ((0, 1), (0, 0)), constant_values=np.nan),
+        )
+    nan = np.full((1, 1), np.nan)
+    walks = np.full((1, max(n_crosswalks, 1)), np.nan)
+    return _ConflictTables(nan, nan, np.full((1, 1), -1), walks, walks, walks, walks)
 
-    k_total = spec.warmup_steps + spec.num_steps
-    t_rel = (np.arange(k_total) - spec.warmup_steps - spec.num_history) * dt  # [s] relative to iteration 0
-    if smap.signal is not None:
-        tl_all = smap.signal.status(n_conn, t_rel, spec.signal_offset_s)
-        walk_all = smap.signal.walk_allowed(len(smap.crosswalks), t_rel, spec.signal_offset_s)
-    else:
-        tl_all = np.zeros((n_conn, k_total), np.int8)
-        walk_all = np.ones((len(smap.crosswalks), k_total), bool)
-    tl_all_p = np.vstack([tl_all, np.zeros((1, k_total), np.int8)])
 
-    # -------- vehicles: ego + initial agents + inflow agents
-    ego_lane_set = {g.lane_index[lid] for lid in ego.lanes}
-    if ego.lane_change_to is not None:
-        ego_lane_set |= {g.lane_index[lid] for lid in ego.lane_change_to}
+@dataclass(frozen=True)
+class _InitialFleet:
+    """Every vehicle of a run (ego first, then initial agents, a lead vehicle, inflow agents) as fleet arrays."""
+
+    arrays: dict[str, np.ndarray]  # (n_all,) per field, the keys of the simulation's fleet
+    spawn_k: np.ndarray  # (n_all,) step at which each vehicle enters (0: present from the start)
+    length: np.ndarray  # (n_all,) [m] (the array of arrays["length"])
+    width: np.ndarray  # (n_all,) [m]
+
+
+def _initial_fleet(
+    smap: SyntheticMap, ego: EgoPlan, spec: TrafficSpec, rng: np.random.Generator, ps: _Paths, k_total: int
+) -> _InitialFleet:
+    """Sample the agents around (not on) the ego, on exit chains, ahead of it and flowing in (draws from ``rng``)."""
+    g = smap.graph
+    dt = DT_S
+    paths, route_choices, ego_pid0, lc_pid, path_c0 = ps.table, ps.route_choices, ps.ego_pid0, ps.lc_pid, ps.path_c0
     veh_pid: list[int] = [ego_pid0]
     veh_s: list[float] = [ego.s0]
     veh_v: list[float] = [ego.v0]
@@ -694,6 +714,48 @@ def _simulate(
     fleet_all["front_off"][0] = EGO_PARAMS.front_length
     fleet_all["rear_off"][0] = EGO_PARAMS.rear_length
     fleet_all["v"] = np.minimum(fleet_all["v"], paths.sample(fleet_all["pid"], fleet_all["s"], paths.env_c))
+    return _InitialFleet(fleet_all, spawn_k, length_all, width_all)
+
+
+def _simulate(
+    smap: SyntheticMap,
+    conflicts: ConflictTable | None,
+    ego: EgoPlan,
+    spec: TrafficSpec,
+    rng: np.random.Generator,
+    monitor: Callable[[SimResult], None] | None,
+    checkpoints: Sequence[int],
+) -> SimResult:
+    g = smap.graph
+    dt = DT_S
+    # -------- paths
+    ps = _build_paths(smap, ego)
+    paths, full_of, ego_pid0, lc_pid = ps.table, ps.full_of, ps.ego_pid0, ps.lc_pid
+    path_conn, path_c0, path_c1 = ps.path_conn, ps.path_c0, ps.path_c1
+    n_conn = len(smap.connectors)
+    conn_rank = np.array([c.rank for c in smap.connectors] + [0], np.int64)
+    conn_stop = np.array([c.stop_kind is not None for c in smap.connectors] + [False])
+    stop_sign_kind = np.array(
+        [c.stop_kind is not None and c.stop_kind.name == "STOP_SIGN" for c in smap.connectors] + [False]
+    )
+    ct = _conflict_tables(conflicts, n_conn, len(smap.crosswalks))
+    ci_tab, co_tab, kind_tab = ct.c_in, ct.c_out, ct.kind
+    wi_tab, wo_tab, wlo_tab, whi_tab = ct.w_in, ct.w_out, ct.w_lo, ct.w_hi
+
+    k_total = spec.warmup_steps + spec.num_steps
+    t_rel = (np.arange(k_total) - spec.warmup_steps - spec.num_history) * dt  # [s] relative to iteration 0
+    if smap.signal is not None:
+        tl_all = smap.signal.status(n_conn, t_rel, spec.signal_offset_s)
+        walk_all = smap.signal.walk_allowed(len(smap.crosswalks), t_rel, spec.signal_offset_s)
+    else:
+        tl_all = np.zeros((n_conn, k_total), np.int8)
+        walk_all = np.ones((len(smap.crosswalks), k_total), bool)
+    tl_all_p = np.vstack([tl_all, np.zeros((1, k_total), np.int8)])
+
+    # -------- vehicles: ego + initial agents + inflow agents
+    fleet = _initial_fleet(smap, ego, spec, rng, ps, k_total)
+    fleet_all, spawn_k, length_all, width_all = fleet.arrays, fleet.spawn_k, fleet.length, fleet.width
+    n_all = len(spawn_k)
     init = spawn_k == 0
     F = {key: arr[init].copy() for key, arr in fleet_all.items()}
     spawn_list: list[int] = spawn_k.tolist()
