@@ -34,8 +34,6 @@ forecast:
   lane_turning_yaw_rate_radps: 0.1  # [rad/s] yaw rate that counts as turning
   accel_decay_s: 1.0         # [s] moving vehicles' current acceleration decays over this (0 = constant speed) ...
   accel_window_s: 2.0        # [s] ... the least-squares slope of their speed over this much history
-  lane_hold: false           # [bool] a track keeps last step's lane (or a successor of it) while that still matches
-                             # (overlapping connectors at a junction entry otherwise swap 'nearest' between steps)
 
 candidates:
   lateral_offsets_m: [-1.0, 0.0, 1.0]          # [m] centreline offsets (left +)
@@ -49,7 +47,6 @@ candidates:
   previous_plan: true                          # [bool] previous executed plan shifted to now
   previous_blend_s: 2.0                        # [s] pose offset of the shifted plan decays over this
   emergency_decel_mps2: 3.5                    # [m/s^2] emergency-stop candidate deceleration
-  yield_decel_mps2: 0.0                        # [m/s^2] comfortable stop proposal, scored like the others (0 = none)
   window_roadblocks: 30                        # [-] centreline search window
   path_step_m: 0.5                             # [m] centreline vertex spacing
 
@@ -70,8 +67,6 @@ cost:
     mode_probability: 0.5   # [-]
     consistency: 0.5        # [-]
   ttc_shifts_s: [0.0, 0.3, 0.6, 0.9]  # [s] constant-velocity look-ahead of the TTC term
-  ttc_projection: forecast            # objects at a shifted sample: forecast (its pose at t + shift) | constant_velocity | both
-                                      # (its pose at t carried on at its heading and speed, cone at t: nuPlan's TTC metric)
   progress_min_m: 0.1                 # [m] best progress below this -> full progress for all
   speed_tolerance_mps: 2.23           # [m/s] overspeed normaliser (nuPlan)
   route_deviation_scale_m: 2.0        # [m] mean |lateral offset| saturating the term
@@ -87,13 +82,7 @@ selector:
   hysteresis: 0.02              # [-] score margin needed to leave the previous plan
   emergency_ttc_s: 2.0          # [s] brake when the selection hits (at fault) within this ...
   emergency_max_speed_mps: 5.0  # [m/s] ... at or below this ego speed
-  emergency_hold_s: 0.0         # [s] for this long from an emergency stop, a selection losing the TTC term brakes on (0 = off)
   final_check: true             # [bool] re-gate the smoothed plan on a controller rollout
-  final_check_ttc: false        # [bool] ... and keep the candidate's TTC term (else the next-best is tried; a plan
-                                # that only loses TTC is driven when none keeps it, never a hard stop)
-  crossings: yield              # speed QP vs crossing objects the candidate conflicts with: yield (always) | retry
-                                # (a yielding plan failing the check is re-smoothed on the candidate's timing, kept if
-                                # it passes) | candidate (its timing first when its roll-out keeps TTC; yield = retry)
   max_retries: 2                # [-] next-best candidates tried when it fails
   final_check_horizon_s: 2.0    # [s] the final check's at-fault collisions count only this early (later: re-planned)
 
@@ -141,7 +130,6 @@ speed_qp:
   w_v: 10.0                     # [s^2/m^2] pull to the candidate's speed
   w_a: 1.0                      # [s^4/m^2]
   w_j: 3.0                      # [s^6/m^2]
-  previous_weight: 0.0          # [-] share of the previous executed plan (same absolute times) in s_ref / v_ref
   a_min_mps2: -3.0              # [m/s^2]
   a_max_mps2: 1.2               # [m/s^2] (low: the centre adds d (w^2 + alpha) in turns, nuPlan bound 2.40)
   j_max_mps3: 3.0               # [m/s^3]
@@ -158,8 +146,6 @@ speed_qp:
   crossing_margin_m: 2.0        # [m] before a crossing agent's occupied stretch
   crossing_time_buffer_s: 0.5   # [s] crossing window widening
   crossing_horizon_s: 4.0       # [s] only crossings starting within this are yielded to (CV forecasts)
-  stop_distance: approx         # yield / red-light "cannot stop any more" distance: approx (v^2/2a + v a/j) | exact (jerk-limited)
-  merging: follow               # objects entering the path along it: follow (behind them at the lead gap) | stop (before their entry)
   corridor_margin_m: 0.0        # [m] lateral margin for "on the path" (margins live in the gates)
   soft_stop_weight: 1000.0      # [1/m] L1 slack weight of the station upper bound (0 = hard)
   osqp_max_iter: 4000           # [-] ADMM iteration cap per solve
@@ -178,23 +164,13 @@ casadi:
 initial_state:
   replan_velocity_deviation_mps: 0.5  # [m/s] |planned - measured| above this -> start from the measurement
   replan_position_deviation_m: 1.5    # [m] pose deviation above this -> start from the measurement
-  reference: driven                   # plan the rule compares with / starts from: driven (the selection's plan, the
-                                      # planner's own state) | returned (handed to the controller: with the decoupled tail)
 
 tail:                           # learned long-horizon tail (PDM-Hybrid split: drive the cost-based plan, forecast with the model)
-  enabled: true                 # [bool] a second selection (progress / the modes' expected progress) sets the speed reference ...
+  enabled: true                 # [bool] the modes' probability-weighted mean station (gated-in modes; none: a second
+                                # selection, progress / the modes' expected progress) is the speed reference ...
   start_s: 3.0                  # [s] ... from this plan time on ...
-  ramp_s: 1.0                   # [s] ... reached over this (smoothstep on the speed; one speed QP, then ruckig)
-  progress_reference_min_fraction: 0.5  # [-] the tail selection's progress floor x the best gated progress
-  reference: mode_mean          # selection: the second selection's candidate | mode_mean: probability-weighted
-                                # mean station of the gated-in modes (smooth in the probabilities), else the selection
-  decoupled: true               # [bool] the driven plan and the planner's own state carry no tail; the returned
-                                # plan is the same candidate smoothed again with it (one more path/speed QP + ruckig)
-  blend: station                # speed: the tail's speeds take over (never a stop) | station: its stations do
-  previous_weight: 0.9          # [-] mode_mean: weight of the previous tail in a first-order filter of its speed
-  pin_s: 0.0                    # [s] the returned plan's speed QP keeps the driven plan's stations up to this (0 = no pin)
-  mode_set: gated               # mode_mean over: gated (modes keeping every hard gate; none -> no tail) | all (every mode)
-  gap: drop                     # mode_mean with no mode in mode_set: drop (the second selection's candidate; the filter restarts
-                                # where none is used) | hold (the previous filtered tail carried on; emergency steps restart it)
-  hold_max_s: 1.0               # [s] gap hold: an older filtered tail is not carried on (the filter restarts)
+  ramp_s: 1.0                   # [s] ... reached over this (smoothstep on the stations); the returned plan is the
+                                # selected candidate smoothed again with it, the driven plan carries no tail
+  progress_reference_min_fraction: 0.5  # [-] the second selection's progress floor x the best gated progress
+  previous_weight: 0.9          # [-] weight of the previous tail in a first-order filter of the mode-mean tail's speed
   station_weight: 5.0           # [1/m^2] station tracking of the speed QP from start_s on (0 = speed_qp.w_s)

@@ -67,10 +67,8 @@ def test_unknown_top_level_section(tmp_path: Path) -> None:
         ("gates", "collision_margin_m", "wide", "expected a number"),
         ("forecast", "mode", "telepathy", "lane_following"),
         ("limits", "emergency_a_min_mps2", -3.0, "emergency_a_min_mps2"),
-        ("speed_qp", "previous_weight", 1.0, "previous_weight"),
         ("limits", "emergency_j_max_mps3", 1.0, "emergency_j_max_mps3"),
         ("forecast", "lane_max_lateral_m", 0.0, "lane_max_lateral_m"),
-        ("cost", "ttc_projection", "lane", "ttc_projection"),
         ("initial_state", "reference", "tracked", "reference"),
     ],
 )

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 import numpy as np
@@ -313,33 +312,6 @@ def test_rescored_progress_keeps_gates_and_the_other_terms() -> None:
     )  # reference: 10 m (mode) -> floor 0.4 x 20 m
     assert np.array_equal(out.terms["mode_probability"], terms["mode_probability"])
     assert out.score[0] > sc.score[0] and out.score[0] > out.score[1]  # the mode now wins on probability
-
-
-def test_score_candidates_ttc_projection_reaches_the_scorer() -> None:
-    """cost.ttc_projection: a car ahead-left pointing across the ego lane whose forecast stays in its own lane
-    (y = 3.5, eastbound from the next sample on) costs the TTC term only under the constant-velocity projection."""
-    ctx, _ = _context()
-    roll = _rollout(np.zeros((1, T)), 3.0)
-    f = _forecast(x=27.0, y=3.5, heading=0.0, speed=5.0)
-    heading = f.heading.copy()
-    heading[:, 0] = -0.5 * np.pi
-    f = dataclasses.replace(f, heading=heading)
-    terms = {}
-    for mode in ("forecast", "constant_velocity"):
-        s = score_candidates(
-            roll,
-            np.ones(1),
-            f,
-            ctx,
-            np.full((1, T), 15.0),
-            np.zeros((1, T)),
-            None,
-            GateConfig(),
-            CostConfig(ttc_projection=mode),
-            PredictorConfig(),
-        )
-        terms[mode] = float(s.terms["ttc"][0])
-    assert terms == {"forecast": 0.0, "constant_velocity": 1.0}
 
 
 @pytest.mark.parametrize(("start_x", "gate"), [(-P.rear_length - 2.5, 1.0), (P.front_length + 2.5, 0.0)])

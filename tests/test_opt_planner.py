@@ -341,9 +341,9 @@ def test_failed_final_check_tries_the_next_candidates_then_stops(monkeypatch: py
     p = _planner(sc, **NO_PRED)
     calls: list[int] = []
 
-    def never_ok(self: Any, plans: Any, *args: Any) -> tuple[list[bool], list[bool]]:
+    def never_ok(self: Any, plans: Any, *args: Any) -> list[bool]:
         calls.append(1)
-        return [False] * len(plans), [False] * len(plans)
+        return [False] * len(plans)
 
     monkeypatch.setattr(GCPGPOptPlanner, "_final_check", never_ok)
     traj = p.compute_planner_trajectory(_input(sc))
@@ -399,27 +399,6 @@ def test_profile_knots_drop_touch_and_go_but_end_at_a_real_stop() -> None:
     assert kt3[-1] == 6.0 and v_k3[-1] == 0.0
     assert np.all(np.diff(s_k3) >= 0.0)
     assert s_k3[-1] == pytest.approx(s3[-1], abs=0.05)
-
-
-def test_previous_weight_blends_the_speed_reference_towards_the_previous_plan() -> None:
-    sc = toy_scenario(lead_gap_m=None)
-    p = _planner(sc, **{"speed_qp.previous_weight": 0.75}, **NO_PRED)
-    cs = np.linspace(0.0, 80.0, 81)
-    prev = np.linspace(0.0, 40.0, 81)
-    prev[60:] = np.nan  # the previous plan does not reach that far
-    out = p._blend_previous(cs, prev)
-    assert out[0] == cs[0]
-    assert np.allclose(out[1:60], 0.25 * cs[1:60] + 0.75 * prev[1:60])
-    assert np.all(np.diff(out) >= 0.0) and np.allclose(out[61:], cs[61:])
-    assert np.array_equal(p._blend_previous(cs, None), cs)
-    # a previous plan that ends one step early (it started 0.1 s ago) is continued at its final speed
-    short = np.linspace(0.0, 40.0, 81)
-    short[80] = np.nan
-    out = p._blend_previous(cs, short)
-    assert out[80] == pytest.approx(0.25 * cs[80] + 0.75 * 40.0)  # 39.5 m at 7.9 s + one 0.5 m step
-    # and in the loop: the plan with the previous plan blended in stays valid
-    for it in range(3):
-        _check_trajectory(p.compute_planner_trajectory(_input(sc, it)), sc, p, it)
 
 
 def test_speed_qp_stays_feasible_when_the_limit_drops_below_an_accelerating_ego() -> None:
@@ -580,27 +559,6 @@ def test_replanning_starts_from_the_measured_speed_and_acceleration() -> None:
     assert not replanned2 and v2 == pytest.approx(v_plan)
 
 
-@pytest.mark.parametrize("reference", ["driven", "returned"])
-def test_initial_state_reference_picks_the_driven_or_the_returned_plan(reference: str) -> None:
-    sc = toy_scenario(lead_gap_m=None)
-    p = _planner(sc, **NO_PRED, **{"initial_state.reference": reference})
-    p.compute_planner_trajectory(_input(sc, 0))
-    assert p._prev_traj is not None and p._prev_returned is not None
-    # a returned plan 0.3 m/s faster than the driven one (what the decoupled tail does): the rule compares the
-    # measurement with, and starts from, the plan named by initial_state.reference
-    faster = dataclasses.replace(p._prev_returned, velocity=p._prev_returned.velocity + 0.3)
-    p._prev_returned, p._prev_returned_qp = faster, None
-    xy = (float(p._prev_traj.x[1]), float(p._prev_traj.y[1]))
-    v_driven = float(np.interp(0.1, p._prev_traj.time_s, p._prev_traj.velocity))
-    v, _, replanned = p._initial_state(0.1, *xy, v_driven + 0.3, 0.0)
-    assert not replanned  # within 0.5 m/s of either plan
-    assert v == pytest.approx(v_driven + (0.3 if reference == "returned" else 0.0))
-    # 0.6 m/s above the driven plan is a replan under driven only (0.3 m/s off the returned one)
-    v2, _, replanned2 = p._initial_state(0.1, *xy, v_driven + 0.6, 0.0)
-    assert replanned2 is (reference == "driven")
-    assert v2 == pytest.approx(v_driven + (0.3 if reference == "returned" else 0.6))
-
-
 def test_after_an_exception_the_next_step_starts_from_the_measured_state(monkeypatch: pytest.MonkeyPatch) -> None:
     sc = toy_scenario(lead_gap_m=None)
     p = _planner(sc, **NO_PRED)
@@ -614,7 +572,7 @@ def test_after_an_exception_the_next_step_starts_from_the_measured_state(monkeyp
     assert p.step_report()["fallback.exception"] == 1.0 and "injected" in str(p.last_error)
     assert traj.is_finite() and np.all(np.diff(traj.velocity) <= 1e-9)  # a braking trajectory
     # the braking plan is a reflex like an emergency stop: no earlier speed-QP state survives it
-    assert p._prev_emergency and p._prev_qp is None and p._prev_returned is traj
+    assert p._prev_emergency and p._prev_qp is None
     xy = (float(traj.x[1]), float(traj.y[1]))
     v_plan = float(np.interp(0.1, traj.time_s, traj.velocity))
     assert p._initial_state(0.2, *xy, v_plan, -0.4) == (v_plan, -0.4, True)
@@ -773,8 +731,7 @@ class _SlowPredictor(_Predictor):
         return np.stack([x, np.zeros(16)], -1)[None], np.array([1.0]), times
 
 
-@pytest.mark.parametrize(("reference", "blend"), [("selection", "speed"), ("mode_mean", "station")])
-def test_learned_tail_changes_only_the_plan_after_its_start(reference: str, blend: str) -> None:
+def test_learned_tail_changes_only_the_plan_after_its_start() -> None:
     sc = toy_scenario()
     plans, reports = {}, {}
     for on in (False, True):
@@ -784,8 +741,6 @@ def test_learned_tail_changes_only_the_plan_after_its_start(reference: str, blen
             **{
                 "tail.enabled": on,
                 "tail.start_s": 3.0,
-                "tail.reference": reference,
-                "tail.blend": blend,
                 "cost.progress_reference": "best",
             },
         )
@@ -807,7 +762,7 @@ def test_decoupled_tail_is_returned_but_never_becomes_the_planners_own_plan() ->
     on = _planner(
         sc,
         predictor=_SlowPredictor(),
-        **{"tail.enabled": True, "tail.decoupled": True, "tail.start_s": 3.0, "cost.progress_reference": "best"},
+        **{"tail.enabled": True, "tail.start_s": 3.0, "cost.progress_reference": "best"},
     )
     tailed = on.compute_planner_trajectory(_input(sc))
     _check_trajectory(tailed, sc, on)
@@ -839,7 +794,7 @@ def test_mode_mean_tail_moves_smoothly_with_the_mode_probabilities() -> None:
     sc = toy_scenario()
     ends = []
     for p_slow in (0.1, 0.5, 0.9):
-        p = _planner(sc, predictor=_TwoModePredictor(p_slow), **{"tail.enabled": True, "tail.reference": "mode_mean"})
+        p = _planner(sc, predictor=_TwoModePredictor(p_slow), **{"tail.enabled": True})
         traj = p.compute_planner_trajectory(_input(sc))
         _check_trajectory(traj, sc, p)
         assert p.step_report()["tail.used"] == 1.0
@@ -849,7 +804,7 @@ def test_mode_mean_tail_moves_smoothly_with_the_mode_probabilities() -> None:
 
 
 def test_mode_mean_tail_filter_smooths_redrawn_modes_but_keeps_a_steady_tail() -> None:
-    p = make_gcpgp_opt(**{"tail.enabled": True, "tail.reference": "mode_mean", "tail.previous_weight": 0.8})
+    p = make_gcpgp_opt(**{"tail.enabled": True, "tail.previous_weight": 0.8})
     t = np.arange(81) * 0.1
     frame = object()
     # 1. a steady 5 m/s tail, replanned every 0.1 s from the advancing ego: the filter changes nothing
@@ -858,7 +813,7 @@ def test_mode_mean_tail_filter_smooths_redrawn_modes_but_keeps_a_steady_tail() -
         out = p._filter_tail(0.1 * i, frame, steady)  # type: ignore[arg-type]
         np.testing.assert_allclose(out, steady, atol=1e-9)
     # 2. the mean of re-drawn modes alternating between 4 and 6 m/s: the filtered end moves far less
-    p2 = make_gcpgp_opt(**{"tail.enabled": True, "tail.reference": "mode_mean", "tail.previous_weight": 0.8})
+    p2 = make_gcpgp_opt(**{"tail.enabled": True, "tail.previous_weight": 0.8})
     ends_raw, ends = [], []
     for i in range(20):
         raw = 5.0 * 0.1 * i + (4.0 if i % 2 else 6.0) * t
@@ -873,45 +828,23 @@ def test_mode_mean_tail_filter_smooths_redrawn_modes_but_keeps_a_steady_tail() -
 
 
 def test_tail_blend_follows_the_main_plan_then_the_tail() -> None:
-    p = make_gcpgp_opt(**{"tail.enabled": True, "tail.start_s": 2.0, "tail.ramp_s": 1.0, "tail.blend": "speed"})
+    q = make_gcpgp_opt(**{"tail.enabled": True, "tail.start_s": 2.0, "tail.ramp_s": 1.0})
     t = np.arange(81) * 0.1
     main, tail = 10.0 * t, 5.0 * t
-    out = p._blend_tail(main, tail)
-    assert np.allclose(out[t <= 2.0], main[t <= 2.0])
-    # from the end of the ramp on it moves at the tail's speed (not back to the tail's stations: no stop)
-    assert np.allclose(np.diff(out)[t[:-1] >= 3.0], 0.5) and np.all(np.diff(out) > 0.0)
-    assert p._blend_tail(main, None) is main
-    # station blend: the plan ends where the tail ends; a tail behind makes the reference wait, never reverse
-    q = make_gcpgp_opt(**{"tail.enabled": True, "tail.start_s": 2.0, "tail.ramp_s": 1.0, "tail.blend": "station"})
+    assert q._blend_tail(main, None) is main
+    # the plan ends where the tail ends; a tail behind makes the reference wait, never reverse
     out2 = q._blend_tail(main, tail)
     assert np.allclose(out2[t <= 2.0], main[t <= 2.0])
     assert out2[-1] == pytest.approx(tail[-1]) and np.all(np.diff(out2) >= 0.0)
-    with pytest.raises(ValueError, match="blend"):
-        make_gcpgp_opt(**{"tail.blend": "both"})
 
 
 def test_tail_config_is_validated() -> None:
     with pytest.raises(ValueError, match="tail"):
         make_gcpgp_opt(**{"tail.start_s": 7.5, "tail.ramp_s": 1.0})
-    with pytest.raises(ValueError, match="reference"):
-        make_gcpgp_opt(**{"tail.reference": "median"})
     with pytest.raises(ValueError, match="station_weight"):
         make_gcpgp_opt(**{"tail.station_weight": -1.0})
     with pytest.raises(ValueError, match="reference_rate_max_deviation_m"):
         make_gcpgp_opt(**{"path_qp.reference_rate_max_deviation_m": 0.0})
-
-
-@pytest.mark.parametrize("decel", [0.0, 2.0])
-def test_yield_proposal_joins_the_candidates_only_when_configured(decel: float) -> None:
-    sc = toy_scenario()
-    base = _planner(sc, **NO_PRED)
-    base.compute_planner_trajectory(_input(sc))
-    p = _planner(sc, **NO_PRED, **{"candidates.yield_decel_mps2": decel})
-    _check_trajectory(p.compute_planner_trajectory(_input(sc)), sc, p)
-    extra = p.step_report()["num_candidates"] - base.step_report()["num_candidates"]
-    assert extra == (1 if decel > 0 else 0)
-    with pytest.raises(ValueError, match="yield_decel_mps2"):
-        make_gcpgp_opt(**{"candidates.yield_decel_mps2": -1.0})
 
 
 def test_tail_speed_qp_twin_exists_only_with_a_station_weight() -> None:
@@ -924,7 +857,7 @@ def test_tail_speed_qp_twin_exists_only_with_a_station_weight() -> None:
     assert on._speed_qp_tail is not None and off._speed_qp_tail is None
 
 
-_TAIL = {"tail.enabled": True, "tail.decoupled": True, "tail.start_s": 3.0, "cost.progress_reference": "best"}
+_TAIL = {"tail.enabled": True, "tail.start_s": 3.0, "cost.progress_reference": "best"}
 
 
 def test_driven_plan_failing_the_check_is_replaced_by_its_tail_twin_when_that_passes(
@@ -936,9 +869,9 @@ def test_driven_plan_failing_the_check_is_replaced_by_its_tail_twin_when_that_pa
     p = _planner(sc, predictor=_SlowPredictor(), **_TAIL)
     calls: list[int] = []
 
-    def tail_only(self: Any, plans: Any, *args: Any) -> tuple[list[bool], list[bool]]:
+    def tail_only(self: Any, plans: Any, *args: Any) -> list[bool]:
         calls.append(len(plans))
-        return [False] + [True] * (len(plans) - 1), [True] * len(plans)
+        return [False] + [True] * (len(plans) - 1)
 
     monkeypatch.setattr(GCPGPOptPlanner, "_final_check", tail_only)
     traj = p.compute_planner_trajectory(_input(sc))
@@ -949,123 +882,6 @@ def test_driven_plan_failing_the_check_is_replaced_by_its_tail_twin_when_that_pa
     assert p._prev_traj is not None  # the tail plan is the planner's own plan this step
     np.testing.assert_allclose(p._prev_traj.x, traj.x)
     _check_trajectory(traj, sc, p)
-
-
-@pytest.mark.parametrize("check_ttc", [False, True])
-def test_final_check_ttc_tries_the_next_candidates_but_never_stops_hard_for_ttc(
-    monkeypatch: pytest.MonkeyPatch, check_ttc: bool
-) -> None:
-    sc = toy_scenario()
-    p = _planner(sc, **NO_PRED, **{"selector.final_check_ttc": check_ttc})
-    calls: list[int] = []
-
-    def loses_ttc(self: Any, plans: Any, *args: Any) -> tuple[list[bool], list[bool]]:
-        calls.append(1)
-        return [True] * len(plans), [False] * len(plans)
-
-    monkeypatch.setattr(GCPGPOptPlanner, "_final_check", loses_ttc)
-    traj = p.compute_planner_trajectory(_input(sc))
-    rep = p.step_report()
-    assert p.last_scores is not None and p.last_selection is not None
-    assert p.last_scores.terms["ttc"][p.last_selection.index] == 0.0  # the candidate itself keeps TTC
-    if check_ttc:
-        # every tried plan loses TTC: the first one is driven (counted), not the emergency stop
-        assert len(calls) == 1 + p.config.selector.max_retries
-        assert rep["fallback.final_check"] == 1.0
-    else:
-        assert len(calls) == 1 and rep["fallback.final_check"] == 0.0
-    assert rep["fallback.emergency_stop"] == 0.0
-    assert rep["selected.kind"] != float(CandidateKind.EMERGENCY)
-    _check_trajectory(traj, sc, p)
-
-
-@pytest.mark.parametrize("mode", ["yield", "retry", "candidate"])
-def test_crossing_timing_modes_order_the_speed_qp_attempts(monkeypatch: pytest.MonkeyPatch, mode: str) -> None:
-    from gcpgp_opt.opt.smoothing import Smoother
-
-    sc = toy_scenario()
-    p = _planner(sc, **NO_PRED, **{"selector.crossings": mode})
-    real_bounds = Smoother.speed_bounds
-    yields: list[bool] = []
-
-    def bounds(self: Smoother, *args: Any) -> Any:
-        yields.append(bool(args[-1]))
-        return dataclasses.replace(real_bounds(self, *args), crossing_conflict=True)  # a crossing object conflicts
-
-    checks: list[int] = []
-
-    def first_fails(self: Any, plans: Any, *args: Any) -> tuple[list[bool], list[bool]]:
-        checks.append(1)
-        ok = len(checks) > 1
-        return [ok] * len(plans), [True] * len(plans)
-
-    monkeypatch.setattr(Smoother, "speed_bounds", bounds)
-    monkeypatch.setattr(GCPGPOptPlanner, "_final_check", first_fails)
-    traj = p.compute_planner_trajectory(_input(sc))
-    rep = p.step_report()
-    _check_trajectory(traj, sc, p)
-    assert rep["fallback.emergency_stop"] == 0.0
-    if mode == "yield":
-        # the yielding plan fails: the next-best candidate (yielding as well) is tried
-        assert yields[:2] == [True, True] and rep["fallback.final_check"] == 1.0
-        assert rep["selected.crossing_go"] == 0.0
-    elif mode == "retry":
-        # the same candidate on its own timing passes: kept, no next-best candidate needed
-        assert yields[:2] == [True, False] and rep["fallback.final_check"] == 0.0
-        assert rep["selected.crossing_go"] == 1.0
-    else:
-        # its own timing first; it fails, so the yielding plan of the same candidate is the retry
-        assert yields[:2] == [False, True] and rep["fallback.final_check"] == 0.0
-        assert rep["selected.crossing_go"] == 0.0
-    with pytest.raises(ValueError, match="crossings"):
-        make_gcpgp_opt(**{"selector.crossings": "always"})
-
-
-def test_speed_bounds_yield_to_a_crossing_object_only_when_asked() -> None:
-    from types import SimpleNamespace
-
-    from gcpgp_opt.opt.config import load_opt_config
-    from gcpgp_opt.opt.smoothing import ObjectsInFrame, Smoother
-    from gcpgp_opt.types import VehicleParameters
-    from solvers.reference_path import ReferencePath
-
-    cfg = load_opt_config()
-    prm = VehicleParameters()
-    sm = Smoother(cfg, prm)
-    ref = ReferencePath.from_polyline(np.array([[0.0, 0.0], [300.0, 0.0]]), ds=0.5)
-    frame = SimpleNamespace(
-        ref=ref,
-        corridor_at=lambda s: (np.full(np.shape(s), -3.5), np.full(np.shape(s), 3.5)),
-        speed_limit_at=lambda s: np.full(np.shape(s), 15.0),
-        connectors=[],
-        route_end=False,
-    )
-    t = np.arange(81) * 0.1
-    e = np.zeros((0, 81))
-    none = ObjectsInFrame(e, e, e, e, e, e, np.zeros(0, bool), np.zeros(0, bool))
-    s0, v = 5.0, 6.0
-    cand_s = s0 + v * t
-    path, _ = sm.plan_path(frame, s0, (0.0, 0.0, 0.0), cand_s, np.zeros(81), none, v)  # type: ignore[arg-type]
-
-    def crossing(l_start: float) -> ObjectsInFrame:
-        # a car crossing the path at station 30 m, 3 m/s from the right (half extents 1 m along, 2.3 m across)
-        one = np.ones((1, 81))
-        return ObjectsInFrame(
-            30.0 * one, (l_start + 3.0 * t)[None], one, 2.3 * one, 0.0 * one, 0.5 * np.pi * one,
-            np.zeros(1, bool), np.zeros(1, bool),
-        )  # fmt: skip
-
-    cand_v = np.full(81, v)
-    late = crossing(-8.0)  # on the path from about 1.6 s to 3.8 s: the candidate (6 m/s) reaches it at about 3 s
-    yes = sm.speed_bounds(frame, path, s0, v, cand_s, cand_v, late, set())  # type: ignore[arg-type]
-    no = sm.speed_bounds(frame, path, s0, v, cand_s, cand_v, late, set(), None, False)  # type: ignore[arg-type]
-    assert yes.crossing_conflict and no.crossing_conflict
-    stop = 30.0 - 1.0 - s0 - prm.front_length - cfg.speed_qp.crossing_margin_m
-    assert float(np.min(yes.s_hi)) == pytest.approx(stop)  # the QP yields before the occupied stretch
-    assert np.all(np.isinf(no.s_hi))  # the candidate's own timing: no bound
-    early = crossing(-5.0)  # gone (t <= 2.8 s) before the candidate arrives there: no conflict either way
-    clear = sm.speed_bounds(frame, path, s0, v, cand_s, cand_v, early, set())  # type: ignore[arg-type]
-    assert not clear.crossing_conflict and np.all(np.isinf(clear.s_hi))
 
 
 def _no_objects() -> Any:
@@ -1117,28 +933,22 @@ def _merging_object(s_start: float, speed: float, t_merge: float) -> Any:
     )  # fmt: skip
 
 
-@pytest.mark.parametrize("merging", ["follow", "stop"])
-def test_speed_bounds_follow_a_merging_object_behind_it(merging: str) -> None:
-    cfg, prm, sm, frame = _straight_frame_and_smoother(**{"speed_qp.merging": merging})
+def test_speed_bounds_follow_a_merging_object_behind_it() -> None:
+    cfg, prm, sm, frame = _straight_frame_and_smoother()
     t = np.arange(81) * 0.1
     s0, v = 5.0, 10.0
     cand_s = s0 + v * t  # keeps 10 m/s: it would run into the car merging 25 m ahead at 8 m/s
     path = _centreline_path(sm, frame, s0, cand_s, v)
     obj = _merging_object(30.0, 8.0, 1.5)
     b = sm.speed_bounds(frame, path, s0, v, cand_s, np.full(81, v), obj, set())
-    assert b.crossing_conflict
     sq = cfg.speed_qp
     rear = 30.0 + 8.0 * t - 2.3 - s0  # the car's rear relative to the ego rear axle
     on = t >= 1.5
-    if merging == "follow":
-        # behind it at the lead gap from its entry on (and before it, behind where it enters: s never decreases)
-        want = rear - prm.front_length - sq.standstill_gap_m - sq.time_gap_s * 8.0
-        np.testing.assert_allclose(b.s_hi[on], want[on], atol=1e-9)
-        assert np.all(b.s_hi[~on] == pytest.approx(want[on][0]))
-        assert np.all(np.diff(b.s_hi) >= -1e-9)  # rises with the car
-    else:
-        stop = rear[on][0] - prm.front_length - sq.crossing_margin_m
-        assert float(np.max(b.s_hi[np.isfinite(b.s_hi)])) == pytest.approx(stop)  # a stop before the entry point
+    # behind it at the lead gap from its entry on (and before it, behind where it enters: s never decreases)
+    want = rear - prm.front_length - sq.standstill_gap_m - sq.time_gap_s * 8.0
+    np.testing.assert_allclose(b.s_hi[on], want[on], atol=1e-9)
+    assert np.all(b.s_hi[~on] == pytest.approx(want[on][0]))
+    assert np.all(np.diff(b.s_hi) >= -1e-9)  # rises with the car
 
 
 def test_speed_bounds_leave_a_merging_object_to_the_gates_when_it_cannot_be_followed() -> None:
@@ -1149,10 +959,10 @@ def test_speed_bounds_leave_a_merging_object_to_the_gates_when_it_cannot_be_foll
     path = _centreline_path(sm, frame, s0, cand_s, v)
     # slow car cutting in 14 m ahead at 0.5 s: the configured braking can neither stay behind it nor stop before it
     close = sm.speed_bounds(frame, path, s0, v, cand_s, np.full(81, v), _merging_object(19.0, 2.0, 0.5), set())
-    assert not close.crossing_conflict and np.all(np.isinf(close.s_hi))
+    assert np.all(np.isinf(close.s_hi))
     # the same car cutting in farther ahead can be followed: bounded
     far = sm.speed_bounds(frame, path, s0, v, cand_s, np.full(81, v), _merging_object(70.0, 2.0, 0.5), set())
-    assert far.crossing_conflict and np.isfinite(far.s_hi).any()
+    assert np.isfinite(far.s_hi).any()
 
 
 def test_speed_bounds_yield_before_a_fast_merging_object_that_cannot_be_followed_at_the_lead_gap() -> None:
@@ -1164,213 +974,8 @@ def test_speed_bounds_yield_before_a_fast_merging_object_that_cannot_be_followed
     # a 12 m/s car merging at 1 s, its rear then 17 m ahead: behind it at the lead gap (2 + 12 m) is out of reach,
     # a stop before its entry point (2 m margin) is not
     b = sm.speed_bounds(frame, path, s0, v0, cand_s, np.full(81, 8.0), _merging_object(12.3, 12.0, 1.0), set())
-    assert b.crossing_conflict
     stop = 17.0 - prm.front_length - cfg.speed_qp.crossing_margin_m
     assert float(np.min(b.s_hi)) == pytest.approx(stop, abs=1e-6)
-
-
-class _OffRoadSlowModePredictor(_Predictor):
-    """A constant-speed mode that leaves the road sideways (it fails the drivable-area gate) and a mode slowing at
-    1.2 m/s^2 on the lane (off the road as well with ``both_off``); probabilities 0.5 / 0.5."""
-
-    def __init__(self, both_off: bool = False) -> None:
-        self.both_off = both_off
-
-    def predict_modes(self, current_input: PlannerInput) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        ego = current_input.ego_state
-        times = np.arange(1, 17) * 0.5
-        v0 = float(ego.velocity[0])
-        x_fast = float(ego.x[0]) + v0 * times
-        x_slow = x_fast - 0.6 * times**2
-        off = np.minimum(times * 6.0, 15.0)
-        y_slow = off if self.both_off else np.zeros(16)
-        xy = np.stack([np.stack([x_fast, off], -1), np.stack([x_slow, y_slow], -1)])
-        return xy, np.array([0.5, 0.5]), times
-
-
-@pytest.mark.parametrize("both_off", [False, True])
-def test_mode_mean_tail_over_all_modes_or_only_the_gated_in(both_off: bool) -> None:
-    sc = toy_scenario()
-    ends, used = {}, {}
-    for mode_set in ("gated", "all"):
-        p = _planner(
-            sc,
-            predictor=_OffRoadSlowModePredictor(both_off),
-            **{"tail.enabled": True, "tail.reference": "mode_mean", "tail.mode_set": mode_set},
-        )
-        traj = p.compute_planner_trajectory(_input(sc))
-        _check_trajectory(traj, sc, p)
-        assert p.last_candidates is not None and p.last_scores is not None
-        modes = p.last_candidates.indices_of(CandidateKind.PREDICTOR)
-        assert p.last_scores.gate[modes[0]] == 0.0  # the off-road mode fails a gate
-        ends[mode_set], used[mode_set] = float(traj.x[-1]), p.step_report()["tail.used"]
-    assert used["all"] == 1.0  # every mode's stations make the reference, gated in or not
-    if both_off:
-        assert used["gated"] == 0.0  # no mode keeps the gates: no tail
-    else:
-        assert used["gated"] == 1.0
-        assert ends["all"] > ends["gated"] + 3.0  # the off-road fast mode's stations count in the mean
-    with pytest.raises(ValueError, match="mode_set"):
-        make_gcpgp_opt(**{"tail.mode_set": "some"})
-
-
-def test_tail_hold_carries_the_filtered_tail_on_from_the_ego_station() -> None:
-    p = make_gcpgp_opt(**{"tail.enabled": True, "tail.reference": "mode_mean", "tail.gap": "hold"})
-    t = np.arange(81) * 0.1
-    frame = object()
-    assert p._hold_tail(0.0, frame, 0.0, 81) is None  # type: ignore[arg-type]  # nothing to carry on yet
-    p._filter_tail(0.0, frame, 5.0 * t)  # type: ignore[arg-type]
-    held = p._hold_tail(0.1, frame, 0.6, 81)  # type: ignore[arg-type]
-    assert held is not None and held[0] == pytest.approx(0.6)
-    np.testing.assert_allclose(np.diff(held), 0.5, atol=1e-9)  # 5 m/s on, beyond the old end as well
-    # it is the filter's state: the next held step continues from it; another reference path has none
-    again = p._hold_tail(0.2, frame, 1.1, 81)  # type: ignore[arg-type]
-    assert again is not None and np.allclose(np.diff(again), 0.5)
-    assert p._hold_tail(0.3, object(), 1.6, 81) is None  # type: ignore[arg-type]
-    assert p._hold_tail(1.25, frame, 6.0, 81) is None  # type: ignore[arg-type]  # older than tail.hold_max_s (1 s)
-    with pytest.raises(ValueError, match="gap"):
-        make_gcpgp_opt(**{"tail.gap": "skip"})
-
-
-@pytest.mark.parametrize("gap", ["drop", "hold"])
-def test_tail_gap_step_without_gated_modes(gap: str) -> None:
-    """Step 1 has a gated-in mode (the mean tail is used); at step 2 every mode fails a gate: ``hold`` carries the
-    filtered tail on (``tail.held``), ``drop`` falls back to the second selection."""
-    sc = toy_scenario()
-    pred = _OffRoadSlowModePredictor(both_off=False)
-    p = _planner(sc, predictor=pred, **{"tail.enabled": True, "tail.reference": "mode_mean", "tail.gap": gap})
-    p.compute_planner_trajectory(_input(sc, 0))
-    assert p.step_report()["tail.held"] == 0.0 and p.step_report()["tail.used"] == 1.0
-    pred.both_off = True
-    traj = p.compute_planner_trajectory(_input(sc, 1))
-    _check_trajectory(traj, sc, p, 1)
-    rep = p.step_report()
-    assert rep["tail.held"] == (1.0 if gap == "hold" else 0.0)
-    if gap == "hold":
-        assert rep["tail.used"] == 1.0
-
-
-def test_emergency_hold_applies_only_within_its_window_after_an_emergency_stop(monkeypatch: pytest.MonkeyPatch) -> None:
-    import gcpgp_opt.opt.planner as planner_mod
-    from gcpgp_opt.opt.selector import select_candidate
-
-    sc = toy_scenario()
-    p = _planner(sc, **NO_PRED, **{"selector.emergency_hold_s": 0.3})
-    holds: list[bool] = []
-    forced = {"on": True}
-
-    def select(scores: Any, kinds: Any, v: float, cfg: Any, hold: bool = False) -> Any:
-        holds.append(hold)
-        sel = select_candidate(scores, kinds, v, cfg, hold)
-        if forced["on"]:  # the brake rule fires on the first two steps
-            e = int(np.flatnonzero(kinds == int(CandidateKind.EMERGENCY))[0])
-            return dataclasses.replace(sel, index=e, emergency=True, reason="forced")
-        return sel
-
-    monkeypatch.setattr(planner_mod, "select_candidate", select)
-    for it in range(6):
-        forced["on"] = it < 2
-        holds.clear()
-        p.compute_planner_trajectory(_input(sc, it))
-        # the main selection's hold flag: on after an emergency step, until 0.3 s after the first one
-        assert holds[0] == (it in (1, 2)), (it, holds)
-        if it < 2:
-            assert p.step_report()["fallback.emergency_stop"] == 1.0
-
-
-@pytest.mark.parametrize("merging", ["follow", "stop"])
-def test_crossing_conflict_is_judged_on_the_stations_a_lead_leaves_with_merging_follow(merging: str) -> None:
-    _, _, sm, frame = _straight_frame_and_smoother(**{"speed_qp.merging": merging})
-    from gcpgp_opt.opt.smoothing import ObjectsInFrame
-
-    t = np.arange(81) * 0.1
-    s0, v0, v = 5.0, 5.0, 10.0
-    cand_s = s0 + v * t  # at 10 m/s it is past station 25 m before a car crosses there (2.5 - 3.5 s)
-    path = _centreline_path(sm, frame, s0, cand_s, v0)
-    one = np.ones((2, 81))
-    crossing_l = np.where((t >= 2.5) & (t <= 3.5), 0.0, 10.0)
-    objs = ObjectsInFrame(
-        np.array([30.0, 25.0])[:, None] * one,  # a stopped car at 30 m, a car crossing at 25 m
-        np.stack([np.zeros(81), crossing_l]), one, one, 0.0 * one,
-        np.stack([np.zeros(81), np.full(81, 0.5 * np.pi)]),
-        np.zeros(2, bool), np.array([True, False]),
-    )  # fmt: skip
-    b = sm.speed_bounds(frame, path, s0, v0, cand_s, np.full(81, v), objs, set())
-    lead_only = sm.speed_bounds(
-        frame, path, s0, v0, cand_s, np.full(81, v),
-        ObjectsInFrame(*(np.asarray(getattr(objs, f))[:1] for f in objs.__dataclass_fields__)), set(),
-    )  # fmt: skip
-    if merging == "follow":
-        # held behind the stopped car the ego would wait on the crossing car's path: it yields before it instead
-        assert b.crossing_conflict and float(np.min(b.s_hi)) < float(np.min(lead_only.s_hi)) - 3.0
-    else:
-        # the candidate's own timing clears the crossing car: only the lead bounds the plan
-        assert not b.crossing_conflict
-        np.testing.assert_allclose(b.s_hi, lead_only.s_hi)
-
-
-def test_stop_distance_is_the_jerk_limited_braking_distance() -> None:
-    from hypothesis import given, settings
-    from hypothesis import strategies as st
-
-    from gcpgp_opt.opt.smoothing import _braking_stations, _stop_distance
-
-    t = np.arange(0, 80.0, 0.001)  # long enough to stop from 25 m/s at 0.5 m/s^2
-
-    @settings(max_examples=60, deadline=None)
-    @given(st.floats(0.0, 25.0), st.floats(0.5, 6.0), st.floats(0.5, 10.0))
-    def check(v0: float, a: float, j: float) -> None:
-        numeric = float(_braking_stations(t, v0, a, j)[-1])  # fine-grid integration of the same braking
-        assert _stop_distance(v0, a, j) == pytest.approx(numeric, abs=0.02 + 1e-3 * numeric)
-        assert _stop_distance(v0, a, j) <= v0 * v0 / (2 * a) + v0 * a / j + 1e-9  # never longer than "approx"
-
-    check()
-    # a crawl stops within the jerk ramp: a fraction of the approximation's v * a / j
-    assert _stop_distance(0.2, 3.0, 3.0) == pytest.approx(0.2 * np.sqrt(0.4 / 3) * 2 / 3, rel=1e-9)
-
-
-@pytest.mark.parametrize("rule", ["approx", "exact"])
-def test_red_light_stop_for_a_crawling_ego_depends_on_the_stopping_distance_rule(rule: str) -> None:
-    cfg, prm, sm, frame = _straight_frame_and_smoother(**{"speed_qp.stop_distance": rule})
-    t = np.arange(81) * 0.1
-    s0, v0 = 5.0, 0.2
-    cand_s = s0 + 3.0 * t
-    path = _centreline_path(sm, frame, s0, cand_s, v0)
-    # the red connector starts 0.15 m beyond the stop point: the approximation (0.2 m) says too late to stop,
-    # the jerk-limited distance (0.05 m) that a stop is still possible
-    line = s0 + prm.front_length + cfg.speed_qp.stop_margin_m + 0.15
-    frame.connectors = [("c-red", line, line + 20.0)]
-    b = sm.speed_bounds(frame, path, s0, v0, cand_s, np.full(81, 3.0), _no_objects(), {"c-red"})
-    if rule == "exact":
-        assert float(np.max(b.s_hi)) == pytest.approx(0.15)
-    else:
-        assert np.all(np.isinf(b.s_hi))  # goes through
-
-
-@pytest.mark.parametrize("pin_s", [0.0, 1.5])
-def test_tail_pin_keeps_the_driven_plans_first_seconds_in_the_returned_plan(pin_s: float) -> None:
-    sc = toy_scenario()
-    p = _planner(
-        sc,
-        predictor=_SlowPredictor(),
-        **{
-            "tail.enabled": True,
-            "tail.decoupled": True,
-            "tail.start_s": 2.0,
-            "tail.pin_s": pin_s,
-            "cost.progress_reference": "best",
-        },
-    )
-    tailed = p.compute_planner_trajectory(_input(sc))
-    _check_trajectory(tailed, sc, p)
-    assert p.step_report()["tail.used"] == 1.0 and p._prev_traj is not None
-    driven = p._prev_traj
-    d = np.hypot(tailed.x - driven.x, tailed.y - driven.y)
-    assert d[-1] > 5.0  # the returned plan still ends with the slower expert-like mode
-    if pin_s > 0:
-        assert np.max(d[tailed.time_s <= 1.0]) < 0.05  # ... but the part the controller drives is the driven plan's
-    with pytest.raises(ValueError, match="pin_s"):
-        make_gcpgp_opt(**{"tail.pin_s": -1.0})
 
 
 def _lane_object(s_start: float, speed: float) -> Any:

@@ -66,22 +66,6 @@ def test_emergency_when_everything_is_gated_or_a_collision_is_imminent() -> None
     assert none.emergency and none.index == -1
 
 
-def test_emergency_hold_brakes_on_only_while_the_selection_loses_ttc() -> None:
-    kinds = np.array([K_RULE, K_RULE, K_EMERG])
-    cfg = SelectorConfig(emergency_hold_s=2.0)
-
-    def scored(ttc_cost: list[float]) -> CandidateScores:
-        sc = _scores([0.9, 0.5, 0.2])
-        return CandidateScores(**{**sc.__dict__, "terms": {"ttc": np.asarray(ttc_cost, float)}})
-
-    loses = scored([1.0, 0.0, 0.0])
-    held = select_candidate(loses, kinds, 1.0, cfg, hold=True)
-    assert held.emergency and held.held and held.index == 2 and held.best_index == 0
-    assert not select_candidate(loses, kinds, 1.0, cfg, hold=False).emergency  # no hold: the best is driven
-    keeps = select_candidate(scored([0.0, 1.0, 0.0]), kinds, 1.0, cfg, hold=True)
-    assert keeps.index == 0 and not keeps.emergency and not keeps.held  # it keeps TTC: the stop ends
-
-
 def test_headings_hold_when_stopped() -> None:
     x = np.array([[0.0, 1.0, 2.0, 2.0, 2.0], [0.0, 0.0, 0.0, 0.0, 0.0]])
     y = np.array([[0.0, 0.0, 1.0, 1.0, 1.0], [0.0, 0.0, 0.0, 0.0, 0.0]])

@@ -19,7 +19,6 @@ from pathlib import Path
 from typing import Any
 
 from gcpgp_opt.config import CONFIG_DIR, config_from_dict, load_config
-from gcpgp_opt.planners.pdm_scorer import TTC_PROJECTIONS
 
 DEFAULT_CONFIG_PATH = CONFIG_DIR / "gcpgp_opt.yaml"
 
@@ -94,7 +93,6 @@ class ForecastConfig:
     lane_offset_decay_s: float = 2.0  # [s] lateral offset from the centreline decays over this
     lane_junctions_only: bool = False  # move only objects in junctions / on connectors / turning along their lane
     lane_turning_yaw_rate_radps: float = 0.1  # [rad/s] yaw rate that counts as turning
-    lane_hold: bool = False  # [bool] a track keeps last step's lane (or a successor of it) while it matches
     accel_decay_s: float = 1.0  # [s] moving vehicles' current acceleration decays over this (0 = constant speed)
     accel_window_s: float = 2.0  # [s] speed history whose least-squares slope is that acceleration
 
@@ -144,7 +142,6 @@ class ForecastConfig:
             offset_decay_s=self.lane_offset_decay_s,
             junctions_only=self.lane_junctions_only,
             turning_yaw_rate_radps=self.lane_turning_yaw_rate_radps,
-            hold_lane=self.lane_hold,
             accel_decay_s=self.accel_decay_s,
             accel_window_s=self.accel_window_s,
         )
@@ -165,8 +162,6 @@ class CandidateConfig:
     previous_plan: bool = True  # add the previous executed plan, shifted to now
     previous_blend_s: float = 2.0  # [s] the offset of the shifted plan to the current pose decays over this
     emergency_decel_mps2: float = 3.5  # [m/s^2] emergency-stop candidate deceleration (positive)
-    yield_decel_mps2: float = 0.0  # [m/s^2] a comfortable stop proposal (rule-based, scored like the others: it
-    # wins when every moving candidate breaks the TTC bound); 0 = none
     window_roadblocks: int = 30  # [-] route centreline search window
     path_step_m: float = 0.5  # [m] centreline vertex spacing
 
@@ -191,7 +186,6 @@ class CandidateConfig:
         )
         if self.window_roadblocks < 1:
             raise ValueError("CandidateConfig.window_roadblocks must be >= 1")
-        _non_negative(self, "yield_decel_mps2")
 
 
 @dataclass(frozen=True)
@@ -242,8 +236,6 @@ class CostConfig:
 
     weights: CostWeights = field(default_factory=CostWeights)
     ttc_shifts_s: tuple[float, ...] = (0.0, 0.3, 0.6, 0.9)  # [s] constant-velocity look-ahead of the TTC term
-    ttc_projection: str = "forecast"  # objects at a shifted sample: "forecast" (at t + shift) | "constant_velocity"
-    # (the forecast pose at t carried on at its heading and speed, cone at t: nuPlan's TTC metric) | "both" (either)
     progress_min_m: float = 0.1  # [m] below this best progress every candidate gets full progress
     speed_tolerance_mps: float = 2.23  # [m/s] overspeed normaliser (nuPlan)
     route_deviation_scale_m: float = 2.0  # [m] mean |lateral offset| at which the term saturates
@@ -261,8 +253,6 @@ class CostConfig:
             raise ValueError("CostConfig.progress_reference_min_fraction must be in (0, 1]")
         if any(s < 0 for s in self.ttc_shifts_s):
             raise ValueError("CostConfig.ttc_shifts_s must be >= 0")
-        if self.ttc_projection not in TTC_PROJECTIONS:
-            raise ValueError(f"CostConfig.ttc_projection must be one of {TTC_PROJECTIONS}, got {self.ttc_projection!r}")
 
 
 @dataclass(frozen=True)
@@ -273,15 +263,7 @@ class SelectorConfig:
     hysteresis: float = 0.02  # [-] another candidate replaces the previous plan only if it scores this much more
     emergency_ttc_s: float = 2.0  # [s] brake when the selected candidate hits (at fault) within this ...
     emergency_max_speed_mps: float = 5.0  # [m/s] ... and the ego is not faster than this (PDM)
-    emergency_hold_s: float = 0.0  # [s] for this long from an emergency stop's first step, a selection that loses
-    # the TTC term keeps braking (0 = off)
     final_check: bool = True  # re-gate the smoothed plan on a controller rollout; else try the next candidate
-    final_check_ttc: bool = False  # the final check also keeps the candidate's TTC term (a plan that loses it
-    # is only driven when no tried candidate keeps both; never a hard stop for TTC alone)
-    crossings: str = "yield"  # speed QP and crossing / merging objects the candidate conflicts with (within the
-    # speed QP's margins): "yield" (always yield), "retry" (a yielding plan that fails the final check is re-smoothed
-    # on the candidate's own timing, kept if that passes), "candidate" (the candidate's timing first when its
-    # scored roll-out keeps the TTC term; the yielding plan is the retry)
     max_retries: int = 2  # [-] next-best candidates tried when the smoothed plan fails the final check
     final_check_horizon_s: float = 2.0  # [s] the final check's at-fault collisions count only this early
 
@@ -291,9 +273,7 @@ class SelectorConfig:
         if not 0 <= self.hysteresis < 1:
             raise ValueError("SelectorConfig.hysteresis must be in [0, 1)")
         _positive(self, "emergency_ttc_s")
-        _non_negative(self, "emergency_max_speed_mps", "emergency_hold_s")
-        if self.crossings not in ("yield", "retry", "candidate"):
-            raise ValueError("SelectorConfig.crossings must be one of yield, retry, candidate")
+        _non_negative(self, "emergency_max_speed_mps")
         if self.max_retries < 0:
             raise ValueError("SelectorConfig.max_retries must be >= 0")
         if not (math.isfinite(self.final_check_horizon_s) and self.final_check_horizon_s > 0):
@@ -417,21 +397,14 @@ class SpeedQPConfig:
     crossing_margin_m: float = 2.0  # [m] yield this far before a crossing agent's occupied stretch
     crossing_time_buffer_s: float = 0.5  # [s] the crossing window is widened by this
     crossing_horizon_s: float = 4.0  # [s] only crossings that start within this are yielded to
-    stop_distance: str = "approx"  # stopping distance of the yield / red-light rules ("cannot stop any more: go"):
-    # approx (v^2 / 2a + v a / j, conservative: about v metres too long at a crawl) | exact (jerk-limited closed form)
-    merging: str = "follow"  # objects entering the path along it: follow (stay behind them at the lead gap from
-    # their entry on) | stop (yield before the entry point for their whole window, like a crossing object)
     corridor_margin_m: float = 0.0  # [m] objects this close laterally to the path count as on it
     soft_stop_weight: float = 1000.0  # [1/m] L1 slack weight of the station upper bound (0 = hard bound)
     osqp_max_iter: int = 4000  # [-] ADMM iteration cap per solve (a non-converged solve is a fallback)
     max_violation: float = 1e-2  # [row units] accept INACCURATE solutions up to this violation
-    previous_weight: float = 0.0  # [-] share of the previous executed plan in the station / speed reference
 
     def __post_init__(self) -> None:
         if self.osqp_max_iter < 50:
             raise ValueError(f"{type(self).__name__}.osqp_max_iter must be >= 50")
-        if not 0.0 <= self.previous_weight < 1.0:
-            raise ValueError(f"SpeedQPConfig.previous_weight must be in [0, 1), got {self.previous_weight}")
         _non_negative(self, "w_s", "w_v", "w_a", "w_j", "corridor_margin_m", "soft_stop_weight")
         if not (self.a_min_mps2 < 0 < self.a_max_mps2):
             raise ValueError("SpeedQPConfig needs a_min_mps2 < 0 < a_max_mps2")
@@ -440,10 +413,6 @@ class SpeedQPConfig:
         _non_negative(self, "standstill_gap_m", "time_gap_s", "gap_recovery_s", "stop_margin_m", "crossing_margin_m")
         _non_negative(self, "route_end_decel_mps2")
         _non_negative(self, "crossing_time_buffer_s", "crossing_horizon_s")
-        if self.stop_distance not in ("approx", "exact"):
-            raise ValueError("SpeedQPConfig.stop_distance must be one of approx, exact")
-        if self.merging not in ("follow", "stop"):
-            raise ValueError("SpeedQPConfig.merging must be one of follow, stop")
 
 
 @dataclass(frozen=True)
@@ -476,44 +445,29 @@ class CasadiConfig:
             raise ValueError("CasadiConfig.horizon_steps must be in [5, 80]")
 
 
-TAIL_REFERENCES = ("selection", "mode_mean")
-
-
 @dataclass(frozen=True)
 class TailConfig:
     """Learned long-horizon tail of the plan (PDM-Hybrid's split of short-term execution and long-term forecast).
 
     The plan is replanned every 0.1 s, so only its first second or two are ever driven; its later part is the
     planner's forecast of its own motion (what open-loop metrics and downstream consumers read). With the tail
-    on, a second selection over the same scored candidates — the progress term normalised by the expected
-    progress of the predictor modes (floored at ``progress_reference_min_fraction`` x the best), so that
-    expert-like modes are not outscored by faster rule-based proposals — supplies the speed-QP reference from
-    ``start_s`` on, reached over ``ramp_s`` with a smoothstep. One speed QP keeps every constraint (leads, red
-    lights, curvature, limits) over the whole horizon and ruckig makes the result jerk-limited; the path and
-    the executed first ``start_s`` come from the main selection.
+    on, the probability-weighted mean station of the predictor modes that keep every hard gate (the
+    minimum-expected-error forecast, filtered over the steps with ``previous_weight``) supplies the speed-QP
+    station reference from ``start_s`` on, reached over ``ramp_s`` with a smoothstep. A step where no mode keeps
+    the gates takes a second selection over the same scored candidates instead — the progress term normalised by
+    the expected progress of the modes (floored at ``progress_reference_min_fraction`` x the best). The tail is
+    decoupled from the driven plan: the driven plan (the planner's own previous plan, consistency and initial
+    state) carries none, and the returned plan is the same candidate smoothed again with the tail. One speed QP
+    keeps every constraint (leads, red lights, curvature, limits) over the whole horizon and ruckig makes the
+    result jerk-limited.
     """
 
     enabled: bool = True
     start_s: float = 3.0  # [s] the tail's reference starts here ...
-    ramp_s: float = 1.0  # [s] ... and takes over fully after this (smoothstep)
-    progress_reference_min_fraction: float = 0.5  # [-] the tail selection's progress floor x the best
-    reference: str = "mode_mean"  # selection: the second selection's candidate | mode_mean: the probability-
-    # weighted mean station of the gated-in predictor modes (the minimum-expected-error forecast; it moves
-    # smoothly as the mode probabilities change instead of jumping between modes), else the selection
-    decoupled: bool = True  # the driven plan (and the planner's own previous plan / consistency) has no tail;
-    # the returned plan is the same candidate smoothed again with it (PDM-Hybrid: the tail is never driven)
-    blend: str = "station"  # speed: the tail's speeds (station increments) take over | station: its stations do
-    previous_weight: float = 0.9  # [-] mode_mean only: weight of the previous step's tail in a first-order
-    # filter of the tail's speed (re-drawn modes are noisy step to step); 0 = none
-    pin_s: float = 0.0  # [s] decoupled tail: its speed QP keeps the driven plan's stations up to this plan time (the
-    # controller drives the returned plan: without a pin the tail's own QP may shift its first seconds); 0 = no pin
-    mode_set: str = "gated"  # mode_mean over: gated (the modes that keep every hard gate; none -> no tail) | all
-    # (every mode: the tail is a speed reference only, the speed QP bounds and the final check keep it safe, and
-    # it does not jump between single surviving modes where most modes fail a gate)
-    gap: str = "drop"  # mode_mean with no mode in mode_set this step: drop (the second selection's candidate is the
-    # tail, the filter restarts where none is used) | hold (the previous filtered tail carried on from the ego's
-    # station: no plan-end jump for the one step, and the filter runs on; an emergency step still restarts it)
-    hold_max_s: float = 1.0  # [s] tail.gap hold: a filtered tail older than this is not carried on (restart)
+    ramp_s: float = 1.0  # [s] ... and takes over fully after this (smoothstep on the stations)
+    progress_reference_min_fraction: float = 0.5  # [-] the second selection's progress floor x the best
+    previous_weight: float = 0.9  # [-] weight of the previous step's tail in a first-order filter of the mode-mean
+    # tail's speed (re-drawn modes are noisy step to step); 0 = none
     station_weight: float = 5.0  # [1/m^2] station-tracking weight of the speed QP from start_s on (smoothstep
     # over ramp_s; a second persistent QP): the plan ends where the tail ends even when the driven part changes;
     # 0 = speed_qp.w_s throughout (one QP)
@@ -522,33 +476,21 @@ class TailConfig:
         _positive(self, "start_s", "ramp_s")
         if not 0.0 <= self.previous_weight < 1.0:
             raise ValueError("TailConfig.previous_weight must be in [0, 1)")
-        _non_negative(self, "station_weight", "pin_s")
-        _positive(self, "hold_max_s")
-        if self.blend not in ("speed", "station"):
-            raise ValueError(f"TailConfig.blend must be 'speed' or 'station', got {self.blend!r}")
-        if self.mode_set not in ("gated", "all"):
-            raise ValueError(f"TailConfig.mode_set must be 'gated' or 'all', got {self.mode_set!r}")
-        if self.gap not in ("drop", "hold"):
-            raise ValueError(f"TailConfig.gap must be 'drop' or 'hold', got {self.gap!r}")
-        if self.reference not in TAIL_REFERENCES:
-            raise ValueError(f"TailConfig.reference must be one of {TAIL_REFERENCES}, got {self.reference!r}")
+        _non_negative(self, "station_weight")
         if not 0 < self.progress_reference_min_fraction <= 1:
             raise ValueError("TailConfig.progress_reference_min_fraction must be in (0, 1]")
 
 
 @dataclass(frozen=True)
 class InitialStateConfig:
-    """Autoware's initial-state rule: start from the previous plan unless it deviates from the measurement."""
+    """Autoware's initial-state rule: start from the previous driven plan (the selection's, without the tail) unless
+    it deviates from the measurement."""
 
     replan_velocity_deviation_mps: float = 0.5  # [m/s]
     replan_position_deviation_m: float = 1.5  # [m]
-    reference: str = "driven"  # the plan the rule compares with and starts from: driven (the selection's plan, the
-    # planner's own state) | returned (the plan handed to the controller; differs from driven by the decoupled tail)
 
     def __post_init__(self) -> None:
         _positive(self, "replan_velocity_deviation_mps", "replan_position_deviation_m")
-        if self.reference not in ("driven", "returned"):
-            raise ValueError(f"InitialStateConfig.reference must be 'driven' or 'returned', got {self.reference!r}")
 
 
 @dataclass(frozen=True)

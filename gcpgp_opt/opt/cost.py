@@ -328,7 +328,6 @@ def score_candidates(
         direction_partial_m=gates_cfg.direction_partial_m,
         progress_min_m=cost_cfg.progress_min_m,
         ttc_shifts_s=cost_cfg.ttc_shifts_s,
-        ttc_projection=cost_cfg.ttc_projection,
     )
     base = score_proposals(rollout, forecast, context, pdm_cfg, ignore_track_ids)
     dt = float(rollout.time_s[1] - rollout.time_s[0])

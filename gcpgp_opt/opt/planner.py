@@ -119,8 +119,6 @@ VIOLATIONS = ("lon_accel", "jerk", "lat_accel", "curvature")
 class PredictorUnavailableError(ValueError):
     """The configured predictor cannot be built (e.g. its checkpoint is missing, corrupt or refused) and the
     planner was not made with ``allow_predictor_fallback=True``."""
-_EXTEND_PREVIOUS_STEPS = 10  # [-] a previous plan ending at most this many steps early is continued at its speed
-_YIELD_MIN_SPEED_MPS = 0.1  # [m/s] no yield proposal for a standing ego (the IDM proposals hold it already)
 _REBUILD_LATERAL_M = 5.0  # [m] rebuild the centreline when the ego is this far off it
 _REBUILD_REMAINING_M = 40.0  # [m] ... or when less than this is left ahead of it (and more route exists)
 
@@ -133,7 +131,6 @@ class _Smoothed:
     flags: dict[str, float]
     qp_result: SpeedQPResult | None
     timings: dict[str, float]
-    crossing_conflict: bool = False  # a crossing / merging object conflicts with the candidate (speed_bounds)
 
 
 def _trajectory(plan: ComposedPlan) -> Trajectory:
@@ -216,13 +213,10 @@ class GCPGPOptPlanner(AbstractPlanner):
         self._collided: set[int] = set()
         self._forecast_memory = ForecastMemory()  # lane associations of the previous step's forecast
         self._prev_traj: Trajectory | None = None
-        self._prev_returned: Trajectory | None = None  # the plan last handed to the controller
-        self._prev_returned_qp: SpeedQPResult | None = None
         self._prev_time: float = 0.0
         self._prev_qp: SpeedQPResult | None = None
         self._prev_probability: float = self.config.predictor.rule_based_probability
         self._prev_emergency = False  # the previous executed plan was an emergency stop
-        self._emergency_since: float | None = None  # [s] first step of the current run of emergency stops
         self._prev_tail: tuple[float, RouteFrame, FloatArray] | None = None  # (time [s], frame, stations (T,) [m])
         self._predictor: Any = None
         self._predictor_error: str | None = None
@@ -378,18 +372,6 @@ class GCPGPOptPlanner(AbstractPlanner):
                 pc.rule_based_probability,
             )
         )
-        if cfg.candidates.yield_decel_mps2 > 0 and v > _YIELD_MIN_SPEED_MPS:
-            parts.append(
-                emergency_candidate(
-                    self._centerline,
-                    (x, y, h),
-                    v,
-                    cfg.candidates.yield_decel_mps2,
-                    t_grid,
-                    pc.rule_based_probability,
-                    kind=CandidateKind.RULE_BASED,
-                )
-            )
         parts.append(
             emergency_candidate(
                 self._centerline, (x, y, h), v, cfg.candidates.emergency_decel_mps2, t_grid, pc.rule_based_probability
@@ -431,31 +413,23 @@ class GCPGPOptPlanner(AbstractPlanner):
             (cands.x, cands.y),
             is_mode,
         )
-        # selector.emergency_hold_s: right after an emergency stop, a selection that loses the TTC term brakes on
-        hold = (
-            self._emergency_since is not None  # (set while the previous steps were emergency stops)
-            and now - self._emergency_since < cfg.selector.emergency_hold_s - 1e-9
-        )
-        sel = select_candidate(scores, cands.kind, v, cfg.selector, hold)
+        sel = select_candidate(scores, cands.kind, v, cfg.selector)
         idx = sel.index if sel.index >= 0 else int(np.flatnonzero(cands.kind == int(CandidateKind.EMERGENCY))[0])
         if sel.emergency:
             rep["fallback.emergency_stop"] = 1.0
         # 4b. learned tail (``tail``): a second selection over the same scores, progress normalised by the
         # modes' expected progress; its stations become the speed reference from tail.start_s on
-        tail_s, tail_idx, tail_held = None, -1, False
+        tail_s, tail_idx = None, -1
         if cfg.tail.enabled and not sel.emergency and int(cands.kind[idx]) != int(CandidateKind.EMERGENCY):
-            modes_in = np.flatnonzero(is_mode & ((scores.gate > 0) | (cfg.tail.mode_set == "all")))
-            if cfg.tail.reference == "mode_mean" and modes_in.size:
+            modes_in = np.flatnonzero(is_mode & (scores.gate > 0))
+            if modes_in.size:
                 # probability-weighted mean station of the gated-in modes (each mode's stations monotone)
                 w_m = np.maximum(cands.probability[modes_in], 1e-9)
                 xy_m = np.stack([cands.x[modes_in], cands.y[modes_in]], axis=-1).reshape(-1, 2)
                 st_m = np.maximum.accumulate(frame.ref.project(xy_m)[0].reshape(modes_in.size, -1), axis=1)
                 tail_s = self._filter_tail(now, frame, np.maximum.accumulate(np.average(st_m, axis=0, weights=w_m)))
                 tail_idx = int(modes_in[np.argmax(w_m)])
-            elif cfg.tail.reference == "mode_mean" and cfg.tail.gap == "hold" and self._prev_tail is not None:
-                tail_s = self._hold_tail(now, frame, s0, t_grid.shape[0])
-                tail_held = tail_s is not None
-            if tail_s is None:  # the second selection's candidate
+            else:  # the second selection's candidate
                 tail_scores = with_progress_reference(
                     scores,
                     cands.probability,
@@ -468,28 +442,10 @@ class GCPGPOptPlanner(AbstractPlanner):
                     tail_idx = tsel.index
                     ts = frame.ref.project(np.stack([cands.x[tail_idx], cands.y[tail_idx]], axis=-1))[0]
                     tail_s = np.maximum.accumulate(ts)
-        if tail_s is None or cfg.tail.reference != "mode_mean":
-            # the filter restarts when the mean tail is not used (after an emergency stop as well: carrying it on
-            # through one cost a TTC failure in seed 10's closed loop, si-s10-00020)
-            self._prev_tail = None
+        if tail_s is None:
+            self._prev_tail = None  # the filter restarts when no tail is used (after an emergency stop as well)
         t5 = time.perf_counter()
         tm["scoring"] = t5 - t4
-
-        # the previous plan's stations at the same absolute times: temporal consistency of the speed reference
-        prev_s = None
-        prev_k = np.flatnonzero(cands.kind == int(CandidateKind.PREVIOUS))
-        # (not after an emergency stop: a reflex the new plan should leave, not stay consistent with)
-        if (
-            cfg.speed_qp.previous_weight > 0
-            and not self._prev_emergency
-            and prev_xy is not None
-            and prev_k.size
-            and scores.gate[prev_k[0]] > 0
-        ):
-            prev_s = np.full(prev_xy.shape[0], np.nan)
-            ok = np.all(np.isfinite(prev_xy), axis=1)
-            if ok.any():
-                prev_s[ok] = frame.ref.project(prev_xy[ok])[0]
 
         # 5. initial (v, a): Autoware's rule
         v_init, a_init, replanned = self._initial_state(now, x, y, v, a_meas)
@@ -507,117 +463,62 @@ class GCPGPOptPlanner(AbstractPlanner):
         # (previous plan, consistency, initial state); the returned plan is the same candidate smoothed again with
         # the tail's reference, re-gated on the controller roll-out (else the driven plan is returned). Both are
         # checked in one batched roll-out.
-        want_tail = tail_s is not None and cfg.tail.decoupled and not emergency
+        want_tail = tail_s is not None and not emergency
         tail_st: _Smoothed | None = None
-        tail_ok = tail_driven = went = False
-        soft: tuple[int, _Smoothed, _Smoothed | None, bool, bool, bool] | None = None
+        tail_ok = tail_driven = False
 
-        def smooth_tail(j: int, yield_crossings: bool, driven: SpeedQPResult | None) -> _Smoothed:
-            """Candidate j smoothed with the decoupled tail's reference (stage times added); with tail.pin_s the
-            speed QP keeps the ``driven`` plan's stations up to then (the part the controller drives)."""
-            lh, init_va = (l0, h), (v_init, a_init)
-            pin = None
-            if cfg.tail.pin_s > 0 and driven is not None:
-                pin = np.where(t_grid <= cfg.tail.pin_s + 1e-9, driven.s, np.nan)
-            st = self._smooth(
-                frame, cands, j, False, s0, lh, init_va, objects, current_input, prev_s, tail_s, yield_crossings, pin
-            )
+        def smooth_tail(j: int) -> _Smoothed:
+            """Candidate j smoothed with the decoupled tail's reference (stage times added)."""
+            st = self._smooth(frame, cands, j, False, s0, (l0, h), (v_init, a_init), objects, current_input, tail_s)
             for k, val in st.timings.items():
                 t_stage[k] += val
             return st
 
-        def attempt(j: int, yield_crossings: bool) -> tuple[_Smoothed, _Smoothed | None, list[bool], list[bool]]:
-            """Candidate j smoothed (and with the tail, for the selection), then the final check's verdicts for
-            each plan: (keeps the gates, accepted); no verdicts without the check. A plan is accepted when it keeps
-            every hard gate and, with selector.final_check_ttc, the TTC term its candidate kept (smoothing must not
-            buy progress with a TTC infraction)."""
-            st = self._smooth(
-                frame,
-                cands,
-                j,
-                emergency,
-                s0,
-                (l0, h),
-                (v_init, a_init),
-                objects,
-                current_input,
-                prev_s,
-                tail_s if j == idx and not cfg.tail.decoupled else None,
-                yield_crossings,
-            )
+        def attempt(j: int) -> tuple[_Smoothed, _Smoothed | None, list[bool]]:
+            """Candidate j smoothed (and with the tail, for the selection), then the final check's verdict for
+            each plan (keeps every hard gate); no verdicts without the check."""
+            st = self._smooth(frame, cands, j, emergency, s0, (l0, h), (v_init, a_init), objects, current_input)
             for k, val in st.timings.items():
                 t_stage[k] += val
             if emergency or not cfg.selector.final_check:
-                return st, None, [], []
+                return st, None, []
             checked, tst = [st.plan], None
             if want_tail and j == order[0]:
-                tst = smooth_tail(j, yield_crossings, st.qp_result)
+                tst = smooth_tail(j)
                 checked.append(tst.plan)
             tc = time.perf_counter()
-            gates_ok, ttc_ok = self._final_check(checked, ego, forecast, t_grid, float(cands.probability[j]))
+            gates_ok = self._final_check(checked, ego, forecast, t_grid, float(cands.probability[j]))
             t_stage["final_check"] += time.perf_counter() - tc
-            keeps_ttc = cfg.selector.final_check_ttc and float(scores.terms["ttc"][j]) == 0.0
-            accept = [g and (t or not keeps_ttc) for g, t in zip(gates_ok, ttc_ok, strict=True)]
-            return st, tst, gates_ok, accept
+            return st, tst, gates_ok
 
         for j in order:
-            # selector.crossings: whose timing against crossing objects the speed QP keeps (the QP's yield, or the
-            # candidate's own, which its scored roll-out found clear of them)
-            cand_ttc = float(scores.terms["ttc"][j]) == 0.0
-            go_first = cfg.selector.crossings == "candidate" and cand_ttc
-            st, tst, gates_ok, accept = attempt(j, not go_first)
+            st, tst, gates_ok = attempt(j)
             plan, flags, qp_result, idx = st.plan, st.flags, st.qp_result, j
             if not gates_ok:
                 break  # emergency profile, or no final check
-            went = go_first and st.crossing_conflict
-            if (
-                not any(accept)
-                and st.crossing_conflict
-                and (go_first or (cfg.selector.crossings == "retry" and cand_ttc))
-            ):
-                # a late, partial yield is the worst of both: the other timing against the crossing object is
-                # tried and kept if it passes the same check
-                st_b, tst_b, gates_b, acc_b = attempt(j, go_first)
-                if any(acc_b):
-                    st, tst, gates_ok, accept = st_b, tst_b, gates_b, acc_b
-                    plan, flags, qp_result = st.plan, st.flags, st.qp_result
-                    went = not go_first
             if tst is not None:
                 tail_st, tail_ok = tst, gates_ok[1]
-            if accept[0]:
+            if gates_ok[0]:
                 break
-            if len(accept) > 1 and accept[1] and tst is not None:
+            if len(gates_ok) > 1 and gates_ok[1] and tst is not None:
                 # the driven plan fails its check but the same candidate smoothed with the tail passes it: that
                 # plan is driven and returned (the planner's state carries the tail this step)
                 plan, flags, qp_result = tst.plan, tst.flags, tst.qp_result
                 tail_driven = True
                 break
-            if soft is None and any(gates_ok):
-                # keeps the gates but not the TTC term: kept in case no other candidate passes
-                soft = (j, st, tst, bool(gates_ok[1]) if len(gates_ok) > 1 else False, bool(gates_ok[0]), went)
             rep["fallback.final_check"] = 1.0
         else:
-            if soft is not None:
-                # every tried plan lost its TTC term: drive the first that keeps the gates (not a hard stop)
-                idx, st, tail_st, tail_ok, driven_ok, went = soft
-                if driven_ok:
-                    plan, flags, qp_result = st.plan, st.flags, st.qp_result
-                else:
-                    assert tail_st is not None
-                    plan, flags, qp_result = tail_st.plan, tail_st.flags, tail_st.qp_result
-                    tail_driven = True
-            else:
-                # no smoothed plan keeps the gates: stop as hard as the configured limits allow
-                e = int(np.flatnonzero(cands.kind == int(CandidateKind.EMERGENCY))[0])
-                st = self._smooth(frame, cands, e, True, s0, (l0, h), (v_init, a_init), objects, current_input)
-                plan, flags, qp_result, idx = st.plan, st.flags, st.qp_result, e
-                rep["fallback.emergency_stop"] = 1.0
+            # no smoothed plan keeps the gates: stop as hard as the configured limits allow
+            e = int(np.flatnonzero(cands.kind == int(CandidateKind.EMERGENCY))[0])
+            st = self._smooth(frame, cands, e, True, s0, (l0, h), (v_init, a_init), objects, current_input)
+            plan, flags, qp_result, idx = st.plan, st.flags, st.qp_result, e
+            rep["fallback.emergency_stop"] = 1.0
         assert plan is not None
         out_plan = plan
         tail_used = tail_s is not None and idx == order[0]
         if tail_used and want_tail:
             if not cfg.selector.final_check:
-                tail_st = smooth_tail(idx, True, qp_result)
+                tail_st = smooth_tail(idx)
                 tail_ok = True
             if tail_st is not None and tail_ok:
                 if plan is not tail_st.plan:  # (else the tail plan is driven as well: tail.driven)
@@ -639,15 +540,8 @@ class GCPGPOptPlanner(AbstractPlanner):
             rep[f"violations.{k}"] = val
         self._prev_traj, self._prev_time = (traj if out_plan is plan else _trajectory(plan)), now
         self._prev_qp = qp_result
-        self._prev_returned = traj
-        self._prev_returned_qp = tail_st.qp_result if (out_plan is not plan and tail_st is not None) else qp_result
         self._prev_probability = float(cands.probability[idx])
         self._prev_emergency = bool(rep["fallback.emergency_stop"] > 0)
-        if not self._prev_emergency:
-            self._emergency_since = None
-        elif self._emergency_since is None:
-            self._emergency_since = now
-        rep["selected.emergency_hold"] = float(sel.held)
         for k, val in tm.items():
             rep[f"time_ms.{k}"] = val * 1e3
         rep["time_ms.total"] = (time.perf_counter() - t0) * 1e3
@@ -661,9 +555,7 @@ class GCPGPOptPlanner(AbstractPlanner):
                 "init.replanned": float(replanned),
                 "tail.used": float(tail_used),
                 "tail.driven": float(tail_driven),
-                "selected.crossing_go": float(went),
                 "tail.kind": float(cands.kind[tail_idx]) if tail_idx >= 0 else -1.0,
-                "tail.held": float(tail_held),
             }
         )
         self._report = rep
@@ -684,19 +576,11 @@ class GCPGPOptPlanner(AbstractPlanner):
         init: tuple[float, float],
         objects: ObjectsInFrame,
         current_input: PlannerInput,
-        prev_s: FloatArray | None = None,
         tail_s: FloatArray | None = None,
-        yield_crossings: bool = True,
-        pin: FloatArray | None = None,
     ) -> _Smoothed:
         """Steps 6-9 for candidate j: path QP, speed QP (or the emergency profile), ruckig, compose.
 
-        ``prev_s`` (T,) [m]: stations of the previous executed plan at the same absolute times (NaN where it
-        has none), blended into the speed reference with ``speed_qp.previous_weight``.
-        ``tail_s`` (T,) [m]: stations of the tail selection (``tail``), the speed reference from
-        ``tail.start_s`` on. ``yield_crossings`` False: the speed QP adds no bound for crossing objects
-        (:meth:`Smoother.speed_bounds`). ``pin`` (T,) [m]: stations relative to ``s0`` the speed QP keeps where
-        finite (:meth:`Smoother.plan_speed`).
+        ``tail_s`` (T,) [m]: stations of the tail (``tail``), the speed reference from ``tail.start_s`` on.
         """
         cfg = self.config
         tm: dict[str, float] = {}
@@ -709,7 +593,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         t1 = time.perf_counter()
         tm["path_qp"] = t1 - t0
         qp_result = None
-        fb_speed = fb_casadi = crossing_conflict = False
+        fb_speed = fb_casadi = False
         t_casadi = 0.0
         # arc length of the planned path: ruckig's profile (and so the executed plan's v, a, jerk) lives in it
         reach = max(
@@ -722,15 +606,14 @@ class GCPGPOptPlanner(AbstractPlanner):
             prof, flags = self._smoother.emergency_profile(init)
             t2 = time.perf_counter()
         else:
-            cs = self._blend_tail(self._blend_previous(cs, prev_s), tail_s)
+            cs = self._blend_tail(cs, tail_s)
             cand_v = np.maximum(np.gradient(cs, cfg.dt_s), 0.0)
             f0 = float(arc.factor[0])
             init_st = (init[0] / f0, init[1] / f0)  # the QPs work in station rates ds/dt
             bounds = self._smoother.speed_bounds(
-                frame, path, s0, init_st[0], cs, cand_v, objects, current_input.red_lights, arc, yield_crossings
+                frame, path, s0, init_st[0], cs, cand_v, objects, current_input.red_lights, arc
             )
-            crossing_conflict = bounds.crossing_conflict
-            splan, fb_speed = self._smoother.plan_speed(bounds, init_st, tail=tail_s is not None, pin=pin)
+            splan, fb_speed = self._smoother.plan_speed(bounds, init_st, tail=tail_s is not None)
             qp_result = splan.result
             reference = None
             if self._refinement_on():
@@ -747,7 +630,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         plan = compose(frame, path, s0, prof, arc)
         tm["compose"] = time.perf_counter() - t3
         all_flags = {"path_qp": float(fb_path), "speed_qp": float(fb_speed), "casadi": float(fb_casadi), **flags}
-        return _Smoothed(plan, all_flags, qp_result, tm, crossing_conflict)
+        return _Smoothed(plan, all_flags, qp_result, tm)
 
     def _filter_tail(self, now: float, frame: RouteFrame, tail_s: FloatArray) -> FloatArray:
         """First-order filter of the mode-mean tail stations (T,) [m] over the replanning steps.
@@ -768,25 +651,12 @@ class GCPGPOptPlanner(AbstractPlanner):
         self._prev_tail = (now, frame, out)
         return out
 
-    def _hold_tail(self, now: float, frame: RouteFrame, s_start: float, n: int) -> FloatArray | None:
-        """``tail.gap: hold``: the previous filtered tail's increments (T,) [m] carried on from ``s_start`` (the
-        ego's station) for a step with no mode to average; it stays the filter's state. None when there is no
-        previous tail on this reference path."""
-        shifted = self._shifted_tail(now, frame, n)
-        if shifted is None:
-            return None
-        out = np.concatenate([[s_start], s_start + np.cumsum(np.maximum(np.diff(shifted), 0.0))])
-        self._prev_tail = (now, frame, out)
-        return out
-
     def _shifted_tail(self, now: float, frame: RouteFrame, n: int) -> FloatArray | None:
         """The previous filtered tail at this step's n absolute times (continued at its last speed beyond its
         end); None without one on this reference path."""
         prev = self._prev_tail
         if prev is None or prev[1] is not frame or not now > prev[0]:
             return None
-        if self.config.tail.gap == "hold" and now - prev[0] > self.config.tail.hold_max_s + 1e-9:
-            return None  # too old to carry on: the filter restarts
         t_prev, _, s_prev = prev
         dt = self.config.dt_s
         t_abs = now + np.arange(n) * dt
@@ -795,48 +665,19 @@ class GCPGPOptPlanner(AbstractPlanner):
         return np.asarray(np.interp(t_abs, t_old, s_prev) + np.maximum(t_abs - t_old[-1], 0.0) * max(v_end, 0.0))
 
     def _blend_tail(self, cs: FloatArray, tail_s: FloatArray | None) -> FloatArray:
-        """Stations (T,) that follow ``cs`` until ``tail.start_s`` and ``tail_s`` after the ramp (monotone).
+        """Stations (T,) that follow ``cs`` until ``tail.start_s`` and ``tail_s`` after the ramp.
 
-        ``tail.blend`` speed: the speeds (station increments) are blended, so a tail that is behind the main plan
-        at ``start_s`` changes the later speed and never asks for a stop to fall back to it. station: the
-        stations are blended, so the plan ends where the tail ends.
+        The stations are blended with a smoothstep weight, so the plan ends where the tail ends (a stable end
+        point); monotone (a tail far behind the main plan makes the reference stand still for a while instead of
+        reversing).
         """
         if tail_s is None:
             return cs
         tc = self.config.tail
-        dt = self.config.dt_s
-        station = tc.blend == "station"
-        # smoothstep weight at the samples (station blend) or between them (speed blend: the increments)
-        t_w = np.arange(cs.shape[0]) * dt if station else (np.arange(cs.shape[0] - 1) + 0.5) * dt
+        t_w = np.arange(cs.shape[0]) * self.config.dt_s
         u = np.clip((t_w - tc.start_s) / tc.ramp_s, 0.0, 1.0)
         w = u * u * (3.0 - 2.0 * u)
-        if station:
-            # stations blended: the plan ends where the tail ends (a stable end point), monotone (a tail far
-            # behind the main plan makes the reference stand still for a while instead of reversing)
-            return np.asarray(np.maximum.accumulate((1.0 - w) * cs + w * tail_s), np.float64)
-        step = (1.0 - w) * np.maximum(np.diff(cs), 0.0) + w * np.maximum(np.diff(tail_s), 0.0)
-        return np.concatenate([cs[:1], cs[0] + np.cumsum(step)])
-
-    def _blend_previous(self, cs: FloatArray, prev_s: FloatArray | None) -> FloatArray:
-        """Candidate stations (T,) blended with the previous plan's (``speed_qp.previous_weight``), monotone."""
-        w = self.config.speed_qp.previous_weight
-        if prev_s is None or w <= 0:
-            return cs
-        ok = np.isfinite(prev_s)
-        last = np.flatnonzero(ok)
-        gap = prev_s.shape[0] - 1 - (int(last[-1]) if last.size else 0)
-        if last.size >= 2 and last[-1] == last.size - 1 and 0 < gap <= _EXTEND_PREVIOUS_STEPS:
-            # the previous plan ends 0.1 s before this one: continue it at its final speed (a NaN tail would
-            # switch the reference to the candidate alone at the end: a kink in the speed reference there)
-            k = last[-1]
-            step = max(float(prev_s[k] - prev_s[k - 1]), 0.0)
-            prev_s = prev_s.copy()
-            prev_s[k + 1 :] = prev_s[k] + step * np.arange(1, prev_s.shape[0] - k)
-            ok = np.isfinite(prev_s)
-        out = cs.copy()
-        out[ok] = (1.0 - w) * cs[ok] + w * prev_s[ok]
-        out[0] = cs[0]
-        return np.maximum.accumulate(out)
+        return np.asarray(np.maximum.accumulate((1.0 - w) * cs + w * tail_s), np.float64)
 
     def _final_check(
         self,
@@ -845,8 +686,8 @@ class GCPGPOptPlanner(AbstractPlanner):
         forecast: ObjectForecast,
         t_grid: FloatArray,
         probability: float,
-    ) -> tuple[list[bool], list[bool]]:
-        """Per composed plan: (keeps every hard gate, keeps the TTC term) when rolled through the controller.
+    ) -> list[bool]:
+        """Per composed plan: whether it keeps every hard gate when rolled through the controller.
 
         The plans are rolled out and scored in one batch; each verdict is the product of the benchmark's own
         gates (at-fault collision, drivable area, direction) — exactly what a one-plan check gives, whose margin
@@ -882,7 +723,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         late = sc.time_to_collision_s > cfg.selector.final_check_horizon_s + 1e-9
         at_fault = np.where(late, 1.0, sc.gates["at_fault"])
         g = at_fault * sc.gates["drivable"] * sc.gates["direction"]
-        return [bool(v > 0) for v in g], [bool(v == 0.0) for v in sc.terms["ttc"]]
+        return [bool(v > 0) for v in g]
 
     # -------------------------------------------------------------------------------------------- stages
     def _ensure_frame(self, x: float, y: float, h: float) -> RouteFrame:
@@ -981,8 +822,6 @@ class GCPGPOptPlanner(AbstractPlanner):
         (which the controller follows with a lag), else the measured state."""
         ic = self.config.initial_state
         prev, prev_qp = self._prev_traj, self._prev_qp
-        if ic.reference == "returned":
-            prev, prev_qp = self._prev_returned, self._prev_returned_qp
         if prev is None or not (0.0 <= now - self._prev_time <= float(prev.time_s[-1])):
             return max(v, 0.0), a, False
         p = sample_trajectory(prev, [now - self._prev_time])
@@ -1063,8 +902,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         self._prev_traj, self._prev_time = traj, float(current_input.time_s)
         # a braking reflex like an emergency stop: the next step starts from the measured state (never from a
         # speed-QP plan of an earlier step)
-        self._prev_qp = self._prev_returned_qp = None
-        self._prev_returned = traj
+        self._prev_qp = None
         self._prev_emergency = True
         return traj
 

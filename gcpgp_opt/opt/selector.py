@@ -8,9 +8,6 @@ Rules, in order:
 3. Emergency: when the selected score is 0 (every candidate fails a gate), or when the selection collides at
    fault within ``emergency_ttc_s`` while the ego is not faster than ``emergency_max_speed_mps`` (PDM), the
    emergency-stop candidate is selected.
-4. Emergency hold (``hold``: the caller's ``emergency_hold_s`` after an emergency stop): the stop goes on while
-   the selection would lose the TTC term (a stop at the low speeds where the brake fires costs little progress;
-   resuming into a time-to-collision infraction costs the scenario's TTC metric).
 """
 
 from __future__ import annotations
@@ -38,7 +35,6 @@ class Selection:
         kept_previous: the previous plan was kept by hysteresis or won outright.
         emergency: the emergency rule fired.
         reason: one-line explanation.
-        held: the emergency stop was held (rule 4).
     """
 
     index: int
@@ -47,13 +43,10 @@ class Selection:
     kept_previous: bool
     emergency: bool
     reason: str
-    held: bool = False
 
 
-def select_candidate(
-    scores: CandidateScores, kinds: IntArray, ego_speed: float, config: SelectorConfig, hold: bool = False
-) -> Selection:
-    """Apply the module's rules to K scored candidates of the given kinds (K,); ``hold``: rule 4 applies."""
+def select_candidate(scores: CandidateScores, kinds: IntArray, ego_speed: float, config: SelectorConfig) -> Selection:
+    """Apply the module's rules to K scored candidates of the given kinds (K,)."""
     score = scores.score
     k = score.shape[0]
     if k == 0:
@@ -69,17 +62,14 @@ def select_candidate(
         pi = int(prev[0])
         if score[pi] > 0 and score[pi] >= top - config.hysteresis:
             chosen, kept, reason = pi, True, "previous plan within hysteresis"
-    emergency = held = False
+    emergency = False
     if score[chosen] <= 0.0:
         emergency, reason = True, "every candidate fails a gate"
     elif scores.time_to_collision_s[chosen] <= config.emergency_ttc_s and ego_speed <= config.emergency_max_speed_mps:
         emergency, reason = True, f"at-fault collision in {scores.time_to_collision_s[chosen]:.1f} s"
-    elif hold and float(scores.terms["ttc"][chosen]) > 0.0 and int(kinds[chosen]) != int(CandidateKind.EMERGENCY):
-        emergency = held = True
-        reason = "emergency stop held: the selection loses the TTC term"
     if emergency:
         if emerg.size:
             e = int(emerg[0])
-            return Selection(e, best, float(score[e]), False, True, reason, held)
+            return Selection(e, best, float(score[e]), False, True, reason)
         return Selection(-1, best, 0.0, False, True, reason + " (no emergency candidate)")
     return Selection(chosen, best, float(score[chosen]), kept, False, reason)

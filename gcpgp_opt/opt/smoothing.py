@@ -12,7 +12,7 @@ Everything is expressed in the Frenet frame of the route reference path (:class:
 2. **Speed** (:meth:`Smoother.plan_speed`): the piecewise-jerk QP s(t) on the 81-knot grid with
    ``v <= min(speed limit, sqrt(a_lat / |kappa|))`` along the smoothed path, station upper bounds from lead
    objects (gap + time gap), crossing objects (yield windows, unless the candidate clears the conflict
-   before), merging objects (behind them at the lead gap from their entry on: ``speed_qp.merging``), RED
+   before), merging objects (behind them at the lead gap from their entry on), RED
    connectors on the path (stop before the stop line when that is still possible) and the path end;
    ``s_ref`` / ``v_ref`` from the candidate. Failure -> ruckig cruise / stop (counted).
 3. **Profile** (:meth:`Smoother.profile`): ruckig tracks the QP knots (``track``) or, after a speed-QP
@@ -129,7 +129,9 @@ class RouteFrame:
             d = d / max(float(np.hypot(*d)), 1e-9)
             steps = np.arange(1, int(np.ceil(extension_m / ds)) + 1)[:, None] * ds
             points = np.vstack([points, points[-1] + steps * d[None]])
-        ref = ReferencePath.from_polyline(points, ds, max_curvature, max_deviation, max_curvature_rate, rate_max_deviation)
+        ref = ReferencePath.from_polyline(
+            points, ds, max_curvature, max_deviation, max_curvature_rate, rate_max_deviation
+        )
         end_s = float(ref.project(centerline.points[-1:])[0][0]) if points is not centerline.points else ref.length
         on = set(on_route)
         lanes = set(centerline.lane_ids)
@@ -229,9 +231,7 @@ class SpeedPlan:
         result: the QP solution (None when the QP was disabled or failed);
         v_ref: (T,) [m/s] candidate speed; s_ref: (T,) [m] candidate station relative to s0;
         limit_s, limit_v: (M,) station-based speed limit (stations relative to s0 [m], [m/s]);
-        a_max: [m/s^2] acceleration bound of this cycle (lowered in turns, see ``centre_accel_max_mps2``);
-        crossing_conflict: a crossing / merging object conflicts with the candidate (the QP yields to it unless
-        the bounds were built without crossing yields).
+        a_max: [m/s^2] acceleration bound of this cycle (lowered in turns, see ``centre_accel_max_mps2``).
     """
 
     t: FloatArray
@@ -244,7 +244,6 @@ class SpeedPlan:
     limit_s: FloatArray = field(default_factory=lambda: np.zeros(0))
     limit_v: FloatArray = field(default_factory=lambda: np.zeros(0))
     a_max: float = math.inf
-    crossing_conflict: bool = False
 
 
 def _lead_gap(sq: SpeedQPConfig, v_lead: FloatArray, gap_now: float, t: FloatArray) -> FloatArray:
@@ -256,18 +255,6 @@ def _lead_gap(sq: SpeedQPConfig, v_lead: FloatArray, gap_now: float, t: FloatArr
         return full
     g0 = max(gap_now, 0.0)
     return np.minimum(full, g0 + (full - g0) * np.clip(t / sq.gap_recovery_s, 0.0, 1.0))
-
-
-def _stop_distance(v0: float, a_brake: float, j_max: float) -> float:
-    """[m] distance to standstill from ``v0`` [m/s] when the deceleration ramps to ``a_brake`` [m/s^2] at ``j_max``
-    [m/s^3] and is then held (closed form; a crawl stops within the ramp)."""
-    v0 = max(v0, 0.0)
-    if v0 <= a_brake * a_brake / (2.0 * j_max):
-        ts = math.sqrt(2.0 * v0 / j_max)
-        return v0 * ts - j_max * ts**3 / 6.0
-    t1 = a_brake / j_max
-    v1 = v0 - 0.5 * a_brake * t1
-    return v0 * t1 - j_max * t1**3 / 6.0 + v1 * v1 / (2.0 * a_brake)
 
 
 def _braking_stations(t: FloatArray, v0: float, a_brake: float, j_max: float) -> FloatArray:
@@ -537,14 +524,11 @@ class Smoother:
         objects: ObjectsInFrame,
         red_connectors: Collection[str],
         arc: ArcLength | None = None,
-        yield_crossings: bool = True,
     ) -> SpeedPlan:
         """v_max, s_hi and references on the output grid (step 2 of the module recipe).
 
         All speeds are station rates ds/dt (``v0`` included); with ``arc`` the legal and curvature limits,
         which bound the speed along the path, are divided by the Frenet factor d sigma / d s.
-        ``yield_crossings`` False: crossing / merging objects add no bound (lead vehicles still do): the
-        candidate's own timing against them stands, for the caller to check.
         """
         c = self.cfg
         sq = c.speed_qp
@@ -571,12 +555,8 @@ class Smoother:
         v_ref = np.minimum(v_ref, vmax)
         s_hard = np.full(t.shape, np.inf)
         a_brake = -sq.a_min_mps2
-        # jerk-limited stopping distance: the deceleration ramps to a_min at j_max, then holds
-        stop_dist = (
-            _stop_distance(v0, a_brake, sq.j_max_mps3)
-            if sq.stop_distance == "exact"
-            else v0 * v0 / (2.0 * a_brake) + v0 * a_brake / sq.j_max_mps3
-        )
+        # stopping distance with a jerk-limited ramp to a_min (conservative: about v metres too long at a crawl)
+        stop_dist = v0 * v0 / (2.0 * a_brake) + v0 * a_brake / sq.j_max_mps3
         # red lights: stop before the connector entry while that is still possible
         for lid, cs0, _ in frame.connectors:
             if lid not in red_connectors:
@@ -587,9 +567,8 @@ class Smoother:
             s_hard = np.minimum(s_hard, d)
         # objects on the path
         n = min(objects.s.shape[1], t.shape[0])
-        crossing_conflict = False
         if objects.s.shape[0]:
-            bound, crossing_conflict = self._object_bounds(path, s0, v0, cand_s, objects, n, stop_dist, yield_crossings)
+            bound = self._object_bounds(path, s0, v0, cand_s, objects, n, stop_dist)
             s_hard = np.minimum(s_hard, bound)
         s_hi = s_hard.copy()
         if frame.route_end:
@@ -619,7 +598,6 @@ class Smoother:
             ps - s0,
             np.minimum(v_station, c.limits.v_max_mps),
             a_max,
-            crossing_conflict,
         )
 
     def _object_bounds(
@@ -631,15 +609,12 @@ class Smoother:
         obj: ObjectsInFrame,
         n: int,
         stop_dist: float,
-        yield_crossings: bool = True,
-    ) -> tuple[FloatArray, bool]:
-        """s_hi bound (T,) [m] from lead and crossing objects, and whether a crossing object conflicts with the
-        candidate (it bounds s_hi only with ``yield_crossings``)."""
+    ) -> FloatArray:
+        """s_hi bound (T,) [m] from lead, merging and crossing objects."""
         sq = self.cfg.speed_qp
         prm = self.params
         t = self.t
         out = np.full(t.shape, np.inf)
-        crossing = False
         s, l, hl, hw, va = (a[:, :n] for a in (obj.s, obj.l, obj.half_lon, obj.half_lat, obj.v_along))
         l_path, _, _ = path.sample(s.ravel())
         l_path = l_path.reshape(s.shape)
@@ -647,12 +622,11 @@ class Smoother:
         rear = s - hl - s0  # object's rear edge relative to the ego rear axle
         ahead = rear > prm.front_length - 0.5
         relevant = on_path & ahead & ~obj.is_red_light[:, None]
-        follow = sq.merging == "follow"
         objs = np.flatnonzero(relevant.any(axis=1))
         entry = np.argmax(relevant[objs], axis=1)  # first sample on the path ahead
         is_lead = relevant[objs, 0] & (obj.is_static[objs] | (np.abs(obj.dheading[objs, 0]) < np.pi / 3))
-        is_merge = ~is_lead & follow & (np.abs(obj.dheading[objs, entry]) < np.pi / 3)
-        # leads (0), then (with merging: follow) merging objects (1), then crossing objects (2), whose conflict with
+        is_merge = ~is_lead & (np.abs(obj.dheading[objs, entry]) < np.pi / 3)
+        # leads (0), then merging objects (1), then crossing objects (2), whose conflict with
         # the candidate is judged on the stations the lead / merge bounds leave it (a candidate slowed behind a
         # merging car may no longer clear the crossing car it would have passed before)
         kind_of = np.where(is_lead, 0, np.where(is_merge, 1, 2))
@@ -674,7 +648,7 @@ class Smoother:
             window = (t >= t_enter - sq.crossing_time_buffer_s) & (t <= t_exit + sq.crossing_time_buffer_s)
             # time-resolved conflict of the selected candidate with the object's occupied stretch (+ margins)
             c_rel = cand_s[ti] - s0
-            if follow and kind == 2:
+            if kind == 2:
                 c_rel = np.minimum(c_rel, np.maximum(out[ti], 0.0))
             pad = sq.crossing_margin_m + np.abs(va[o, ti]) * sq.crossing_time_buffer_s
             conflict = (c_rel + prm.front_length >= rear[o, ti] - pad) & (
@@ -692,48 +666,27 @@ class Smoother:
                 bound[:n] = np.minimum.accumulate(behind[::-1])[::-1]
                 bound[t > t_exit + sq.crossing_time_buffer_s] = np.inf
                 if not np.any(s_brake > bound):
-                    crossing = True
-                    if yield_crossings:
-                        out = np.minimum(out, bound)
+                    out = np.minimum(out, bound)
                     continue
                 # too close to fall in behind it at the lead gap: yield before its entry point as to a crossing
                 # object (below), while that is still possible
             stop = s_enter - prm.front_length - sq.crossing_margin_m
             if stop < stop_dist:
                 continue  # cannot yield any more: the gates of the selection decide
-            crossing = True
-            if yield_crossings:
-                out = np.where(window, np.minimum(out, stop), out)
-        return out, crossing
+            out = np.where(window, np.minimum(out, stop), out)
+        return out
 
     def plan_speed(
         self,
         plan: SpeedPlan,
         init: tuple[float, float],
         tail: bool = False,
-        pin: FloatArray | None = None,
     ) -> tuple[SpeedPlan, bool]:
         """Solve the speed QP on ``plan``'s bounds (returns (plan with result, fell_back)).
 
         ``tail``: the reference carries the learned tail; its QP twin (``tail.station_weight``) is used when
         configured (an infeasible twin falls back to the hard, then the softened QP).
-        ``pin`` (T,) [m]: stations relative to the start that the solution keeps (within 1 mm) where finite, e.g.
-        the driven plan's first second for its tailed twin; a pinned problem without a solution is solved unpinned.
         """
-        if pin is not None and np.isfinite(pin).any():
-            k = np.isfinite(pin)
-            s_hi = plan.s_hi.copy()
-            lo = np.full(plan.t.shape, -np.inf)
-            lo[k] = np.minimum(pin[k] - 1e-3, s_hi[k])
-            s_hi[k] = np.maximum(np.minimum(s_hi[k], pin[k] + 1e-3), lo[k])
-            pinned, fell_back = self._plan_speed(dataclasses.replace(plan, s_hi=s_hi), init, tail, lo)
-            if not fell_back:
-                return dataclasses.replace(pinned, s_hi=plan.s_hi), False
-        return self._plan_speed(plan, init, tail)
-
-    def _plan_speed(
-        self, plan: SpeedPlan, init: tuple[float, float], tail: bool, s_lo: FloatArray | None = None
-    ) -> tuple[SpeedPlan, bool]:
         sq = self.cfg.speed_qp
         if not sq.enabled:
             return plan, False
@@ -752,7 +705,7 @@ class Smoother:
         prob = SpeedQPProblem(
             v_max=np.maximum(plan.v_max, 0.0),
             s_hi=plan.s_hi,
-            s_lo=np.full(plan.t.shape, -np.inf) if s_lo is None else s_lo,
+            s_lo=np.full(plan.t.shape, -np.inf),
             s_ref=plan.s_ref,
             v_ref=plan.v_ref,
             init=(0.0, v0, a0),

@@ -52,17 +52,14 @@ def _history(sc: Scenario, iteration: int) -> AgentTracks:
 def scenario_forecasts(
     sc: Scenario, fc: ForecastConfig, mode: str, stride: int, times: np.ndarray
 ) -> list[tuple[int, ObjectForecast]]:
-    """(iteration, forecast) at every ``stride``-th iteration (and the one after it, for flicker) of ``sc``.
-
-    With ``fc.lane_hold`` every iteration is forecast, in order, to carry the lane associations as a planner does.
-    """
+    """(iteration, forecast) at every ``stride``-th iteration (and the one after it, for flicker) of ``sc``."""
     out: list[tuple[int, ObjectForecast]] = []
     memory = ForecastMemory()
     kwargs = {**fc.step_kwargs(), "mode": mode}
     ego = sc.ego
     for i in range(sc.num_iterations):
-        if i % stride not in (0, 1) and not fc.lane_hold:
-            continue  # only lane hold needs the steps in between (its memory)
+        if i % stride not in (0, 1):
+            continue
         k = sc.num_history + i
         hist = _history(sc, i)
         objects, memory = step_forecast_tracked(
