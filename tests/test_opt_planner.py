@@ -12,6 +12,7 @@ from gcpgp_opt.metrics.aggregate import score_closed_loop
 from gcpgp_opt.opt.bench import toy_scenario
 from gcpgp_opt.opt.candidates import CandidateKind
 from gcpgp_opt.opt.planner import FALLBACK_STAGES, GCPGPOptPlanner, make_gcpgp_opt
+from gcpgp_opt.opt.stages import FinalCheck, SmoothingStage
 from gcpgp_opt.planners.base import PlannerInitialization, PlannerInput
 from gcpgp_opt.planners.registry import build_planner
 from gcpgp_opt.scenarios.scenario import Scenario
@@ -345,7 +346,7 @@ def test_failed_final_check_tries_the_next_candidates_then_stops(monkeypatch: py
         calls.append(1)
         return [False] * len(plans)
 
-    monkeypatch.setattr(GCPGPOptPlanner, "_final_check", never_ok)
+    monkeypatch.setattr(FinalCheck, "__call__", never_ok)
     traj = p.compute_planner_trajectory(_input(sc))
     rep = p.step_report()
     assert len(calls) == 1 + p.config.selector.max_retries
@@ -531,7 +532,7 @@ def test_speed_qp_at_its_iteration_cap_is_solved_again_cold_with_relaxed_toleran
     inf = np.full(t.shape, np.inf)
     plan = SpeedPlan(t, np.full(t.shape, 10.0), inf, inf, np.full(t.shape, 8.0), 8.0 * t, None)
     calls: list[tuple[SolveStatus, float]] = []
-    inner = sm._speed_qp.solve
+    inner = sm.speed._speed_qp.solve
 
     def solve(prob: Any, tolerance_scale: float = 1.0) -> Any:
         res = inner(prob, tolerance_scale)
@@ -540,7 +541,7 @@ def test_speed_qp_at_its_iteration_cap_is_solved_again_cold_with_relaxed_toleran
         calls.append((res.status, tolerance_scale))
         return res
 
-    sm._speed_qp.solve = solve  # type: ignore[method-assign]
+    sm.speed._speed_qp.solve = solve  # type: ignore[method-assign]
     out, fell_back = sm.plan_speed(plan, (8.0, 0.0))
     assert calls == [(SolveStatus.MAX_ITER, 1.0), (SolveStatus.OPTIMAL, 10.0)]  # the retry: relaxed tolerances
     assert not fell_back and out.result is not None and out.result.status is SolveStatus.OPTIMAL
@@ -810,7 +811,7 @@ def test_mode_mean_tail_filter_smooths_redrawn_modes_but_keeps_a_steady_tail() -
     # 1. a steady 5 m/s tail, replanned every 0.1 s from the advancing ego: the filter changes nothing
     for i in range(5):
         steady = 0.5 * i + 5.0 * t
-        out = p._filter_tail(0.1 * i, frame, steady)  # type: ignore[arg-type]
+        out = p._tail_filter.filter(0.1 * i, frame, steady)  # type: ignore[arg-type]
         np.testing.assert_allclose(out, steady, atol=1e-9)
     # 2. the mean of re-drawn modes alternating between 4 and 6 m/s: the filtered end moves far less
     p2 = make_gcpgp_opt(**{"tail.enabled": True, "tail.previous_weight": 0.8})
@@ -818,11 +819,11 @@ def test_mode_mean_tail_filter_smooths_redrawn_modes_but_keeps_a_steady_tail() -
     for i in range(20):
         raw = 5.0 * 0.1 * i + (4.0 if i % 2 else 6.0) * t
         ends_raw.append(raw[-1])
-        ends.append(p2._filter_tail(0.1 * i, frame, raw)[-1])  # type: ignore[arg-type]
+        ends.append(p2._tail_filter.filter(0.1 * i, frame, raw)[-1])  # type: ignore[arg-type]
     assert np.std(np.diff(ends[10:])) < 0.3 * np.std(np.diff(ends_raw[10:]))
     # 3. a rebuilt reference path restarts the filter
     fresh = 5.0 * t
-    np.testing.assert_array_equal(p2._filter_tail(2.0, object(), fresh), fresh)  # type: ignore[arg-type]
+    np.testing.assert_array_equal(p2._tail_filter.filter(2.0, object(), fresh), fresh)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="previous_weight"):
         make_gcpgp_opt(**{"tail.previous_weight": 1.0})
 
@@ -831,9 +832,10 @@ def test_tail_blend_follows_the_main_plan_then_the_tail() -> None:
     q = make_gcpgp_opt(**{"tail.enabled": True, "tail.start_s": 2.0, "tail.ramp_s": 1.0})
     t = np.arange(81) * 0.1
     main, tail = 10.0 * t, 5.0 * t
-    assert q._blend_tail(main, None) is main
+    blend = SmoothingStage(q.config, None, None, False).blend_tail  # type: ignore[arg-type]
+    assert blend(main, None) is main
     # the plan ends where the tail ends; a tail behind makes the reference wait, never reverse
-    out2 = q._blend_tail(main, tail)
+    out2 = blend(main, tail)
     assert np.allclose(out2[t <= 2.0], main[t <= 2.0])
     assert out2[-1] == pytest.approx(tail[-1]) and np.all(np.diff(out2) >= 0.0)
 
@@ -854,7 +856,7 @@ def test_tail_speed_qp_twin_exists_only_with_a_station_weight() -> None:
 
     on = Smoother(load_opt_config(), VehicleParameters())
     off = Smoother(load_opt_config(overrides={"tail.station_weight": 0.0}), VehicleParameters())
-    assert on._speed_qp_tail is not None and off._speed_qp_tail is None
+    assert on.speed._speed_qp_tail is not None and off.speed._speed_qp_tail is None
 
 
 _TAIL = {"tail.enabled": True, "tail.start_s": 3.0, "cost.progress_reference": "best"}
@@ -873,7 +875,7 @@ def test_driven_plan_failing_the_check_is_replaced_by_its_tail_twin_when_that_pa
         calls.append(len(plans))
         return [False] + [True] * (len(plans) - 1)
 
-    monkeypatch.setattr(GCPGPOptPlanner, "_final_check", tail_only)
+    monkeypatch.setattr(FinalCheck, "__call__", tail_only)
     traj = p.compute_planner_trajectory(_input(sc))
     rep = p.step_report()
     assert calls == [2]  # one batched check of both plans, no retry

@@ -18,33 +18,16 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    from gcpgp_opt.maps.lane_graph import LaneGraph
     from gcpgp_opt.scenarios.scenario import Scenario
 
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 
 
-def toy_scenario(
-    *,
-    ego_speed: float = 10.0,
-    lead_gap_m: float | None = 30.0,
-    lead_speed: float = 5.0,
-    num_iterations: int = 60,
-    lane_width: float = 3.5,
-    speed_limit: float = 15.0,
-    scenario_id: str = "toy-straight",
-) -> Scenario:
-    """Two same-direction lanes along +x (right lane y = 0, left lane y = lane width), 2 x 200 m long.
-
-    The ego starts at x = 20 m in the right lane at ``ego_speed``; an optional lead vehicle drives
-    ``lead_gap_m`` ahead (centre to ego rear axle) at constant ``lead_speed``. The expert keeps its speed.
-    """
-    import numpy as np
-
+def _toy_graph(lane_width: float, speed_limit: float) -> LaneGraph:
+    """The two-lane, two-roadblock straight road of :func:`toy_scenario`."""
     from gcpgp_opt.maps.builders import lane_from_centerline, link_lanes, straight
     from gcpgp_opt.maps.lane_graph import LaneGraph
-    from gcpgp_opt.maps.route import route_from_lane_path
-    from gcpgp_opt.scenarios.scenario import NUM_FUTURE, NUM_HISTORY, Scenario, ScenarioType
-    from gcpgp_opt.types import AgentTracks, AgentType, EgoStates, MissionGoal, TrafficLights, VehicleParameters
 
     w = lane_width
     lanes = {
@@ -73,7 +56,31 @@ def toy_scenario(
             "l2", straight((200, w), (400, w)), w, right_neighbor="r2", roadblock_id="rb2", speed_limit_mps=speed_limit
         ),
     }
-    graph = LaneGraph(lanes=link_lanes(lanes), map_id="toy-straight")
+    return LaneGraph(lanes=link_lanes(lanes), map_id="toy-straight")
+
+
+def toy_scenario(
+    *,
+    ego_speed: float = 10.0,
+    lead_gap_m: float | None = 30.0,
+    lead_speed: float = 5.0,
+    num_iterations: int = 60,
+    lane_width: float = 3.5,
+    speed_limit: float = 15.0,
+    scenario_id: str = "toy-straight",
+) -> Scenario:
+    """Two same-direction lanes along +x (right lane y = 0, left lane y = lane width), 2 x 200 m long.
+
+    The ego starts at x = 20 m in the right lane at ``ego_speed``; an optional lead vehicle drives
+    ``lead_gap_m`` ahead (centre to ego rear axle) at constant ``lead_speed``. The expert keeps its speed.
+    """
+    import numpy as np
+
+    from gcpgp_opt.maps.route import route_from_lane_path
+    from gcpgp_opt.scenarios.scenario import NUM_FUTURE, NUM_HISTORY, Scenario, ScenarioType
+    from gcpgp_opt.types import AgentTracks, AgentType, EgoStates, MissionGoal, TrafficLights, VehicleParameters
+
+    graph = _toy_graph(lane_width, speed_limit)
     route = route_from_lane_path(graph, ["r1", "r2"])
     n_t = NUM_HISTORY + num_iterations + NUM_FUTURE + 1
     t = (np.arange(n_t, dtype=np.float64) - NUM_HISTORY) * 0.1

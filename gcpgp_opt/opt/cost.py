@@ -45,7 +45,7 @@ from gcpgp_opt.opt.config import CostConfig, GateConfig, PredictorConfig
 from gcpgp_opt.planners.forecast import ObjectForecast
 from gcpgp_opt.planners.pdm_scorer import PDMScorerConfig, ScoringContext, in_multiple_lanes, score_proposals
 from gcpgp_opt.sim.controller import BicycleRollout
-from gcpgp_opt.types import BoolArray, FloatArray, VehicleParameters, wrap_angle
+from gcpgp_opt.types import BoolArray, FloatArray, IntArray, VehicleParameters, wrap_angle
 
 TERMS = ("progress", "ttc", "comfort", "speed_limit", "route_deviation", "mode_probability", "consistency")
 GATES = ("at_fault", "margin", "drivable", "direction")
@@ -82,6 +82,37 @@ class CandidateScores:
             for name, arr in d.items():
                 if arr.shape != k:
                     raise ValueError(f"CandidateScores {name} must have shape {k}")
+
+
+def _rear_pairs(hit: BoolArray, pair: IntArray, bearing: FloatArray) -> BoolArray:
+    """(P,) the (candidate, object) pairs of ``pair`` (P,) whose first touch in ``hit`` (P,) comes from behind
+    (``bearing`` (P,) [rad] from the rear axle above ``REAR_ANGLE_THRESHOLD_RAD``)."""
+    hp = np.flatnonzero(hit)
+    _, first_of_pair = np.unique(pair[hp], return_index=True)
+    rear_pairs = pair[hp[first_of_pair]][bearing[hp[first_of_pair]] > REAR_ANGLE_THRESHOLD_RAD]
+    return np.isin(pair, rear_pairs)
+
+
+def _drop_in_lane_lateral_touches(
+    graph: LaneGraph,
+    params: VehicleParameters,
+    hit: BoolArray,
+    lateral: BoolArray,
+    bi: IntArray,
+    ti: IntArray,
+    centre: tuple[FloatArray, FloatArray, FloatArray],
+) -> BoolArray:
+    """``hit`` (P,) without the lateral touches (P,) of candidates inside one lane at their first lateral touch
+    (nuPlan's lateral at-fault rule); ``bi`` / ``ti`` (P,) candidate / sample of each pair, ``centre`` the
+    (K, n) ego centre x [m], y [m], heading [rad]."""
+    cx, cy, hh = centre
+    for b in np.unique(bi[lateral]):  # one lane look-up per candidate: its first lateral touch
+        mine = lateral & (bi == b)
+        t_first = int(ti[mine].min())
+        own = box_corners(cx[b, t_first], cy[b, t_first], hh[b, t_first], params.length, params.width)
+        if not in_multiple_lanes(graph, own):
+            hit = hit & ~mine
+    return hit
 
 
 def margin_collision_gate(
@@ -149,23 +180,13 @@ def margin_collision_gate(
     # behind (bearing from the rear axle > 150 deg) is a rear collision for the rest of the contact too (a
     # faster follower whose forecast drives through the ego), so none of that pair's touches count
     bearing = np.abs(wrap_angle(np.arctan2(oy[oi, ti] - hy[bi, ti], ox[oi, ti] - hx[bi, ti]) - hh[bi, ti]))
-    pair = bi * o + oi
-    hp = np.flatnonzero(hit)
-    _, first_of_pair = np.unique(pair[hp], return_index=True)
-    rear_pairs = pair[hp[first_of_pair]][bearing[hp[first_of_pair]] > REAR_ANGLE_THRESHOLD_RAD]
-    hit &= ~np.isin(pair, rear_pairs)
+    hit &= ~_rear_pairs(hit, bi * o + oi, bearing)
     if not hit.any():
         return gate, first
     if graph is not None:
         static_obj = forecast.is_static | (forecast.speed <= STOPPED_SPEED_THRESHOLD_MPS)
         front = segment_box_overlap(ego_c[:, FL], ego_c[:, FR], obj_c)
-        lateral = hit & ~front & ~static_obj[oi]
-        for b in np.unique(bi[lateral]):  # one lane look-up per candidate: its first lateral touch
-            mine = lateral & (bi == b)
-            t_first = int(ti[mine].min())
-            own = box_corners(cx[b, t_first], cy[b, t_first], hh[b, t_first], params.length, params.width)
-            if not in_multiple_lanes(graph, own):
-                hit = hit & ~mine
+        hit = _drop_in_lane_lateral_touches(graph, params, hit, hit & ~front & ~static_obj[oi], bi, ti, (cx, cy, hh))
         if not hit.any():
             return gate, first
     bh, th = bi[hit], ti[hit]
@@ -284,6 +305,32 @@ def combine(
     return gate, gate * np.clip(1.0 - weighted, 0.0, 1.0)
 
 
+def _margin_gate(
+    rollout: BicycleRollout,
+    forecast: ObjectForecast,
+    context: ScoringContext,
+    gates_cfg: GateConfig,
+    ignore_track_ids: frozenset[int],
+) -> FloatArray:
+    """(K,) the margin gate of :func:`margin_collision_gate` over ``gates_cfg.margin_horizon_s``."""
+    dt = float(rollout.time_s[1] - rollout.time_s[0])
+    n_margin = int(round(gates_cfg.margin_horizon_s / dt)) + 1
+    ignore = np.isin(forecast.track_id, np.fromiter(ignore_track_ids, np.int64, len(ignore_track_ids)))
+    margin_gate, _ = margin_collision_gate(
+        rollout.x,
+        rollout.y,
+        rollout.heading,
+        rollout.velocity,
+        context.ego_params,
+        forecast,
+        gates_cfg.collision_margin_m,
+        n_margin,
+        ignore,
+        context.map,
+    )
+    return margin_gate
+
+
 def score_candidates(
     rollout: BicycleRollout,
     probability: npt.ArrayLike,
@@ -318,7 +365,6 @@ def score_candidates(
             ``cost_cfg.progress_reference`` is "predictor" (the predictor modes); None or no gated-in one ->
             the best gated progress.
     """
-    p = context.ego_params
     pdm_cfg = PDMScorerConfig(
         weight_progress=1.0,
         weight_ttc=1.0,
@@ -331,20 +377,7 @@ def score_candidates(
     )
     base = score_proposals(rollout, forecast, context, pdm_cfg, ignore_track_ids)
     dt = float(rollout.time_s[1] - rollout.time_s[0])
-    n_margin = int(round(gates_cfg.margin_horizon_s / dt)) + 1
-    ignore = np.isin(forecast.track_id, np.fromiter(ignore_track_ids, np.int64, len(ignore_track_ids)))
-    margin_gate, _ = margin_collision_gate(
-        rollout.x,
-        rollout.y,
-        rollout.heading,
-        rollout.velocity,
-        p,
-        forecast,
-        gates_cfg.collision_margin_m,
-        n_margin,
-        ignore,
-        context.map,
-    )
+    margin_gate = _margin_gate(rollout, forecast, context, gates_cfg, ignore_track_ids)
     if not np.any(margin_gate * base.no_collision * base.drivable_area * base.driving_direction > 0):
         # lexicographic margin: when no candidate keeps the margin, the benchmark's own gates decide alone
         margin_gate = np.ones_like(margin_gate)

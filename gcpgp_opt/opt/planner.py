@@ -41,25 +41,24 @@ Recipe, every 0.1 s step (numbers are ``configs/gcpgp_opt.yaml`` defaults):
    state. **Final check**: the composed plan differs from the scored candidate (tighter speed / acceleration
    bounds, yields), so it is rolled through the controller and re-gated; a failure smooths the next-best
    candidates (``selector.max_retries``), then the emergency stop (``fallback.final_check``); executed-plan
-   limit checks (``violations.*``). With ``tail.decoupled`` steps 6-9 run a second time on the selected
-   candidate with the tail as the speed reference (its speed QP tracks stations with ``tail.station_weight``
-   from ``tail.start_s`` on): that plan is returned (re-gated in the same batched roll-out), the untailed one
-   stays the planner's own (previous plan, consistency, initial state) — unless only the tail plan passes the
-   check: then it is driven as well (``tail.driven``). Optional: ``selector.final_check_ttc`` (the check also
-   keeps the candidate's TTC term; a plan that only loses TTC is driven when no retry keeps it, never a hard
-   stop) and ``selector.crossings`` (whether a plan that fails after the speed QP yielded to a crossing object
-   is retried on the candidate's own timing, or that timing comes first; ``selected.crossing_go``).
+   limit checks (``violations.*``). With the tail, steps 6-9 run a second time on the selected candidate with
+   the tail as the speed reference (its speed QP tracks stations with ``tail.station_weight`` from
+   ``tail.start_s`` on): that plan is returned (re-gated in the same batched roll-out), the untailed one stays the
+   planner's own (previous plan, consistency, initial state) — unless only the tail plan passes the check: then
+   it is driven as well (``tail.driven``).
 
-:meth:`GCPGPOptPlanner.step_report` returns ``time_ms.<stage>``, ``fallback.<stage>`` (1 when that stage
-fell back this step), ``violations.<limit>`` (1 when the returned plan breaks a configured limit) and a few
-diagnostics (selected kind, score, number of candidates).
+The stages are the objects of :mod:`gcpgp_opt.opt.stages`; :meth:`GCPGPOptPlanner._plan` is the recipe.
+:meth:`GCPGPOptPlanner.last_report` is the typed :class:`~gcpgp_opt.opt.report.StepReport` of the last step;
+:meth:`GCPGPOptPlanner.step_report` its flat form: ``time_ms.<stage>``, ``fallback.<stage>`` (1 when that
+stage fell back this step), ``violations.<limit>`` (1 when the returned plan breaks a configured limit) and a
+few diagnostics (selected kind, score, number of candidates).
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -75,45 +74,31 @@ from gcpgp_opt.opt.candidates import (
     sample_trajectory,
 )
 from gcpgp_opt.opt.config import GCPGPOptConfig, load_opt_config
-from gcpgp_opt.opt.cost import CandidateScores, score_candidates, with_progress_reference
-from gcpgp_opt.opt.selector import Selection, select_candidate
-from gcpgp_opt.opt.smoothing import (
-    ArcLength,
-    CasadiStage,
-    ComposedPlan,
-    ObjectsInFrame,
-    PathPlan,
-    Refiner,
-    RouteFrame,
-    SampledProfile,
-    Smoother,
-    compose,
-    qp_plan,
-    refined_reference,
+from gcpgp_opt.opt.cost import CandidateScores
+from gcpgp_opt.opt.report import FALLBACK_STAGES, VIOLATIONS, SelectionSummary, StepReport
+from gcpgp_opt.opt.selector import Selection
+from gcpgp_opt.opt.smoothing import CasadiStage, ComposedPlan, ObjectsInFrame, Refiner, RouteFrame, Smoother
+from gcpgp_opt.opt.stages import (
+    Executed,
+    ExecutionStage,
+    Features,
+    FinalCheck,
+    SelectionStage,
+    SmoothingStage,
+    TailFilter,
 )
 from gcpgp_opt.planners.base import AbstractPlanner, PlannerInitialization, PlannerInput
 from gcpgp_opt.planners.centerline import CenterlineError, RoutePath, route_centerline
 from gcpgp_opt.planners.forecast import ForecastMemory, ObjectForecast, step_forecast_tracked
 from gcpgp_opt.planners.pdm_closed import PDMClosedConfig, braking_trajectory
 from gcpgp_opt.planners.pdm_scorer import ScoringContext
-from gcpgp_opt.sim.bicycle import BicycleState, KinematicBicycle
+from gcpgp_opt.sim.bicycle import KinematicBicycle
 from gcpgp_opt.sim.controller import BicycleRollout, TwoStageController
 from gcpgp_opt.sim.tracker import LQRTracker
 from gcpgp_opt.types import FloatArray, Trajectory, wrap_angle
 from solvers.speed_qp import SpeedQPResult
 
-FALLBACK_STAGES = (
-    "predictor",
-    "path_qp",
-    "speed_qp",
-    "casadi",
-    "ruckig",
-    "ruckig_st",
-    "final_check",
-    "emergency_stop",
-    "exception",
-)
-VIOLATIONS = ("lon_accel", "jerk", "lat_accel", "curvature")
+__all__ = ["FALLBACK_STAGES", "VIOLATIONS", "GCPGPOptPlanner", "PredictorUnavailableError", "make_gcpgp_opt"]
 
 
 class PredictorUnavailableError(ValueError):
@@ -121,16 +106,6 @@ class PredictorUnavailableError(ValueError):
     planner was not made with ``allow_predictor_fallback=True``."""
 _REBUILD_LATERAL_M = 5.0  # [m] rebuild the centreline when the ego is this far off it
 _REBUILD_REMAINING_M = 40.0  # [m] ... or when less than this is left ahead of it (and more route exists)
-
-
-@dataclass(frozen=True)
-class _Smoothed:
-    """Result of steps 6-9 for one candidate."""
-
-    plan: ComposedPlan
-    flags: dict[str, float]
-    qp_result: SpeedQPResult | None
-    timings: dict[str, float]
 
 
 def _trajectory(plan: ComposedPlan) -> Trajectory:
@@ -196,7 +171,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         self._injected_predictor = predictor
         self._injected_refiner = refiner
         self._init: PlannerInitialization | None = None
-        self._report: dict[str, float] = {}
+        self._report = StepReport(dict.fromkeys(FALLBACK_STAGES, False))
         self.last_error: str | None = None
         self.last_scores: CandidateScores | None = None
         self.last_candidates: CandidateSet | None = None
@@ -204,6 +179,31 @@ class GCPGPOptPlanner(AbstractPlanner):
         self.last_forecast: ObjectForecast | None = None
         self.last_rollout: BicycleRollout | None = None
         self._reset()
+
+    @classmethod
+    def from_yaml(
+        cls,
+        path: str | Path | None = None,
+        overrides: Mapping[str, Any] | None = None,
+        **kwargs: Any,
+    ) -> GCPGPOptPlanner:
+        """The planner of a YAML file (default: the shipped ``configs/gcpgp_opt.yaml``) with overrides.
+
+        Args:
+            path: the YAML file.
+            overrides: nested mappings (``{"cost": {"weights": {"progress": 2.0}}}``) or dotted keys
+                (``{"casadi.enabled": True}``) applied over the file.
+            **kwargs: ``predictor``, ``refiner``, ``allow_predictor_fallback`` (see the class).
+
+        Raises:
+            ConfigError: missing file, unknown key, wrong type or failed range check (one line).
+        """
+        return cls(load_opt_config(path, overrides=dict(overrides) if overrides else None), **kwargs)
+
+    @property
+    def last_report(self) -> StepReport:
+        """The typed report of the last planning step."""
+        return self._report
 
     def _reset(self) -> None:
         self._centerline: RoutePath | None = None
@@ -217,7 +217,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         self._prev_qp: SpeedQPResult | None = None
         self._prev_probability: float = self.config.predictor.rule_based_probability
         self._prev_emergency = False  # the previous executed plan was an emergency stop
-        self._prev_tail: tuple[float, RouteFrame, FloatArray] | None = None  # (time [s], frame, stations (T,) [m])
+        self._tail_filter = TailFilter(self.config.tail.previous_weight, self.config.dt_s)
         self._predictor: Any = None
         self._predictor_error: str | None = None
         self._predictor_unavailable = False  # the configured predictor could not be built (allowed fallback)
@@ -251,6 +251,10 @@ class GCPGPOptPlanner(AbstractPlanner):
                 self._refiner = CasadiStage(cfg.casadi.horizon_steps, cfg.dt_s, params, cfg)
             except Exception as exc:  # module missing or build failure: counted fallback every step
                 self._refiner_error = f"CasADi stage unavailable: {exc}"
+        refine = cfg.casadi.enabled or self._injected_refiner is not None
+        self._smoothing = SmoothingStage(cfg, self._smoother, self._refiner, refine)
+        self._selection = SelectionStage(cfg, self._controller, self._tail_filter)
+        self._execution = ExecutionStage(cfg, self._smoothing, FinalCheck(cfg, self._controller))
 
     def preflight(self) -> list[str]:
         """Build the configured predictor once (loads its checkpoint) before any scenario runs.
@@ -293,7 +297,8 @@ class GCPGPOptPlanner(AbstractPlanner):
             ) from cause
 
     def step_report(self) -> dict[str, float]:
-        return dict(self._report)
+        """The last step's report, flat (:meth:`StepReport.as_flat_dict`): what the benchmark consumes."""
+        return self._report.as_flat_dict()
 
     def compute_planner_trajectory(self, current_input: PlannerInput) -> Trajectory:
         if self._init is None:
@@ -307,423 +312,130 @@ class GCPGPOptPlanner(AbstractPlanner):
 
     # -------------------------------------------------------------------------------------------- pipeline
     def _plan(self, current_input: PlannerInput) -> Trajectory:
+        """One planning step: the recipe of the module docstring over the stages of :mod:`gcpgp_opt.opt.stages`."""
+        times: dict[str, float] = {}
+        t0 = time.perf_counter()
+        # 1. features: route frame (rebuilt when the ego leaves it), object forecast, ego Frenet state
+        f = self._features(current_input)
+        t1 = time.perf_counter()
+        # 2. proposals: the predictor's modes (None: rule-based candidates only this step, counted)
+        modes = self._predict(current_input, f)
+        t2 = time.perf_counter()
+        # 3. candidates: modes + previous plan + PDM proposals + emergency stop
+        cands = self._candidates(f, modes)
+        t3 = time.perf_counter()
+        times.update(features=t1 - t0, predictor=t2 - t1, candidates=t3 - t2)
+        # 4. scoring / selection on the controller roll-out, and the learned tail
+        sel = self._selection.run(f, cands, self._previous_xy(f.now, f.t_grid))
+        times.update(sel.timings)
+        # 5. initial (v, a): Autoware's rule
+        x, y, _ = f.pose
+        v_init, a_init, replanned = self._initial_state(f.now, x, y, f.speed, float(f.ego.acceleration[0]))
+        # 6.-9. smoothing (path QP, speed QP, ruckig, compose), execution and the final check with retries
+        ex = self._execution.run(f, cands, sel, (v_init, a_init))
+        times.update(ex.timings)
+        # 10. the planner's own state and the step report
+        fallbacks = {
+            **{k: bool(ex.flags[k] > 0) for k in ("path_qp", "speed_qp", "casadi", "ruckig", "ruckig_st")},
+            "predictor": modes is None,
+            "final_check": ex.final_check_failed,
+            "emergency_stop": sel.emergency or ex.stopped,
+            "exception": False,
+        }
+        if modes is None and self._predictor_unavailable:
+            fallbacks["predictor_unavailable"] = True
+        traj = self._commit(f, cands, ex, fallbacks["emergency_stop"])
+        stopped_hard = fallbacks["emergency_stop"] and int(cands.kind[ex.index]) == int(CandidateKind.EMERGENCY)
+        violations = executed_violations(ex.returned, self.config, emergency=stopped_hard)
+        summary = SelectionSummary(
+            kind=int(cands.kind[ex.index]),
+            score=float(sel.scores.score[ex.index]),
+            kept_previous=sel.selection.kept_previous,
+            tail_used=ex.tail_used,
+            tail_driven=ex.tail_driven,
+            tail_kind=int(cands.kind[sel.tail_index]) if sel.tail_index >= 0 else -1,
+            init_replanned=replanned,
+            num_candidates=cands.num,
+            num_objects=f.forecast.num_objects,
+        )
+        time_ms = {k: v * 1e3 for k, v in times.items()} | {"total": (time.perf_counter() - t0) * 1e3}
+        self._report = StepReport(fallbacks, {k: v > 0 for k, v in violations.items()}, time_ms, summary)
+        self.last_scores, self.last_candidates, self.last_selection = sel.scores, cands, sel.selection
+        self.last_forecast, self.last_rollout = f.forecast, sel.rollout
+        self.last_error = None
+        return traj
+
+    def _features(self, current_input: PlannerInput) -> Features:
+        """Step 1: the route frame (rebuilt when the ego leaves it), the object forecast and the ego's Frenet state."""
         assert self._init is not None
         cfg = self.config
-        params = self._init.ego_params
         ego = current_input.ego_state
         x, y, h = float(ego.x[0]), float(ego.y[0]), float(ego.heading[0])
-        v, a_meas = float(ego.velocity[0]), float(ego.acceleration[0])
-        now = float(current_input.time_s)
-        d = params.rear_axle_to_center
-        centre = (x + d * np.cos(h), y + d * np.sin(h))
+        d = self._init.ego_params.rear_axle_to_center
         t_grid = np.arange(cfg.num_steps + 1, dtype=np.float64) * cfg.dt_s
-        rep: dict[str, float] = {f"fallback.{k}": 0.0 for k in FALLBACK_STAGES}
-        tm: dict[str, float] = {}
-        t0 = time.perf_counter()
-
-        # 1. features: centreline / frame, forecast, ego Frenet state
         frame = self._ensure_frame(x, y, h)
-        assert self._centerline is not None and self._context is not None
-        forecast = self._forecast(current_input, centre, h, t_grid)
+        assert self._context is not None
+        forecast = self._forecast(current_input, (x + d * np.cos(h), y + d * np.sin(h)), h, t_grid)
         s0, l0 = (float(q[0]) for q in frame.ref.project(np.array([[x, y]])))
         objects = ObjectsInFrame.build(frame.ref, forecast, cfg.num_steps + 1)
-        t1 = time.perf_counter()
-        tm["features"] = t1 - t0
+        return Features(
+            now=float(current_input.time_s),
+            ego=ego,
+            t_grid=t_grid,
+            frame=frame,
+            context=self._context,
+            forecast=forecast,
+            objects=objects,
+            collided=frozenset(self._collided),
+            red_lights=current_input.red_lights,
+            s0=s0,
+            l0=l0,
+        )
 
-        # 2. GC-PGP modes
-        parts: list[CandidateSet] = []
-        modes = self._predict(current_input, (x, y, h), v, t_grid)
-        if modes is None:
-            rep["fallback.predictor"] = 1.0
-            if self._predictor_unavailable:
-                rep["fallback.predictor_unavailable"] = 1.0
-        else:
-            parts.append(modes)
-        t2 = time.perf_counter()
-        tm["predictor"] = t2 - t1
-
-        # 3. candidates: previous plan, PDM proposals, emergency stop
-        pc = cfg.predictor
+    def _candidates(self, f: Features, modes: CandidateSet | None) -> CandidateSet:
+        """Step 3: the modes, the previous plan shifted to now, PDM's proposals and the emergency stop."""
+        assert self._init is not None and self._centerline is not None
+        cfg = self.config
+        x, y, h = f.pose
+        v = f.speed
+        prob = cfg.predictor.rule_based_probability
+        parts = [] if modes is None else [modes]
         if cfg.candidates.previous_plan and self._prev_traj is not None:
+            dt = f.now - self._prev_time
+            blend = cfg.candidates.previous_blend_s
             parts.append(
-                previous_plan_candidate(
-                    self._prev_traj,
-                    now - self._prev_time,
-                    (x, y, h),
-                    t_grid,
-                    cfg.candidates.previous_blend_s,
-                    self._prev_probability,
-                )
+                previous_plan_candidate(self._prev_traj, dt, (x, y, h), f.t_grid, blend, self._prev_probability)
             )
         s_c = float(self._centerline.project(np.array([x, y]))[0])
-        limit = float(frame.speed_limit_at(np.array([s_c]))[0])
+        limit = float(f.frame.speed_limit_at(np.array([s_c]))[0])
         parts.append(
             rule_based_candidates(
                 self._centerline,
                 self._paths,
-                forecast,
+                f.forecast,
                 (x, y),
                 v,
                 limit,
                 cfg.candidates,
-                params,
+                self._init.ego_params,
                 cfg.num_steps,
                 cfg.dt_s,
-                pc.rule_based_probability,
+                prob,
             )
         )
-        parts.append(
-            emergency_candidate(
-                self._centerline, (x, y, h), v, cfg.candidates.emergency_decel_mps2, t_grid, pc.rule_based_probability
-            )
-        )
-        cands = CandidateSet.concatenate(parts)
-        t3 = time.perf_counter()
-        tm["candidates"] = t3 - t2
+        decel = cfg.candidates.emergency_decel_mps2
+        parts.append(emergency_candidate(self._centerline, (x, y, h), v, decel, f.t_grid, prob))
+        return CandidateSet.concatenate(parts)
 
-        # 4. selection on the controller rollout
-        rollout = self._controller.simulate_batch(
-            BicycleState.from_ego_states(ego),
-            t_grid,
-            cands.x,
-            cands.y,
-            cands.heading,
-            cfg.selector.rollout_steps,
-            cfg.dt_s,
-        )
-        t4 = time.perf_counter()
-        tm["rollout"] = t4 - t3
-        rs, rl = frame.ref.project(np.stack([rollout.x.ravel(), rollout.y.ravel()], axis=-1))
-        shape = rollout.x.shape
-        speed_limit = frame.speed_limit_at(rs).reshape(shape)
-        prev_xy = self._previous_xy(now, t_grid)
-        is_mode = cands.kind == int(CandidateKind.PREDICTOR)
-        scores = score_candidates(
-            rollout,
-            cands.probability,
-            forecast,
-            self._context,
-            speed_limit,
-            rl.reshape(shape),
-            prev_xy,
-            cfg.gates,
-            cfg.cost,
-            pc,
-            frozenset(self._collided),
-            (cands.x, cands.y),
-            is_mode,
-        )
-        sel = select_candidate(scores, cands.kind, v, cfg.selector)
-        idx = sel.index if sel.index >= 0 else int(np.flatnonzero(cands.kind == int(CandidateKind.EMERGENCY))[0])
-        if sel.emergency:
-            rep["fallback.emergency_stop"] = 1.0
-        # 4b. learned tail (``tail``): a second selection over the same scores, progress normalised by the
-        # modes' expected progress; its stations become the speed reference from tail.start_s on
-        tail_s, tail_idx = None, -1
-        if cfg.tail.enabled and not sel.emergency and int(cands.kind[idx]) != int(CandidateKind.EMERGENCY):
-            modes_in = np.flatnonzero(is_mode & (scores.gate > 0))
-            if modes_in.size:
-                # probability-weighted mean station of the gated-in modes (each mode's stations monotone)
-                w_m = np.maximum(cands.probability[modes_in], 1e-9)
-                xy_m = np.stack([cands.x[modes_in], cands.y[modes_in]], axis=-1).reshape(-1, 2)
-                st_m = np.maximum.accumulate(frame.ref.project(xy_m)[0].reshape(modes_in.size, -1), axis=1)
-                tail_s = self._filter_tail(now, frame, np.maximum.accumulate(np.average(st_m, axis=0, weights=w_m)))
-                tail_idx = int(modes_in[np.argmax(w_m)])
-            else:  # the second selection's candidate
-                tail_scores = with_progress_reference(
-                    scores,
-                    cands.probability,
-                    is_mode,
-                    cfg.cost,
-                    cfg.tail.progress_reference_min_fraction,
-                )
-                tsel = select_candidate(tail_scores, cands.kind, v, cfg.selector)
-                if not tsel.emergency and tsel.index >= 0 and tsel.index != idx:
-                    tail_idx = tsel.index
-                    ts = frame.ref.project(np.stack([cands.x[tail_idx], cands.y[tail_idx]], axis=-1))[0]
-                    tail_s = np.maximum.accumulate(ts)
-        if tail_s is None:
-            self._prev_tail = None  # the filter restarts when no tail is used (after an emergency stop as well)
-        t5 = time.perf_counter()
-        tm["scoring"] = t5 - t4
-
-        # 5. initial (v, a): Autoware's rule
-        v_init, a_init, replanned = self._initial_state(now, x, y, v, a_meas)
-
-        # 6.-9. path QP, speed QP, ruckig, compose on the selection; the composed plan is rolled through the
-        # controller and re-gated (it differs from the scored candidate), else the next-best candidate is tried
-        emergency = sel.emergency or int(cands.kind[idx]) == int(CandidateKind.EMERGENCY)
-        order = [idx]
-        if not emergency and cfg.selector.final_check:
-            ranked = [int(j) for j in np.argsort(-scores.score, kind="stable") if int(j) != idx and scores.score[j] > 0]
-            order += ranked[: cfg.selector.max_retries]
-        t_stage = {"path_qp": 0.0, "speed_qp": 0.0, "casadi": 0.0, "ruckig": 0.0, "compose": 0.0, "final_check": 0.0}
-        plan = None
-        # decoupled tail (PDM-Hybrid): the selection's plan is the driven one and the planner's own state
-        # (previous plan, consistency, initial state); the returned plan is the same candidate smoothed again with
-        # the tail's reference, re-gated on the controller roll-out (else the driven plan is returned). Both are
-        # checked in one batched roll-out.
-        want_tail = tail_s is not None and not emergency
-        tail_st: _Smoothed | None = None
-        tail_ok = tail_driven = False
-
-        def smooth_tail(j: int) -> _Smoothed:
-            """Candidate j smoothed with the decoupled tail's reference (stage times added)."""
-            st = self._smooth(frame, cands, j, False, s0, (l0, h), (v_init, a_init), objects, current_input, tail_s)
-            for k, val in st.timings.items():
-                t_stage[k] += val
-            return st
-
-        def attempt(j: int) -> tuple[_Smoothed, _Smoothed | None, list[bool]]:
-            """Candidate j smoothed (and with the tail, for the selection), then the final check's verdict for
-            each plan (keeps every hard gate); no verdicts without the check."""
-            st = self._smooth(frame, cands, j, emergency, s0, (l0, h), (v_init, a_init), objects, current_input)
-            for k, val in st.timings.items():
-                t_stage[k] += val
-            if emergency or not cfg.selector.final_check:
-                return st, None, []
-            checked, tst = [st.plan], None
-            if want_tail and j == order[0]:
-                tst = smooth_tail(j)
-                checked.append(tst.plan)
-            tc = time.perf_counter()
-            gates_ok = self._final_check(checked, ego, forecast, t_grid, float(cands.probability[j]))
-            t_stage["final_check"] += time.perf_counter() - tc
-            return st, tst, gates_ok
-
-        for j in order:
-            st, tst, gates_ok = attempt(j)
-            plan, flags, qp_result, idx = st.plan, st.flags, st.qp_result, j
-            if not gates_ok:
-                break  # emergency profile, or no final check
-            if tst is not None:
-                tail_st, tail_ok = tst, gates_ok[1]
-            if gates_ok[0]:
-                break
-            if len(gates_ok) > 1 and gates_ok[1] and tst is not None:
-                # the driven plan fails its check but the same candidate smoothed with the tail passes it: that
-                # plan is driven and returned (the planner's state carries the tail this step)
-                plan, flags, qp_result = tst.plan, tst.flags, tst.qp_result
-                tail_driven = True
-                break
-            rep["fallback.final_check"] = 1.0
-        else:
-            # no smoothed plan keeps the gates: stop as hard as the configured limits allow
-            e = int(np.flatnonzero(cands.kind == int(CandidateKind.EMERGENCY))[0])
-            st = self._smooth(frame, cands, e, True, s0, (l0, h), (v_init, a_init), objects, current_input)
-            plan, flags, qp_result, idx = st.plan, st.flags, st.qp_result, e
-            rep["fallback.emergency_stop"] = 1.0
-        assert plan is not None
-        out_plan = plan
-        tail_used = tail_s is not None and idx == order[0]
-        if tail_used and want_tail:
-            if not cfg.selector.final_check:
-                tail_st = smooth_tail(idx)
-                tail_ok = True
-            if tail_st is not None and tail_ok:
-                if plan is not tail_st.plan:  # (else the tail plan is driven as well: tail.driven)
-                    out_plan = tail_st.plan
-                    flags = {k: max(v, tail_st.flags[k]) for k, v in flags.items()}
-            else:
-                tail_used = False
-        rep["fallback.path_qp"] = flags["path_qp"]
-        rep["fallback.speed_qp"] = flags["speed_qp"]
-        rep["fallback.ruckig"] = flags["ruckig"]
-        rep["fallback.ruckig_st"] = flags["ruckig_st"]
-        if emergency:
-            rep["fallback.emergency_stop"] = 1.0
-        rep["fallback.casadi"] = flags["casadi"]
-        tm.update(t_stage)
-        traj = _trajectory(out_plan)
-        stopped_hard = rep["fallback.emergency_stop"] > 0 and int(cands.kind[idx]) == int(CandidateKind.EMERGENCY)
-        for k, val in executed_violations(out_plan, cfg, emergency=stopped_hard).items():
-            rep[f"violations.{k}"] = val
-        self._prev_traj, self._prev_time = (traj if out_plan is plan else _trajectory(plan)), now
-        self._prev_qp = qp_result
-        self._prev_probability = float(cands.probability[idx])
-        self._prev_emergency = bool(rep["fallback.emergency_stop"] > 0)
-        for k, val in tm.items():
-            rep[f"time_ms.{k}"] = val * 1e3
-        rep["time_ms.total"] = (time.perf_counter() - t0) * 1e3
-        rep.update(
-            {
-                "selected.kind": float(cands.kind[idx]),
-                "selected.score": float(scores.score[idx]),
-                "selected.kept_previous": float(sel.kept_previous),
-                "num_candidates": float(cands.num),
-                "num_objects": float(forecast.num_objects),
-                "init.replanned": float(replanned),
-                "tail.used": float(tail_used),
-                "tail.driven": float(tail_driven),
-                "tail.kind": float(cands.kind[tail_idx]) if tail_idx >= 0 else -1.0,
-            }
-        )
-        self._report = rep
-        self.last_scores, self.last_candidates, self.last_selection = scores, cands, sel
-        self.last_forecast, self.last_rollout = forecast, rollout
-        self.last_error = None
+    def _commit(self, f: Features, cands: CandidateSet, ex: Executed, emergency_stop: bool) -> Trajectory:
+        """The returned trajectory; the driven plan becomes the planner's own (previous plan, initial state)."""
+        traj = _trajectory(ex.returned)
+        self._prev_traj = traj if ex.returned is ex.driven else _trajectory(ex.driven)
+        self._prev_time = f.now
+        self._prev_qp = ex.qp_result
+        self._prev_probability = float(cands.probability[ex.index])
+        self._prev_emergency = emergency_stop
         return traj
-
-    # -------------------------------------------------------------------------------------------- smoothing
-    def _smooth(
-        self,
-        frame: RouteFrame,
-        cands: CandidateSet,
-        j: int,
-        emergency: bool,
-        s0: float,
-        lh: tuple[float, float],
-        init: tuple[float, float],
-        objects: ObjectsInFrame,
-        current_input: PlannerInput,
-        tail_s: FloatArray | None = None,
-    ) -> _Smoothed:
-        """Steps 6-9 for candidate j: path QP, speed QP (or the emergency profile), ruckig, compose.
-
-        ``tail_s`` (T,) [m]: stations of the tail (``tail``), the speed reference from ``tail.start_s`` on.
-        """
-        cfg = self.config
-        tm: dict[str, float] = {}
-        t0 = time.perf_counter()
-        l0, h = lh
-        cs, cl = frame.ref.project(np.stack([cands.x[j], cands.y[j]], axis=-1))
-        cs = np.maximum.accumulate(cs)
-        dl0 = float(np.tan(wrap_angle(h - frame.ref.interpolate(np.array([s0]))[2][0])))
-        path, fb_path = self._smoother.plan_path(frame, s0, (l0, dl0, 0.0), cs, cl, objects, init[0])
-        t1 = time.perf_counter()
-        tm["path_qp"] = t1 - t0
-        qp_result = None
-        fb_speed = fb_casadi = False
-        t_casadi = 0.0
-        # arc length of the planned path: ruckig's profile (and so the executed plan's v, a, jerk) lives in it
-        reach = max(
-            float(path.s[-1]) - s0,
-            float(cs[-1]) - s0,
-            init[0] * cfg.horizon_s + 0.5 * cfg.limits.a_max_mps2 * cfg.horizon_s**2,
-        )
-        arc = ArcLength.build(frame.ref, path, s0, reach + 20.0)
-        if emergency:
-            prof, flags = self._smoother.emergency_profile(init)
-            t2 = time.perf_counter()
-        else:
-            cs = self._blend_tail(cs, tail_s)
-            cand_v = np.maximum(np.gradient(cs, cfg.dt_s), 0.0)
-            f0 = float(arc.factor[0])
-            init_st = (init[0] / f0, init[1] / f0)  # the QPs work in station rates ds/dt
-            bounds = self._smoother.speed_bounds(
-                frame, path, s0, init_st[0], cs, cand_v, objects, current_input.red_lights, arc
-            )
-            splan, fb_speed = self._smoother.plan_speed(bounds, init_st, tail=tail_s is not None)
-            qp_result = splan.result
-            reference = None
-            if self._refinement_on():
-                tc = time.perf_counter()
-                path, reference = self._refine(frame, path, s0, qp_result, current_input, arc)
-                fb_casadi = reference is None
-                if reference is not None:
-                    arc = ArcLength.build(frame.ref, path, s0, reach + 20.0)
-                t_casadi = time.perf_counter() - tc
-            t2 = time.perf_counter()
-            prof, flags = self._smoother.profile(splan, init, arc, reference)
-        t3 = time.perf_counter()
-        tm["speed_qp"], tm["casadi"], tm["ruckig"] = t2 - t1 - t_casadi, t_casadi, t3 - t2
-        plan = compose(frame, path, s0, prof, arc)
-        tm["compose"] = time.perf_counter() - t3
-        all_flags = {"path_qp": float(fb_path), "speed_qp": float(fb_speed), "casadi": float(fb_casadi), **flags}
-        return _Smoothed(plan, all_flags, qp_result, tm)
-
-    def _filter_tail(self, now: float, frame: RouteFrame, tail_s: FloatArray) -> FloatArray:
-        """First-order filter of the mode-mean tail stations (T,) [m] over the replanning steps.
-
-        ``tail.previous_weight`` w: the new tail is (1 - w) x this step's mean + w x the previous (filtered)
-        tail at the same absolute times, continued at its last speed beyond its end. The modes are sampled
-        anew every step (with common random numbers, from the same draws but new inputs); the filter keeps
-        their noise out of the plan end (temporal plan instability) without anchoring to the driven plan.
-        Restarts when the reference path is rebuilt.
-        """
-        w = self.config.tail.previous_weight
-        shifted = self._shifted_tail(now, frame, tail_s.shape[0]) if w > 0 else None
-        out = tail_s
-        if shifted is not None:
-            # the filtered tail keeps this step's start (the ego's station): only the increments are filtered
-            inc = (1.0 - w) * np.diff(tail_s) + w * np.maximum(np.diff(shifted), 0.0)
-            out = np.concatenate([tail_s[:1], tail_s[0] + np.cumsum(inc)])
-        self._prev_tail = (now, frame, out)
-        return out
-
-    def _shifted_tail(self, now: float, frame: RouteFrame, n: int) -> FloatArray | None:
-        """The previous filtered tail at this step's n absolute times (continued at its last speed beyond its
-        end); None without one on this reference path."""
-        prev = self._prev_tail
-        if prev is None or prev[1] is not frame or not now > prev[0]:
-            return None
-        t_prev, _, s_prev = prev
-        dt = self.config.dt_s
-        t_abs = now + np.arange(n) * dt
-        t_old = t_prev + np.arange(s_prev.shape[0]) * dt
-        v_end = (s_prev[-1] - s_prev[-2]) / dt
-        return np.asarray(np.interp(t_abs, t_old, s_prev) + np.maximum(t_abs - t_old[-1], 0.0) * max(v_end, 0.0))
-
-    def _blend_tail(self, cs: FloatArray, tail_s: FloatArray | None) -> FloatArray:
-        """Stations (T,) that follow ``cs`` until ``tail.start_s`` and ``tail_s`` after the ramp.
-
-        The stations are blended with a smoothstep weight, so the plan ends where the tail ends (a stable end
-        point); monotone (a tail far behind the main plan makes the reference stand still for a while instead of
-        reversing).
-        """
-        if tail_s is None:
-            return cs
-        tc = self.config.tail
-        t_w = np.arange(cs.shape[0]) * self.config.dt_s
-        u = np.clip((t_w - tc.start_s) / tc.ramp_s, 0.0, 1.0)
-        w = u * u * (3.0 - 2.0 * u)
-        return np.asarray(np.maximum.accumulate((1.0 - w) * cs + w * tail_s), np.float64)
-
-    def _final_check(
-        self,
-        plans: list[ComposedPlan],
-        ego: Any,
-        forecast: ObjectForecast,
-        t_grid: FloatArray,
-        probability: float,
-    ) -> list[bool]:
-        """Per composed plan: whether it keeps every hard gate when rolled through the controller.
-
-        The plans are rolled out and scored in one batch; each verdict is the product of the benchmark's own
-        gates (at-fault collision, drivable area, direction) — exactly what a one-plan check gives, whose margin
-        gate is lifted whenever it alone fails (the lexicographic margin of :func:`score_candidates`).
-        """
-        cfg = self.config
-        assert self._context is not None
-        k = len(plans)
-        roll = self._controller.simulate_batch(
-            BicycleState.from_ego_states(ego),
-            t_grid,
-            np.stack([p.x for p in plans]),
-            np.stack([p.y for p in plans]),
-            np.stack([p.heading for p in plans]),
-            cfg.selector.rollout_steps,
-            cfg.dt_s,
-        )
-        n = roll.x.shape[1]
-        sc = score_candidates(
-            roll,
-            np.full(k, probability),
-            forecast,
-            self._context,
-            np.full((k, n), np.inf),
-            np.zeros((k, n)),
-            None,
-            cfg.gates,
-            cfg.cost,
-            cfg.predictor,
-            frozenset(self._collided),
-        )
-        # an at-fault collision of the forecast beyond the horizon is left to the next steps' re-planning
-        late = sc.time_to_collision_s > cfg.selector.final_check_horizon_s + 1e-9
-        at_fault = np.where(late, 1.0, sc.gates["at_fault"])
-        g = at_fault * sc.gates["drivable"] * sc.gates["direction"]
-        return [bool(v > 0) for v in g]
 
     # -------------------------------------------------------------------------------------------- stages
     def _ensure_frame(self, x: float, y: float, h: float) -> RouteFrame:
@@ -791,16 +503,16 @@ class GCPGPOptPlanner(AbstractPlanner):
         )
         return objects
 
-    def _predict(
-        self, current_input: PlannerInput, pose: tuple[float, float, float], speed: float, t_grid: FloatArray
-    ) -> CandidateSet | None:
+    def _predict(self, current_input: PlannerInput, f: Features) -> CandidateSet | None:
+        """Step 2: the predictor's most probable modes as candidates; None without a predictor or when it fails."""
         if self._predictor is None:
             return None
         try:
             modes_xy, probs, times = self._predictor.predict_modes(current_input)
             probs = np.asarray(probs, np.float64)
             keep = np.sort(np.argsort(-probs, kind="stable")[: self.config.predictor.max_modes])
-            return predictor_candidates(np.asarray(modes_xy)[keep], probs[keep], np.asarray(times), pose, speed, t_grid)
+            xy = np.asarray(modes_xy)[keep]
+            return predictor_candidates(xy, probs[keep], np.asarray(times), f.pose, f.speed, f.t_grid)
         except Exception as exc:  # counted fallback: rule-based candidates only
             self._predictor_error = f"predict_modes failed: {type(exc).__name__}: {exc}"
             return None
@@ -840,56 +552,11 @@ class GCPGPOptPlanner(AbstractPlanner):
             return max(v, 0.0), a, True
         return max(float(p["velocity"][0]), 0.0), a_prev, False
 
-    def _refinement_on(self) -> bool:
-        return self.config.casadi.enabled or self._injected_refiner is not None
-
-    def _refine(
-        self,
-        frame: RouteFrame,
-        path: PathPlan,
-        s0: float,
-        qp_result: SpeedQPResult | None,
-        current_input: PlannerInput,
-        arc: ArcLength,
-    ) -> tuple[PathPlan, SampledProfile | None]:
-        """Optional CasADi stage between the speed QP and ruckig: (path, refined station profile).
-
-        The QP plan (path QP l(s) with the speed QP's s(t)) is refined by the kinematic-bicycle NLP from the
-        ego's state; its poses are projected back to the frame. Returns (QP path, None) — a counted fallback —
-        when the stage is unavailable, the speed QP gave no solution, or the solve fails / is not finite.
-        """
-        ref = self._refiner
-        if ref is None or qp_result is None:
-            return path, None
-        qp = qp_plan(frame, path, s0, qp_result, self._smoother.t, arc)
-        ego = current_input.ego_state
-        state = (
-            float(qp.x[0]),
-            float(qp.y[0]),
-            float(qp.heading[0]),
-            float(qp.velocity[0]),
-            float(qp.acceleration[0]),
-            float(ego.steering_angle[0]),
-        )
-        try:
-            ok, rx, ry, _, rv, ra, _ = ref.refine(state, qp.x, qp.y, qp.heading, qp.velocity)
-        except Exception:  # a solver exception is a counted fallback, never a crash
-            return path, None
-        n = min(int(ref.horizon) + 1, qp.t.shape[0])
-        arrays = [np.asarray(q, np.float64)[:n] for q in (rx, ry, rv, ra)]
-        if not ok or any(q.shape[0] != n or not np.all(np.isfinite(q)) for q in arrays):
-            return path, None
-        new_path, reference = refined_reference(frame, path, s0, qp, (arrays[0], arrays[1], arrays[2], arrays[3]))
-        return new_path, reference
-
     def _brake(self, current_input: PlannerInput, reason: str) -> Trajectory:
         """Straight braking trajectory after an unexpected error (counted as ``fallback.exception``)."""
         ego = current_input.ego_state
         self.last_error = reason
-        rep = {f"fallback.{k}": 0.0 for k in FALLBACK_STAGES}
-        rep["fallback.exception"] = 1.0
-        rep["fallback.emergency_stop"] = 1.0
-        self._report = rep
+        self._report = StepReport.exception()
         pdm = PDMClosedConfig(brake_accel_min=self.config.limits.a_min_mps2)
         traj = braking_trajectory(
             float(ego.x[0]),
