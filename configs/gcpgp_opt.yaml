@@ -174,3 +174,7 @@ tail:                           # learned long-horizon tail (PDM-Hybrid split: d
   progress_reference_min_fraction: 0.5  # [-] the second selection's progress floor x the best gated progress
   previous_weight: 0.9          # [-] weight of the previous tail in a first-order filter of the mode-mean tail's speed
   station_weight: 5.0           # [1/m^2] station tracking of the speed QP from start_s on (0 = speed_qp.w_s)
+
+safety:                         # gates on the returned plan: failing one -> straight braking (counted)
+  max_heading_error_rad: 1.5708 # [rad] mean |plan heading - route heading| over its moving samples (pi/2: against the route)
+  limit_factor: 1.5             # [-] plan speed / lateral acceleration / curvature above this x limits (a plan that cannot be driven)

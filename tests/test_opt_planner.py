@@ -239,7 +239,8 @@ def test_casadi_runs_between_the_speed_qp_and_ruckig() -> None:
     base = base_p.compute_planner_trajectory(_input(sc))
     # lateral: ruckig's executed plan follows the refined path (0.5 m left after 1 s, within the horizon)
     ref = _Refiner(ok=True, dy=0.5)
-    p = _planner(sc, refiner=ref, **NO_PRED)
+    # (the stub's kinked shift is far beyond the curvature limit: the safety gate is lifted for it)
+    p = _planner(sc, refiner=ref, **NO_PRED, **{"safety.limit_factor": 100.0})
     traj = p.compute_planner_trajectory(_input(sc))
     assert ref.calls == 1 and p.step_report()["fallback.casadi"] == 0.0
     assert ref.last_v is not None and ref.last_v.shape == (41,)  # it got the QP plan's 4 s

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 import pytest
@@ -13,7 +14,7 @@ from gcpgp_opt.opt.candidates import CandidateKind
 from gcpgp_opt.opt.config import DEFAULT_CONFIG_PATH, load_opt_config
 from gcpgp_opt.opt.planner import GCPGPOptPlanner
 from gcpgp_opt.opt.report import FALLBACK_STAGES, VIOLATIONS, SelectionSummary, StepReport
-from gcpgp_opt.opt.stages import Executed, Features, Selected
+from gcpgp_opt.opt.stages import Executed, Features, SafetyGate, Selected
 from gcpgp_opt.planners.base import PlannerInitialization
 from tests.test_opt_planner import NO_PRED, _input, _planner
 
@@ -89,3 +90,81 @@ def test_features_validate_their_shapes() -> None:
     f = p._features(_input(sc))
     with pytest.raises(ValueError, match="t_grid"):
         dataclasses.replace(f, t_grid=np.zeros((2, 2)))
+
+
+def _straight_plan(speed: float, heading: float = 0.0, curvature: float = 0.0) -> Any:
+    """A constant-speed plan along the toy road's reference (+x at y = 0) from x = 20 m."""
+    from gcpgp_opt.opt.composition import ComposedPlan
+
+    t = np.arange(81) * 0.1
+    x = 20.0 + speed * t
+    n = t.shape[0]
+    h, k, v = np.full(n, heading), np.full(n, curvature), np.full(n, speed)
+    return ComposedPlan(t, x, np.zeros(n), h, k, v, np.zeros(n), x)
+
+
+@pytest.mark.parametrize(("delta", "ok"), [(-0.01, True), (0.01, False)])
+def test_safety_gate_heading_against_the_route_on_both_sides_of_its_threshold(delta: float, ok: bool) -> None:
+    sc = toy_scenario(lead_gap_m=None)
+    p = _planner(sc, **NO_PRED)
+    f = p._features(_input(sc))
+    limit = p.config.safety.max_heading_error_rad
+    verdict = SafetyGate(p.config)(f, _straight_plan(10.0, heading=limit + delta))
+    assert verdict.heading_ok is ok and verdict.limits_ok
+    assert verdict.heading_error_rad == pytest.approx(limit + delta, abs=1e-6)
+    assert SafetyGate(p.config)(f, _straight_plan(10.0)).ok  # along the route
+    assert SafetyGate(p.config)(f, _straight_plan(0.2, heading=np.pi)).ok  # standing: nothing to check
+
+
+@pytest.mark.parametrize(("scale", "ok"), [(0.99, True), (1.01, False)])
+def test_safety_gate_dynamic_limits_on_both_sides_of_the_factor(scale: float, ok: bool) -> None:
+    sc = toy_scenario(lead_gap_m=None)
+    p = _planner(sc, **NO_PRED)
+    f = p._features(_input(sc))
+    lim, factor = p.config.limits, p.config.safety.limit_factor
+    gate = SafetyGate(p.config)
+    fast = gate(f, _straight_plan(lim.v_max_mps * factor * scale))  # speed
+    assert fast.limits_ok is ok and fast.limit_ratio == pytest.approx(factor * scale)
+    v = 10.0  # lateral acceleration v^2 k, curvature below its own limit
+    k = lim.lat_accel_max_mps2 * factor * scale / v**2
+    assert k < lim.curvature_max_1pm
+    assert gate(f, _straight_plan(v, curvature=k)).limits_ok is ok
+    slow = 2.0  # curvature of a slow plan
+    assert gate(f, _straight_plan(slow, curvature=lim.curvature_max_1pm * factor * scale)).limits_ok is ok
+    with pytest.raises(ValueError, match="limit_factor"):
+        GCPGPOptPlanner.from_yaml(overrides={"safety": {"limit_factor": 0.9}})
+    with pytest.raises(ValueError, match="max_heading_error_rad"):
+        GCPGPOptPlanner.from_yaml(overrides={"safety": {"max_heading_error_rad": 4.0}})
+
+
+@pytest.mark.parametrize(("speed", "fires"), [(30.0, False), (60.0, True)])
+def test_planner_brakes_when_the_plan_breaks_the_limits_after_smoothing(speed: float, fires: bool) -> None:
+    sc = toy_scenario(lead_gap_m=None, ego_speed=speed, speed_limit=11.0)
+    p = _planner(sc, **NO_PRED)
+    traj = p.compute_planner_trajectory(_input(sc))
+    rep = p.step_report()
+    assert rep.get("fallback.safety_limits", 0.0) == (1.0 if fires else 0.0)
+    assert "fallback.safety_heading" not in rep
+    if fires:
+        assert rep["fallback.emergency_stop"] == 1.0 and not any(k.startswith("violations.") for k in rep)
+        assert np.all(np.diff(traj.velocity) <= 1e-9) and p._prev_emergency  # a straight braking trajectory
+        assert np.allclose(traj.heading, traj.heading[0])
+
+
+def test_planner_brakes_for_a_reversed_heading_ego() -> None:
+    # the route frame is built on a first step along the route; the ego then heads against it
+    sc = toy_scenario(lead_gap_m=None, ego_speed=8.0)
+    p = _planner(sc, **NO_PRED)
+    p.compute_planner_trajectory(_input(sc, 0))
+    inp = _input(sc, 1)
+    p.compute_planner_trajectory(inp)
+    assert "fallback.safety_heading" not in p.step_report()  # the same step, heading along the route
+    q = _planner(sc, **NO_PRED)
+    q.compute_planner_trajectory(_input(sc, 0))
+    ego = inp.ego_history
+    reversed_ego = dataclasses.replace(ego, heading=ego.heading + np.pi)
+    traj = q.compute_planner_trajectory(dataclasses.replace(inp, ego_history=reversed_ego))
+    rep = q.step_report()
+    assert rep["fallback.safety_heading"] == 1.0 and rep["fallback.emergency_stop"] == 1.0
+    assert np.all(np.diff(traj.velocity) <= 1e-9) and np.allclose(np.cos(traj.heading - reversed_ego.heading[-1]), 1.0)
+    assert float(np.hypot(traj.x[-1] - traj.x[0], traj.y[-1] - traj.y[0])) < 10.0  # stops, never 40 m the wrong way

@@ -494,6 +494,22 @@ class InitialStateConfig:
 
 
 @dataclass(frozen=True)
+class SafetyConfig:
+    """Safety gates on the returned plan (after smoothing): a plan that heads against the route or breaks the
+    dynamic limits by far is replaced by a straight braking trajectory (``fallback.safety_heading`` /
+    ``fallback.safety_limits``, with ``fallback.emergency_stop``)."""
+
+    max_heading_error_rad: float = 1.5708  # [rad] mean |plan heading - route heading| over the moving samples
+    limit_factor: float = 1.5  # [-] the plan's speed / lateral acceleration / curvature above this x ``limits``
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.max_heading_error_rad <= math.pi:
+            raise ValueError("SafetyConfig.max_heading_error_rad must be in (0, pi]")
+        if not (math.isfinite(self.limit_factor) and self.limit_factor >= 1.0):
+            raise ValueError("SafetyConfig.limit_factor must be >= 1")
+
+
+@dataclass(frozen=True)
 class GCPGPOptConfig:
     """The whole planner configuration."""
 
@@ -513,6 +529,7 @@ class GCPGPOptConfig:
     casadi: CasadiConfig = field(default_factory=CasadiConfig)
     initial_state: InitialStateConfig = field(default_factory=InitialStateConfig)
     tail: TailConfig = field(default_factory=TailConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
 
     def __post_init__(self) -> None:
         if self.horizon_s < 8.0 - 1e-9:

@@ -46,6 +46,10 @@ Recipe, every 0.1 s step (numbers are ``configs/gcpgp_opt.yaml`` defaults):
    ``tail.start_s`` on): that plan is returned (re-gated in the same batched roll-out), the untailed one stays the
    planner's own (previous plan, consistency, initial state) — unless only the tail plan passes the check: then
    it is driven as well (``tail.driven``).
+10. **Safety gates** (``safety``) — a returned plan heading against the route (or from a moving ego that does),
+   or whose speed, lateral acceleration or curvature exceeds ``safety.limit_factor`` x ``limits`` after
+   smoothing, is replaced by a straight braking trajectory (``fallback.safety_heading`` /
+   ``fallback.safety_limits``, with ``fallback.emergency_stop``).
 
 The stages are the objects of :mod:`gcpgp_opt.opt.stages`; :meth:`GCPGPOptPlanner._plan` is the recipe.
 :meth:`GCPGPOptPlanner.last_report` is the typed :class:`~gcpgp_opt.opt.report.StepReport` of the last step;
@@ -83,6 +87,7 @@ from gcpgp_opt.opt.stages import (
     ExecutionStage,
     Features,
     FinalCheck,
+    SafetyGate,
     SelectionStage,
     SmoothingStage,
     TailFilter,
@@ -255,6 +260,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         self._smoothing = SmoothingStage(cfg, self._smoother, self._refiner, refine)
         self._selection = SelectionStage(cfg, self._controller, self._tail_filter)
         self._execution = ExecutionStage(cfg, self._smoothing, FinalCheck(cfg, self._controller))
+        self._safety = SafetyGate(cfg)
 
     def preflight(self) -> list[str]:
         """Build the configured predictor once (loads its checkpoint) before any scenario runs.
@@ -334,19 +340,28 @@ class GCPGPOptPlanner(AbstractPlanner):
         # 6.-9. smoothing (path QP, speed QP, ruckig, compose), execution and the final check with retries
         ex = self._execution.run(f, cands, sel, (v_init, a_init))
         times.update(ex.timings)
-        # 10. the planner's own state and the step report
+        # 10. safety gates: a returned plan against the route or far beyond the dynamic limits brakes instead
+        verdict = self._safety(f, ex.returned)
+        # 11. the planner's own state and the step report
         fallbacks = {
             **{k: bool(ex.flags[k] > 0) for k in ("path_qp", "speed_qp", "casadi", "ruckig", "ruckig_st")},
             "predictor": modes is None,
             "final_check": ex.final_check_failed,
-            "emergency_stop": sel.emergency or ex.stopped,
+            "emergency_stop": sel.emergency or ex.stopped or not verdict.ok,
             "exception": False,
         }
-        if modes is None and self._predictor_unavailable:
-            fallbacks["predictor_unavailable"] = True
-        traj = self._commit(f, cands, ex, fallbacks["emergency_stop"])
-        stopped_hard = fallbacks["emergency_stop"] and int(cands.kind[ex.index]) == int(CandidateKind.EMERGENCY)
-        violations = executed_violations(ex.returned, self.config, emergency=stopped_hard)
+        extra = {
+            "predictor_unavailable": modes is None and self._predictor_unavailable,
+            "safety_heading": not verdict.heading_ok,
+            "safety_limits": not verdict.limits_ok,
+        }
+        fallbacks.update({k: True for k, v in extra.items() if v})  # (present only when they fire)
+        if verdict.ok:
+            traj = self._commit(f, cands, ex, fallbacks["emergency_stop"])
+            stopped_hard = fallbacks["emergency_stop"] and int(cands.kind[ex.index]) == int(CandidateKind.EMERGENCY)
+            violations = executed_violations(ex.returned, self.config, emergency=stopped_hard)
+        else:
+            traj, violations = self._braking(current_input), None
         summary = SelectionSummary(
             kind=int(cands.kind[ex.index]),
             score=float(sel.scores.score[ex.index]),
@@ -359,7 +374,8 @@ class GCPGPOptPlanner(AbstractPlanner):
             num_objects=f.forecast.num_objects,
         )
         time_ms = {k: v * 1e3 for k, v in times.items()} | {"total": (time.perf_counter() - t0) * 1e3}
-        self._report = StepReport(fallbacks, {k: v > 0 for k, v in violations.items()}, time_ms, summary)
+        checked = None if violations is None else {k: v > 0 for k, v in violations.items()}
+        self._report = StepReport(fallbacks, checked, time_ms, summary)
         self.last_scores, self.last_candidates, self.last_selection = sel.scores, cands, sel.selection
         self.last_forecast, self.last_rollout = f.forecast, sel.rollout
         self.last_error = None
@@ -554,9 +570,15 @@ class GCPGPOptPlanner(AbstractPlanner):
 
     def _brake(self, current_input: PlannerInput, reason: str) -> Trajectory:
         """Straight braking trajectory after an unexpected error (counted as ``fallback.exception``)."""
-        ego = current_input.ego_state
         self.last_error = reason
         self._report = StepReport.exception()
+        return self._braking(current_input)
+
+    def _braking(self, current_input: PlannerInput) -> Trajectory:
+        """PDM's straight braking trajectory at ``limits.a_min_mps2`` from the measured state; it becomes the
+        planner's own plan: a braking reflex like an emergency stop, so the next step starts from the measured
+        state (never from a speed-QP plan of an earlier step)."""
+        ego = current_input.ego_state
         pdm = PDMClosedConfig(brake_accel_min=self.config.limits.a_min_mps2)
         traj = braking_trajectory(
             float(ego.x[0]),
@@ -567,8 +589,6 @@ class GCPGPOptPlanner(AbstractPlanner):
             pdm,
         )
         self._prev_traj, self._prev_time = traj, float(current_input.time_s)
-        # a braking reflex like an emergency stop: the next step starts from the measured state (never from a
-        # speed-QP plan of an earlier step)
         self._prev_qp = None
         self._prev_emergency = True
         return traj

@@ -18,6 +18,9 @@ FALLBACK_STAGES = (
     "exception",
 )
 """Stages that can fall back in a step (``fallback.<stage>`` of the flat report)."""
+OCCASIONAL_FALLBACKS = ("predictor_unavailable", "safety_heading", "safety_limits")
+"""Fallbacks named in a step report only when they fire: the configured predictor could not be built; the returned
+plan headed against the route / broke the dynamic limits by ``safety.limit_factor`` (then braking)."""
 VIOLATIONS = ("lon_accel", "jerk", "lat_accel", "curvature")
 """Executed-plan limits checked every step (``violations.<limit>`` of the flat report)."""
 
@@ -57,10 +60,10 @@ class StepReport:
     """One planning step.
 
     Attributes:
-        fallbacks: the stages of :data:`FALLBACK_STAGES` (and ``predictor_unavailable`` when the configured
-            predictor could not be built) that fell back this step (True = fell back).
-        violations: per limit of :data:`VIOLATIONS`, True when the returned plan breaks it; None after an
-            exception (the braking trajectory is not checked).
+        fallbacks: the stages of :data:`FALLBACK_STAGES` (and those of :data:`OCCASIONAL_FALLBACKS` that fired)
+            that fell back this step (True = fell back).
+        violations: per limit of :data:`VIOLATIONS`, True when the returned plan breaks it; None when a braking
+            trajectory was returned (after an exception or a safety gate; it is not checked).
         time_ms: [ms] per timed stage and ``total``; empty after an exception.
         selected: the selection; None after an exception.
     """
@@ -71,7 +74,7 @@ class StepReport:
     selected: SelectionSummary | None = None
 
     def __post_init__(self) -> None:
-        unknown = set(self.fallbacks) - {*FALLBACK_STAGES, "predictor_unavailable"}
+        unknown = set(self.fallbacks) - {*FALLBACK_STAGES, *OCCASIONAL_FALLBACKS}
         if unknown or not set(FALLBACK_STAGES) <= set(self.fallbacks):
             raise ValueError(f"StepReport.fallbacks must name every stage of FALLBACK_STAGES: {sorted(self.fallbacks)}")
         if self.violations is not None and set(self.violations) != set(VIOLATIONS):

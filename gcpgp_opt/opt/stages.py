@@ -9,6 +9,7 @@ controller roll-out). Each stage can be built and called on its own (the tests d
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Collection, Mapping
 from dataclasses import dataclass
@@ -566,3 +567,63 @@ class ExecutionStage:
         gates_ok = self.check(checked, f, float(cands.probability[j]))
         timings["final_check"] += time.perf_counter() - tc
         return st, tst, gates_ok
+
+
+_MOVING_MPS = 0.5  # [m/s] samples at least this fast are checked by the safety gates
+
+
+@dataclass(frozen=True)
+class SafetyVerdict:
+    """The safety gates' verdict on one plan.
+
+    Attributes:
+        heading_error_rad: [rad] mean |plan heading - route heading| over the plan's moving samples, or the
+            moving ego's own |heading - route heading| where that is larger (0: nothing moves).
+        limit_ratio: [-] the largest ratio of the plan's speed, lateral acceleration or curvature (moving
+            samples) to its configured limit.
+        heading_ok: ``heading_error_rad`` <= ``safety.max_heading_error_rad``.
+        limits_ok: ``limit_ratio`` <= ``safety.limit_factor``.
+    """
+
+    heading_error_rad: float
+    limit_ratio: float
+    heading_ok: bool
+    limits_ok: bool
+
+    def __post_init__(self) -> None:
+        if not (self.heading_error_rad >= 0.0 and self.limit_ratio >= 0.0):
+            raise ValueError("SafetyVerdict figures must be >= 0 (and not NaN)")
+
+    @property
+    def ok(self) -> bool:
+        return self.heading_ok and self.limits_ok
+
+
+class SafetyGate:
+    """A returned plan that heads against the route, or that breaks the dynamic limits by far even after
+    smoothing, is not driven (``safety``)."""
+
+    def __init__(self, cfg: GCPGPOptConfig) -> None:
+        self.cfg = cfg
+
+    def __call__(self, f: Features, plan: ComposedPlan) -> SafetyVerdict:
+        sc, lim = self.cfg.safety, self.cfg.limits
+        moving = plan.velocity >= _MOVING_MPS
+        err = 0.0
+        if moving.any():
+            s, _ = f.frame.ref.project(np.stack([plan.x[moving], plan.y[moving]], axis=-1))
+            h_ref = f.frame.ref.interpolate(s)[2]
+            err = float(np.mean(np.abs(wrap_angle(plan.heading[moving] - h_ref))))
+        if f.speed >= _MOVING_MPS:  # the plan starts at the ego: a moving ego heading against the route as well
+            h_ego = float(f.frame.ref.interpolate(np.array([f.s0]))[2][0])
+            err = max(err, abs(float(wrap_angle(f.pose[2] - h_ego))))
+        lat = plan.velocity**2 * np.abs(plan.curvature)
+        curv = np.abs(plan.curvature[moving]) if moving.any() else np.zeros(1)
+        ratio = max(
+            float(np.max(plan.velocity)) / lim.v_max_mps,
+            float(np.max(lat)) / lim.lat_accel_max_mps2,
+            float(np.max(curv)) / lim.curvature_max_1pm,
+        )
+        if not np.isfinite(ratio):
+            ratio = math.inf
+        return SafetyVerdict(err, ratio, err <= sc.max_heading_error_rad, ratio <= sc.limit_factor)
