@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
@@ -322,3 +323,19 @@ def test_margin_gate_classifies_a_contact_at_its_onset(start_x: float, gate: flo
     speed = 14.0 if start_x < 0 else 2.0  # the follower overtakes through the ego; the lead is caught up with
     fc = _forecast(x=start_x, y=0.0, speed=speed)
     assert margin_collision_gate(x, y, h, v, P, fc, 0.3, T)[0][0] == gate
+
+
+def test_ttc_term_counts_a_car_pointing_across_the_lane_whose_forecast_turns_away() -> None:
+    """The TTC term checks both the forecast pose and nuPlan's projection (the object's pose now carried on at its
+    heading): a car pointing across the ego lane counts though its forecast turns back along its lane (a cut-in that
+    a lane-following forecast returns to its lane), as the benchmark's TTC metric counts it."""
+    from tests.test_pdm_closed import _turning_away, context, road, rollout_line
+
+    g = road()
+    args = (np.full((1, 41), 15.0), np.zeros((1, 41)), None, GateConfig(), CostConfig(), PredictorConfig())
+    f = _turning_away()
+    crossing = score_candidates(rollout_line([0.0], [3.0]), np.ones(1), f, context(g), *args)
+    assert crossing.terms["ttc"][0] == 1.0 and crossing.gates["at_fault"][0] == 1.0
+    away = dataclasses.replace(f, heading=np.zeros_like(f.heading))  # along its lane now as well
+    clear = score_candidates(rollout_line([0.0], [3.0]), np.ones(1), away, context(g), *args)
+    assert clear.terms["ttc"][0] == 0.0

@@ -19,7 +19,8 @@ Soft terms (each a cost in [0, 1], 0 = best):
   is the best gated progress, or (``progress_reference: predictor``) the probability-weighted progress of the
   gated-in predictor modes — the learned stand-in for the expert that nuPlan's progress metric divides by —
   floored at a fraction of the best;
-* ``ttc`` — 1 if a constant-velocity shifted footprint overlaps an object ahead (nuPlan TTC < 0.95 s rule);
+* ``ttc`` — 1 if a constant-velocity shifted footprint overlaps an object ahead (nuPlan TTC < 0.95 s rule; the
+  object at its forecast pose or carried on at its heading and speed, as the metric does);
 * ``comfort`` — 1 if nuPlan's six comfort signals leave their bounds;
 * ``speed_limit`` — nuPlan's overspeed integral / (tolerance × duration), clipped;
 * ``route_deviation`` — mean |lateral offset| from the route centreline / scale, clipped;
@@ -374,6 +375,10 @@ def score_candidates(
         direction_partial_m=gates_cfg.direction_partial_m,
         progress_min_m=cost_cfg.progress_min_m,
         ttc_shifts_s=cost_cfg.ttc_shifts_s,
+        # an object at a shifted sample is checked at its forecast pose and at nuPlan's TTC projection (its pose
+        # now carried on at its heading and speed): a car cutting in that the lane-following forecast returns to
+        # its lane still counts, as it does in the metric
+        ttc_projection="both",
     )
     base = score_proposals(rollout, forecast, context, pdm_cfg, ignore_track_ids)
     dt = float(rollout.time_s[1] - rollout.time_s[0])
