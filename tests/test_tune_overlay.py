@@ -14,12 +14,15 @@ from gcpgp_opt.tuning.study import TuneError, quotas
 
 
 def test_overlay_round_trip(tmp_path: Path) -> None:
-    params = {"cost.weights.progress": 7.25, "selector.hysteresis": 0.05, "cost.ttc_projection": "both"}
+    params = {"cost.weights.progress": 7.25, "selector.hysteresis": 0.05, "cost.progress_reference": "best"}
     path = write_overlay(tmp_path / "tuned.yaml", DEFAULT_CONFIG_PATH, params, ["tuned for a test"])
     text = path.read_text()
     assert text.startswith("# tuned for a test\n")
     data = yaml.safe_load(text)
-    assert data == {"cost": {"weights": {"progress": 7.25}, "ttc_projection": "both"}, "selector": {"hysteresis": 0.05}}
+    assert data == {
+        "cost": {"weights": {"progress": 7.25}, "progress_reference": "best"},
+        "selector": {"hysteresis": 0.05},
+    }
     assert load_opt_config(path) == load_opt_config(DEFAULT_CONFIG_PATH, overrides=params)
 
 

@@ -31,12 +31,12 @@ def test_space_kinds(tmp_path: Path) -> None:
     body = (
         "  speed_qp.w_v: {low: 2.0, high: 30.0, log: true}\n"
         "  selector.rollout_steps: {type: int, low: 20, high: 60, step: 10}\n"
-        "  cost.ttc_projection: {choices: [forecast, both]}\n"
+        "  cost.progress_reference: {choices: [best, predictor]}\n"
     )
     space = load_space(_space(tmp_path, body))
     kinds = {p.key: p.kind for p in space.parameters}
-    assert kinds == {"speed_qp.w_v": "float", "selector.rollout_steps": "int", "cost.ttc_projection": "categorical"}
-    assert space.parameters[0].log and space.parameters[2].choices == ("forecast", "both")
+    assert kinds == {"speed_qp.w_v": "float", "selector.rollout_steps": "int", "cost.progress_reference": "categorical"}
+    assert space.parameters[0].log and space.parameters[2].choices == ("best", "predictor")
 
 
 @pytest.mark.parametrize(
@@ -49,7 +49,7 @@ def test_space_kinds(tmp_path: Path) -> None:
         ("  cost.weights.ttc: {low: -1.0, high: 2.0}\n", r"cost\.weights\.ttc = -1\.0"),
         ("  cost.weights.ttc: {low: 1.0, hi: 2.0}\n", "unknown field"),
         ("  selector.rollout_steps: {low: 20.0, high: 60.0}\n", "expected an integer"),
-        ("  cost.ttc_projection: {choices: [forecast, nope]}\n", "'nope'"),
+        ("  cost.progress_reference: {choices: [best, nope]}\n", "'nope'"),
         ("  cost.weights.ttc: [1, 2]\n", "expected a mapping"),
     ],
 )

@@ -479,20 +479,25 @@ def simulate(
         return _simulate(smap, conflicts, ego, spec, rng, monitor, checkpoints)
 
 
-def _simulate(
-    smap: SyntheticMap,
-    conflicts: ConflictTable | None,
-    ego: EgoPlan,
-    spec: TrafficSpec,
-    rng: np.random.Generator,
-    monitor: Callable[[SimResult], None] | None,
-    checkpoints: Sequence[int],
-) -> SimResult:
+@dataclass(frozen=True)
+class _Paths:
+    """The paths vehicles drive on and what the simulation looks up on them."""
+
+    table: PathTable
+    route_choices: dict[int, list[int]]  # entry chain index -> path ids
+    full_of: dict[str, int]  # lane id -> path id of the full lane chain through it (lane-change targets)
+    ego_pid0: int  # the ego's path
+    lc_pid: int  # the ego's lane-change target path (-1: none)
+    path_conn: np.ndarray  # (n_paths,) connector index of each path (-1: none)
+    path_c0: np.ndarray  # (n_paths,) [m] arc length where that connector starts (inf: none)
+    path_c1: np.ndarray  # (n_paths,) [m] and where it ends
+
+
+def _build_paths(smap: SyntheticMap, ego: EgoPlan) -> _Paths:
+    """Every entry chain through every connector, every exit chain, the full lane chains and the ego's paths."""
     g = smap.graph
-    dt = DT_S
     paths = PathTable(g)
     conn_index = smap.connector_index
-    # -------- paths: every entry chain through every connector, every exit chain, road chains, the ego's
     route_choices: dict[int, list[int]] = {}  # entry chain index -> path ids
     for ci, chain in enumerate(smap.entry_chains):
         last = g.lanes[chain[-1]]
@@ -532,40 +537,55 @@ def _simulate(
                 off = paths.lane_off[pi, g.lane_index[lid]]
                 path_c0[pi] = off
                 path_c1[pi] = off + g.lanes[lid].length
-    n_conn = len(smap.connectors)
-    conn_rank = np.array([c.rank for c in smap.connectors] + [0], np.int64)
-    conn_stop = np.array([c.stop_kind is not None for c in smap.connectors] + [False])
-    stop_sign_kind = np.array(
-        [c.stop_kind is not None and c.stop_kind.name == "STOP_SIGN" for c in smap.connectors] + [False]
-    )
-    # pad conflict tables with a NaN row/column for "no connector"
+    return _Paths(paths, route_choices, full_of, ego_pid0, lc_pid, path_conn, path_c0, path_c1)
+
+
+@dataclass(frozen=True)
+class _ConflictTables:
+    """The connector conflict tables padded with a NaN row / column (kind: -1) for "no connector"."""
+
+    c_in: np.ndarray
+    c_out: np.ndarray
+    kind: np.ndarray
+    w_in: np.ndarray
+    w_out: np.ndarray
+    w_lo: np.ndarray
+    w_hi: np.ndarray
+
+
+def _conflict_tables(conflicts: ConflictTable | None, n_conn: int, n_crosswalks: int) -> _ConflictTables:
     if conflicts is not None and n_conn:
-        ci_tab = np.pad(conflicts.c_in, ((0, 1), (0, 1)), constant_values=np.nan)
-        co_tab = np.pad(conflicts.c_out, ((0, 1), (0, 1)), constant_values=np.nan)
-        kind_tab = np.pad(conflicts.kind, ((0, 1), (0, 1)), constant_values=-1)
-        wi_tab = np.pad(conflicts.w_in, ((0, 1), (0, 0)), constant_values=np.nan)
-        wo_tab = np.pad(conflicts.w_out, ((0, 1), (0, 0)), constant_values=np.nan)
-        wlo_tab = np.pad(conflicts.w_lo, ((0, 1), (0, 0)), constant_values=np.nan)
-        whi_tab = np.pad(conflicts.w_hi, ((0, 1), (0, 0)), constant_values=np.nan)
-    else:
-        ci_tab = co_tab = np.full((1, 1), np.nan)
-        kind_tab = np.full((1, 1), -1)
-        wi_tab = wo_tab = wlo_tab = whi_tab = np.full((1, max(len(smap.crosswalks), 1)), np.nan)
+        return _ConflictTables(
+            np.pad(conflicts.c_in, ((0, 1), (0, 1)), constant_values=np.nan),
+            np.pad(conflicts.c_out, ((0, 1), (0, 1)), constant_values=np.nan),
+            np.pad(conflicts.kind, ((0, 1), (0, 1)), constant_values=-1),
+            np.pad(conflicts.w_in, ((0, 1), (0, 0)), constant_values=np.nan),
+            np.pad(conflicts.w_out, ((0, 1), (0, 0)), constant_values=np.nan),
+            np.pad(conflicts.w_lo, ((0, 1), (0, 0)), constant_values=np.nan),
+            np.pad(conflicts.w_hi, ((0, 1), (0, 0)), constant_values=np.nan),
+        )
+    nan = np.full((1, 1), np.nan)
+    walks = np.full((1, max(n_crosswalks, 1)), np.nan)
+    return _ConflictTables(nan, nan, np.full((1, 1), -1), walks, walks, walks, walks)
 
-    k_total = spec.warmup_steps + spec.num_steps
-    t_rel = (np.arange(k_total) - spec.warmup_steps - spec.num_history) * dt  # [s] relative to iteration 0
-    if smap.signal is not None:
-        tl_all = smap.signal.status(n_conn, t_rel, spec.signal_offset_s)
-        walk_all = smap.signal.walk_allowed(len(smap.crosswalks), t_rel, spec.signal_offset_s)
-    else:
-        tl_all = np.zeros((n_conn, k_total), np.int8)
-        walk_all = np.ones((len(smap.crosswalks), k_total), bool)
-    tl_all_p = np.vstack([tl_all, np.zeros((1, k_total), np.int8)])
 
-    # -------- vehicles: ego + initial agents + inflow agents
-    ego_lane_set = {g.lane_index[lid] for lid in ego.lanes}
-    if ego.lane_change_to is not None:
-        ego_lane_set |= {g.lane_index[lid] for lid in ego.lane_change_to}
+@dataclass(frozen=True)
+class _InitialFleet:
+    """Every vehicle of a run (ego first, then initial agents, a lead vehicle, inflow agents) as fleet arrays."""
+
+    arrays: dict[str, np.ndarray]  # (n_all,) per field, the keys of the simulation's fleet
+    spawn_k: np.ndarray  # (n_all,) step at which each vehicle enters (0: present from the start)
+    length: np.ndarray  # (n_all,) [m] (the array of arrays["length"])
+    width: np.ndarray  # (n_all,) [m]
+
+
+def _initial_fleet(
+    smap: SyntheticMap, ego: EgoPlan, spec: TrafficSpec, rng: np.random.Generator, ps: _Paths, k_total: int
+) -> _InitialFleet:
+    """Sample the agents around (not on) the ego, on exit chains, ahead of it and flowing in (draws from ``rng``)."""
+    g = smap.graph
+    dt = DT_S
+    paths, route_choices, ego_pid0, lc_pid, path_c0 = ps.table, ps.route_choices, ps.ego_pid0, ps.lc_pid, ps.path_c0
     veh_pid: list[int] = [ego_pid0]
     veh_s: list[float] = [ego.s0]
     veh_v: list[float] = [ego.v0]
@@ -694,6 +714,48 @@ def _simulate(
     fleet_all["front_off"][0] = EGO_PARAMS.front_length
     fleet_all["rear_off"][0] = EGO_PARAMS.rear_length
     fleet_all["v"] = np.minimum(fleet_all["v"], paths.sample(fleet_all["pid"], fleet_all["s"], paths.env_c))
+    return _InitialFleet(fleet_all, spawn_k, length_all, width_all)
+
+
+def _simulate(
+    smap: SyntheticMap,
+    conflicts: ConflictTable | None,
+    ego: EgoPlan,
+    spec: TrafficSpec,
+    rng: np.random.Generator,
+    monitor: Callable[[SimResult], None] | None,
+    checkpoints: Sequence[int],
+) -> SimResult:
+    g = smap.graph
+    dt = DT_S
+    # -------- paths
+    ps = _build_paths(smap, ego)
+    paths, full_of, ego_pid0, lc_pid = ps.table, ps.full_of, ps.ego_pid0, ps.lc_pid
+    path_conn, path_c0, path_c1 = ps.path_conn, ps.path_c0, ps.path_c1
+    n_conn = len(smap.connectors)
+    conn_rank = np.array([c.rank for c in smap.connectors] + [0], np.int64)
+    conn_stop = np.array([c.stop_kind is not None for c in smap.connectors] + [False])
+    stop_sign_kind = np.array(
+        [c.stop_kind is not None and c.stop_kind.name == "STOP_SIGN" for c in smap.connectors] + [False]
+    )
+    ct = _conflict_tables(conflicts, n_conn, len(smap.crosswalks))
+    ci_tab, co_tab, kind_tab = ct.c_in, ct.c_out, ct.kind
+    wi_tab, wo_tab, wlo_tab, whi_tab = ct.w_in, ct.w_out, ct.w_lo, ct.w_hi
+
+    k_total = spec.warmup_steps + spec.num_steps
+    t_rel = (np.arange(k_total) - spec.warmup_steps - spec.num_history) * dt  # [s] relative to iteration 0
+    if smap.signal is not None:
+        tl_all = smap.signal.status(n_conn, t_rel, spec.signal_offset_s)
+        walk_all = smap.signal.walk_allowed(len(smap.crosswalks), t_rel, spec.signal_offset_s)
+    else:
+        tl_all = np.zeros((n_conn, k_total), np.int8)
+        walk_all = np.ones((len(smap.crosswalks), k_total), bool)
+    tl_all_p = np.vstack([tl_all, np.zeros((1, k_total), np.int8)])
+
+    # -------- vehicles: ego + initial agents + inflow agents
+    fleet = _initial_fleet(smap, ego, spec, rng, ps, k_total)
+    fleet_all, spawn_k, length_all, width_all = fleet.arrays, fleet.spawn_k, fleet.length, fleet.width
+    n_all = len(spawn_k)
     init = spawn_k == 0
     F = {key: arr[init].copy() for key, arr in fleet_all.items()}
     spawn_list: list[int] = spawn_k.tolist()
@@ -1126,6 +1188,9 @@ def _simulate(
                 ped_valid[:, kr] = (ped_state == 1) | (ped_state == 2)
 
         # ---- lane changes (after recording the pre-step state)
+        veh = _Vehicles(
+            pid, s, v, length, front_off, rear_off, occ_lane, occ_pos, s0g, t_h, a_max, b_comf, v0, a_cmd, is_ego
+        )
         if any_lc:
             lc_done = in_lc & (np.abs(dlat) < 0.3)
             src_pid[lc_done] = -1
@@ -1133,26 +1198,7 @@ def _simulate(
             blend_over = (F["lc_len"] > 0) & (s > F["lc_s0"] + F["lc_len"])
             F["lc_len"][blend_over] = 0.0
         if ego.lane_change_to is not None and ego_lc_k < 0 and t_rel[k] >= ego.lane_change_after_s and v[0] > 3.0:
-            ok = _lane_change_ok(
-                paths,
-                lc_pid,
-                0,
-                pid,
-                s,
-                v,
-                length,
-                front_off,
-                rear_off,
-                occ_lane,
-                occ_pos,
-                s0g,
-                t_h,
-                a_max,
-                b_comf,
-                v0,
-                ego_follow_decel=1.5,
-                strict=True,
-            )
+            ok = _lane_change_ok(paths, lc_pid, 0, veh, ego_follow_decel=1.5, strict=True)
             lc_waiting = ok is None
             if ok is not None:
                 s_t = ok
@@ -1193,27 +1239,7 @@ def _simulate(
                 if nb is None or nb not in full_of:
                     continue
                 tp = full_of[nb]
-                res = _mobil(
-                    paths,
-                    tp,
-                    i,
-                    pid,
-                    s,
-                    v,
-                    length,
-                    front_off,
-                    rear_off,
-                    occ_lane,
-                    occ_pos,
-                    s0g,
-                    t_h,
-                    a_max,
-                    b_comf,
-                    v0,
-                    a_cmd,
-                    is_ego,
-                    bias=0.1 if sgn < 0 else 0.0,
-                )
+                res = _mobil(paths, tp, i, veh, bias=0.1 if sgn < 0 else 0.0)
                 if res is not None and (best is None or res[1] > best[1]):
                     best = (tp, res[1], res[0], sgn, float(g.lanes[nb].width))
             if best is not None:
@@ -1349,22 +1375,44 @@ def _target_s(paths: PathTable, tp: int, i: int, pid: np.ndarray, s: np.ndarray)
     return None
 
 
-def _gaps_on(
-    paths: PathTable,
-    tp: int,
-    i: int,
-    s_t: float,
-    length: np.ndarray,
-    front_off: np.ndarray,
-    rear_off: np.ndarray,
-    occ_lane: np.ndarray,
-    occ_pos: np.ndarray,
-    v: np.ndarray,
-) -> tuple[float, float, int, float]:
+@dataclass(frozen=True)
+class _Vehicles:
+    """The per-vehicle arrays (N,) of one step that the lane-change decisions read (index 0 is the ego).
+
+    The arrays are the simulation's own (not copies): a lane change written into ``pid`` / ``s`` is seen by the
+    next decision of the same step.
+    """
+
+    pid: np.ndarray  # path index
+    s: np.ndarray  # [m] arc length on the path
+    v: np.ndarray  # [m/s]
+    length: np.ndarray  # [m]
+    front_off: np.ndarray  # [m] rear axle -> front bumper
+    rear_off: np.ndarray  # [m] rear axle -> rear bumper
+    occ_lane: np.ndarray  # (N, P) lane of every occupancy point (P = 2 or 4; sentinel lanes are absent)
+    occ_pos: np.ndarray  # (N, P) [m] rear position of every occupancy point on its lane
+    s0g: np.ndarray  # [m] IDM standstill gap
+    t_h: np.ndarray  # [s] IDM time headway
+    a_max: np.ndarray  # [m/s^2] IDM maximum acceleration
+    b_comf: np.ndarray  # [m/s^2] IDM comfortable deceleration
+    v0: np.ndarray  # [m/s] desired speed
+    a_cmd: np.ndarray  # [m/s^2] this step's commanded acceleration
+    is_ego: np.ndarray  # bool
+
+
+def _gaps_on(paths: PathTable, tp: int, i: int, s_t: float, veh: _Vehicles) -> tuple[float, float, int, float]:
     """(gap to new leader, leader speed, new follower index or -1, gap of the new follower) on path tp.
 
-    ``occ_lane``/``occ_pos`` (N, P): occupancy points of every vehicle (P = 2 or 4; sentinel lanes are absent).
+    ``veh.occ_lane`` / ``veh.occ_pos``: the occupancy points of every vehicle.
     """
+    length, front_off, rear_off, occ_lane, occ_pos, v = (
+        veh.length,
+        veh.front_off,
+        veh.rear_off,
+        veh.occ_lane,
+        veh.occ_pos,
+        veh.v,
+    )
     tab = paths.lane_off[tp]
     pos = tab[occ_lane] + occ_pos  # (N, P) rear positions of every vehicle on tp
     pos[i] = np.nan
@@ -1382,30 +1430,14 @@ def _gaps_on(
 
 
 def _lane_change_ok(
-    paths: PathTable,
-    tp: int,
-    i: int,
-    pid: np.ndarray,
-    s: np.ndarray,
-    v: np.ndarray,
-    length: np.ndarray,
-    front_off: np.ndarray,
-    rear_off: np.ndarray,
-    occ_lane: np.ndarray,
-    occ_pos: np.ndarray,
-    s0g: np.ndarray,
-    t_h: np.ndarray,
-    a_max: np.ndarray,
-    b_comf: np.ndarray,
-    v0: np.ndarray,
-    ego_follow_decel: float,
-    strict: bool,
+    paths: PathTable, tp: int, i: int, veh: _Vehicles, ego_follow_decel: float, strict: bool
 ) -> float | None:
     """Target arc length if vehicle i can safely change to path tp, else None."""
-    s_t = _target_s(paths, tp, i, pid, s)
+    v, s0g, t_h, a_max, b_comf, v0 = veh.v, veh.s0g, veh.t_h, veh.a_max, veh.b_comf, veh.v0
+    s_t = _target_s(paths, tp, i, veh.pid, veh.s)
     if s_t is None:
         return None
-    gl, vl, jf, gf = _gaps_on(paths, tp, i, s_t, length, front_off, rear_off, occ_lane, occ_pos, v)
+    gl, vl, jf, gf = _gaps_on(paths, tp, i, s_t, veh)
     # gap acceptance of a human driver: a short headway behind the new leader is accepted for a while (the
     # IDM then opens the gap gently), the new follower must not need to brake harder than ego_follow_decel
     min_lead = max(6.0, 0.5 * v[i]) if strict else 2.0
@@ -1438,30 +1470,18 @@ def _mobil(
     paths: PathTable,
     tp: int,
     i: int,
-    pid: np.ndarray,
-    s: np.ndarray,
-    v: np.ndarray,
-    length: np.ndarray,
-    front_off: np.ndarray,
-    rear_off: np.ndarray,
-    occ_lane: np.ndarray,
-    occ_pos: np.ndarray,
-    s0g: np.ndarray,
-    t_h: np.ndarray,
-    a_max: np.ndarray,
-    b_comf: np.ndarray,
-    v0: np.ndarray,
-    a_cmd: np.ndarray,
-    is_ego: np.ndarray,
+    veh: _Vehicles,
     bias: float,
     politeness: float = 0.3,
     threshold: float = 0.3,
 ) -> tuple[float, float] | None:
     """MOBIL (Kesting et al. 2007): (target s, incentive) if safe and worthwhile, else None."""
-    s_t = _target_s(paths, tp, i, pid, s)
+    v, s0g, t_h, a_max, b_comf, v0 = veh.v, veh.s0g, veh.t_h, veh.a_max, veh.b_comf, veh.v0
+    a_cmd, is_ego = veh.a_cmd, veh.is_ego
+    s_t = _target_s(paths, tp, i, veh.pid, veh.s)
     if s_t is None:
         return None
-    gl, vl, jf, gf = _gaps_on(paths, tp, i, s_t, length, front_off, rear_off, occ_lane, occ_pos, v)
+    gl, vl, jf, gf = _gaps_on(paths, tp, i, s_t, veh)
     if gl < 3.0:
         return None
     one = slice(i, i + 1)

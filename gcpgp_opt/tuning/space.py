@@ -6,7 +6,7 @@ Format (the shipped default is ``configs/tune_space.yaml``, :data:`DEFAULT_SPACE
       cost.weights.progress: {low: 1.0, high: 10.0}            # float, uniform
       speed_qp.w_v: {low: 2.0, high: 30.0, log: true}          # float, log-uniform (low > 0)
       selector.rollout_steps: {type: int, low: 20, high: 60, step: 10}
-      cost.ttc_projection: {choices: [forecast, both]}         # categorical
+      cost.progress_reference: {choices: [best, predictor]}    # categorical
 
 Keys are dotted keys of :class:`gcpgp_opt.opt.config.GCPGPOptConfig`. :func:`load_space` checks the file and
 then applies every key at both ends of its range (every choice of a categorical) to the base config through
