@@ -6,7 +6,8 @@ parallel workers (local processes or Dask), pruning, Pareto fronts, validation o
     print(result.validation["sentence"], result.overlay)
 """
 
-from gcpgp_opt.tuning.api import TuneConfig, TuneResult, tune
+from gcpgp_opt.tuning.api import tune
+from gcpgp_opt.tuning.config import TuneConfig, TuneResult
 from gcpgp_opt.tuning.output import write_overlay
 from gcpgp_opt.tuning.space import DEFAULT_SPACE_PATH, SearchSpace, SpaceError, load_space
 

@@ -20,9 +20,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from gcpgp_opt.tuning.config import REQUEST_FILE
 from gcpgp_opt.tuning.study import OBJECTIVES, TuneError
 
-REQUEST_FILE = "tune.json"
 OVERLAY_FILE = "tuned.yaml"
 REPORT_FILE = "report.md"
 FORMAT = "gcpgp-opt-tune-v1"

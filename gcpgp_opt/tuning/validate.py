@@ -11,15 +11,12 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from gcpgp_opt.opt.config import DEFAULT_CONFIG_PATH
 from gcpgp_opt.tuning import output, report
 from gcpgp_opt.tuning import study as st
-
-if TYPE_CHECKING:
-    from gcpgp_opt.tuning.api import TuneConfig, TuneResult
-
+from gcpgp_opt.tuning.config import TuneConfig, TuneResult, bench_config, summary_json
 
 MIN_VALIDATION = 10
 """Fewer validation scenarios than this: the verdict says the interval means little."""
@@ -32,13 +29,12 @@ def _label(cfg: TuneConfig) -> str:
 def _run_both(cfg: TuneConfig, val: Sequence[Any], params: dict[str, Any]) -> dict[str, dict[str, list[Any]]]:
     """mode value -> {"tuned": results, "base": results}, each in validation-scenario order."""
     from gcpgp_opt.benchmark.runner import _execute, make_tasks
-    from gcpgp_opt.tuning.api import _bench
 
     dask = cfg.dask_scheduler if cfg.dask_scheduler != "local" else None
     out: dict[str, dict[str, list[Any]]] = {}
     n = len(val)
     for mode in st.modes_of(cfg.objectives):
-        bench = _bench(cfg, mode=mode, workers=cfg.workers, dask_scheduler=dask)
+        bench = bench_config(cfg, mode=mode, workers=cfg.workers, dask_scheduler=dask)
         tuned = make_tasks(
             dataclasses.replace(bench, planner_options={st.PLANNER: {"config": str(cfg.base), **params}}), val, None
         )
@@ -124,8 +120,6 @@ def write_outputs(
     cfg: TuneConfig, study: Any, picked: Any, verdict: dict[str, Any], data: str, num_tuning: int, num_val: int
 ) -> TuneResult:
     """Overlay, pictures, report.md and the summary in tune.json; returns the :class:`TuneResult`."""
-    from gcpgp_opt.tuning.api import TuneResult, summary_json
-
     values = ", ".join(f"{st.OBJECTIVES[o].label} {v:.4f}" for o, v in zip(cfg.objectives, picked.values, strict=True))
     header = [
         f"tuned by `gcpgp-opt tune`: study {cfg.study_name}, trial {picked.number} ({values}) on {data}",
