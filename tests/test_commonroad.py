@@ -20,6 +20,7 @@ from gcpgp_opt.scenarios.commonroad import (
     load_commonroad_scenarios,
     split_time_axis,
 )
+from gcpgp_opt.scenarios.commonroad_compat import circle_shape, make_incoming, rect_shape
 from gcpgp_opt.scenarios.io import load_scenario, save_scenario
 from gcpgp_opt.scenarios.scenario import ScenarioType
 from gcpgp_opt.types import AgentType, TrafficLightStatus, VehicleParameters
@@ -34,11 +35,9 @@ def write_synthetic_commonroad(path: Path) -> Path:
     from commonroad.common.common_lanelet import LaneletType
     from commonroad.common.file_writer import CommonRoadFileWriter, OverwriteExistingFile
     from commonroad.common.util import FileFormat
-    from commonroad.geometry.obstacle_shapes.circle_obstacle_shape import CircleObstacleShape
-    from commonroad.geometry.obstacle_shapes.rect_obstacle_shape import RectObstacleShape
     from commonroad.planning.planning_problem import PlanningProblemSet
     from commonroad.prediction.prediction import TrajectoryPrediction
-    from commonroad.scenario.intersection import IncomingGroup, Intersection
+    from commonroad.scenario.intersection import Intersection
     from commonroad.scenario.lanelet import Lanelet, LaneletNetwork, LineMarking, StopLine
     from commonroad.scenario.obstacle import DynamicObstacle, ObstacleType, StaticObstacle
     from commonroad.scenario.scenario import Scenario
@@ -89,9 +88,7 @@ def write_synthetic_commonroad(path: Path) -> Path:
     )
     net.add_traffic_light(TrafficLight(100, np.array([50.0, -2.0]), cycle), {1})
     net.add_intersection(
-        Intersection(
-            200, [IncomingGroup(201, incoming_lanelets={1, 11}, outgoing_straight={2, 12}, outgoing_right={3})]
-        )
+        Intersection(200, [make_incoming(201, {1, 11}, straight={2, 12}, right={3})])
     )
     sc = Scenario(0.1)
     sc.add_objects(net)
@@ -112,14 +109,14 @@ def write_synthetic_commonroad(path: Path) -> Path:
 
     k = np.arange(81)[:, None]
     sc.add_objects(
-        dyn(EGO_ID, ObstacleType.CAR, RectObstacleShape(1.8, 4.5), 0, np.hstack([5.0 + k, 0 * k]), 0.0, 10.0)
+        dyn(EGO_ID, ObstacleType.CAR, rect_shape(4.5, 1.8), 0, np.hstack([5.0 + k, 0 * k]), 0.0, 10.0)
     )
     k = np.arange(31)[:, None]
     sc.add_objects(
         dyn(
             SHORT_CAR_ID,
             ObstacleType.CAR,
-            RectObstacleShape(1.7, 4.0),
+            rect_shape(4.0, 1.7),
             10,
             np.hstack([20 + 0.8 * k, 3.5 + 0 * k]),
             0.0,
@@ -131,7 +128,7 @@ def write_synthetic_commonroad(path: Path) -> Path:
         dyn(
             PED_ID,
             ObstacleType.PEDESTRIAN,
-            CircleObstacleShape(0.3),
+            circle_shape(0.3),
             0,
             np.hstack([73.5 + 0 * k, -3.0 + 0.1 * k]),
             np.pi / 2,
@@ -140,7 +137,7 @@ def write_synthetic_commonroad(path: Path) -> Path:
     )
     sc.add_objects(
         StaticObstacle(
-            CONE_ID, ObstacleType.CONSTRUCTION_ZONE, RectObstacleShape(1.0, 2.0), init(0, (100.0, 3.5), 0.0, 0.0)
+            CONE_ID, ObstacleType.CONSTRUCTION_ZONE, rect_shape(2.0, 1.0), init(0, (100.0, 3.5), 0.0, 0.0)
         )
     )
     writer = CommonRoadFileWriter(sc, PlanningProblemSet(), author="t", affiliation="t", source="t", tags=set(),

@@ -78,6 +78,7 @@ from gcpgp_opt.maps.lane_graph import (
     resample_polyline,
 )
 from gcpgp_opt.maps.route import Route, RouteError, repair_route
+from gcpgp_opt.scenarios.commonroad_compat import incoming_successors
 from gcpgp_opt.scenarios.real_traffic import SPLITS, classify_recorded, split_of
 from gcpgp_opt.scenarios.scenario import NUM_FUTURE, NUM_HISTORY, NUM_ITERATIONS, Scenario
 from gcpgp_opt.scenarios.track_filter import TrackSmoothing, smooth_track
@@ -394,8 +395,8 @@ def _build_map(scene: Any, path: Path) -> _MapBuild:
     for inter in network.intersections:
         members: set[str] = set()
         for inc in inter.incomings:
-            for group in (inc.outgoing_left, inc.outgoing_straight, inc.outgoing_right):
-                members.update(str(x) for x in (group or ()) if str(x) in drivable)
+            for group in incoming_successors(inc):
+                members.update(str(x) for x in group if str(x) in drivable)
         if members:
             cr_intersections.append(members)
 
