@@ -93,6 +93,8 @@ _BUILTIN: dict[str, str] = {
     "urban-driver": "gcpgp_opt.predict.urban_driver:make_urban_driver",
     "urban-driver-520k": "gcpgp_opt.predict.urban_driver:make_urban_driver_520k",
     "urban-driver-150k": "gcpgp_opt.predict.urban_driver:make_urban_driver_150k",
+    # CommonRoad peers (the [peers] extra; a missing package raises PeerMissing when the planner is built)
+    "cr-reactive": "gcpgp_opt.planners.cr_reactive:make_cr_reactive",
 }
 
 

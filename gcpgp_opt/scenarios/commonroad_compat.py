@@ -39,13 +39,19 @@ def make_incoming(
 
     if hasattr(cr_int, "IncomingGroup"):
         return cr_int.IncomingGroup(
-            incoming_id, incoming_lanelets=incoming_lanelets, outgoing_straight=straight, outgoing_right=right,
+            incoming_id,
+            incoming_lanelets=incoming_lanelets,
+            outgoing_straight=straight,
+            outgoing_right=right,
             outgoing_left=left,
-        )  # fmt: skip
+        )
     return cr_int.IntersectionIncomingElement(
-        incoming_id, incoming_lanelets=incoming_lanelets, successors_straight=straight, successors_right=right,
+        incoming_id,
+        incoming_lanelets=incoming_lanelets,
+        successors_straight=straight,
+        successors_right=right,
         successors_left=left,
-    )  # fmt: skip
+    )
 
 
 def rect_shape(length: float, width: float) -> Any:
