@@ -175,7 +175,7 @@ def test_speed_limit_route_probability_consistency_terms() -> None:
 
 
 def _context() -> tuple[ScoringContext, RoutePath]:
-    from gcpgp_opt.opt.bench import toy_scenario
+    from handbuilt import toy_scenario
 
     sc = toy_scenario(lead_gap_m=None)
     cl = RoutePath.from_lanes(sc.map, ["r1", "r2"])
@@ -315,33 +315,6 @@ def test_rescored_progress_keeps_gates_and_the_other_terms() -> None:
     assert out.score[0] > sc.score[0] and out.score[0] > out.score[1]  # the mode now wins on probability
 
 
-def test_score_candidates_ttc_projection_reaches_the_scorer() -> None:
-    """cost.ttc_projection: a car ahead-left pointing across the ego lane whose forecast stays in its own lane
-    (y = 3.5, eastbound from the next sample on) costs the TTC term only under the constant-velocity projection."""
-    ctx, _ = _context()
-    roll = _rollout(np.zeros((1, T)), 3.0)
-    f = _forecast(x=27.0, y=3.5, heading=0.0, speed=5.0)
-    heading = f.heading.copy()
-    heading[:, 0] = -0.5 * np.pi
-    f = dataclasses.replace(f, heading=heading)
-    terms = {}
-    for mode in ("forecast", "constant_velocity"):
-        s = score_candidates(
-            roll,
-            np.ones(1),
-            f,
-            ctx,
-            np.full((1, T), 15.0),
-            np.zeros((1, T)),
-            None,
-            GateConfig(),
-            CostConfig(ttc_projection=mode),
-            PredictorConfig(),
-        )
-        terms[mode] = float(s.terms["ttc"][0])
-    assert terms == {"forecast": 0.0, "constant_velocity": 1.0}
-
-
 @pytest.mark.parametrize(("start_x", "gate"), [(-P.rear_length - 2.5, 1.0), (P.front_length + 2.5, 0.0)])
 def test_margin_gate_classifies_a_contact_at_its_onset(start_x: float, gate: float) -> None:
     """A faster follower whose forecast drives through the ego touches it first from behind: the whole contact
@@ -350,3 +323,19 @@ def test_margin_gate_classifies_a_contact_at_its_onset(start_x: float, gate: flo
     speed = 14.0 if start_x < 0 else 2.0  # the follower overtakes through the ego; the lead is caught up with
     fc = _forecast(x=start_x, y=0.0, speed=speed)
     assert margin_collision_gate(x, y, h, v, P, fc, 0.3, T)[0][0] == gate
+
+
+def test_ttc_term_counts_a_car_pointing_across_the_lane_whose_forecast_turns_away() -> None:
+    """The TTC term checks both the forecast pose and nuPlan's projection (the object's pose now carried on at its
+    heading): a car pointing across the ego lane counts though its forecast turns back along its lane (a cut-in that
+    a lane-following forecast returns to its lane), as the benchmark's TTC metric counts it."""
+    from tests.test_pdm_closed import _turning_away, context, road, rollout_line
+
+    g = road()
+    args = (np.full((1, 41), 15.0), np.zeros((1, 41)), None, GateConfig(), CostConfig(), PredictorConfig())
+    f = _turning_away()
+    crossing = score_candidates(rollout_line([0.0], [3.0]), np.ones(1), f, context(g), *args)
+    assert crossing.terms["ttc"][0] == 1.0 and crossing.gates["at_fault"][0] == 1.0
+    away = dataclasses.replace(f, heading=np.zeros_like(f.heading))  # along its lane now as well
+    clear = score_candidates(rollout_line([0.0], [3.0]), np.ones(1), away, context(g), *args)
+    assert clear.terms["ttc"][0] == 0.0
