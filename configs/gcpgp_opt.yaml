@@ -44,6 +44,7 @@ candidates:
   idm_accel_max_mps2: 1.5                      # [m/s^2] IDM a_max
   idm_decel_max_mps2: 3.0                      # [m/s^2] IDM b
   idm_exponent: 10.0                           # [-] IDM delta (PDM)
+  rule_based: true                             # [bool] PDM proposals as candidates (false: gcpgp-opt-learned-only)
   previous_plan: true                          # [bool] previous executed plan shifted to now
   previous_blend_s: 2.0                        # [s] pose offset of the shifted plan decays over this
   emergency_decel_mps2: 3.5                    # [m/s^2] emergency-stop candidate deceleration

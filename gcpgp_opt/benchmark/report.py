@@ -48,6 +48,9 @@ OPEN_LOOP_COLUMNS: tuple[tuple[str, str, float], ...] = (
 
 RUNTIME_KEY = "runtime_ms"
 
+ORIGIN_NAMES = ("learned", "rule_based", "emergency")
+"""Plan origins of the ``origin.*`` step counters (gcpgp-opt's :data:`~gcpgp_opt.opt.report.ORIGINS`)."""
+
 
 def _metric_keys(mode: SimulationMode) -> tuple[str, ...]:
     from gcpgp_opt.metrics.aggregate import CLOSED_LOOP_KEYS, OPEN_LOOP_KEYS
@@ -85,6 +88,17 @@ def _by_type(rows: Sequence[ScenarioResult], keys: Sequence[str]) -> dict[str, A
     }
 
 
+def origin_shares(counters: Mapping[str, float]) -> dict[str, float] | None:
+    """``{"steps": N, "learned": share, "rule_based": share, "emergency": share}`` of summed ``origin.*`` step
+    counters (shares of the N steps that report an origin); None when there are none (planners without
+    origins)."""
+    counts = {o: float(counters.get(f"origin.{o}", 0.0)) for o in ORIGIN_NAMES}
+    steps = sum(counts.values())
+    if steps <= 0:
+        return None
+    return {"steps": steps, **{o: c / steps for o, c in counts.items()}}
+
+
 def summarize(run: BenchmarkRun) -> tuple[dict[str, Any], dict[str, Any]]:
     """(summary, timings) documents of a run (``docs/results_schema.md``)."""
     cfg = run.config
@@ -98,12 +112,15 @@ def summarize(run: BenchmarkRun) -> tuple[dict[str, Any], dict[str, Any]]:
         runtimes = [v for r in rows for v in r.runtimes_ms]
         fallbacks: dict[str, float] = {}
         violations: dict[str, float] = {}
+        origins: dict[str, float] = {}
         stages: dict[str, list[float]] = {}
         for r in rows:
             for k, v in r.fallbacks.items():
                 fallbacks[k] = fallbacks.get(k, 0.0) + v
             for k, v in r.violations.items():
                 violations[k] = violations.get(k, 0.0) + v
+            for k, v in r.origins.items():
+                origins[k] = origins.get(k, 0.0) + v
             for k, vals in r.stage_ms.items():
                 stages.setdefault(k, []).extend(vals)
             if r.failed:
@@ -116,6 +133,7 @@ def summarize(run: BenchmarkRun) -> tuple[dict[str, Any], dict[str, Any]]:
             "simulation_errors": int(sum(r.error is not None for r in rows)),
             "fallbacks": dict(sorted(fallbacks.items())),
             "violations": dict(sorted(violations.items())),
+            "origins": origin_shares(origins),
             "extras": {
                 k: finite_mean(r.extras.get(k, float("nan")) for r in rows)
                 for k in sorted({k for r in rows for k in r.extras})
@@ -198,6 +216,10 @@ def write_outputs(run: BenchmarkRun, out_dir: str | os.PathLike[str]) -> tuple[d
             # per-scenario step counters (planners that report them): which scenario fell back / broke a limit
             for k, v in sorted({**r.fallbacks, **r.violations}.items()):
                 w.writerow([r.planner, r.scenario_id, r.scenario_type, k, repr(float(v))])
+            # where the scenario's returned plans came from (planners that report origins): shares of its steps
+            shares = origin_shares(r.origins) or {}
+            for o in ORIGIN_NAMES if shares else ():
+                w.writerow([r.planner, r.scenario_id, r.scenario_type, f"origin_share.{o}", repr(float(shares[o]))])
     os.replace(tmp, out / "scenarios.csv")
     return summary, timings
 
@@ -244,6 +266,9 @@ def format_table(summary: Mapping[str, Any], timings: Mapping[str, Any] | None =
     marks = [f"* {name}: {n}" for name, block in summary["planners"].items() for n in block.get("notes", [])]
     if marks:
         text += "\n" + "\n".join(marks)
+    origins = _format_origins(summary)
+    if origins:
+        text += "\n\n" + origins
     by_type = _format_by_type(summary, score_title)
     if by_type:
         text += "\n\n" + by_type
@@ -251,6 +276,20 @@ def format_table(summary: Mapping[str, Any], timings: Mapping[str, Any] | None =
     if pairs:
         text += "\n\n" + pairs
     return text
+
+
+def _format_origins(summary: Mapping[str, Any]) -> str:
+    """Per planner the shares of steps whose returned plan came from a GC-PGP mode / rule-based proposal /
+    emergency stop (n/a for planners without origins); "" when no planner reports them."""
+    planners = summary["planners"]
+    if not any(block.get("origins") for block in planners.values()):
+        return ""
+    lines = ["plan origin [% of steps] learned / rule-based / emergency (a kept plan counts as its first candidate):"]
+    for name, block in planners.items():
+        o = block.get("origins")
+        shares = " / ".join(f"{o[k] * 100:.1f}" for k in ORIGIN_NAMES) + f" ({o['steps']:.0f} steps)" if o else "n/a"
+        lines.append(f"  {name}: {shares}")
+    return "\n".join(lines)
 
 
 def _format_by_type(summary: Mapping[str, Any], score_title: str) -> str:

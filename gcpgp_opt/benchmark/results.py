@@ -141,6 +141,8 @@ class ScenarioResult:
         violations: ``violations.*`` step-report counters (1 = the returned plan broke that configured limit
             at that step) summed over the steps.
         stage_ms: ``time_ms.*`` step-report stages -> per-step values [ms].
+        origins: ``origin.*`` step-report counters summed over the steps: steps whose returned plan came from a
+            GC-PGP mode / rule-based proposal / emergency stop (gcpgp-opt; empty for planners without them).
         metrics_ms: [ms] wall time of scoring the history.
         simulate_s: [s] wall time of the simulation.
         render_path: written GIF, if any.
@@ -164,6 +166,7 @@ class ScenarioResult:
     render_path: str | None = None
     extras: dict[str, float] = field(default_factory=dict)
     violations: dict[str, float] = field(default_factory=dict)
+    origins: dict[str, float] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """Strict-JSON form (a ``results.jsonl`` record): tuples as lists, non-finite floats as the strings
@@ -224,11 +227,12 @@ class ScenarioResult:
             render_path=opt_str(d.get("render_path")),
             extras=fmap(d.get("extras", {})),
             violations=fmap(d.get("violations", {})),
+            origins=fmap(d.get("origins", {})),
         )
 
 
 _FLOAT_FIELDS = ("score", "metrics_ms", "simulate_s")
-_FLOAT_MAPS = ("metrics", "fallbacks", "extras", "violations")
+_FLOAT_MAPS = ("metrics", "fallbacks", "extras", "violations", "origins")
 _NON_FINITE = {"nan": float("nan"), "inf": float("inf"), "-inf": float("-inf")}
 
 

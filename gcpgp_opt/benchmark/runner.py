@@ -340,25 +340,22 @@ def _nan_metrics(mode: SimulationMode) -> dict[str, float]:
 
 def _step_stats(
     history: SimulationHistory,
-) -> tuple[dict[str, float], dict[str, float], dict[str, tuple[float, ...]]]:
-    """(fallback counters, violation counters, per-stage step times) summed / collected over the steps."""
-    fallbacks: dict[str, float] = {}
-    violations: dict[str, float] = {}
+) -> tuple[dict[str, float], dict[str, float], dict[str, float], dict[str, tuple[float, ...]]]:
+    """(fallback, violation and origin counters, per-stage step times) summed / collected over the steps."""
+    counters: dict[str, dict[str, float]] = {"fallback.": {}, "violations.": {}, "origin.": {}}
     stages: dict[str, list[float]] = {}
     for rep in history.step_reports:
         for key, val in rep.items():
             v = float(val)
-            if key.startswith("fallback.") and math.isfinite(v):
-                fallbacks[key] = fallbacks.get(key, 0.0) + v
-            elif key.startswith("violations.") and math.isfinite(v):
-                violations[key] = violations.get(key, 0.0) + v
-            elif key.startswith("time_ms.") and math.isfinite(v):
+            if not math.isfinite(v):
+                continue
+            prefix = key[: key.find(".") + 1]
+            if prefix in counters:
+                counters[prefix][key] = counters[prefix].get(key, 0.0) + v
+            elif prefix == "time_ms.":
                 stages.setdefault(key[len("time_ms.") :], []).append(v)
-    return (
-        dict(sorted(fallbacks.items())),
-        dict(sorted(violations.items())),
-        {k: tuple(v) for k, v in sorted(stages.items())},
-    )
+    fallbacks, violations, origins = (dict(sorted(c.items())) for c in counters.values())
+    return fallbacks, violations, origins, {k: tuple(v) for k, v in sorted(stages.items())}
 
 
 def run_planner_on_scenario(
@@ -416,7 +413,7 @@ def run_planner_on_scenario(
     if history.error is not None:
         failed, score = True, 0.0
         failure = failure or history.error
-    fallbacks, violations, stages = _step_stats(history)
+    fallbacks, violations, origins, stages = _step_stats(history)
     render_path = None
     if render_dir is not None and history.error is None and history.num_iterations > 0:
         try:
@@ -434,6 +431,7 @@ def run_planner_on_scenario(
         error=history.error,
         num_iterations=history.num_iterations,
         violations=violations,
+        origins=origins,
         runtimes_ms=tuple(float(v) for v in history.runtime_ms()),
         fallbacks=fallbacks,
         stage_ms=stages,

@@ -159,6 +159,7 @@ class CandidateConfig:
     idm_accel_max_mps2: float = 1.5  # [m/s^2]
     idm_decel_max_mps2: float = 3.0  # [m/s^2]
     idm_exponent: float = 10.0  # [-]
+    rule_based: bool = True  # add PDM's proposals (off: the learned-only ablation, gcpgp-opt-learned-only)
     previous_plan: bool = True  # add the previous executed plan, shifted to now
     previous_blend_s: float = 2.0  # [s] the offset of the shifted plan to the current pose decays over this
     emergency_decel_mps2: float = 3.5  # [m/s^2] emergency-stop candidate deceleration (positive)

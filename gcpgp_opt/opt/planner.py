@@ -14,7 +14,10 @@ Recipe, every 0.1 s step (numbers are ``configs/gcpgp_opt.yaml`` defaults):
    ``fallback.predictor = 1`` and ``fallback.predictor_unavailable = 1``. A predictor failing at run time
    (exception, bad output) -> rule-based candidates for that step, ``fallback.predictor = 1``.
 3. **Candidates** — modes + the previous executed plan shifted to now + PDM proposals (centreline ±1 m × IDM
-   speed targets) + an emergency stop (:mod:`gcpgp_opt.opt.candidates`).
+   speed targets; ``candidates.rule_based``) + an emergency stop (:mod:`gcpgp_opt.opt.candidates`). The
+   ablations ``gcpgp-opt-rules-only`` (``predictor.enabled`` off: no modes, so the progress term is normalised
+   by the best gated progress and there is no tail) and ``gcpgp-opt-learned-only`` (``candidates.rule_based``
+   off) are the same pipeline without one source.
 4. **Selection** — every candidate is rolled through the simulator's own LQR tracker + kinematic bicycle
    for 4 s and scored on that rollout: hard gates (at-fault collision, collision margin, drivable area,
    driving direction) × weighted terms (progress, TTC, comfort, speed limit, route deviation, mode
@@ -54,12 +57,14 @@ Recipe, every 0.1 s step (numbers are ``configs/gcpgp_opt.yaml`` defaults):
 The stages are the objects of :mod:`gcpgp_opt.opt.stages`; :meth:`GCPGPOptPlanner._plan` is the recipe.
 :meth:`GCPGPOptPlanner.last_report` is the typed :class:`~gcpgp_opt.opt.report.StepReport` of the last step;
 :meth:`GCPGPOptPlanner.step_report` its flat form: ``time_ms.<stage>``, ``fallback.<stage>`` (1 when that
-stage fell back this step), ``violations.<limit>`` (1 when the returned plan breaks a configured limit) and a
-few diagnostics (selected kind, score, number of candidates).
+stage fell back this step), ``violations.<limit>`` (1 when the returned plan breaks a configured limit),
+``origin.<origin>`` (1 for the returned plan's origin: ``learned`` / ``rule_based`` / ``emergency``; a kept previous
+plan counts as the candidate it started as) and a few diagnostics (selected kind, score, number of candidates).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Mapping
@@ -79,7 +84,7 @@ from gcpgp_opt.opt.candidates import (
 )
 from gcpgp_opt.opt.config import GCPGPOptConfig, load_opt_config
 from gcpgp_opt.opt.cost import CandidateScores
-from gcpgp_opt.opt.report import FALLBACK_STAGES, VIOLATIONS, SelectionSummary, StepReport
+from gcpgp_opt.opt.report import FALLBACK_STAGES, ORIGINS, VIOLATIONS, SelectionSummary, StepReport
 from gcpgp_opt.opt.selector import Selection
 from gcpgp_opt.opt.smoothing import CasadiStage, ComposedPlan, ObjectsInFrame, Refiner, RouteFrame, Smoother
 from gcpgp_opt.opt.stages import (
@@ -103,12 +108,26 @@ from gcpgp_opt.sim.tracker import LQRTracker
 from gcpgp_opt.types import FloatArray, Trajectory, wrap_angle
 from solvers.speed_qp import SpeedQPResult
 
-__all__ = ["FALLBACK_STAGES", "VIOLATIONS", "GCPGPOptPlanner", "PredictorUnavailableError", "make_gcpgp_opt"]
+__all__ = [
+    "FALLBACK_STAGES",
+    "VIOLATIONS",
+    "GCPGPOptPlanner",
+    "PredictorUnavailableError",
+    "make_gcpgp_opt",
+    "make_gcpgp_opt_learned_only",
+    "make_gcpgp_opt_rules_only",
+]
 
 
 class PredictorUnavailableError(ValueError):
     """The configured predictor cannot be built (e.g. its checkpoint is missing, corrupt or refused) and the
     planner was not made with ``allow_predictor_fallback=True``."""
+_ORIGIN_OF_KIND = {
+    int(CandidateKind.PREDICTOR): "learned",
+    int(CandidateKind.RULE_BASED): "rule_based",
+    int(CandidateKind.EMERGENCY): "emergency",
+}
+"""The step-report origin (:data:`~gcpgp_opt.opt.report.ORIGINS`) of a fresh candidate's kind."""
 _REBUILD_LATERAL_M = 5.0  # [m] rebuild the centreline when the ego is this far off it
 _REBUILD_REMAINING_M = 40.0  # [m] ... or when less than this is left ahead of it (and more route exists)
 
@@ -222,6 +241,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         self._prev_qp: SpeedQPResult | None = None
         self._prev_probability: float = self.config.predictor.rule_based_probability
         self._prev_emergency = False  # the previous executed plan was an emergency stop
+        self._prev_origin: str | None = None  # the origin (ORIGINS) of the previous executed plan
         self._tail_filter = TailFilter(self.config.tail.previous_weight, self.config.dt_s)
         self._predictor: Any = None
         self._predictor_error: str | None = None
@@ -362,6 +382,8 @@ class GCPGPOptPlanner(AbstractPlanner):
             violations = executed_violations(ex.returned, self.config, emergency=stopped_hard)
         else:
             traj, violations = self._braking(current_input), None
+        origin = self._origin(int(cands.kind[ex.index]), fallbacks["emergency_stop"])
+        self._prev_origin = origin
         summary = SelectionSummary(
             kind=int(cands.kind[ex.index]),
             score=float(sel.scores.score[ex.index]),
@@ -375,11 +397,21 @@ class GCPGPOptPlanner(AbstractPlanner):
         )
         time_ms = {k: v * 1e3 for k, v in times.items()} | {"total": (time.perf_counter() - t0) * 1e3}
         checked = None if violations is None else {k: v > 0 for k, v in violations.items()}
-        self._report = StepReport(fallbacks, checked, time_ms, summary)
+        self._report = StepReport(fallbacks, checked, time_ms, summary, origin)
         self.last_scores, self.last_candidates, self.last_selection = sel.scores, cands, sel.selection
         self.last_forecast, self.last_rollout = f.forecast, sel.rollout
         self.last_error = None
         return traj
+
+    def _origin(self, kind: int, emergency_stop: bool) -> str:
+        """The returned plan's origin: ``emergency`` for an emergency stop or braking, the previous plan's own
+        origin when it was kept (so a kept plan counts as the fresh candidate it started as), else its kind's."""
+        if emergency_stop:
+            return "emergency"
+        if kind == int(CandidateKind.PREVIOUS):
+            assert self._prev_origin in ORIGINS  # a previous-plan candidate exists only after a committed step
+            return self._prev_origin
+        return _ORIGIN_OF_KIND[kind]
 
     def _features(self, current_input: PlannerInput) -> Features:
         """Step 1: the route frame (rebuilt when the ego leaves it), the object forecast and the ego's Frenet state."""
@@ -409,7 +441,8 @@ class GCPGPOptPlanner(AbstractPlanner):
         )
 
     def _candidates(self, f: Features, modes: CandidateSet | None) -> CandidateSet:
-        """Step 3: the modes, the previous plan shifted to now, PDM's proposals and the emergency stop."""
+        """Step 3: the modes, the previous plan shifted to now, PDM's proposals (unless ``candidates.rule_based``
+        is off) and the emergency stop."""
         assert self._init is not None and self._centerline is not None
         cfg = self.config
         x, y, h = f.pose
@@ -422,23 +455,24 @@ class GCPGPOptPlanner(AbstractPlanner):
             parts.append(
                 previous_plan_candidate(self._prev_traj, dt, (x, y, h), f.t_grid, blend, self._prev_probability)
             )
-        s_c = float(self._centerline.project(np.array([x, y]))[0])
-        limit = float(f.frame.speed_limit_at(np.array([s_c]))[0])
-        parts.append(
-            rule_based_candidates(
-                self._centerline,
-                self._paths,
-                f.forecast,
-                (x, y),
-                v,
-                limit,
-                cfg.candidates,
-                self._init.ego_params,
-                cfg.num_steps,
-                cfg.dt_s,
-                prob,
+        if cfg.candidates.rule_based:
+            s_c = float(self._centerline.project(np.array([x, y]))[0])
+            limit = float(f.frame.speed_limit_at(np.array([s_c]))[0])
+            parts.append(
+                rule_based_candidates(
+                    self._centerline,
+                    self._paths,
+                    f.forecast,
+                    (x, y),
+                    v,
+                    limit,
+                    cfg.candidates,
+                    self._init.ego_params,
+                    cfg.num_steps,
+                    cfg.dt_s,
+                    prob,
+                )
             )
-        )
         decel = cfg.candidates.emergency_decel_mps2
         parts.append(emergency_candidate(self._centerline, (x, y, h), v, decel, f.t_grid, prob))
         return CandidateSet.concatenate(parts)
@@ -591,6 +625,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         self._prev_traj, self._prev_time = traj, float(current_input.time_s)
         self._prev_qp = None
         self._prev_emergency = True
+        self._prev_origin = "emergency"
         return traj
 
 
@@ -618,3 +653,39 @@ def make_gcpgp_opt(**options: Any) -> GCPGPOptPlanner:
         path = cfg_opt
     cfg = load_opt_config(path, overrides=options or None)
     return GCPGPOptPlanner(cfg, predictor=predictor, refiner=refiner, allow_predictor_fallback=fallback)
+
+
+RULES_ONLY = {"predictor.enabled": False}
+"""The ``gcpgp-opt-rules-only`` ablation: no GC-PGP modes (the rule-based proposals, the previous plan, the
+emergency stop); without modes the progress term is normalised by the best gated progress and there is no tail."""
+LEARNED_ONLY = {"candidates.rule_based": False}
+"""The ``gcpgp-opt-learned-only`` ablation: no rule-based proposals (GC-PGP modes, the previous plan, the emergency
+stop)."""
+
+
+def _ablation(ablation: Mapping[str, Any], options: dict[str, Any]) -> GCPGPOptPlanner:
+    """:func:`make_gcpgp_opt` with the ``ablation`` settings over any config and overrides given."""
+    cfg_opt = options.get("config")
+    if isinstance(cfg_opt, GCPGPOptConfig):
+        for key, value in ablation.items():
+            section, name = key.split(".")
+            cfg_opt = dataclasses.replace(
+                cfg_opt, **{section: dataclasses.replace(getattr(cfg_opt, section), **{name: value})}
+            )
+        return make_gcpgp_opt(**{**options, "config": cfg_opt})
+    for key in ablation:
+        section, name = key.split(".")
+        nested = options.get(section)
+        if key in options or (isinstance(nested, Mapping) and name in nested):
+            raise ValueError(f"this gcpgp-opt ablation sets {key} itself")
+    return make_gcpgp_opt(**options, **ablation)
+
+
+def make_gcpgp_opt_rules_only(**options: Any) -> GCPGPOptPlanner:
+    """Registry factory (``"gcpgp-opt-rules-only"``): :func:`make_gcpgp_opt` with :data:`RULES_ONLY`."""
+    return _ablation(RULES_ONLY, options)
+
+
+def make_gcpgp_opt_learned_only(**options: Any) -> GCPGPOptPlanner:
+    """Registry factory (``"gcpgp-opt-learned-only"``): :func:`make_gcpgp_opt` with :data:`LEARNED_ONLY`."""
+    return _ablation(LEARNED_ONLY, options)

@@ -23,6 +23,10 @@ OCCASIONAL_FALLBACKS = ("predictor_unavailable", "safety_heading", "safety_limit
 plan headed against the route / broke the dynamic limits by ``safety.limit_factor`` (then braking)."""
 VIOLATIONS = ("lon_accel", "jerk", "lat_accel", "curvature")
 """Executed-plan limits checked every step (``violations.<limit>`` of the flat report)."""
+ORIGINS = ("learned", "rule_based", "emergency")
+"""Where the returned plan comes from (``origin.<origin>`` of the flat report, exactly one 1.0 per step): a GC-PGP
+mode, a rule-based (PDM-style) proposal, or an emergency stop / braking trajectory; a kept previous plan counts as
+the origin of the plan it continues, back to the fresh candidate it started as."""
 
 
 @dataclass(frozen=True)
@@ -66,12 +70,15 @@ class StepReport:
             trajectory was returned (after an exception or a safety gate; it is not checked).
         time_ms: [ms] per timed stage and ``total``; empty after an exception.
         selected: the selection; None after an exception.
+        origin: the returned plan's origin, one of :data:`ORIGINS` (``emergency`` after an exception); None
+            before the first step.
     """
 
     fallbacks: Mapping[str, bool]
     violations: Mapping[str, bool] | None = None
     time_ms: Mapping[str, float] = field(default_factory=dict)
     selected: SelectionSummary | None = None
+    origin: str | None = None
 
     def __post_init__(self) -> None:
         unknown = set(self.fallbacks) - {*FALLBACK_STAGES, *OCCASIONAL_FALLBACKS}
@@ -81,19 +88,24 @@ class StepReport:
             raise ValueError("StepReport.violations must name every limit of VIOLATIONS")
         if any(not math.isfinite(v) or v < 0 for v in self.time_ms.values()):
             raise ValueError("StepReport.time_ms must be finite and >= 0")
+        if self.origin is not None and self.origin not in ORIGINS:
+            raise ValueError(f"StepReport.origin must be one of {ORIGINS} or None, got {self.origin!r}")
 
     @classmethod
     def exception(cls) -> StepReport:
         """The report of a step that raised and braked (``fallback.exception`` and ``fallback.emergency_stop``)."""
         fb = dict.fromkeys(FALLBACK_STAGES, False)
         fb["exception"] = fb["emergency_stop"] = True
-        return cls(fb)
+        return cls(fb, origin="emergency")
 
     def as_flat_dict(self) -> dict[str, float]:
         """``fallback.<stage>``, ``violations.<limit>`` (1.0 / 0.0), ``time_ms.<stage>``, ``selected.kind`` /
         ``score`` / ``kept_previous``, ``num_candidates``, ``num_objects``, ``init.replanned``, ``tail.used`` /
-        ``driven`` / ``kind``: what the benchmark sums and reports per step."""
+        ``driven`` / ``kind``, ``origin.<origin>`` (1.0 for the step's origin, 0.0 for the others): what the
+        benchmark sums and reports per step."""
         out = {f"fallback.{k}": float(v) for k, v in self.fallbacks.items()}
+        if self.origin is not None:
+            out.update({f"origin.{o}": float(o == self.origin) for o in ORIGINS})
         if self.violations is not None:
             out.update({f"violations.{k}": float(self.violations[k]) for k in VIOLATIONS})
         out.update({f"time_ms.{k}": float(v) for k, v in self.time_ms.items()})

@@ -104,6 +104,8 @@ _BUILTIN: dict[str, str] = {
     "soft-mask": "gcpgp_opt.predict.planners:make_soft_mask",
     "hard-mask-train": "gcpgp_opt.predict.planners:make_hard_mask_train",
     "gcpgp-opt": "gcpgp_opt.opt.planner:make_gcpgp_opt",
+    "gcpgp-opt-rules-only": "gcpgp_opt.opt.planner:make_gcpgp_opt_rules_only",
+    "gcpgp-opt-learned-only": "gcpgp_opt.opt.planner:make_gcpgp_opt_learned_only",
     "urban-driver": "gcpgp_opt.predict.urban_driver.planner:make_urban_driver",
     "urban-driver-520k": "gcpgp_opt.predict.urban_driver.planner:make_urban_driver_520k",
     "urban-driver-150k": "gcpgp_opt.predict.urban_driver.planner:make_urban_driver_150k",
@@ -112,10 +114,12 @@ _BUILTIN: dict[str, str] = {
 
 _BUILTIN_CONFIG_FILE = ("gcpgp-opt", "pgp", "gcpgp", "filter-on-route", "node-features", "soft-mask", "hard-mask-train")
 
+_ABLATIONS_CONFIG_FILE = ("gcpgp-opt-rules-only", "gcpgp-opt-learned-only")  # the gcpgp-opt ablations
+
 
 def _ensure_builtin() -> None:
     for name, target in _BUILTIN.items():
         if name not in _REGISTRY:
             _REGISTRY[name] = target
-            if name in _BUILTIN_CONFIG_FILE:
+            if name in _BUILTIN_CONFIG_FILE or name in _ABLATIONS_CONFIG_FILE:
                 _CONFIG_FILE.add(name)
