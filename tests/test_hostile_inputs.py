@@ -27,6 +27,7 @@ import subprocess
 import sys
 import time
 import zipfile
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -523,7 +524,7 @@ def test_resume_without_a_run_is_refused(tmp_path: Path, capsys: pytest.CaptureF
     _one_line_error(capsys, "--resume")
 
 
-def _interrupt(proc: subprocess.Popen[str], send: Any, tries: int = 3) -> tuple[str, str]:
+def _interrupt(proc: subprocess.Popen[str], send: Callable[[], None], tries: int = 3) -> tuple[str, str]:
     """Ctrl-C as a user gives it: once, and again every 2 s while the run goes on (a signal that lands inside a C
     extension holding its own SIGINT handler, e.g. a solver, is consumed there; a second Ctrl-C stops the run)."""
     for _ in range(tries):
