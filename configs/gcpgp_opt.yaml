@@ -32,7 +32,7 @@ forecast:
   lane_offset_decay_s: 2.0   # [s] the lateral offset from the centreline decays over this
   lane_junctions_only: false # [bool] true: only objects in junctions / on connectors / turning follow their lane
   lane_turning_yaw_rate_radps: 0.1  # [rad/s] yaw rate that counts as turning
-  accel_decay_s: 1.0         # [s] moving vehicles' current acceleration decays over this (0 = constant speed) ...
+  accel_decay_s: 0.0         # [s] moving vehicles' current acceleration decays over this (0 = constant speed) ...
   accel_window_s: 2.0        # [s] ... the least-squares slope of their speed over this much history
 
 candidates:
@@ -138,7 +138,7 @@ speed_qp:
   v_curve_min_mps: 2.0          # [m/s] floor of the curvature limit
   yaw_rate_max_radps: 0.7       # [rad/s] curve speed limit omega / |kappa| (centre accel adds d omega^2)
   centre_accel_max_mps2: 1.8    # [m/s^2] a_max lowered so that a + d (omega^2 + alpha) stays below this
-  standstill_gap_m: 2.0         # [m] gap to a stopped lead
+  standstill_gap_m: 1.0         # [m] gap to a stopped lead
   time_gap_s: 1.0               # [s] gap per lead speed
   gap_recovery_s: 4.0           # [s] a lead closer than the gap: its current gap opens to the full one over this (0 = at once)
   stop_margin_m: 1.0            # [m] before red-light stop lines / path end

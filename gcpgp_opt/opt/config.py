@@ -93,7 +93,7 @@ class ForecastConfig:
     lane_offset_decay_s: float = 2.0  # [s] lateral offset from the centreline decays over this
     lane_junctions_only: bool = False  # move only objects in junctions / on connectors / turning along their lane
     lane_turning_yaw_rate_radps: float = 0.1  # [rad/s] yaw rate that counts as turning
-    accel_decay_s: float = 1.0  # [s] moving vehicles' current acceleration decays over this (0 = constant speed)
+    accel_decay_s: float = 0.0  # [s] moving vehicles' current acceleration decays over this (0 = constant speed)
     accel_window_s: float = 2.0  # [s] speed history whose least-squares slope is that acceleration
 
     def __post_init__(self) -> None:
@@ -389,7 +389,7 @@ class SpeedQPConfig:
     v_curve_min_mps: float = 2.0  # [m/s] floor of the curvature limit
     yaw_rate_max_radps: float = 0.7  # [rad/s] curve speed limit omega / |kappa| (the centre adds d omega^2 in turns)
     centre_accel_max_mps2: float = 1.8  # [m/s^2] a_max is lowered so that a + d (omega^2 + alpha) stays below this
-    standstill_gap_m: float = 2.0  # [m] bumper gap to a stopped lead
+    standstill_gap_m: float = 1.0  # [m] bumper gap to a stopped lead
     time_gap_s: float = 1.0  # [s] extra gap per lead speed
     gap_recovery_s: float = 4.0  # [s] a lead closer than the gap: its current gap opens to the full one over this
     stop_margin_m: float = 1.0  # [m] stop this far before a red-light stop line / path end

@@ -13,7 +13,7 @@ their lane: the matched lane's centreline and successors (at a split the success
 best matches the track's yaw rate, the straightest without one), the current lateral offset decaying over
 ``offset_decay_s``; tracks without a matching lane keep the constant-velocity path. A vehicle already turning
 in a junction is then forecast to finish its turn instead of driving straight across the ego's path.
-With ``accel_decay_s > 0`` (``gcpgp-opt``'s default: 1 s) moving vehicles and bicycles keep their current
+With ``accel_decay_s > 0`` (``gcpgp-opt`` drives with 0: constant speed) moving vehicles and bicycles keep their current
 acceleration (the least-squares slope of the speed over ``accel_window_s``) decaying with that time constant
 instead of a constant speed, along their lane where they follow one, else along their heading
 (``benchmarks/forecast_accuracy.py`` measures both against the logs).
