@@ -208,18 +208,19 @@ def draw_ego(ax: Axes, scenario: Scenario, x: float, y: float, heading: float) -
     return arts
 
 
-def draw_plans(ax: Axes, plans: PlanLike | Sequence[PlanLike] | None) -> list[Any]:
-    """(M, 2) plans as bold lines, (C, M, 2) candidate sets as thin lines; returns the artists."""
+def draw_plans(
+    ax: Axes, plans: PlanLike | Sequence[PlanLike] | None, *, color: str = PLAN_COLOR, linestyle: str = "-"
+) -> list[Any]:
+    """(M, 2) plans as bold lines, (C, M, 2) candidate sets (or forecasts) as thin lines; returns the artists."""
     from matplotlib.collections import LineCollection
 
     arts: list[Any] = []
     for arr in _plan_arrays(plans):
         if arr.ndim == 3:
-            arts.append(
-                ax.add_collection(LineCollection(list(arr), colors=PLAN_COLOR, linewidths=0.6, alpha=0.35, zorder=5))
-            )
+            lines = LineCollection(list(arr), colors=color, linewidths=0.6, alpha=0.35, linestyles=linestyle, zorder=5)
+            arts.append(ax.add_collection(lines))
         else:
-            arts.append(ax.plot(arr[:, 0], arr[:, 1], color=PLAN_COLOR, lw=2.0, zorder=8)[0])
+            arts.append(ax.plot(arr[:, 0], arr[:, 1], color=color, lw=2.0, ls=linestyle, zorder=8)[0])
     return arts
 
 

@@ -144,6 +144,11 @@ def _trajectory(plan: ComposedPlan) -> Trajectory:
     )
 
 
+def _read_only(a: FloatArray) -> FloatArray:
+    a.flags.writeable = False
+    return a
+
+
 def executed_violations(plan: ComposedPlan, cfg: GCPGPOptConfig, emergency: bool = False) -> dict[str, float]:
     """1.0 per limit that the executed plan breaks anywhere (configured ``limits`` with relative tolerance).
 
@@ -179,6 +184,12 @@ class GCPGPOptPlanner(AbstractPlanner):
         allow_predictor_fallback: a configured predictor that cannot be built is a counted fallback to
             rule-based candidates (``fallback.predictor_unavailable``) instead of a
             :class:`PredictorUnavailableError`.
+
+    What the last step saw and chose (read-only, for diagnostics and drawing): :attr:`last_report` (the typed
+    step report), :attr:`last_candidate_paths` and :attr:`last_forecast_paths` (xy arrays), and the full
+    objects ``last_candidates`` (:class:`~gcpgp_opt.opt.candidates.CandidateSet`), ``last_scores``
+    (:class:`~gcpgp_opt.opt.cost.CandidateScores`), ``last_selection``, ``last_forecast``
+    (:class:`~gcpgp_opt.planners.forecast.ObjectForecast`) and ``last_rollout``.
     """
 
     name = "gcpgp-opt"
@@ -228,6 +239,26 @@ class GCPGPOptPlanner(AbstractPlanner):
     def last_report(self) -> StepReport:
         """The typed report of the last planning step."""
         return self._report
+
+    @property
+    def last_candidate_paths(self) -> FloatArray | None:
+        """(K, T, 2) [m] map-frame rear-axle xy of the K candidates that the last step scored (T = ``num_steps``
+        + 1 samples at ``dt_s`` from the planning time; their scores are ``last_scores.score``); a read-only copy.
+        None before the first step and after a step that raised (it braked without scoring candidates)."""
+        c = self.last_candidates
+        if c is None or self._report.selected is None:
+            return None
+        return _read_only(np.stack([c.x, c.y], axis=-1))
+
+    @property
+    def last_forecast_paths(self) -> FloatArray | None:
+        """(N, T, 2) [m] map-frame box-centre xy of the N objects that the last step forecast (on the candidates'
+        time grid), red-light pseudo-objects left out; a read-only copy. None as for :attr:`last_candidate_paths`."""
+        f = self.last_forecast
+        if f is None or self._report.selected is None:
+            return None
+        keep = ~f.is_red_light
+        return _read_only(np.stack([f.x[keep], f.y[keep]], axis=-1))
 
     def _reset(self) -> None:
         self._centerline: RoutePath | None = None
