@@ -7,7 +7,7 @@ closed loop (the other road users replay their recording) and the run is scored 
 score. Each GIF frame shows the map and route, the candidates the planner scored (thin, grey), the plan it
 returned (bold), the constant-velocity forecasts of the other objects (dashed), the driven path, the ego speed
 and where the plan came from (a GC-PGP mode, a rule-based proposal or an emergency stop: the ``origin.*`` keys of
-the step report). Without FILE the smallest file of ``../shared/data/commonroad`` is used when it exists.
+the step report). Without FILE, ``../shared/data/commonroad/NGSIM_Peachtree_2.xml`` is used when it exists.
 """
 
 from __future__ import annotations
@@ -30,8 +30,9 @@ from gcpgp_opt.render import (
 )
 from gcpgp_opt.types import AgentType
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "commonroad"
-CANDIDATE_COLOR = "#7f7f7f"
+DEFAULT_FILE = Path(__file__).resolve().parents[2] / "shared" / "data" / "commonroad" / "NGSIM_Peachtree_2.xml"
+"""The recorded scene driven without FILE (an urban NGSIM scene of the shared data folder), when it exists."""
+CANDIDATE_COLOR = "#303030"  # drawn at alpha 0.35 (draw_plans), darker than the lane lines
 FORECAST_COLOR = AGENT_COLORS[AgentType.VEHICLE]
 ORIGIN_NAMES = {"learned": "GC-PGP mode", "rule_based": "rule-based", "emergency": "emergency"}
 """Step-report origins (``origin.<key>``) as the frame names them."""
@@ -54,12 +55,6 @@ class RecordingPlanner(g.GCPGPOptPlanner):
         return trajectory
 
 
-def default_file() -> Path | None:
-    """The smallest CommonRoad file of the shared data folder, if there is one."""
-    files = sorted(DATA.glob("*.xml"), key=lambda p: p.stat().st_size) if DATA.is_dir() else []
-    return files[0] if files else None
-
-
 def origin_of(report: dict[str, float]) -> str:
     """The plan origin named by a flat step report (``origin.<key>`` = 1), or ``-`` when it names none."""
     keys = [k.removeprefix("origin.") for k, v in report.items() if k.startswith("origin.") and v > 0]
@@ -71,7 +66,7 @@ def legend(ax: Any) -> None:
     from matplotlib.lines import Line2D
 
     handles = [
-        Line2D([], [], color=CANDIDATE_COLOR, lw=0.8, label="scored candidates"),
+        Line2D([], [], color=CANDIDATE_COLOR, lw=0.8, alpha=0.35, label="scored candidates"),
         Line2D([], [], color=PLAN_COLOR, lw=2.0, label="selected plan"),
         Line2D([], [], color=FORECAST_COLOR, lw=0.8, ls="--", label="object forecasts"),
         Line2D([], [], color=EXECUTED_COLOR, lw=1.6, label="driven path"),
@@ -118,15 +113,19 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--max-iterations", type=int, default=None, help="simulate at most this many 0.1 s steps")
     parser.add_argument("--config", type=Path, default=None, help="gcpgp-opt YAML (default: the shipped one)")
     args = parser.parse_args(argv)
-    args.file = args.file or default_file()
-    if args.file is None:
-        parser.error(f"no FILE given and no CommonRoad file in {DATA}")
+    if args.file is None and not DEFAULT_FILE.exists():
+        parser.error(f"no FILE given and {DEFAULT_FILE} does not exist")
+    args.file = args.file or DEFAULT_FILE
     return args
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    scenario = g.load_commonroad_scenario(args.file, args.ego)
+    try:
+        scenario = g.load_commonroad_scenario(args.file, args.ego)
+    except ValueError as exc:  # a malformed file, or no recorded vehicle that can be the ego
+        print(f"closed_loop_commonroad: {exc}")
+        return 2
     planner = RecordingPlanner.from_yaml(args.config)
     mode = g.SimulationMode.CLOSED_LOOP_NONREACTIVE
     history = g.simulate(scenario, planner, mode, max_iterations=args.max_iterations)

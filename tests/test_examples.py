@@ -36,15 +36,18 @@ def test_closed_loop_commonroad_writes_gif(tmp_path: Path, capsys: pytest.Captur
     pytest.importorskip("commonroad")
     from PIL import Image
 
-    from tests.test_commonroad import EGO_ID, write_synthetic_commonroad
+    from tests.test_commonroad import EGO_ID, PED_ID, write_synthetic_commonroad
 
+    ex = _example("closed_loop_commonroad")
     xml = write_synthetic_commonroad(tmp_path / "ZAM_Synthetic-1.xml")
     out = tmp_path / "run.gif"
-    assert _example("closed_loop_commonroad").main([str(xml), "--ego", str(EGO_ID), "--out", str(out), *TINY]) == 0
+    assert ex.main([str(xml), "--ego", str(EGO_ID), "--out", str(out), *TINY]) == 0
     with Image.open(out) as gif:
         assert gif.n_frames == 8
     printed = capsys.readouterr().out
     assert "CLS-NR" in printed and f"(ego {EGO_ID})" in printed
+    assert ex.main([str(xml), "--ego", str(PED_ID), "--out", str(tmp_path / "ped.gif")]) == 2  # one line, no GIF
+    assert "cannot be the ego" in capsys.readouterr().out and not (tmp_path / "ped.gif").exists()
 
 
 def test_closed_loop_commonroad_origin_label() -> None:
