@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
 # The installed package works on its own: build the wheel, install it (non-editable) into a throw-away venv
 # (torch==2.13.0, the CPU build, first, as scripts/setup.sh does) and run `gcpgp-opt demo --num-scenarios 1`
-# from a folder outside the repository, so the configs and checkpoints can only come from the wheel.
+# and the README's Python snippet from a folder outside the repository, so the configs and checkpoints can only
+# come from the wheel.
 # Needs .venv (bash scripts/setup.sh): its setuptools builds the wheel, nothing is downloaded for the build.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+ROOT=$PWD
 PY=${PYTHON:-python3}
 TMP=$(mktemp -d "${TMPDIR:-/tmp}/gcpgp-opt-install.XXXXXX")
 trap 'rm -rf "$TMP"' EXIT
@@ -32,4 +34,9 @@ for p in (resources.config_path("gcpgp_opt.yaml"), resources.config_path("pgp.ya
 print(f"check_install: gcpgp_opt and its data from {Path(gcpgp_opt.__file__).parent}")
 PY
 env -u PYTHONPATH PATH="$TMP/venv/bin:$PATH" gcpgp-opt demo --num-scenarios 1
+# the README's Python snippet, run by the installed package
+awk '/^```python$/{f=1; next} /^```$/{f=0} f' "$ROOT/README.md" > "$TMP/run/readme_snippet.py"
+test -s "$TMP/run/readme_snippet.py"
+env -u PYTHONPATH "$TMP/venv/bin/python" "$TMP/run/readme_snippet.py"
+echo "check_install: README snippet ran"
 echo "check_install: ok in $((SECONDS - t0)) s"
