@@ -126,12 +126,23 @@ def child_env(sandbox: Path) -> dict[str, str]:
     return env
 
 
+def _sigint_default() -> None:
+    """SIGINT back to its default action in the benchmark process (before exec)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start(argv: list[str], sandbox: Path, log: Path) -> subprocess.Popen[bytes]:
     fh = log.open("ab")
     fh.write(f"$ {' '.join(argv)}\n".encode())
     fh.flush()
     proc = subprocess.Popen(
-        argv, cwd=sandbox / "work", env=child_env(sandbox), stdout=fh, stderr=fh, start_new_session=True
+        argv,
+        cwd=sandbox / "work",
+        env=child_env(sandbox),
+        stdout=fh,
+        stderr=fh,
+        start_new_session=True,
+        preexec_fn=_sigint_default,  # a harness started with `&` passes SIGINT on ignored: Ctrl-C as in a terminal
     )
     fh.close()
     return proc

@@ -27,7 +27,6 @@ import subprocess
 import sys
 import time
 import zipfile
-from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -524,24 +523,21 @@ def test_resume_without_a_run_is_refused(tmp_path: Path, capsys: pytest.CaptureF
     _one_line_error(capsys, "--resume")
 
 
-def _interrupt(proc: subprocess.Popen[str], send: Callable[[], None], tries: int = 3) -> tuple[str, str]:
-    """Ctrl-C as a user gives it: once, and again every 2 s while the run goes on (a signal that lands inside a C
-    extension holding its own SIGINT handler, e.g. a solver, is consumed there; a second Ctrl-C stops the run)."""
-    for _ in range(tries):
-        send()
-        try:
-            return proc.communicate(timeout=2.0)
-        except subprocess.TimeoutExpired:
-            continue
-    return proc.communicate(timeout=120)
+def _ctrl_c_as_in_a_terminal() -> None:
+    """In the child before exec: SIGINT back to its default action. A command started in the background by a
+    non-interactive shell (``cmd &``, as CI runners and ``nohup`` do) inherits SIGINT ignored, and Python then
+    installs no KeyboardInterrupt handler: Ctrl-C could never reach the benchmark the tests start."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def test_sigint_stops_a_real_run_with_one_line(tmp_path: Path) -> None:
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
-    argv = _bench(out, num=12, planners="pdm-closed", iters=30)
+    argv = _bench(out, num=6, planners="pdm-closed", iters=30)
     cmd = [sys.executable, "-m", "gcpgp_opt.cli", *argv]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, preexec_fn=_ctrl_c_as_in_a_terminal
+    )
     results = out / "results.jsonl"
     deadline = time.monotonic() + 180
     while time.monotonic() < deadline and proc.poll() is None:
@@ -549,12 +545,13 @@ def test_sigint_stops_a_real_run_with_one_line(tmp_path: Path) -> None:
             break
         time.sleep(0.05)
     assert proc.poll() is None, proc.communicate()
-    _, err = _interrupt(proc, lambda: proc.send_signal(signal.SIGINT))
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert len(lines) == 1 and "scenarios saved" in lines[0], err
     saved = len(results.read_text().splitlines())
-    assert f"{saved} of 12 scenarios saved" in lines[0]
+    assert f"{saved} of 6 scenarios saved" in lines[0]
     assert json.loads((out / "summary.json").read_text())["partial"] is True
 
 
@@ -562,7 +559,7 @@ def test_sigint_to_the_process_group_stops_a_pool_run(tmp_path: Path) -> None:
     """Ctrl-C in a terminal reaches the workers too: they ignore it, the parent stops them and saves."""
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
-    argv = _bench(out, "--workers", "2", num=16, planners="pdm-closed", iters=40)
+    argv = _bench(out, "--workers", "2", num=8, planners="pdm-closed", iters=40)
     proc = subprocess.Popen(
         [sys.executable, "-m", "gcpgp_opt.cli", *argv],
         stdout=subprocess.PIPE,
@@ -570,6 +567,7 @@ def test_sigint_to_the_process_group_stops_a_pool_run(tmp_path: Path) -> None:
         text=True,
         env=env,
         start_new_session=True,
+        preexec_fn=_ctrl_c_as_in_a_terminal,
     )
     results = out / "results.jsonl"
     deadline = time.monotonic() + 240
@@ -578,18 +576,27 @@ def test_sigint_to_the_process_group_stops_a_pool_run(tmp_path: Path) -> None:
             break
         time.sleep(0.05)
     assert proc.poll() is None, proc.communicate()
+    os.killpg(proc.pid, signal.SIGINT)
     t0 = time.monotonic()
-    _, err = _interrupt(proc, lambda: os.killpg(proc.pid, signal.SIGINT))
+    _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130 and time.monotonic() - t0 < 30, err
     lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert len(lines) == 1 and f"{len(results.read_text().splitlines())} of 16 scenarios saved" in lines[0], err
+    assert len(lines) == 1 and f"{len(results.read_text().splitlines())} of 8 scenarios saved" in lines[0], err
 
 
 def _start_bench(argv: list[str], stderr: int = subprocess.PIPE) -> subprocess.Popen[str]:
     """``gcpgp-opt`` with ``argv`` in a process group of its own."""
     env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
     cmd = [sys.executable, "-m", "gcpgp_opt.cli", *argv]
-    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=stderr, text=True, env=env, start_new_session=True)
+    return subprocess.Popen(
+        cmd,
+        stdout=subprocess.DEVNULL,
+        stderr=stderr,
+        text=True,
+        env=env,
+        start_new_session=True,
+        preexec_fn=_ctrl_c_as_in_a_terminal,
+    )
 
 
 def _wait_saved(proc: subprocess.Popen[str], results: Path, timeout_s: float = 240) -> None:
@@ -608,7 +615,7 @@ def test_sigterm_stops_a_real_run_like_ctrl_c_and_resume_completes_it(tmp_path: 
     line with the number of saved scenarios, a partial summary.json, exit 143 (128 + 15); --resume completes it
     (about 18 s)."""
     out = tmp_path / "out"
-    argv = _bench(out, num=12, planners="pdm-closed", iters=30)
+    argv = _bench(out, num=6, planners="pdm-closed", iters=30)
     proc = _start_bench(argv)
     _wait_saved(proc, out / "results.jsonl")
     proc.send_signal(signal.SIGTERM)
@@ -667,7 +674,7 @@ def test_pool_workers_exit_when_the_benchmark_process_is_killed(tmp_path: Path) 
     then completes the run (found by benchmarks/fault_injection.py: the workers waited for work forever)."""
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
-    argv = _bench(out, "--workers", "2", num=16, planners="pdm-closed", iters=40)
+    argv = _bench(out, "--workers", "2", num=8, planners="pdm-closed", iters=40)
     proc = subprocess.Popen(
         [sys.executable, "-m", "gcpgp_opt.cli", *argv],
         stdout=subprocess.DEVNULL,
