@@ -416,7 +416,7 @@ def test_speed_qp_stays_feasible_when_the_limit_drops_below_an_accelerating_ego(
     v_max[0] = 5.66
     inf = np.full(t.shape, np.inf)
     plan = SpeedPlan(t, v_max, inf, inf, np.full(t.shape, 5.3), 5.3 * t, None)
-    out, fell_back = sm.plan_speed(plan, (5.66, 0.96))
+    out, fell_back = sm.speed.plan_speed(plan, (5.66, 0.96))
     assert not fell_back and out.result is not None
     sq = cfg.speed_qp
     assert np.all(np.diff(out.result.a) / 0.1 >= -sq.j_max_mps3 * 1.01)
@@ -448,7 +448,7 @@ def test_profile_from_a_state_that_must_overshoot_standstill_is_softened_not_sto
     t = sm.t
     inf = np.full(t.shape, np.inf)
     plan = SpeedPlan(t, np.full(t.shape, 5.0), inf, inf, np.full(t.shape, 1.0), 1.0 * t, None)
-    out, fell_back = sm.plan_speed(plan, (0.89, -4.0))
+    out, fell_back = sm.speed.plan_speed(plan, (0.89, -4.0))
     assert not fell_back and isinstance(out.result, SpeedQPResult)
     prof, flags = sm.profile(out, (0.89, -4.0), arc)
     j_max = cfg.ruckig_limits()["j_max"]
@@ -515,7 +515,7 @@ def test_speed_qp_repasses_until_the_limit_holds_at_the_reached_stations() -> No
     v_max = np.interp(s_ref, limit_s, limit_v)  # the limit where the (fast) reference is
     inf = np.full(t.shape, np.inf)
     plan = SpeedPlan(t, v_max, inf, inf, np.full(t.shape, 12.0), s_ref, None, limit_s, limit_v)
-    out, fell_back = sm.plan_speed(plan, (12.0, 0.0))
+    out, fell_back = sm.speed.plan_speed(plan, (12.0, 0.0))
     assert not fell_back and out.result is not None
     res = out.result
     sq = cfg.speed_qp
@@ -543,7 +543,7 @@ def test_speed_qp_at_its_iteration_cap_is_solved_again_cold_with_relaxed_toleran
         return res
 
     sm.speed._speed_qp.solve = solve  # type: ignore[method-assign]
-    out, fell_back = sm.plan_speed(plan, (8.0, 0.0))
+    out, fell_back = sm.speed.plan_speed(plan, (8.0, 0.0))
     assert calls == [(SolveStatus.MAX_ITER, 1.0), (SolveStatus.OPTIMAL, 10.0)]  # the retry: relaxed tolerances
     assert not fell_back and out.result is not None and out.result.status is SolveStatus.OPTIMAL
 
@@ -600,7 +600,7 @@ def test_path_approaches_an_offset_candidate_without_a_swerve(speed: float) -> N
     e = np.zeros((0, 81))
     none = ObjectsInFrame(e, e, e, e, e, e, np.zeros(0, bool), np.zeros(0, bool))
     cand_s = 10.0 + np.linspace(0.0, max(speed, 2.0) * 8.0, 81)
-    path, fell_back = sm.plan_path(frame, 10.0, (0.0, 0.0, 0.0), cand_s, np.ones(81), none, speed)  # type: ignore[arg-type]
+    path, fell_back = sm.path.plan_path(frame, 10.0, (0.0, 0.0, 0.0), cand_s, np.ones(81), none, speed)  # type: ignore[arg-type]
     assert not fell_back
     blend = max(cfg.path_qp.lateral_blend_min_m, cfg.path_qp.lateral_blend_s * speed)
     l, _, ddl = path.sample(10.0 + np.linspace(0.0, 60.0, 241))
@@ -655,7 +655,7 @@ def test_unsolvable_candidate_path_falls_back_to_the_centreline_not_to_its_raw_o
     v = 5.0
     cand_s = np.asarray(5.0 + v * np.arange(81) * 0.1, dtype=np.float64)
     cand_l = 1.5 * np.sign(np.sin(cand_s))  # a jagged mode
-    path, fb = sm.plan_path(frame, 5.0, (0.3, 0.0, 0.0), cand_s, cand_l, none, v)  # type: ignore[arg-type]
+    path, fb = sm.path.plan_path(frame, 5.0, (0.3, 0.0, 0.0), cand_s, cand_l, none, v)  # type: ignore[arg-type]
     assert fb and path.qp is not None  # counted as a fallback, but a QP solution
     _, _, _, kappa = ref.frenet_to_cartesian(path.s, path.l, path.dl, path.ddl)
     k_steer = np.tan(cfg.path_qp.max_steer_rad) / VehicleParameters().wheel_base
@@ -683,18 +683,18 @@ def test_path_curvature_keeps_lateral_acceleration_at_speed_but_follows_the_road
     # candidate's offset 0 keeps |kappa| <= a_lat / v^2
     straight = ReferencePath.from_polyline(np.array([[0.0, 0.0], [400.0, 0.0]]), ds=0.5)
     frame = SimpleNamespace(ref=straight, corridor_at=corridor)
-    path, fb = sm.plan_path(frame, 5.0, (0.8, 0.1, 0.0), cand_s, np.zeros(81), none, v)  # type: ignore[arg-type]
+    path, fb = sm.path.plan_path(frame, 5.0, (0.8, 0.1, 0.0), cand_s, np.zeros(81), none, v)  # type: ignore[arg-type]
     assert not fb
     _, _, _, kappa = straight.frenet_to_cartesian(path.s, path.l, path.dl, path.ddl)
     assert np.max(np.abs(kappa[1:])) * v**2 <= a_lat * 1.05
     # a heading error the bound cannot correct inside the corridor: the QP retries with the steering limit alone
     # (a QP path, not the raw candidate)
-    path, fb = sm.plan_path(frame, 5.0, (1.5, 0.3, 0.0), cand_s, np.zeros(81), none, v)  # type: ignore[arg-type]
+    path, fb = sm.path.plan_path(frame, 5.0, (1.5, 0.3, 0.0), cand_s, np.zeros(81), none, v)  # type: ignore[arg-type]
     assert not fb and path.qp is not None
     # 2. a curve sharper than a_lat / v^2 (R = 30 m: 4.8 m/s^2 at 12 m/s) is still followed (the speed QP slows)
     th = np.linspace(0.0, np.pi, 300)
     circle = ReferencePath.from_polyline(np.column_stack([30.0 * np.sin(th), 30.0 * (1.0 - np.cos(th))]), ds=0.5)
-    path2, fb2 = sm.plan_path(
+    path2, fb2 = sm.path.plan_path(
         SimpleNamespace(ref=circle, corridor_at=corridor),  # type: ignore[arg-type]
         5.0,
         (0.0, 0.0, 0.0),
@@ -897,7 +897,7 @@ def _no_objects() -> Any:
 
 def _centreline_path(sm: Any, frame: Any, s0: float, cand_s: np.ndarray, v0: float) -> Any:
     """The path QP's plan along the straight test road for a candidate on the centreline, with no objects."""
-    path, _ = sm.plan_path(frame, s0, (0.0, 0.0, 0.0), cand_s, np.zeros(81), _no_objects(), v0)
+    path, _ = sm.path.plan_path(frame, s0, (0.0, 0.0, 0.0), cand_s, np.zeros(81), _no_objects(), v0)
     return path
 
 
@@ -943,7 +943,7 @@ def test_speed_bounds_follow_a_merging_object_behind_it() -> None:
     cand_s = s0 + v * t  # keeps 10 m/s: it would run into the car merging 25 m ahead at 8 m/s
     path = _centreline_path(sm, frame, s0, cand_s, v)
     obj = _merging_object(30.0, 8.0, 1.5)
-    b = sm.speed_bounds(frame, path, s0, v, cand_s, np.full(81, v), obj, set())
+    b = sm.speed.speed_bounds(frame, path, s0, v, cand_s, np.full(81, v), obj, set())
     sq = cfg.speed_qp
     rear = 30.0 + 8.0 * t - 2.3 - s0  # the car's rear relative to the ego rear axle
     on = t >= 1.5
@@ -961,10 +961,10 @@ def test_speed_bounds_leave_a_merging_object_to_the_gates_when_it_cannot_be_foll
     cand_s = s0 + v * t
     path = _centreline_path(sm, frame, s0, cand_s, v)
     # slow car cutting in 14 m ahead at 0.5 s: the configured braking can neither stay behind it nor stop before it
-    close = sm.speed_bounds(frame, path, s0, v, cand_s, np.full(81, v), _merging_object(19.0, 2.0, 0.5), set())
+    close = sm.speed.speed_bounds(frame, path, s0, v, cand_s, np.full(81, v), _merging_object(19.0, 2.0, 0.5), set())
     assert np.all(np.isinf(close.s_hi))
     # the same car cutting in farther ahead can be followed: bounded
-    far = sm.speed_bounds(frame, path, s0, v, cand_s, np.full(81, v), _merging_object(70.0, 2.0, 0.5), set())
+    far = sm.speed.speed_bounds(frame, path, s0, v, cand_s, np.full(81, v), _merging_object(70.0, 2.0, 0.5), set())
     assert np.isfinite(far.s_hi).any()
 
 
@@ -976,7 +976,7 @@ def test_speed_bounds_yield_before_a_fast_merging_object_that_cannot_be_followed
     path = _centreline_path(sm, frame, s0, cand_s, v0)
     # a 12 m/s car merging at 1 s, its rear then 17 m ahead: behind it at the lead gap (2 + 12 m) is out of reach,
     # a stop before its entry point (2 m margin) is not
-    b = sm.speed_bounds(frame, path, s0, v0, cand_s, np.full(81, 8.0), _merging_object(12.3, 12.0, 1.0), set())
+    b = sm.speed.speed_bounds(frame, path, s0, v0, cand_s, np.full(81, 8.0), _merging_object(12.3, 12.0, 1.0), set())
     stop = 17.0 - prm.front_length - cfg.speed_qp.crossing_margin_m
     assert float(np.min(b.s_hi)) == pytest.approx(stop, abs=1e-6)
 
@@ -1003,7 +1003,7 @@ def test_speed_bounds_a_close_lead_keeps_its_current_gap(recovery: float) -> Non
     path = _centreline_path(sm, frame, s0, cand_s, v)
     gap_now = 5.0  # bumper gap; the full gap at 10 m/s is 2 m + 1 s x 10 m/s = 12 m
     lead = _lane_object(s0 + prm.front_length + gap_now + 2.3, 10.0)
-    b = sm.speed_bounds(frame, path, s0, v, cand_s, np.full(81, v), lead, set())
+    b = sm.speed.speed_bounds(frame, path, s0, v, cand_s, np.full(81, v), lead, set())
     full = sq.standstill_gap_m + sq.time_gap_s * 10.0
     gap = full if recovery == 0 else np.minimum(full, gap_now + (full - gap_now) * np.clip(t / recovery, 0, 1))
     want = gap_now + 10.0 * t - gap  # the lead's rear bumper gap now, driving on, minus the gap kept
@@ -1048,7 +1048,7 @@ def _route_end_bounds(d_end: float, v0: float, **overrides: Any) -> Any:
     t = np.arange(81) * 0.1
     cand_s = s0 + v0 * t
     path = _centreline_path(sm, frame, s0, cand_s, v0)
-    return cfg, sm.speed_bounds(frame, path, s0, v0, cand_s, np.full(81, v0), _no_objects(), set())
+    return cfg, sm.speed.speed_bounds(frame, path, s0, v0, cand_s, np.full(81, v0), _no_objects(), set())
 
 
 def test_route_end_stop_is_planned_only_once_it_needs_the_configured_deceleration() -> None:

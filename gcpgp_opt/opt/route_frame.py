@@ -81,7 +81,7 @@ class RouteFrame:
 
         ``extension_m`` [m]: where the route ends with the centreline, its reference path continues straight for
         this long past the end (the corridor and speed limit of the last lane carry on): whether the plan may
-        enter it is the speed plan's route-end rule (:meth:`Smoother.speed_bounds`).
+        enter it is the speed plan's route-end rule (:meth:`gcpgp_opt.opt.speed_plan.SpeedPlanner.speed_bounds`).
 
         ``max_curvature`` [1/m] / ``max_deviation`` [m] / ``max_curvature_rate`` [1/m^2] / ``rate_max_deviation``
         [m]: see

@@ -1,11 +1,11 @@
 """Glue from a selected candidate to the solvers (steps 6-9 of the planner), in the Frenet frame of the route
 reference path (:mod:`gcpgp_opt.opt.route_frame`; station s [m] of the rear axle, lateral offset l [m], left +):
 
-1. **Path** (:meth:`Smoother.plan_path`, :mod:`gcpgp_opt.opt.path_plan`): the piecewise-jerk QP l(s) inside the
+1. **Path** (:meth:`PathPlanner.plan_path` in :mod:`gcpgp_opt.opt.path_plan`): the piecewise-jerk QP l(s) inside the
    lane corridor under curvature and steering-rate bounds. Failure -> the raw candidate path (counted).
-2. **Speed** (:meth:`Smoother.speed_bounds` / :meth:`Smoother.plan_speed`, :mod:`gcpgp_opt.opt.speed_plan`): the
-   piecewise-jerk QP s(t) under speed, curvature and station bounds (leads, crossing and merging objects, RED
-   connectors, the route end). Failure -> ruckig cruise / stop (counted).
+2. **Speed** (:meth:`SpeedPlanner.speed_bounds` / :meth:`SpeedPlanner.plan_speed` in
+   :mod:`gcpgp_opt.opt.speed_plan`): the piecewise-jerk QP s(t) under speed, curvature and station bounds (leads,
+   crossing and merging objects, RED connectors, the route end). Failure -> ruckig cruise / stop (counted).
 3. **Profile** (:meth:`Smoother.profile`, this module): ruckig tracks the QP knots (``track``) or, after a
    speed-QP failure, cruises / stops; a profile that overruns the ST upper bound is replaced by a stop before it.
    The profile lives in the **arc length** sigma of the planned path (:class:`ArcLength`, the Frenet metric
@@ -25,7 +25,6 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import math
-from collections.abc import Collection
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -153,38 +152,6 @@ class Smoother:
     def t(self) -> FloatArray:
         """(T,) [s] the output grid."""
         return self.speed.t
-
-    def plan_path(
-        self,
-        frame: RouteFrame,
-        s0: float,
-        init: tuple[float, float, float],
-        cand_s: FloatArray,
-        cand_l: FloatArray,
-        objects: ObjectsInFrame,
-        speed: float,
-    ) -> tuple[PathPlan, bool]:
-        """Step 6: :meth:`PathPlanner.plan_path`."""
-        return self.path.plan_path(frame, s0, init, cand_s, cand_l, objects, speed)
-
-    def speed_bounds(
-        self,
-        frame: RouteFrame,
-        path: PathPlan,
-        s0: float,
-        v0: float,
-        cand_s: FloatArray,
-        cand_v: FloatArray,
-        objects: ObjectsInFrame,
-        red_connectors: Collection[str],
-        arc: ArcLength | None = None,
-    ) -> SpeedPlan:
-        """Step 7, the bounds: :meth:`SpeedPlanner.speed_bounds`."""
-        return self.speed.speed_bounds(frame, path, s0, v0, cand_s, cand_v, objects, red_connectors, arc)
-
-    def plan_speed(self, plan: SpeedPlan, init: tuple[float, float], tail: bool = False) -> tuple[SpeedPlan, bool]:
-        """Step 7, the QP: :meth:`SpeedPlanner.plan_speed`."""
-        return self.speed.plan_speed(plan, init, tail)
 
     # -------------------------------------------------------------------------------------------- 3. profile
     def profile(

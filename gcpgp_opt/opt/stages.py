@@ -330,7 +330,7 @@ class SmoothingStage:
         cs, cl = frame.ref.project(np.stack([cands.x[j], cands.y[j]], axis=-1))
         cs = np.maximum.accumulate(cs)
         dl0 = float(np.tan(wrap_angle(f.pose[2] - frame.ref.interpolate(np.array([s0]))[2][0])))
-        path, fb_path = self.smoother.plan_path(frame, s0, (f.l0, dl0, 0.0), cs, cl, f.objects, init[0])
+        path, fb_path = self.smoother.path.plan_path(frame, s0, (f.l0, dl0, 0.0), cs, cl, f.objects, init[0])
         t1 = time.perf_counter()
         # arc length of the planned path: ruckig's profile (and so the executed plan's v, a, jerk) lives in it
         reach = max(
@@ -348,8 +348,9 @@ class SmoothingStage:
             cand_v = np.maximum(np.gradient(cs, cfg.dt_s), 0.0)
             f0 = float(arc.factor[0])
             init_st = (init[0] / f0, init[1] / f0)  # the QPs work in station rates ds/dt
-            bounds = self.smoother.speed_bounds(frame, path, s0, init_st[0], cs, cand_v, f.objects, f.red_lights, arc)
-            splan, fb_speed = self.smoother.plan_speed(bounds, init_st, tail=tail_s is not None)
+            speed = self.smoother.speed
+            bounds = speed.speed_bounds(frame, path, s0, init_st[0], cs, cand_v, f.objects, f.red_lights, arc)
+            splan, fb_speed = speed.plan_speed(bounds, init_st, tail=tail_s is not None)
             qp_result = splan.result
             reference = None
             if self.refine:
