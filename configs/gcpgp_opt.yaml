@@ -1,6 +1,7 @@
 # gcpgp-opt planner settings: GC-PGP candidates + rule-based proposals -> cost-based selector -> path QP -> speed QP
-# -> (CasADi) -> ruckig. Loaded into gcpgp_opt.opt.config.GCPGPOptConfig (unknown keys / bad ranges: one-line
-# ConfigError); every number has its unit in the comment. Override keys from the command line with
+# -> (CasADi) -> ruckig. Loaded into gcpgp_opt.opt.config.GCPGPOptConfig, whose field types declare the valid
+# ranges (unknown keys / wrong types / bad ranges: one-line ConfigError); every number has its unit in the
+# comment. Override keys from the command line with
 # `gcpgp-opt benchmark --planner-config gcpgp-opt=MY.yaml` or in Python with build_planner("gcpgp-opt", **{"a.b": v}).
 # How the shipped values were chosen and measured: results/README.md and CHANGELOG.md.
 horizon_s: 8.0               # [s] output horizon (nuPlan needs >= 8 s)

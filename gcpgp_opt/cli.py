@@ -3,13 +3,15 @@
 Each command module defines ``add_arguments(parser)`` and ``run(args) -> int``; modules are imported only
 when their command runs, so ``gcpgp-opt scenarios`` never imports torch.
 Errors the user can fix (missing file, malformed scenario, unknown planner) print one line to stderr and
-exit with status 2.
+exit with status 2. Ctrl-C that a command does not handle itself (while its modules load, for instance) prints
+one line and exits with status 130, never a traceback.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 from collections.abc import Sequence
 
@@ -29,8 +31,24 @@ from gcpgp_opt.errors import UserError  # noqa: E402  (re-exported: ``from gcpgp
 __all__ = ["COMMANDS", "UserError", "main"]
 
 
+def _interrupted(name: str, exc: KeyboardInterrupt, detail: str = "") -> int:
+    """One line for a Ctrl-C (or a stop signal raised as KeyboardInterrupt) that reached the top; 128 + signal."""
+    signum = int(getattr(exc, "signum", signal.SIGINT))
+    how = "interrupted" if signum == signal.SIGINT else f"terminated (signal {signum})"
+    print(f"gcpgp-opt{' ' + name if name else ''}: {how}{detail}", file=sys.stderr)
+    return 128 + signum
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command in ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        return _main(argv)
+    except KeyboardInterrupt as exc:  # while the command's module loads or parses its arguments
+        return _interrupted(argv[0] if argv and argv[0] in COMMANDS else "", exc, " while starting; nothing was done")
+
+
+def _main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="gcpgp-opt", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (_, help_text) in COMMANDS.items():
@@ -47,6 +65,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = cmd_parser.parse_args(argv[1:])
     try:
         return int(module.run(args) or 0)
+    except KeyboardInterrupt as exc:  # one the command did not handle itself
+        return _interrupted(name, exc)
     except UserError as exc:
         print(f"gcpgp-opt {name}: error: {exc}", file=sys.stderr)
         return 2

@@ -135,3 +135,146 @@ def test_code_defaults_are_the_shipped_yaml() -> None:
     """One source of truth: GCPGPOptConfig() is the planner configs/gcpgp_opt.yaml describes (the YAML documents
     and may override the code defaults, never silently differ from them)."""
     assert GCPGPOptConfig() == load_opt_config()
+
+
+def test_a_range_error_names_the_file_and_the_dotted_key(tmp_path: Path) -> None:
+    data = _shipped()
+    data["cost"]["weights"]["ttc"] = -1
+    p = _write(tmp_path, data)
+    with pytest.raises(ConfigError) as exc:
+        load_config(GCPGPOptConfig, p)
+    assert str(exc.value) == f"{p}: cost.weights.ttc: must be >= 0 (got -1)"
+
+
+def _bounded_fields() -> list[tuple[str, str, float, bool]]:
+    """(dotted key, bound kind, bound, is an element of a tuple) of every declarative range of the config."""
+    import dataclasses
+    import typing
+
+    import annotated_types as at
+
+    out: list[tuple[str, str, float, bool]] = []
+
+    def walk(cls: type, prefix: str) -> None:
+        hints = typing.get_type_hints(cls, include_extras=True)
+        for f in dataclasses.fields(cls):
+            tp, key = hints[f.name], prefix + f.name
+            if dataclasses.is_dataclass(tp):
+                walk(tp, key + ".")  # type: ignore[arg-type]
+                continue
+            element = typing.get_origin(typing.get_args(tp)[0] if typing.get_origin(tp) is typing.Annotated else tp)
+            if element is tuple:  # tuple[Annotated[float, ...], ...], maybe itself Annotated (min_length)
+                inner = typing.get_args(tp)[0] if typing.get_origin(tp) is typing.Annotated else tp
+                tp = typing.get_args(inner)[0]
+            for m in getattr(tp, "__metadata__", ()):
+                for kind in ("gt", "ge", "lt", "le"):
+                    for c in getattr(m, "metadata", [m]):
+                        if isinstance(c, getattr(at, kind.capitalize())):
+                            out.append((key, kind, float(getattr(c, kind)), element is tuple))
+
+    walk(GCPGPOptConfig, "")
+    return out
+
+
+BOUNDED = _bounded_fields()
+
+
+def test_the_declared_ranges_are_found() -> None:
+    keys = {k for k, *_ in BOUNDED}
+    assert len(keys) > 90 and {"cost.weights.ttc", "selector.rollout_steps", "candidates.speed_fractions"} <= keys
+
+
+@pytest.mark.parametrize(("key", "kind", "bound", "element"), BOUNDED, ids=[f"{k}-{o}" for k, o, *_ in BOUNDED])
+def test_both_sides_of_every_declared_range(key: str, kind: str, bound: float, element: bool) -> None:
+    """Just outside the range is a one-line error naming the key and the bound; the bound itself (inclusive) or
+    just inside it (exclusive) passes the field's own check (a check across fields may still refuse it)."""
+    default = _get(GCPGPOptConfig(), key)
+    is_int = type(default[0] if element else default) is int  # type: ignore[index]
+    step = 1 if is_int else 1e-6
+    sign = 1 if kind in ("gt", "ge") else -1  # the inside of the range lies on this side of the bound
+    bound_v = int(bound) if is_int else bound
+    inside = bound_v if kind in ("ge", "le") else bound_v + sign * step
+    outside = bound_v - sign * step if kind in ("ge", "le") else bound_v
+    wrap = (lambda v: [v]) if element else (lambda v: v)
+    shown = f"{key}[0]" if element else key
+    with pytest.raises(ConfigError) as exc:
+        load_opt_config(overrides={key: wrap(outside)})
+    op = {"gt": ">", "ge": ">=", "lt": "<", "le": "<="}[kind]
+    assert f"{shown}: must be {op} " in str(exc.value) and "\n" not in str(exc.value)
+    try:
+        load_opt_config(overrides={key: wrap(inside)})
+    except ConfigError as e:
+        assert f"{shown}: must be" not in str(e), str(e)
+
+
+def _get(cfg: object, key: str) -> object:
+    for part in key.split("."):
+        cfg = getattr(cfg, part)
+    return cfg
+
+
+def test_every_number_rejects_inf_and_nan() -> None:
+    import dataclasses
+    import math
+
+    def numbers(obj: object, prefix: str) -> list[str]:
+        out = []
+        for f in dataclasses.fields(obj):  # type: ignore[arg-type]
+            v = getattr(obj, f.name)
+            if dataclasses.is_dataclass(v):
+                out += numbers(v, f"{prefix}{f.name}.")
+            elif isinstance(v, float):
+                out.append(prefix + f.name)
+        return out
+
+    keys = numbers(GCPGPOptConfig(), "")
+    assert len(keys) > 100
+    for key in keys:
+        for bad in (math.inf, -math.inf, math.nan):
+            with pytest.raises(ConfigError, match=f"{key}: must be finite"):
+                load_opt_config(overrides={key: bad})
+
+
+def test_types_are_strict_in_files() -> None:
+    for key, value, match in [
+        ("predictor.enabled", 1, "predictor.enabled: expected true/false, got 1"),
+        ("predictor.enabled", "yes", "expected true/false"),
+        ("predictor.max_modes", 2.0, "predictor.max_modes: expected an integer, got 2.0"),
+        ("gates.collision_margin_m", "0.3", "expected a number, got '0.3'"),
+        ("candidates.lateral_offsets_m", 1.0, "candidates.lateral_offsets_m: expected a list"),
+        ("candidates.lateral_offsets_m", [], "expected at least 1 item"),
+        ("cost", 3, "cost: expected a mapping, got 3"),
+    ]:
+        with pytest.raises(ConfigError, match=match):
+            load_opt_config(overrides={key: value})
+    cfg = load_opt_config(overrides={"gates.collision_margin_m": 1, "candidates.lateral_offsets_m": [0, 1]})
+    assert type(cfg.gates.collision_margin_m) is float and cfg.candidates.lateral_offsets_m == (0.0, 1.0)
+
+
+def test_all_unknown_keys_of_a_section_are_named_in_one_line() -> None:
+    with pytest.raises(ConfigError, match=r"gates: unknown key\(s\) a, b$"):
+        load_opt_config(overrides={"gates.a": 1, "gates.b": 2})
+
+
+def test_constructing_a_section_validates_it() -> None:
+    from gcpgp_opt.opt.config import CostWeights, ForecastConfig, LimitsConfig, SelectorConfig
+
+    with pytest.raises(ValueError, match="ttc"):
+        CostWeights(ttc=-1.0)
+    with pytest.raises(ValueError, match="rollout_steps"):
+        SelectorConfig(rollout_steps=4)
+    with pytest.raises(ValueError, match="emergency_a_min_mps2"):
+        LimitsConfig(emergency_a_min_mps2=-3.0)  # across fields (__post_init__)
+    with pytest.raises(ValueError, match="must not all be 0"):
+        CostWeights(0, 0, 0, 0, 0, 0, 0)
+    with pytest.raises(ValueError, match="mode"):
+        ForecastConfig(mode="telepathy")  # type: ignore[arg-type]
+    assert CostWeights(ttc=0.0).ttc == 0.0 and SelectorConfig(rollout_steps=5).rollout_steps == 5
+
+
+def test_forecast_modes_are_the_config_choices() -> None:
+    import typing
+
+    from gcpgp_opt.planners.forecast import FORECAST_MODES, ForecastMode
+
+    assert typing.get_args(ForecastMode) == FORECAST_MODES == ("constant_velocity", "lane_following")

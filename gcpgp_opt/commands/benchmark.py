@@ -152,16 +152,24 @@ def sigterm_stops_the_run() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
+NOTHING_SAVED = "gcpgp-opt benchmark: {how} before the first scenario ran; nothing was saved"
+"""The line of a run stopped before its output was set up (``how``: ``interrupted`` for Ctrl-C)."""
+
+
 def run(args: argparse.Namespace) -> int:
-    from gcpgp_opt.benchmark.report import format_table, format_timings, summarize
-    from gcpgp_opt.benchmark.runner import (
-        BenchmarkConfig,
-        BenchmarkFailed,
-        BenchmarkInterrupted,
-        run_benchmark,
-        stopped_how,
-    )
-    from gcpgp_opt.errors import UserError
+    try:  # Ctrl-C while the benchmark's modules load (about a second): the same line as before the first scenario
+        from gcpgp_opt.benchmark.report import format_table, format_timings, summarize
+        from gcpgp_opt.benchmark.runner import (
+            BenchmarkConfig,
+            BenchmarkFailed,
+            BenchmarkInterrupted,
+            run_benchmark,
+            stopped_how,
+        )
+        from gcpgp_opt.errors import UserError
+    except KeyboardInterrupt:
+        print(NOTHING_SAVED.format(how="interrupted"), file=sys.stderr)
+        return 128 + signal.SIGINT
 
     planners = tuple(p.strip() for p in args.planners.split(",") if p.strip())
     try:
@@ -197,8 +205,7 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_WORKERS_LOST
     except KeyboardInterrupt as exc:  # before the run's output was set up
         signum = int(getattr(exc, "signum", signal.SIGINT))
-        print(f"gcpgp-opt benchmark: {stopped_how(signum)} before the first scenario ran; nothing was saved",
-              file=sys.stderr)  # fmt: skip
+        print(NOTHING_SAVED.format(how=stopped_how(signum)), file=sys.stderr)
         return 128 + signum
     summary, timings = summarize(run_)
     print(format_table(summary, timings))

@@ -1,9 +1,12 @@
 """Validated configuration of the gcpgp-opt planner (``configs/gcpgp_opt.yaml``).
 
-Every section is a frozen dataclass whose ``__post_init__`` checks ranges and cross-field consistency; the
-YAML is loaded with :func:`gcpgp_opt.config.load_config`, which turns unknown keys, wrong types and failed
-checks into a one-line :class:`~gcpgp_opt.config.ConfigError`. Units are in the field comments (and in the
-YAML). Limits come in three nested layers, checked against each other:
+Every section is a frozen (pydantic) dataclass: its field types declare what is valid (``Literal`` choices,
+ranges such as :data:`~gcpgp_opt.config.Positive`, no unknown keys, no ``.inf`` / NaN), and ``__post_init__``
+keeps only the checks across fields. Constructing a section validates it (``pydantic.ValidationError``, a
+``ValueError``); the YAML is loaded with :func:`gcpgp_opt.config.load_config`, which validates strictly and turns
+the first failure into a one-line :class:`~gcpgp_opt.config.ConfigError` naming the file and the dotted key.
+Units are in the field comments (and in the YAML). Limits come in three nested layers, checked against each
+other:
 
 * ``limits`` — the executed-plan limits that the per-step ``violations.*`` counters check (the contract);
 * ``ruckig`` — the jerk-limited profile is planned with these (must lie inside ``limits``);
@@ -14,30 +17,39 @@ YAML). Limits come in three nested layers, checked against each other:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import field, fields
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal, get_args
 
-from gcpgp_opt.config import CONFIG_DIR, config_from_dict, load_config
+from pydantic import Field
+from pydantic.dataclasses import dataclass
+
+from gcpgp_opt.config import (
+    CONFIG_DIR,
+    VALIDATION,
+    AtLeastOne,
+    Count,
+    Fraction,
+    Negative,
+    NonNegative,
+    OpenFraction,
+    Positive,
+    config_from_dict,
+    load_config,
+)
+from gcpgp_opt.planners.forecast import ForecastMode
 
 DEFAULT_CONFIG_PATH = CONFIG_DIR / "gcpgp_opt.yaml"
 
-
-def _positive(obj: object, *names: str) -> None:
-    for n in names:
-        v = getattr(obj, n)
-        if not (math.isfinite(v) and v > 0):
-            raise ValueError(f"{type(obj).__name__}.{n} must be positive and finite, got {v}")
-
-
-def _non_negative(obj: object, *names: str) -> None:
-    for n in names:
-        v = getattr(obj, n)
-        if not (math.isfinite(v) and v >= 0):
-            raise ValueError(f"{type(obj).__name__}.{n} must be >= 0 and finite, got {v}")
+Steps = Annotated[int, Field(ge=5, le=80)]
+"""[-] 0.1 s steps of a rollout / refinement (0.5 s to 8 s)."""
+MaxIter = Annotated[int, Field(ge=50)]
+"""[-] an OSQP iteration cap."""
+ProgressReference = Literal["best", "predictor"]
+"""Progress normalisers of :class:`CostConfig` (see :func:`gcpgp_opt.opt.cost.progress_cost`)."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=VALIDATION)
 class PredictorConfig:
     """GC-PGP proposals.
 
@@ -57,21 +69,13 @@ class PredictorConfig:
     enabled: bool = True
     variant: str = "gcpgp"
     checkpoint: str = ""
-    probability_floor: float = 1e-3
-    rule_based_probability: float = 0.1
-    max_modes: int = 6
+    probability_floor: Annotated[float, Field(gt=0, lt=1)] = 1e-3
+    rule_based_probability: OpenFraction = 0.1
+    max_modes: AtLeastOne = 6
     common_random_numbers: bool = True
 
-    def __post_init__(self) -> None:
-        if self.max_modes < 1:
-            raise ValueError("PredictorConfig.max_modes must be >= 1")
-        if not 0 < self.probability_floor < 1:
-            raise ValueError("PredictorConfig.probability_floor must be in (0, 1)")
-        if not 0 < self.rule_based_probability <= 1:
-            raise ValueError("PredictorConfig.rule_based_probability must be in (0, 1]")
 
-
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=VALIDATION)
 class ForecastConfig:
     """Object forecasts and red-light pseudo-objects (:func:`gcpgp_opt.planners.forecast.step_forecast`).
 
@@ -79,42 +83,22 @@ class ForecastConfig:
     :func:`~gcpgp_opt.planners.forecast.lane_following_forecast`) or ``constant_velocity`` (PDM-Closed's).
     """
 
-    mode: str = "lane_following"  # constant_velocity | lane_following
-    radius_m: float = 60.0  # [m] objects within this distance of the ego centre
-    max_vehicles: int = 50  # [-]
-    max_pedestrians: int = 25  # [-]
-    max_bicycles: int = 10  # [-]
-    max_static: int = 50  # [-]
-    red_light_depth_m: float = 2.0  # [m] length of the red-light box at a connector entry
-    lane_max_lateral_m: float = 1.5  # [m] lane match: distance from the centreline
-    lane_max_heading_rad: float = 0.6  # [rad] lane match: heading error
-    lane_min_speed_mps: float = 1.0  # [m/s] slower tracks keep the constant-velocity path
-    lane_yaw_window_s: float = 0.5  # [s] yaw-rate history that picks the successor at a split
-    lane_offset_decay_s: float = 2.0  # [s] lateral offset from the centreline decays over this
+    mode: ForecastMode = "lane_following"  # constant_velocity | lane_following
+    radius_m: Positive = 60.0  # [m] objects within this distance of the ego centre
+    max_vehicles: Count = 50  # [-]
+    max_pedestrians: Count = 25  # [-]
+    max_bicycles: Count = 10  # [-]
+    max_static: Count = 50  # [-]
+    red_light_depth_m: Positive = 2.0  # [m] length of the red-light box at a connector entry
+    lane_max_lateral_m: Positive = 1.5  # [m] lane match: distance from the centreline
+    lane_max_heading_rad: Positive = 0.6  # [rad] lane match: heading error
+    lane_min_speed_mps: NonNegative = 1.0  # [m/s] slower tracks keep the constant-velocity path
+    lane_yaw_window_s: Positive = 0.5  # [s] yaw-rate history that picks the successor at a split
+    lane_offset_decay_s: Positive = 2.0  # [s] lateral offset from the centreline decays over this
     lane_junctions_only: bool = False  # move only objects in junctions / on connectors / turning along their lane
-    lane_turning_yaw_rate_radps: float = 0.1  # [rad/s] yaw rate that counts as turning
-    accel_decay_s: float = 0.0  # [s] moving vehicles' current acceleration decays over this (0 = constant speed)
-    accel_window_s: float = 2.0  # [s] speed history whose least-squares slope is that acceleration
-
-    def __post_init__(self) -> None:
-        from gcpgp_opt.planners.forecast import FORECAST_MODES
-
-        if self.mode not in FORECAST_MODES:
-            raise ValueError(f"ForecastConfig.mode must be one of {FORECAST_MODES}, got {self.mode!r}")
-        _positive(
-            self,
-            "radius_m",
-            "red_light_depth_m",
-            "lane_max_lateral_m",
-            "lane_max_heading_rad",
-            "lane_yaw_window_s",
-            "lane_offset_decay_s",
-            "lane_turning_yaw_rate_radps",
-        )
-        _non_negative(self, "lane_min_speed_mps", "accel_decay_s")
-        _positive(self, "accel_window_s")
-        if min(self.max_vehicles, self.max_pedestrians, self.max_bicycles, self.max_static) < 0:
-            raise ValueError("ForecastConfig caps must be >= 0")
+    lane_turning_yaw_rate_radps: Positive = 0.1  # [rad/s] yaw rate that counts as turning
+    accel_decay_s: NonNegative = 0.0  # [s] moving vehicles' current acceleration decays over this (0 = constant speed)
+    accel_window_s: Positive = 2.0  # [s] speed history whose least-squares slope is that acceleration
 
     def step_kwargs(self) -> dict[str, Any]:
         """The keyword arguments of :func:`~gcpgp_opt.planners.forecast.step_forecast_tracked` these settings set
@@ -147,306 +131,216 @@ class ForecastConfig:
         )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=VALIDATION)
 class CandidateConfig:
     """Candidate set: predictor modes, previous plan, PDM proposals (offsets x IDM speeds), emergency stop."""
 
-    lateral_offsets_m: tuple[float, ...] = (-1.0, 0.0, 1.0)  # [m] centreline offsets (left +)
-    speed_fractions: tuple[float, ...] = (0.2, 0.4, 0.6, 0.8, 1.0)  # [-] IDM target speed / speed limit
-    default_speed_limit_mps: float = 15.0  # [m/s] when the lane has none
-    idm_min_gap_m: float = 1.0  # [m] s0
-    idm_headway_s: float = 1.5  # [s] T
-    idm_accel_max_mps2: float = 1.5  # [m/s^2]
-    idm_decel_max_mps2: float = 3.0  # [m/s^2]
-    idm_exponent: float = 10.0  # [-]
+    # [m] centreline offsets (left +), within +-3 m
+    lateral_offsets_m: Annotated[tuple[Annotated[float, Field(ge=-3.0, le=3.0)], ...], Field(min_length=1)] = (
+        -1.0,
+        0.0,
+        1.0,
+    )
+    # [-] IDM target speed / speed limit, in (0, 1.5]
+    speed_fractions: Annotated[tuple[Annotated[float, Field(gt=0, le=1.5)], ...], Field(min_length=1)] = (
+        0.2,
+        0.4,
+        0.6,
+        0.8,
+        1.0,
+    )
+    default_speed_limit_mps: Positive = 15.0  # [m/s] when the lane has none
+    idm_min_gap_m: Positive = 1.0  # [m] s0
+    idm_headway_s: Positive = 1.5  # [s] T
+    idm_accel_max_mps2: Positive = 1.5  # [m/s^2]
+    idm_decel_max_mps2: Positive = 3.0  # [m/s^2]
+    idm_exponent: Positive = 10.0  # [-]
     rule_based: bool = True  # add PDM's proposals (off: the learned-only ablation, gcpgp-opt-learned-only)
     previous_plan: bool = True  # add the previous executed plan, shifted to now
-    previous_blend_s: float = 2.0  # [s] the offset of the shifted plan to the current pose decays over this
-    emergency_decel_mps2: float = 3.5  # [m/s^2] emergency-stop candidate deceleration (positive)
-    window_roadblocks: int = 30  # [-] route centreline search window
-    path_step_m: float = 0.5  # [m] centreline vertex spacing
-
-    def __post_init__(self) -> None:
-        if not self.lateral_offsets_m or not self.speed_fractions:
-            raise ValueError("CandidateConfig needs at least one offset and one speed fraction")
-        if any(not 0 < f <= 1.5 for f in self.speed_fractions):
-            raise ValueError("CandidateConfig.speed_fractions must be in (0, 1.5]")
-        if any(abs(o) > 3.0 for o in self.lateral_offsets_m):
-            raise ValueError("CandidateConfig.lateral_offsets_m must be within +-3 m")
-        _positive(
-            self,
-            "default_speed_limit_mps",
-            "idm_min_gap_m",
-            "idm_headway_s",
-            "idm_accel_max_mps2",
-            "idm_decel_max_mps2",
-            "idm_exponent",
-            "previous_blend_s",
-            "emergency_decel_mps2",
-            "path_step_m",
-        )
-        if self.window_roadblocks < 1:
-            raise ValueError("CandidateConfig.window_roadblocks must be >= 1")
+    previous_blend_s: Positive = 2.0  # [s] the offset of the shifted plan to the current pose decays over this
+    emergency_decel_mps2: Positive = 3.5  # [m/s^2] emergency-stop candidate deceleration (positive)
+    window_roadblocks: AtLeastOne = 30  # [-] route centreline search window
+    path_step_m: Positive = 0.5  # [m] centreline vertex spacing
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=VALIDATION)
 class GateConfig:
     """Hard gates (multipliers of the score)."""
 
-    collision_margin_m: float = 0.3  # [m] the ego box is inflated by this on every side for the margin gate
-    margin_horizon_s: float = 3.0  # [s] the margin gate looks this far ahead
-    static_collision_score: float = 0.5  # [-] at-fault gate value of a hit on a static object (nuPlan)
-    direction_compliant_m: float = 2.0  # [m] wrong-way distance for gate 1
-    direction_partial_m: float = 6.0  # [m] wrong-way distance for gate 0.5
+    collision_margin_m: NonNegative = 0.3  # [m] the ego box is inflated by this on every side for the margin gate
+    margin_horizon_s: Positive = 3.0  # [s] the margin gate looks this far ahead
+    static_collision_score: Fraction = 0.5  # [-] at-fault gate value of a hit on a static object (nuPlan)
+    direction_compliant_m: Positive = 2.0  # [m] wrong-way distance for gate 1
+    direction_partial_m: float = 6.0  # [m] wrong-way distance for gate 0.5 (>= direction_compliant_m)
 
     def __post_init__(self) -> None:
-        _non_negative(self, "collision_margin_m")
-        _positive(self, "margin_horizon_s", "direction_compliant_m")
-        if not 0 <= self.static_collision_score <= 1:
-            raise ValueError("GateConfig.static_collision_score must be in [0, 1]")
         if self.direction_partial_m < self.direction_compliant_m:
             raise ValueError("GateConfig.direction_partial_m must be >= direction_compliant_m")
 
 
-PROGRESS_REFERENCES = ("best", "predictor")
-"""Progress normalisers of :class:`CostConfig` (see :func:`gcpgp_opt.opt.cost.progress_cost`)."""
+PROGRESS_REFERENCES: tuple[str, ...] = get_args(ProgressReference)
+"""The values of :data:`ProgressReference`."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=VALIDATION)
 class CostWeights:
     """Weights [-] of the soft terms (each term is a cost in [0, 1]; the score is gates x (1 - weighted mean))."""
 
-    progress: float = 5.0
-    ttc: float = 5.0
-    comfort: float = 0.5
-    speed_limit: float = 4.0
-    route_deviation: float = 1.0
-    mode_probability: float = 0.5
-    consistency: float = 0.5
+    progress: NonNegative = 5.0
+    ttc: NonNegative = 5.0
+    comfort: NonNegative = 0.5
+    speed_limit: NonNegative = 4.0
+    route_deviation: NonNegative = 1.0
+    mode_probability: NonNegative = 0.5
+    consistency: NonNegative = 0.5
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            _non_negative(self, f.name)
         if sum(getattr(self, f.name) for f in fields(self)) <= 0:
             raise ValueError("CostWeights must not all be 0")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=VALIDATION)
 class CostConfig:
     """Soft-term settings."""
 
     weights: CostWeights = field(default_factory=CostWeights)
-    ttc_shifts_s: tuple[float, ...] = (0.0, 0.3, 0.6, 0.9)  # [s] constant-velocity look-ahead of the TTC term
-    progress_min_m: float = 0.1  # [m] below this best progress every candidate gets full progress
-    speed_tolerance_mps: float = 2.23  # [m/s] overspeed normaliser (nuPlan)
-    route_deviation_scale_m: float = 2.0  # [m] mean |lateral offset| at which the term saturates
-    consistency_scale_m: float = 6.0  # [m] mean distance to the previous plan at which the term saturates
-    consistency_horizon_s: float = 8.0  # [s] compared part of the previous plan (time-weighted)
-    progress_reference: str = "predictor"  # "best": best gated progress; "predictor": expected progress of the modes
-    progress_reference_min_fraction: float = 0.9  # [-] the predictor reference is at least this x the best
-
-    def __post_init__(self) -> None:
-        _positive(self, "progress_min_m", "speed_tolerance_mps", "route_deviation_scale_m", "consistency_scale_m")
-        _positive(self, "consistency_horizon_s")
-        if self.progress_reference not in PROGRESS_REFERENCES:
-            raise ValueError(f"CostConfig.progress_reference must be one of {PROGRESS_REFERENCES}")
-        if not 0 < self.progress_reference_min_fraction <= 1:
-            raise ValueError("CostConfig.progress_reference_min_fraction must be in (0, 1]")
-        if any(s < 0 for s in self.ttc_shifts_s):
-            raise ValueError("CostConfig.ttc_shifts_s must be >= 0")
+    ttc_shifts_s: tuple[NonNegative, ...] = (0.0, 0.3, 0.6, 0.9)  # [s] constant-velocity look-ahead of the TTC term
+    progress_min_m: Positive = 0.1  # [m] below this best progress every candidate gets full progress
+    speed_tolerance_mps: Positive = 2.23  # [m/s] overspeed normaliser (nuPlan)
+    route_deviation_scale_m: Positive = 2.0  # [m] mean |lateral offset| at which the term saturates
+    consistency_scale_m: Positive = 6.0  # [m] mean distance to the previous plan at which the term saturates
+    consistency_horizon_s: Positive = 8.0  # [s] compared part of the previous plan (time-weighted)
+    # "best": best gated progress; "predictor": expected progress of the modes
+    progress_reference: ProgressReference = "predictor"
+    progress_reference_min_fraction: OpenFraction = 0.9  # [-] the predictor reference is at least this x the best
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=VALIDATION)
 class SelectorConfig:
     """Selection with hysteresis and emergency brake."""
 
-    rollout_steps: int = 40  # [-] candidates are simulated through the controller for this many 0.1 s steps
-    hysteresis: float = 0.02  # [-] another candidate replaces the previous plan only if it scores this much more
-    emergency_ttc_s: float = 2.0  # [s] brake when the selected candidate hits (at fault) within this ...
-    emergency_max_speed_mps: float = 5.0  # [m/s] ... and the ego is not faster than this (PDM)
+    rollout_steps: Steps = 40  # [-] candidates are simulated through the controller for this many 0.1 s steps
+    # [-] another candidate replaces the previous plan only if it scores this much more
+    hysteresis: Annotated[float, Field(ge=0, lt=1)] = 0.02
+    emergency_ttc_s: Positive = 2.0  # [s] brake when the selected candidate hits (at fault) within this ...
+    emergency_max_speed_mps: NonNegative = 5.0  # [m/s] ... and the ego is not faster than this (PDM)
     final_check: bool = True  # re-gate the smoothed plan on a controller rollout; else try the next candidate
-    max_retries: int = 2  # [-] next-best candidates tried when the smoothed plan fails the final check
-    final_check_horizon_s: float = 2.0  # [s] the final check's at-fault collisions count only this early
-
-    def __post_init__(self) -> None:
-        if not 5 <= self.rollout_steps <= 80:
-            raise ValueError("SelectorConfig.rollout_steps must be in [5, 80]")
-        if not 0 <= self.hysteresis < 1:
-            raise ValueError("SelectorConfig.hysteresis must be in [0, 1)")
-        _positive(self, "emergency_ttc_s")
-        _non_negative(self, "emergency_max_speed_mps")
-        if self.max_retries < 0:
-            raise ValueError("SelectorConfig.max_retries must be >= 0")
-        if not (math.isfinite(self.final_check_horizon_s) and self.final_check_horizon_s > 0):
-            raise ValueError("SelectorConfig.final_check_horizon_s must be > 0")
+    max_retries: Count = 2  # [-] next-best candidates tried when the smoothed plan fails the final check
+    final_check_horizon_s: Positive = 2.0  # [s] the final check's at-fault collisions count only this early
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=VALIDATION)
 class LimitsConfig:
     """Executed-plan limits: the ``violations.*`` counters check every returned trajectory against these."""
 
-    v_max_mps: float = 25.0  # [m/s]
-    a_max_mps2: float = 2.0  # [m/s^2] longitudinal acceleration (nuPlan comfort: 2.40)
-    a_min_mps2: float = -4.0  # [m/s^2] longitudinal deceleration (nuPlan comfort: -4.05)
-    j_max_mps3: float = 4.0  # [m/s^3] |longitudinal jerk| (nuPlan comfort: 4.13)
-    lat_accel_max_mps2: float = 4.0  # [m/s^2] |v^2 kappa| (nuPlan comfort: 4.89)
-    curvature_max_1pm: float = 0.3  # [1/m] |kappa| of the executed path
-    tolerance: float = 1e-3  # [-] relative slack of the checks (floating point)
+    v_max_mps: Positive = 25.0  # [m/s]
+    a_max_mps2: Positive = 2.0  # [m/s^2] longitudinal acceleration (nuPlan comfort: 2.40)
+    a_min_mps2: Negative = -4.0  # [m/s^2] longitudinal deceleration (nuPlan comfort: -4.05)
+    j_max_mps3: Positive = 4.0  # [m/s^3] |longitudinal jerk| (nuPlan comfort: 4.13)
+    lat_accel_max_mps2: Positive = 4.0  # [m/s^2] |v^2 kappa| (nuPlan comfort: 4.89)
+    curvature_max_1pm: Positive = 0.3  # [1/m] |kappa| of the executed path
+    tolerance: NonNegative = 1e-3  # [-] relative slack of the checks (floating point)
     emergency_a_min_mps2: float = -6.0  # [m/s^2] deceleration of an emergency stop (<= a_min_mps2)
-    emergency_j_max_mps3: float = 10.0  # [m/s^3] |jerk| of an emergency stop (>= j_max_mps3)
+    emergency_j_max_mps3: Positive = 10.0  # [m/s^3] |jerk| of an emergency stop (>= j_max_mps3)
 
     def __post_init__(self) -> None:
-        _positive(
-            self,
-            "v_max_mps",
-            "a_max_mps2",
-            "j_max_mps3",
-            "lat_accel_max_mps2",
-            "curvature_max_1pm",
-            "emergency_j_max_mps3",
-        )
-        if not (math.isfinite(self.a_min_mps2) and self.a_min_mps2 < 0):
-            raise ValueError("LimitsConfig.a_min_mps2 must be negative")
-        if not (math.isfinite(self.emergency_a_min_mps2) and self.emergency_a_min_mps2 <= self.a_min_mps2):
+        if self.emergency_a_min_mps2 > self.a_min_mps2:
             raise ValueError("LimitsConfig.emergency_a_min_mps2 must be <= a_min_mps2")
         if self.emergency_j_max_mps3 < self.j_max_mps3:
             raise ValueError("LimitsConfig.emergency_j_max_mps3 must be >= j_max_mps3")
-        _non_negative(self, "tolerance")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=VALIDATION)
 class PathQPConfig:
     """Lateral piecewise-jerk QP l(s) along the route reference path."""
 
     enabled: bool = True
-    n_knots: int = 41  # [-]
-    ds_options_m: tuple[float, ...] = (0.5, 1.0, 2.0, 3.0)  # [m] knot spacings (one persistent QP each)
-    clearance_m: float = 0.2  # [m] corridor = lane area minus half ego width minus this
-    static_speed_mps: float = 0.5  # [m/s] slower objects are static obstacles of the corridor
-    max_steer_rad: float = 0.6  # [rad] road-wheel angle -> curvature limit tan(d)/L
-    max_steer_rate_radps: float = 0.5  # [rad/s] road-wheel rate -> |l'''| limit
-    dl_max: float = 1.0  # [-] |dl/ds|
-    lateral_blend_s: float = 2.5  # [s] the candidate's offset is approached from the ego's over this time ...
-    lateral_blend_min_m: float = 8.0  # [m] ... or at least this distance (smoothstep)
-    lat_accel_max_mps2: float = 3.0  # [m/s^2] path curvature <= this / v^2 at the planned speed ...
-    kappa_margin_1pm: float = 0.01  # [1/m] ... but never below |reference curvature| + this (roads stay drivable)
-    reference_curvature_fraction: float = 0.9  # [-] route reference curving more than this x tan(max_steer)/L
+    n_knots: Annotated[int, Field(ge=5)] = 41  # [-]
+    # [m] knot spacings (one persistent QP each), increasing
+    ds_options_m: Annotated[tuple[Positive, ...], Field(min_length=1)] = (0.5, 1.0, 2.0, 3.0)
+    clearance_m: NonNegative = 0.2  # [m] corridor = lane area minus half ego width minus this
+    static_speed_mps: NonNegative = 0.5  # [m/s] slower objects are static obstacles of the corridor
+    max_steer_rad: Annotated[float, Field(gt=0, lt=1.2)] = 0.6  # [rad] road-wheel angle -> curvature limit tan(d)/L
+    max_steer_rate_radps: Positive = 0.5  # [rad/s] road-wheel rate -> |l'''| limit
+    dl_max: Positive = 1.0  # [-] |dl/ds|
+    lateral_blend_s: NonNegative = 2.5  # [s] the candidate's offset is approached from the ego's over this time ...
+    lateral_blend_min_m: Positive = 8.0  # [m] ... or at least this distance (smoothstep)
+    lat_accel_max_mps2: Positive = 3.0  # [m/s^2] path curvature <= this / v^2 at the planned speed ...
+    kappa_margin_1pm: NonNegative = 0.01  # [1/m] ... but never below |reference curvature| + this (roads stay drivable)
+    reference_curvature_fraction: Fraction = 0.9  # [-] route reference curving more than this x tan(max_steer)/L
     # anywhere is refitted by a smoothing spline (0 = never; recorded maps have kinked lanelet joins)
-    reference_max_deviation_m: float = 0.5  # [m] ... that moves no centreline vertex farther than this
-    reference_max_curvature_rate_1pm2: float = 0.01  # [1/m^2] ... or whose |dkappa/ds| exceeds this (a kinked join: a
-    # curvature spike a metre long the path QP's knots cannot see; 0 = no rate bound) ...
-    reference_rate_max_deviation_m: float = 0.05  # [m] ... a rate-only refit then moves no vertex farther than this
-    w_l: float = 1.0
-    w_dl: float = 20.0
-    w_ddl: float = 1000.0
-    w_dddl: float = 50000.0
-    w_ref: float = 100.0
-    osqp_max_iter: int = 2000  # [-] ADMM iteration cap per solve (a non-converged solve is a fallback)
-    max_violation: float = 1e-2  # [row units] accept INACCURATE solutions up to this violation
+    reference_max_deviation_m: Positive = 0.5  # [m] ... that moves no centreline vertex farther than this
+    reference_max_curvature_rate_1pm2: NonNegative = 0.01  # [1/m^2] ... or whose |dkappa/ds| exceeds this (a kinked
+    # join: a curvature spike a metre long the path QP's knots cannot see; 0 = no rate bound) ...
+    reference_rate_max_deviation_m: Positive = 0.05  # [m] ... a rate-only refit then moves no vertex farther than this
+    w_l: NonNegative = 1.0
+    w_dl: NonNegative = 20.0
+    w_ddl: NonNegative = 1000.0
+    w_dddl: NonNegative = 50000.0
+    w_ref: NonNegative = 100.0
+    osqp_max_iter: MaxIter = 2000  # [-] ADMM iteration cap per solve (a non-converged solve is a fallback)
+    max_violation: Positive = 1e-2  # [row units] accept INACCURATE solutions up to this violation
 
     def __post_init__(self) -> None:
-        if self.osqp_max_iter < 50:
-            raise ValueError(f"{type(self).__name__}.osqp_max_iter must be >= 50")
-        if self.n_knots < 5:
-            raise ValueError("PathQPConfig.n_knots must be >= 5")
-        if not self.ds_options_m or any(not d > 0 for d in self.ds_options_m):
-            raise ValueError("PathQPConfig.ds_options_m must be positive")
         if list(self.ds_options_m) != sorted(self.ds_options_m):
             raise ValueError("PathQPConfig.ds_options_m must be increasing")
-        _positive(
-            self,
-            "max_steer_rad",
-            "max_steer_rate_radps",
-            "dl_max",
-            "max_violation",
-            "lateral_blend_min_m",
-            "lat_accel_max_mps2",
-        )
-        _non_negative(self, "lateral_blend_s", "kappa_margin_1pm")
-        if not 0.0 <= self.reference_curvature_fraction <= 1.0:
-            raise ValueError("PathQPConfig.reference_curvature_fraction must be in [0, 1]")
-        _positive(self, "reference_max_deviation_m")
-        _non_negative(self, "reference_max_curvature_rate_1pm2")
-        _positive(self, "reference_rate_max_deviation_m")
-        _non_negative(self, "clearance_m", "static_speed_mps", "w_l", "w_dl", "w_ddl", "w_dddl", "w_ref")
-        if self.max_steer_rad >= 1.2:
-            raise ValueError("PathQPConfig.max_steer_rad must be < 1.2 rad")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=VALIDATION)
 class SpeedQPConfig:
     """Longitudinal piecewise-jerk QP s(t) (81 knots at 0.1 s over the 8 s horizon)."""
 
     enabled: bool = True
-    w_s: float = 0.5
-    w_v: float = 10.0
-    w_a: float = 1.0
-    w_j: float = 3.0
-    a_min_mps2: float = -3.0  # [m/s^2]
-    a_max_mps2: float = 1.2  # [m/s^2] (the centre adds d (w^2 + alpha) in turns; nuPlan bound 2.40)
-    j_max_mps3: float = 3.0  # [m/s^3] symmetric
-    a_lat_max_mps2: float = 3.0  # [m/s^2] curvature speed limit sqrt(a_lat / |kappa|)
-    v_curve_min_mps: float = 2.0  # [m/s] floor of the curvature limit
-    yaw_rate_max_radps: float = 0.7  # [rad/s] curve speed limit omega / |kappa| (the centre adds d omega^2 in turns)
-    centre_accel_max_mps2: float = 1.8  # [m/s^2] a_max is lowered so that a + d (omega^2 + alpha) stays below this
-    standstill_gap_m: float = 1.0  # [m] bumper gap to a stopped lead
-    time_gap_s: float = 1.0  # [s] extra gap per lead speed
-    gap_recovery_s: float = 4.0  # [s] a lead closer than the gap: its current gap opens to the full one over this
-    stop_margin_m: float = 1.0  # [m] stop this far before a red-light stop line / path end
-    route_end_decel_mps2: float = 2.0  # [m/s^2] the stop before the route end is planned once it needs this
+    w_s: NonNegative = 0.5
+    w_v: NonNegative = 10.0
+    w_a: NonNegative = 1.0
+    w_j: NonNegative = 3.0
+    a_min_mps2: Negative = -3.0  # [m/s^2]
+    a_max_mps2: Positive = 1.2  # [m/s^2] (the centre adds d (w^2 + alpha) in turns; nuPlan bound 2.40)
+    j_max_mps3: Positive = 3.0  # [m/s^3] symmetric
+    a_lat_max_mps2: Positive = 3.0  # [m/s^2] curvature speed limit sqrt(a_lat / |kappa|)
+    v_curve_min_mps: Positive = 2.0  # [m/s] floor of the curvature limit
+    yaw_rate_max_radps: Positive = 0.7  # [rad/s] curve speed limit omega / |kappa| (the centre adds d omega^2 in turns)
+    centre_accel_max_mps2: Positive = 1.8  # [m/s^2] a_max is lowered so that a + d (omega^2 + alpha) stays below this
+    standstill_gap_m: NonNegative = 1.0  # [m] bumper gap to a stopped lead
+    time_gap_s: NonNegative = 1.0  # [s] extra gap per lead speed
+    gap_recovery_s: NonNegative = 4.0  # [s] a lead closer than the gap: its current gap opens to the full one over this
+    stop_margin_m: NonNegative = 1.0  # [m] stop this far before a red-light stop line / path end
+    route_end_decel_mps2: NonNegative = 2.0  # [m/s^2] the stop before the route end is planned once it needs this
     # deceleration (v^2 / 2a + v a / j); until then the road is taken to go on (0 = planned at any distance)
-    crossing_margin_m: float = 2.0  # [m] yield this far before a crossing agent's occupied stretch
-    crossing_time_buffer_s: float = 0.5  # [s] the crossing window is widened by this
-    crossing_horizon_s: float = 4.0  # [s] only crossings that start within this are yielded to
-    corridor_margin_m: float = 0.0  # [m] objects this close laterally to the path count as on it
-    soft_stop_weight: float = 1000.0  # [1/m] L1 slack weight of the station upper bound (0 = hard bound)
-    osqp_max_iter: int = 4000  # [-] ADMM iteration cap per solve (a non-converged solve is a fallback)
-    max_violation: float = 1e-2  # [row units] accept INACCURATE solutions up to this violation
-
-    def __post_init__(self) -> None:
-        if self.osqp_max_iter < 50:
-            raise ValueError(f"{type(self).__name__}.osqp_max_iter must be >= 50")
-        _non_negative(self, "w_s", "w_v", "w_a", "w_j", "corridor_margin_m", "soft_stop_weight")
-        if not (self.a_min_mps2 < 0 < self.a_max_mps2):
-            raise ValueError("SpeedQPConfig needs a_min_mps2 < 0 < a_max_mps2")
-        _positive(self, "j_max_mps3", "a_lat_max_mps2", "v_curve_min_mps", "max_violation", "yaw_rate_max_radps")
-        _positive(self, "centre_accel_max_mps2")
-        _non_negative(self, "standstill_gap_m", "time_gap_s", "gap_recovery_s", "stop_margin_m", "crossing_margin_m")
-        _non_negative(self, "route_end_decel_mps2")
-        _non_negative(self, "crossing_time_buffer_s", "crossing_horizon_s")
+    crossing_margin_m: NonNegative = 2.0  # [m] yield this far before a crossing agent's occupied stretch
+    crossing_time_buffer_s: NonNegative = 0.5  # [s] the crossing window is widened by this
+    crossing_horizon_s: NonNegative = 4.0  # [s] only crossings that start within this are yielded to
+    corridor_margin_m: NonNegative = 0.0  # [m] objects this close laterally to the path count as on it
+    soft_stop_weight: NonNegative = 1000.0  # [1/m] L1 slack weight of the station upper bound (0 = hard bound)
+    osqp_max_iter: MaxIter = 4000  # [-] ADMM iteration cap per solve (a non-converged solve is a fallback)
+    max_violation: Positive = 1e-2  # [row units] accept INACCURATE solutions up to this violation
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=VALIDATION)
 class RuckigConfig:
     """Executed jerk-limited profile (ruckig) through the speed QP's knots."""
 
-    knot_times_s: tuple[float, ...] = (1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0)  # [s]
-    limit_slack: float = 0.1  # [-] ruckig limits = QP limits x (1 + slack), capped by ``limits``
-    st_tolerance_m: float = 0.5  # [m] allowed excess of the profile over the ST upper bound
+    # [s] strictly increasing
+    knot_times_s: Annotated[tuple[Positive, ...], Field(min_length=1)] = (1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0)
+    limit_slack: NonNegative = 0.1  # [-] ruckig limits = QP limits x (1 + slack), capped by ``limits``
+    st_tolerance_m: NonNegative = 0.5  # [m] allowed excess of the profile over the ST upper bound
 
     def __post_init__(self) -> None:
-        if not self.knot_times_s or any(t <= 0 for t in self.knot_times_s):
-            raise ValueError("RuckigConfig.knot_times_s must be positive")
         if list(self.knot_times_s) != sorted(set(self.knot_times_s)):
             raise ValueError("RuckigConfig.knot_times_s must be strictly increasing")
-        _non_negative(self, "limit_slack", "st_tolerance_m")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=VALIDATION)
 class CasadiConfig:
     """Optional CasADi kinematic-bicycle refinement (``solvers.casadi_refine``)."""
 
     enabled: bool = False
-    max_cpu_time_s: float = 0.03  # [s] solver time cap
-    horizon_steps: int = 40  # [-] refined samples (0.1 s each)
-
-    def __post_init__(self) -> None:
-        _positive(self, "max_cpu_time_s")
-        if not 5 <= self.horizon_steps <= 80:
-            raise ValueError("CasadiConfig.horizon_steps must be in [5, 80]")
+    max_cpu_time_s: Positive = 0.03  # [s] solver time cap
+    horizon_steps: Steps = 40  # [-] refined samples (0.1 s each)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=VALIDATION)
 class TailConfig:
     """Learned long-horizon tail of the plan (PDM-Hybrid's split of short-term execution and long-term forecast).
 
@@ -464,59 +358,45 @@ class TailConfig:
     """
 
     enabled: bool = True
-    start_s: float = 3.0  # [s] the tail's reference starts here ...
-    ramp_s: float = 1.0  # [s] ... and takes over fully after this (smoothstep on the stations)
-    progress_reference_min_fraction: float = 0.5  # [-] the second selection's progress floor x the best
-    previous_weight: float = 0.9  # [-] weight of the previous step's tail in a first-order filter of the mode-mean
-    # tail's speed (re-drawn modes are noisy step to step); 0 = none
-    station_weight: float = 5.0  # [1/m^2] station-tracking weight of the speed QP from start_s on (smoothstep
+    start_s: Positive = 3.0  # [s] the tail's reference starts here ...
+    ramp_s: Positive = 1.0  # [s] ... and takes over fully after this (smoothstep on the stations)
+    progress_reference_min_fraction: OpenFraction = 0.5  # [-] the second selection's progress floor x the best
+    # [-] weight of the previous step's tail in a first-order filter of the mode-mean tail's speed (re-drawn modes
+    # are noisy step to step); 0 = none
+    previous_weight: Annotated[float, Field(ge=0, lt=1)] = 0.9
+    station_weight: NonNegative = 5.0  # [1/m^2] station-tracking weight of the speed QP from start_s on (smoothstep
     # over ramp_s; a second persistent QP): the plan ends where the tail ends even when the driven part changes;
     # 0 = speed_qp.w_s throughout (one QP)
 
-    def __post_init__(self) -> None:
-        _positive(self, "start_s", "ramp_s")
-        if not 0.0 <= self.previous_weight < 1.0:
-            raise ValueError("TailConfig.previous_weight must be in [0, 1)")
-        _non_negative(self, "station_weight")
-        if not 0 < self.progress_reference_min_fraction <= 1:
-            raise ValueError("TailConfig.progress_reference_min_fraction must be in (0, 1]")
 
-
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=VALIDATION)
 class InitialStateConfig:
     """Autoware's initial-state rule: start from the previous driven plan (the selection's, without the tail) unless
     it deviates from the measurement."""
 
-    replan_velocity_deviation_mps: float = 0.5  # [m/s]
-    replan_position_deviation_m: float = 1.5  # [m]
-
-    def __post_init__(self) -> None:
-        _positive(self, "replan_velocity_deviation_mps", "replan_position_deviation_m")
+    replan_velocity_deviation_mps: Positive = 0.5  # [m/s]
+    replan_position_deviation_m: Positive = 1.5  # [m]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=VALIDATION)
 class SafetyConfig:
     """Safety gates on the returned plan (after smoothing): a plan that heads against the route or breaks the
     dynamic limits by far is replaced by a straight braking trajectory (``fallback.safety_heading`` /
     ``fallback.safety_limits``, with ``fallback.emergency_stop``)."""
 
-    max_heading_error_rad: float = 1.5708  # [rad] mean |plan heading - route heading| over the moving samples
-    limit_factor: float = 1.5  # [-] the plan's speed / lateral acceleration / curvature above this x ``limits``
-
-    def __post_init__(self) -> None:
-        if not 0.0 < self.max_heading_error_rad <= math.pi:
-            raise ValueError("SafetyConfig.max_heading_error_rad must be in (0, pi]")
-        if not (math.isfinite(self.limit_factor) and self.limit_factor >= 1.0):
-            raise ValueError("SafetyConfig.limit_factor must be >= 1")
+    # [rad] mean |plan heading - route heading| over the moving samples, in (0, pi]
+    max_heading_error_rad: Annotated[float, Field(gt=0, le=math.pi)] = 1.5708
+    # [-] the plan's speed / lateral acceleration / curvature above this x ``limits``
+    limit_factor: Annotated[float, Field(ge=1)] = 1.5
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=VALIDATION)
 class GCPGPOptConfig:
     """The whole planner configuration."""
 
-    horizon_s: float = 8.0  # [s] output horizon
-    dt_s: float = 0.1  # [s] output step
-    reference_ds_m: float = 0.5  # [m] reference-path resampling
+    horizon_s: float = 8.0  # [s] output horizon (>= 8 s, a multiple of dt_s)
+    dt_s: Annotated[float, Field(gt=0, le=0.5)] = 0.1  # [s] output step
+    reference_ds_m: Positive = 0.5  # [m] reference-path resampling
     predictor: PredictorConfig = field(default_factory=PredictorConfig)
     forecast: ForecastConfig = field(default_factory=ForecastConfig)
     candidates: CandidateConfig = field(default_factory=CandidateConfig)
@@ -535,12 +415,9 @@ class GCPGPOptConfig:
     def __post_init__(self) -> None:
         if self.horizon_s < 8.0 - 1e-9:
             raise ValueError("GCPGPOptConfig.horizon_s must be >= 8 s (nuPlan rule)")
-        if not 0 < self.dt_s <= 0.5:
-            raise ValueError("GCPGPOptConfig.dt_s must be in (0, 0.5]")
         n = self.horizon_s / self.dt_s
         if abs(n - round(n)) > 1e-6:
             raise ValueError("GCPGPOptConfig.horizon_s must be a multiple of dt_s")
-        _positive(self, "reference_ds_m")
         if self.ruckig.knot_times_s[-1] > self.horizon_s + 1e-9:
             raise ValueError("ruckig.knot_times_s must lie within the horizon")
         if self.tail.start_s + self.tail.ramp_s > self.horizon_s + 1e-9:

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Literal, get_args
 
 import numpy as np
 import numpy.typing as npt
@@ -35,7 +36,9 @@ from gcpgp_opt.maps.lane_graph import LaneGraph
 from gcpgp_opt.metrics.boxes import box_corners
 from gcpgp_opt.types import AgentTracks, AgentType, BoolArray, FloatArray, IntArray, wrap_angle
 
-FORECAST_MODES = ("constant_velocity", "lane_following")
+ForecastMode = Literal["constant_velocity", "lane_following"]
+"""Object forecast modes (``forecast.mode`` of the gcpgp-opt config)."""
+FORECAST_MODES: tuple[str, ...] = get_args(ForecastMode)
 """Names accepted by :func:`step_forecast` ``mode``."""
 
 RED_LIGHT_TRACK_ID_BASE = -1_000_000
