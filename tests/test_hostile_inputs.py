@@ -584,6 +584,55 @@ def test_sigint_to_the_process_group_stops_a_pool_run(tmp_path: Path) -> None:
     assert len(lines) == 1 and f"{len(results.read_text().splitlines())} of 8 scenarios saved" in lines[0], err
 
 
+_CTRL_C_WHILE_IMPORTING = """
+import os, signal, sys
+
+MODULE = sys.argv.pop(1)
+
+class CtrlC:  # a real SIGINT, sent by the process to itself when MODULE starts to load
+    def find_spec(self, name, path=None, target=None):
+        if name == MODULE:
+            sys.meta_path.remove(self)
+            os.kill(os.getpid(), signal.SIGINT)
+        return None
+
+sys.meta_path.insert(0, CtrlC())
+from gcpgp_opt.cli import main  # what the gcpgp-opt entry point runs
+
+sys.exit(main())
+"""
+
+_BEFORE_THE_FIRST_SCENARIO = "gcpgp-opt benchmark: interrupted before the first scenario ran; nothing was saved"
+
+
+@pytest.mark.parametrize(
+    ("module", "line"),
+    [
+        ("gcpgp_opt.commands.benchmark", "gcpgp-opt benchmark: interrupted while starting; nothing was done"),
+        ("gcpgp_opt.benchmark.runner", _BEFORE_THE_FIRST_SCENARIO),
+        ("numpy", _BEFORE_THE_FIRST_SCENARIO),
+        ("shapely", _BEFORE_THE_FIRST_SCENARIO),
+    ],
+)
+def test_sigint_while_the_modules_load_is_one_line(tmp_path: Path, module: str, line: str) -> None:
+    """Ctrl-C in the first second of ``gcpgp-opt benchmark`` (its imports) ends it as a Ctrl-C later does: one
+    line, exit 130, no traceback, nothing written."""
+    out = tmp_path / "out"
+    env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
+    argv = _bench(out, num=1)
+    proc = subprocess.run(
+        [sys.executable, "-c", _CTRL_C_WHILE_IMPORTING, module, *argv],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=180,
+        preexec_fn=_ctrl_c_as_in_a_terminal,
+    )
+    assert proc.returncode == 130, proc.stderr
+    assert [ln for ln in proc.stderr.splitlines() if ln.strip()] == [line], proc.stderr
+    assert not out.exists()
+
+
 def _start_bench(argv: list[str], stderr: int = subprocess.PIPE) -> subprocess.Popen[str]:
     """``gcpgp-opt`` with ``argv`` in a process group of its own."""
     env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
