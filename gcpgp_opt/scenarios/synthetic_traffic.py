@@ -932,11 +932,10 @@ def _simulate(
             occ_pos = np.concatenate([loc_r, loc_f - length]).reshape(2, n).T
             ol, op = occ_lane.ravel(), occ_pos.ravel()
             occ_j, not_self, half_l = occ_j2, not_self2, half_l2
-        gapL, vL = _leaders_fast(paths.lane_off, pid, ol, op, occ_j, not_self, half_l, front, center, rows, v)
+        occ = _Occupancy(ol, op, occ_j, not_self, half_l)
+        gapL, vL = _leaders_fast(paths.lane_off, pid, occ, front, center, rows, v)
         if any_lc:
-            gap2, v2 = _leaders_fast(
-                paths.lane_off, sp, ol, op, occ_j, not_self, half_l, front + src_shift, center + src_shift, rows, v
-            )
+            gap2, v2 = _leaders_fast(paths.lane_off, sp, occ, front + src_shift, center + src_shift, rows, v)
             gap2 = np.where(in_lc, gap2, np.inf)
             use2 = gap2 < gapL
             gapL = np.where(use2, gap2, gapL)
@@ -1323,14 +1322,22 @@ def _pose(
     return x, y, h + np.arctan(ddds), d, ddds
 
 
+@dataclass(frozen=True)
+class _Occupancy:
+    """The M occupancy points of one step that :func:`_leaders_fast` searches (rear / front of every vehicle,
+    and of its source lane during a lane change)."""
+
+    lane: np.ndarray  # (M,) lane index of each point
+    pos: np.ndarray  # (M,) [m] rear position of the occupying vehicle in that lane
+    vehicle: np.ndarray  # (M,) the vehicle of each point
+    not_self: np.ndarray  # (N, M) bool: ``vehicle != row``
+    half_l: np.ndarray  # (1, M) [m] half length of ``vehicle``
+
+
 def _leaders_fast(
     lane_off: np.ndarray,
     pid: np.ndarray,
-    ol: np.ndarray,
-    op: np.ndarray,
-    occ_j: np.ndarray,
-    not_self: np.ndarray,
-    half_l: np.ndarray,
+    occ: _Occupancy,
     front: np.ndarray,
     center: np.ndarray,
     rows: np.ndarray,
@@ -1339,16 +1346,15 @@ def _leaders_fast(
     """Gap [m] and speed of the nearest vehicle ahead on each vehicle's path (lane-based occupancy).
 
     ``lane_off`` (n_paths, n_lanes + 1): lane start offsets on every path (NaN: lane not on the path);
-    ``pid`` (N,) the followers' paths; ``ol``/``op`` (M,) occupancy lanes and rear positions in those lanes
-    of vehicle ``occ_j`` (M,); ``not_self`` (N, M) = ``occ_j != row``; ``half_l`` (1, M) half lengths of
-    ``occ_j``. A point on a lane that is not on the follower's path is NaN and never ahead.
+    ``pid`` (N,) the followers' paths; ``occ`` the occupancy points. A point on a lane that is not on the
+    follower's path is NaN and never ahead.
     """
-    pos = lane_off[pid[:, None], ol[None, :]] + op[None, :]  # (N, M) rear of j in i's path coordinates
-    ok = not_self & (pos + half_l > center[:, None])
+    pos = lane_off[pid[:, None], occ.lane[None, :]] + occ.pos[None, :]  # (N, M) rear of j in i's path coordinates
+    ok = occ.not_self & (pos + occ.half_l > center[:, None])
     gap = np.where(ok, pos - front[:, None], np.inf)
     jm = np.argmin(gap, axis=1)
     g = gap[rows, jm]
-    return g, np.where(np.isfinite(g), v[occ_j[jm]], 0.0)
+    return g, np.where(np.isfinite(g), v[occ.vehicle[jm]], 0.0)
 
 
 def _side(g: LaneGraph, dst: tuple[str, ...], lane_idx: int) -> float:
