@@ -268,6 +268,41 @@ def test_batched_equals_per_element_and_step() -> None:
     assert shared.x.shape == (4, 6) and np.all(shared.x[:, 0] == init.x[0])
 
 
+def test_rollout_equals_the_step_by_step_loop_exactly() -> None:
+    """simulate_batch (all control times interpolated at once, bare-array steps) gives bit for bit the states
+    of the plain loop of track_with_profiles + propagate, with a start that is not on the reference grid."""
+    rng = np.random.default_rng(11)
+    refs = [_random_reference(rng, 81) for _ in range(7)]
+    t = refs[0][0] + 0.037
+    rx, ry, rh = (np.stack([r[k] for r in refs]) for k in (1, 2, 3))
+    init = BicycleState.from_arrays(
+        x=rx[:, 0] + 0.4,
+        y=ry[:, 0] - 0.2,
+        heading=rh[:, 0] + 0.05,
+        velocity=rng.uniform(0.0, 12.0, 7),
+        acceleration=0.5,
+        steering_angle=0.02,
+    )
+    ctrl = TwoStageController()
+    roll = ctrl.simulate_batch(init, t, rx, ry, rh, 40, 0.1)
+    profiles = ctrl.tracker.fit_reference(t, rx, ry, rh)
+    s = init
+    for i in range(40):
+        accel, rate = ctrl.tracker.track_with_profiles(s, profiles, float(t[0]) + i * 0.1)
+        s = ctrl.bicycle.propagate(s, accel, rate, 0.1)
+        for f in ("x", "y", "heading", "velocity", "acceleration", "steering_angle", "yaw_rate"):
+            assert np.array_equal(getattr(roll, f)[:, i + 1], getattr(s, f)), (f, i)
+
+
+def test_rollout_raises_on_a_non_finite_state() -> None:
+    t = np.arange(41) * 0.1
+    x = np.stack([5.0 * t, 5.0 * t])
+    zeros = np.zeros_like(x)
+    init = BicycleState.from_arrays(x=[0.0, 0.0], y=0.0, heading=0.0, velocity=[5.0, 1e308])
+    with np.errstate(all="ignore"), pytest.raises(ValueError, match="non-finite"):
+        TwoStageController().simulate_batch(init, t, x, zeros, zeros, 10)
+
+
 def test_reference_resampling_of_coarse_trajectories() -> None:
     """A 0.5 s-sampled straight reference gives the same commands as the 0.1 s one."""
     fine = np.arange(81) * 0.1

@@ -164,38 +164,50 @@ class KinematicBicycle:
         scalars)."""
         if not dt > 0:
             raise ValueError(f"dt must be positive, got {dt}")
+        fields = (state.x, state.y, state.heading, state.velocity, state.acceleration, state.steering_angle)
+        out = dict(zip(_FIELDS, self.step_arrays(fields, accel_cmd, steering_rate_cmd, dt), strict=True))
+        shape = state.x.shape
+        for name, arr in out.items():
+            if arr.shape != shape:  # commands broadcast against the state
+                out[name] = np.broadcast_to(arr, shape).astype(np.float64)
+        return BicycleState(**out)
+
+    def step_arrays(
+        self,
+        state: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+        accel_cmd: npt.ArrayLike,
+        steering_rate_cmd: npt.ArrayLike,
+        dt: float,
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+        """:meth:`propagate` on bare arrays, without the state's checks (for roll-outs that check their output).
+
+        Args:
+            state: (x [m], y [m], heading [rad], velocity [m/s], acceleration [m/s^2], steering angle [rad]),
+                each (B,).
+            accel_cmd, steering_rate_cmd: [m/s^2], [rad/s] (B,) or scalars.
+            dt: [s] step (> 0, not checked here).
+
+        Returns:
+            the next (x, y, heading, velocity, acceleration, steering angle, yaw rate [rad/s]), in
+            :class:`BicycleState` field order (arrays broadcast against the commands).
+        """
+        x0, y0, heading, v, acc0, delta = state
         a_cmd = np.asarray(accel_cmd, np.float64)
         d_rate_cmd = np.asarray(steering_rate_cmd, np.float64)
         wheel_base = self.params.wheel_base
         # 1. actuation lags
-        accel = state.acceleration + dt / (dt + self.accel_time_constant) * (a_cmd - state.acceleration)
-        delta = state.steering_angle
+        accel = acc0 + dt / (dt + self.accel_time_constant) * (a_cmd - acc0)
         delta_ideal = delta + dt * d_rate_cmd
         delta_filtered = delta + dt / (dt + self.steering_time_constant) * (delta_ideal - delta)
         # 2. Euler integration with the current speed / heading / steering angle
-        v = state.velocity
-        heading = state.heading
-        x = state.x + v * np.cos(heading) * dt
-        y = state.y + v * np.sin(heading) * dt
+        x = x0 + v * np.cos(heading) * dt
+        y = y0 + v * np.sin(heading) * dt
         new_heading = wrap_angle(heading + v * np.tan(delta) / wheel_base * dt)
         new_v = v + accel * dt
         # delta + ((delta_f - delta) / dt) * dt == delta_f, clipped
         new_delta = np.clip(delta_filtered, -self.max_steering_angle, self.max_steering_angle)
         yaw_rate = new_v * np.tan(new_delta) / wheel_base
-        shape = state.x.shape
-        out = {
-            "x": x,
-            "y": y,
-            "heading": new_heading,
-            "velocity": new_v,
-            "acceleration": accel,
-            "steering_angle": new_delta,
-            "yaw_rate": yaw_rate,
-        }
-        for name, arr in out.items():
-            if arr.shape != shape:  # commands broadcast against the state
-                out[name] = np.broadcast_to(arr, shape).astype(np.float64)
-        return BicycleState(**out)
+        return x, y, new_heading, new_v, accel, new_delta, yaw_rate
 
 
 __all__ = ["BicycleState", "KinematicBicycle"]

@@ -119,6 +119,8 @@ class TwoStageController:
         """
         if num_steps < 0:
             raise ValueError(f"num_steps must be >= 0, got {num_steps}")
+        if num_steps and not dt > 0:
+            raise ValueError(f"dt must be positive, got {dt}")
         profiles = self.tracker.fit_reference(ref_time_s, ref_x, ref_y, ref_heading)
         b = profiles.batch_size
         state = initial.broadcast_to(b)
@@ -126,14 +128,26 @@ class TwoStageController:
         for j, f in enumerate(_FIELDS):
             out[j, :, 0] = getattr(state, f)
         t0 = float(profiles.ref_time_s[0])
+        # the reference at every control time in one interpolation (the same numbers as one call per step)
+        ref = self.tracker.reference_at(profiles, np.array([t0 + i * dt for i in range(num_steps)], np.float64))
+        x, y, heading, velocity, acc, steer = (out[j, :, 0].copy() for j in range(6))
         for i in range(num_steps):
-            accel, steer_rate = self.tracker.track_with_profiles(state, profiles, t0 + i * dt)
-            state = self.bicycle.propagate(state, accel, steer_rate, dt)
-            for j, f in enumerate(_FIELDS):
-                out[j, :, i + 1] = getattr(state, f)
+            accel, steer_rate = self.tracker.commands(x, y, heading, velocity, steer, ref.step(i))
+            nxt = self.bicycle.step_arrays((x, y, heading, velocity, acc, steer), accel, steer_rate, dt)
+            for j, arr in enumerate(nxt):
+                out[j, :, i + 1] = arr
+            x, y, heading, velocity, acc, steer, _ = nxt
+            _check_finite(out[:, :, i + 1])
         return BicycleRollout(
             time_s=t0 + np.arange(num_steps + 1, dtype=np.float64) * dt, **{f: out[j] for j, f in enumerate(_FIELDS)}
         )
+
+
+def _check_finite(sample: FloatArray) -> None:
+    """Raise as :class:`BicycleState` does for a non-finite simulated state ((7, B) fields of one sample)."""
+    if not np.isfinite(sample).all():
+        name = _FIELDS[int(np.flatnonzero(~np.isfinite(sample).all(axis=1))[0])]
+        raise ValueError(f"BicycleState.{name} has non-finite values")
 
 
 __all__ = ["BicycleRollout", "TwoStageController"]

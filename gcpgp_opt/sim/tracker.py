@@ -144,6 +144,31 @@ class ReferenceProfiles:
         return np.concatenate([self.ref_x, self.ref_y, self.ref_heading], axis=0)
 
 
+@dataclass(frozen=True)
+class TrackingReference:
+    """The fitted references of B trajectories at S control times (:meth:`LQRTracker.reference_at`).
+
+    Attributes:
+        pose: (3, B, S) reference rear-axle x [m], y [m] and unwrapped heading [rad] at each time.
+        speed: (B, S) [m/s] fitted speed ``tracking_horizon`` steps ahead of each time.
+        curvature: (B, S, N) [1/m] fitted curvature at each time + {0..N-1} steps (N = ``tracking_horizon``).
+    """
+
+    pose: FloatArray
+    speed: FloatArray
+    curvature: FloatArray
+
+    def __post_init__(self) -> None:
+        _, b, s = self.pose.shape
+        if self.pose.shape[0] != 3 or self.speed.shape != (b, s) or self.curvature.shape[:2] != (b, s):
+            raise ValueError("TrackingReference: pose (3, B, S), speed (B, S) and curvature (B, S, N) expected")
+
+    def step(self, i: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+        """(x (B,), y (B,), heading (B,), speed (B,), curvature (B, N)) at control time i."""
+        pose = self.pose[:, :, i]
+        return pose[0], pose[1], pose[2], self.speed[:, i], self.curvature[:, i, :]
+
+
 class TrackerInputError(ValueError):
     """The reference handed to the tracker is malformed (shapes, too short, non-finite)."""
 
@@ -300,28 +325,52 @@ class LQRTracker:
 
         ``state`` has B equal to ``profiles.batch_size`` (or 1, then broadcast).
         """
+        ref = self.reference_at(profiles, np.array([float(now_s)]))
+        st = state.broadcast_to(profiles.batch_size)
+        return self.commands(st.x, st.y, st.heading, st.velocity, st.steering_angle, ref.step(0))
+
+    def reference_at(self, profiles: ReferenceProfiles, now_s: FloatArray) -> TrackingReference:
+        """What the controller reads of the fitted references at the S control times ``now_s`` (S,) [s].
+
+        Every time is interpolated on its own (elementwise the same numbers as one call per time), so a
+        roll-out can interpolate all its steps at once.
+        """
+        p = self.params
+        n = p.tracking_horizon
+        b = profiles.batch_size
+        s = now_s.shape[0]
+        # reference pose at now
+        ref_now = _interp_rows(now_s, profiles.ref_time_s, profiles.ref_pose)  # (3B, S)
+        # one interpolation of the stacked (2B, M) profiles at now + {0..N} dt: speed at N, curvature at 0..N-1
+        tq = now_s[:, None] + np.arange(n + 1, dtype=np.float64)[None, :] * p.discretization_time_s
+        prof = _interp_rows(tq.reshape(-1), profiles.grid_time_s, profiles.vel_curv).reshape(2 * b, s, n + 1)
+        return TrackingReference(
+            pose=ref_now.reshape(3, b, s),
+            speed=prof[:b, :, n],
+            curvature=prof[b:, :, :n],
+        )
+
+    def commands(
+        self,
+        x: FloatArray,
+        y: FloatArray,
+        heading: FloatArray,
+        v0: FloatArray,
+        steer: FloatArray,
+        ref: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+    ) -> tuple[FloatArray, FloatArray]:
+        """Commands (acceleration [m/s^2] (B,), steering rate [rad/s] (B,)) of B rear-axle states (x, y [m],
+        heading [rad], speed [m/s], steering angle [rad], each (B,)) against one control time's reference
+        (:meth:`TrackingReference.step`)."""
         p = self.params
         dt = p.discretization_time_s
         n = p.tracking_horizon
-        b = profiles.batch_size
-        st = state.broadcast_to(b)
-        # reference pose at now
-        tq = np.array([float(now_s)])
-        ref_now = _interp_rows(tq, profiles.ref_time_s, profiles.ref_pose)[:, 0]
-        rx, ry, rh = ref_now[:b], ref_now[b : 2 * b], ref_now[2 * b :]
-        ex = st.x - rx
-        ey = st.y - ry
+        b = x.shape[0]
+        rx, ry, rh, v_ref, kappa = ref
+        ex = x - rx
+        ey = y - ry
         lat_err = -ex * np.sin(rh) + ey * np.cos(rh)
-        head_err = wrap_angle(st.heading - rh)
-        steer = st.steering_angle
-        v0 = st.velocity
-        # reference speed 1 s ahead, curvature profile over the horizon
-        # one interpolation of the stacked (2B, M) profiles at now + {0..N} dt: speed at N, curvature at 0..N-1
-        prof = _interp_rows(
-            float(now_s) + np.arange(n + 1, dtype=np.float64) * dt, profiles.grid_time_s, profiles.vel_curv
-        )
-        v_ref = prof[:b, n]
-        kappa = prof[b:, :n]  # (B, N)
+        head_err = wrap_angle(heading - rh)
         # longitudinal one-step LQR: v_N = v0 + (N dt) a
         b_lon = n * dt
         accel = -(b_lon * p.q_longitudinal / (b_lon * p.q_longitudinal * b_lon + p.r_longitudinal)) * (v0 - v_ref)
@@ -372,4 +421,4 @@ class LQRTracker:
         return self.track_with_profiles(state, self.fit_reference(ref_time_s, ref_x, ref_y, ref_heading), now_s)
 
 
-__all__ = ["LQRTracker", "LQRTrackerParameters", "ReferenceProfiles", "TrackerInputError"]
+__all__ = ["LQRTracker", "LQRTrackerParameters", "ReferenceProfiles", "TrackerInputError", "TrackingReference"]
