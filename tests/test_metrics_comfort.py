@@ -12,6 +12,7 @@ from gcpgp_opt.metrics.comfort import (
     comfort_signals_from_arrays,
     comfort_within_bounds,
     is_comfortable,
+    savgol_operator,
 )
 from gcpgp_opt.types import VehicleParameters
 
@@ -126,3 +127,14 @@ def test_batch_equals_rows_and_short_series_raise() -> None:
         comfort_signals_from_arrays(t[:3], head[0, :3], acc[0, :3], np.zeros(3), np.zeros(3), D)
     with pytest.raises(ComfortInputError):
         comfort_signals_from_arrays(np.zeros(10), np.zeros(10), np.zeros(10), np.zeros(10), np.zeros(10), D)
+
+
+@pytest.mark.parametrize(
+    ("n", "window", "order", "deriv"), [(41, 8, 2, 0), (41, 15, 2, 1), (5, 5, 3, 2), (150, 5, 2, 1)]
+)
+def test_savgol_operator_is_scipys_filter(n: int, window: int, order: int, deriv: int) -> None:
+    """The cached matrix of the signal extraction equals SciPy's 'interp' filter, edges included."""
+    y = np.random.default_rng(n + deriv).normal(scale=5.0, size=(6, n))
+    expected = savgol_filter(y, window, order, deriv=deriv, delta=0.1, axis=-1)
+    np.testing.assert_allclose(y @ savgol_operator(n, window, order, deriv, 0.1), expected, rtol=0, atol=1e-12)
+    assert savgol_operator(n, window, order, deriv, 0.1) is savgol_operator(n, window, order, deriv, 0.1)

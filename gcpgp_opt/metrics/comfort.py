@@ -1,7 +1,8 @@
 """Ego is comfortable (weight 2; ``nuplan_benchmark.md`` §1.10), with the devkit's exact signal extraction.
 
-Signals (all over the driven trajectory, SciPy ``savgol_filter`` in its default ``'interp'`` mode, windows
-clipped to the series length, derivatives with ``delta`` = mean time step, every signal rounded to 8 decimals):
+Signals (all over the driven trajectory, SciPy ``savgol_filter`` in its default ``'interp'`` mode - applied as its
+cached linear operator, :func:`savgol_operator` - windows clipped to the series length, derivatives with ``delta`` =
+mean time step, every signal rounded to 8 decimals):
 
 | key | computation | bound (open) |
 |---|---|---|
@@ -24,6 +25,7 @@ Everything is vectorised over a leading batch dimension: arrays (..., T) in, sig
 from __future__ import annotations
 
 from collections.abc import Mapping
+from functools import lru_cache
 
 import numpy as np
 import numpy.typing as npt
@@ -75,18 +77,33 @@ def _mean_dt(time_s: FloatArray) -> FloatArray:
     return dt.mean(axis=-1)
 
 
+@lru_cache(maxsize=256)
+def savgol_operator(n: int, window: int, order: int, deriv: int = 0, delta: float = 1.0) -> FloatArray:
+    """(T, T) matrix M with ``savgol_filter(y, window, order, deriv, delta, axis=-1) == y @ M`` for (..., T) y,
+    T = n ('interp' mode); read-only, cached.
+
+    The filter, edges included, is linear in y, so M's rows are the filter of the unit vectors: one matrix
+    product replaces the per-call convolution and the two least-squares edge fits (equal to SciPy's result
+    up to floating-point rounding, ~1e-15 relative).
+    """
+    op = np.asarray(savgol_filter(np.eye(n), window, order, deriv=deriv, delta=delta, axis=-1), np.float64)
+    op.setflags(write=False)
+    return op
+
+
 def _savgol(y: FloatArray, window: int, order: int, deriv: int = 0, dt: FloatArray | None = None) -> FloatArray:
-    w = min(window, y.shape[-1])
+    n = y.shape[-1]
+    w = min(window, n)
     if order >= w:
-        raise ComfortInputError(f"comfort: {y.shape[-1]} samples are too few for a polynomial of order {order}")
+        raise ComfortInputError(f"comfort: {n} samples are too few for a polynomial of order {order}")
     if deriv == 0:
-        return np.asarray(savgol_filter(y, w, order, axis=-1), np.float64)
+        return np.asarray(y @ savgol_operator(n, w, order), np.float64)
     assert dt is not None
     d = np.asarray(dt, np.float64)
     if d.ndim == 0 or np.all(d == d.reshape(-1)[0]):
         delta = float(d.reshape(-1)[0])
-        return np.asarray(savgol_filter(y, w, order, deriv=deriv, delta=delta, axis=-1), np.float64)
-    out = savgol_filter(y, w, order, deriv=deriv, delta=1.0, axis=-1)
+        return np.asarray(y @ savgol_operator(n, w, order, deriv, delta), np.float64)
+    out = y @ savgol_operator(n, w, order, deriv, 1.0)
     return np.asarray(out / d[..., None] ** deriv, np.float64)
 
 
