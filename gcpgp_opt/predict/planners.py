@@ -3,7 +3,7 @@
 
 Every step :class:`PGPPlanner` builds a :class:`~gcpgp_opt.predict.batch.PGPSample` from the planner input
 (ego history, agent history, RED connectors) with the map and route given at initialisation (one
-:class:`~gcpgp_opt.predict.features.MapNodeCache` per planner), runs the model under ``torch.no_grad`` on one
+:class:`~gcpgp_opt.predict.features.MapNodeCache` per planner), runs the model under ``torch.inference_mode`` on one
 thread with K = 1000 samples and a per-step generator seeded from ``(seed, iteration)``, takes one of the 10
 modes and converts it from the ego rear-axle frame to the map frame and into a
 :class:`~gcpgp_opt.types.Trajectory` (:func:`mode_to_trajectory`: the current pose at t = 0, the 16 waypoints
@@ -404,7 +404,7 @@ class PGPPlanner(AbstractPlanner):
         step = int(iteration) if self.resample_per_step else 0
         gen = torch.Generator().manual_seed(self.seed * 1_000_003 + step)
         try:
-            with _torch_threads(self.num_threads), torch.no_grad():
+            with _torch_threads(self.num_threads), torch.inference_mode():
                 out = self.model(
                     batch,
                     generator=gen,
