@@ -205,7 +205,7 @@ class KinematicBicycle:
         new_heading = wrap_angle(heading + v * np.tan(delta) / wheel_base * dt)
         new_v = v + accel * dt
         # delta + ((delta_f - delta) / dt) * dt == delta_f, clipped
-        new_delta = np.clip(delta_filtered, -self.max_steering_angle, self.max_steering_angle)
+        new_delta = np.minimum(np.maximum(delta_filtered, -self.max_steering_angle), self.max_steering_angle)
         yaw_rate = new_v * np.tan(new_delta) / wheel_base
         return x, y, new_heading, new_v, accel, new_delta, yaw_rate
 

@@ -152,21 +152,33 @@ class TrackingReference:
         pose: (3, B, S) reference rear-axle x [m], y [m] and unwrapped heading [rad] at each time.
         speed: (B, S) [m/s] fitted speed ``tracking_horizon`` steps ahead of each time.
         curvature: (B, S, N) [1/m] fitted curvature at each time + {0..N-1} steps (N = ``tracking_horizon``).
+        sin_heading, cos_heading: (B, S) sine and cosine of the reference heading (the lateral error's axes).
     """
 
     pose: FloatArray
     speed: FloatArray
     curvature: FloatArray
+    sin_heading: FloatArray
+    cos_heading: FloatArray
 
     def __post_init__(self) -> None:
         _, b, s = self.pose.shape
         if self.pose.shape[0] != 3 or self.speed.shape != (b, s) or self.curvature.shape[:2] != (b, s):
             raise ValueError("TrackingReference: pose (3, B, S), speed (B, S) and curvature (B, S, N) expected")
 
-    def step(self, i: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-        """(x (B,), y (B,), heading (B,), speed (B,), curvature (B, N)) at control time i."""
+    def step(self, i: int) -> tuple[FloatArray, ...]:
+        """(x, y, heading, speed, curvature (B, N), sin heading, cos heading), each (B,) unless said, at control
+        time i."""
         pose = self.pose[:, :, i]
-        return pose[0], pose[1], pose[2], self.speed[:, i], self.curvature[:, i, :]
+        return (
+            pose[0],
+            pose[1],
+            pose[2],
+            self.speed[:, i],
+            self.curvature[:, i, :],
+            self.sin_heading[:, i],
+            self.cos_heading[:, i],
+        )
 
 
 class TrackerInputError(ValueError):
@@ -212,6 +224,26 @@ def _max_index(m: int) -> npt.NDArray[np.intp]:
     out = np.maximum.outer(idx, idx)
     out.setflags(write=False)
     return out
+
+
+def _row_sum(a: FloatArray) -> FloatArray:
+    """``np.sum(a, axis=1)`` of a (B, N) array (the same ufunc reduction, without the wrapper's overhead)."""
+    return np.asarray(np.add.reduce(a, axis=1))
+
+
+def _row_cumsum(a: FloatArray) -> FloatArray:
+    """``np.cumsum(a, axis=1)`` of a (B, N) array (the same accumulation, without the wrapper's overhead)."""
+    return np.asarray(np.add.accumulate(a, axis=1))
+
+
+@lru_cache(maxsize=16)
+def _horizon_steps(n: int, dt: float) -> tuple[npt.NDArray[np.intp], FloatArray]:
+    """(1, N) step indices 0..N-1 and (1, N) [s] their times ``k dt`` (read-only, cached)."""
+    steps = np.arange(n)[None, :]
+    times = np.asarray(np.arange(n) * dt, np.float64)[None, :]
+    steps.setflags(write=False)
+    times.setflags(write=False)
+    return steps, times
 
 
 class LQRTracker:
@@ -344,10 +376,13 @@ class LQRTracker:
         # one interpolation of the stacked (2B, M) profiles at now + {0..N} dt: speed at N, curvature at 0..N-1
         tq = now_s[:, None] + np.arange(n + 1, dtype=np.float64)[None, :] * p.discretization_time_s
         prof = _interp_rows(tq.reshape(-1), profiles.grid_time_s, profiles.vel_curv).reshape(2 * b, s, n + 1)
+        pose = ref_now.reshape(3, b, s)
         return TrackingReference(
-            pose=ref_now.reshape(3, b, s),
+            pose=pose,
             speed=prof[:b, :, n],
             curvature=prof[b:, :, :n],
+            sin_heading=np.sin(pose[2]),
+            cos_heading=np.cos(pose[2]),
         )
 
     def commands(
@@ -357,7 +392,7 @@ class LQRTracker:
         heading: FloatArray,
         v0: FloatArray,
         steer: FloatArray,
-        ref: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+        ref: tuple[FloatArray, ...],
     ) -> tuple[FloatArray, FloatArray]:
         """Commands (acceleration [m/s^2] (B,), steering rate [rad/s] (B,)) of B rear-axle states (x, y [m],
         heading [rad], speed [m/s], steering angle [rad], each (B,)) against one control time's reference
@@ -365,39 +400,40 @@ class LQRTracker:
         p = self.params
         dt = p.discretization_time_s
         n = p.tracking_horizon
-        b = x.shape[0]
-        rx, ry, rh, v_ref, kappa = ref
+        rx, ry, rh, v_ref, kappa, sin_h, cos_h = ref
         ex = x - rx
         ey = y - ry
-        lat_err = -ex * np.sin(rh) + ey * np.cos(rh)
+        lat_err = -ex * sin_h + ey * cos_h
         head_err = wrap_angle(heading - rh)
         # longitudinal one-step LQR: v_N = v0 + (N dt) a
         b_lon = n * dt
-        accel = -(b_lon * p.q_longitudinal / (b_lon * p.q_longitudinal * b_lon + p.r_longitudinal)) * (v0 - v_ref)
+        dv = v0 - v_ref
+        accel = -(b_lon * p.q_longitudinal / (b_lon * p.q_longitudinal * b_lon + p.r_longitudinal)) * dv
         # lateral LTV rollout over N Euler steps, x_N = A x0 + B u + g, in closed form (cumulative sums):
         # z = A x0 + g (response with u = 0) and B (response to u = 1 from x0 = 0, g = 0).
         wheel_base = self.vehicle.wheel_base
-        steps = np.arange(n)
-        v_prof = v0[:, None] + accel[:, None] * dt * steps[None, :]  # (B, N) speed at each step
-        inc_head = v_prof * dt * (steer[:, None] / wheel_base - kappa)  # heading-error increments
-        head_before = head_err[:, None] + np.cumsum(inc_head, axis=1) - inc_head  # heading error entering step k
-        z_lat = lat_err + np.sum(v_prof * dt * head_before, axis=1)
-        z_head = head_err + np.sum(inc_head, axis=1)
-        z_steer = steer
-        inc_bhead = v_prof * dt / wheel_base * (steps * dt)[None, :]
-        bhead_before = np.cumsum(inc_bhead, axis=1) - inc_bhead
-        b_lat = np.sum(v_prof * dt * bhead_before, axis=1)
-        b_head = np.sum(inc_bhead, axis=1)
-        b_steer = np.full(b, n * dt)
+        steps, step_times = _horizon_steps(n, dt)
+        v_prof = v0[:, None] + accel[:, None] * dt * steps  # (B, N) speed at each step
+        v_dt = v_prof * dt  # (B, N) [m] distance per step
+        inc_head = v_dt * (steer[:, None] / wheel_base - kappa)  # heading-error increments
+        head_before = head_err[:, None] + _row_cumsum(inc_head) - inc_head  # heading error entering step k
+        z_lat = lat_err + _row_sum(v_dt * head_before)
+        z_head = head_err + _row_sum(inc_head)
+        inc_bhead = v_dt / wheel_base * step_times
+        bhead_before = _row_cumsum(inc_bhead) - inc_bhead
+        b_lat = _row_sum(v_dt * bhead_before)
+        b_head = _row_sum(inc_bhead)
+        # b_steer = N dt for every element: its terms q3 b_steer z_steer and q3 b_steer^2 as scalars
+        b_steer = n * dt
         z_head = wrap_angle(z_head)
-        z_steer = wrap_angle(z_steer)
+        z_steer = wrap_angle(steer)
         q1, q2, q3 = p.q_lateral
-        num = q1 * b_lat * z_lat + q2 * b_head * z_head + q3 * b_steer * z_steer
-        den = q1 * b_lat**2 + q2 * b_head**2 + q3 * b_steer**2 + p.r_lateral
+        num = q1 * b_lat * z_lat + q2 * b_head * z_head + (q3 * b_steer) * z_steer
+        den = q1 * b_lat**2 + q2 * b_head**2 + q3 * (b_steer * b_steer) + p.r_lateral  # (numpy's x**2 is x * x)
         steer_rate = -num / den
         # stopping controller
         stop = (v_ref <= p.stopping_velocity) & (v0 <= p.stopping_velocity)
-        accel = np.where(stop, -p.stopping_proportional_gain * (v0 - v_ref), accel)
+        accel = np.where(stop, -p.stopping_proportional_gain * dv, accel)
         steer_rate = np.where(stop, 0.0, steer_rate)
         return accel, steer_rate
 
