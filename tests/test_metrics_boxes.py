@@ -1,6 +1,7 @@
 """Oriented-box geometry: corners, separating-axis overlap and segment tests against shapely."""
 
 import numpy as np
+import pytest
 import shapely
 from handbuilt import ego_states
 from hypothesis import given, settings
@@ -11,6 +12,7 @@ from gcpgp_opt.metrics.boxes import (
     FR,
     RL,
     RR,
+    _project,
     box_corners,
     boxes_overlap,
     ego_footprint,
@@ -77,3 +79,14 @@ def test_parametric_overlap_matches_corner_sat(b1: tuple, b2: tuple) -> None:
     if 0 < shapely.distance(footprint_polygons(c1), footprint_polygons(c2)) < 1e-6:
         return
     assert bool(oriented_boxes_overlap(*b1, *b2)) == bool(boxes_overlap(c1, c2))
+
+
+@pytest.mark.parametrize("points", [4, 2])
+def test_projection_equals_einsum_and_reduction_exactly(points: int) -> None:
+    """The separating-axis projections (per point, running min / max) are bit for bit the einsum's."""
+    rng = np.random.default_rng(points)
+    corners = rng.normal(scale=40.0, size=(300, points, 2))
+    axes = rng.normal(size=(300, 4, 2))
+    proj = np.einsum("...pk,...ak->...ap", corners, axes)
+    lo, hi = _project(corners, axes)
+    assert np.array_equal(lo, proj.min(axis=-1)) and np.array_equal(hi, proj.max(axis=-1))

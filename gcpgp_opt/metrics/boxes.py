@@ -50,9 +50,17 @@ def ego_footprint(ego: EgoStates, params: VehicleParameters) -> FloatArray:
 
 
 def _project(corners: FloatArray, axes: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Min/max (..., A) of the projection of (..., P, 2) points on (..., A, 2) axes."""
-    proj = np.einsum("...pk,...ak->...ap", corners, axes)
-    return proj.min(axis=-1), proj.max(axis=-1)
+    """Min/max (..., A) of the projection of (..., P, 2) points on (..., A, 2) axes.
+
+    One x a_x + y a_y product per point and running minimum / maximum: the same numbers as an einsum and a
+    reduction over the point axis, without numpy's slow reductions over a length-P (2 or 4) axis.
+    """
+    ax, ay = axes[..., 0], axes[..., 1]
+    lo = hi = corners[..., 0, 0, None] * ax + corners[..., 0, 1, None] * ay
+    for i in range(1, corners.shape[-2]):
+        q = corners[..., i, 0, None] * ax + corners[..., i, 1, None] * ay
+        lo, hi = np.minimum(lo, q), np.maximum(hi, q)
+    return lo, hi
 
 
 def _edge_normals(corners: FloatArray) -> FloatArray:
