@@ -399,6 +399,48 @@ def test_out_read_only_folder_is_refused_before_the_run(
     assert no_run == []
 
 
+def _without_root_file_powers() -> None:
+    """In the child before exec: drop CAP_DAC_OVERRIDE and CAP_DAC_READ_SEARCH from the bounding set, so that root,
+    too, is held to file permissions after the exec (a no-op for other users)."""
+    import ctypes
+
+    if os.geteuid() == 0:
+        libc = ctypes.CDLL(None, use_errno=True)
+        for cap in (1, 2):  # CAP_DAC_OVERRIDE, CAP_DAC_READ_SEARCH
+            if libc.prctl(24, cap, 0, 0, 0) != 0:  # PR_CAPBSET_DROP
+                raise OSError(ctypes.get_errno(), "PR_CAPBSET_DROP")
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux capabilities")
+@pytest.mark.parametrize(("sub", "why"), [("out", "cannot be created"), ("", "is not writable")])
+def test_out_read_only_folder_is_refused_before_the_run_for_root_too(tmp_path: Path, sub: str, why: str) -> None:
+    """The read-only case of the issue in a real ``gcpgp-opt benchmark`` process held to file permissions (as root
+    too, where the in-process test above is skipped): a new --out under a read-only folder, or a read-only --out
+    itself, is one line, exit 2, before any scenario runs; nothing is written."""
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    out = ro / sub if sub else ro
+    env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
+    try:
+        proc = subprocess.run(
+            [sys.executable, "-m", "gcpgp_opt.cli", *_bench(out, num=1)],
+            capture_output=True,
+            text=True,
+            env=env,
+            timeout=180,
+            preexec_fn=_without_root_file_powers,
+        )
+    except subprocess.SubprocessError as exc:
+        pytest.skip(f"cannot drop the file capabilities here: {exc}")
+    finally:
+        ro.chmod(0o700)
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+    assert f"--out {out} {why}" in lines[0] and "Permission denied" in lines[0], lines[0]
+    assert list(ro.iterdir()) == []
+
+
 def test_out_empty_string_is_refused(capsys: pytest.CaptureFixture[str], no_run: list[int]) -> None:
     assert main(_bench("")) == 2
     _one_line_error(capsys, "--out")
@@ -1010,8 +1052,10 @@ def test_scenario_time_must_increase_strictly(tmp_path: Path) -> None:
     t = sc.ego.time_s.copy()
     t[5], t[6] = t[6], t[5]
     fields = {f: getattr(sc.ego, f) for f in EgoStates.__dataclass_fields__}
-    with pytest.raises(ValueError, match="strictly increasing"):
+    with pytest.raises(ValueError, match="strictly increasing") as exc:
         replace(sc, ego=EgoStates(**{**fields, "time_s": t}))
+    # the offending stamps as plain numbers (was: "sample 5: np.float64(-1.4000000000000001) s")
+    assert f"(sample 5: {t[5]:.10g} s, next {t[6]:.10g} s)" in str(exc.value) and "np." not in str(exc.value)
     flat = t.copy()
     flat[5] = flat[4]
     with pytest.raises(ValueError, match="strictly increasing"):
@@ -1025,6 +1069,32 @@ def test_scenario_time_must_increase_strictly(tmp_path: Path) -> None:
     np.savez_compressed(bad, **arrays)  # type: ignore[arg-type]
     with pytest.raises(ScenarioFormatError, match="bad.npz"):
         load_scenario(bad)
+
+
+def test_one_bad_commonroad_file_among_good_ones_is_skipped_and_named_or_strict_aborts(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], no_run: list[int]
+) -> None:
+    """``gcpgp-opt benchmark --scenario-dir`` on a folder with one unreadable file next to a good one: the good one
+    runs and the bad one is named in the printed notes and summary.json (was: the whole directory aborted);
+    ``--strict`` aborts before any scenario with one line naming it, exit 2, nothing written."""
+    pytest.importorskip("commonroad")
+    from tests.test_commonroad import write_synthetic_commonroad
+
+    folder = tmp_path / "cr"
+    folder.mkdir()
+    write_synthetic_commonroad(folder / "ZAM_Synthetic-1.xml")
+    (folder / "broken.xml").write_text("<commonRoad><lanelet")
+    argv = ["benchmark", "--scenario-dir", str(folder), "--planners", "idm", "--num-scenarios", "1",
+            "--max-iterations", "5", "--no-progress"]  # fmt: skip
+    assert main([*argv, "--strict", "--out", str(tmp_path / "strict")]) == 2
+    _one_line_error(capsys, "broken.xml", "not a readable CommonRoad file")
+    assert no_run == [] and not (tmp_path / "strict").exists()
+    out = tmp_path / "out"
+    assert main([*argv, "--out", str(out)]) == 0
+    assert "file skipped" in capsys.readouterr().out
+    doc = json.loads((out / "summary.json").read_text())
+    assert doc["num_scenarios"] == 1 and no_run == [0]
+    assert any("file skipped" in n and "broken.xml" in n for n in doc["notes"]), doc["notes"]
 
 
 def test_unreachable_dask_scheduler_is_one_line(

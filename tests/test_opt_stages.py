@@ -137,7 +137,7 @@ def test_safety_gate_dynamic_limits_on_both_sides_of_the_factor(scale: float, ok
         GCPGPOptPlanner.from_yaml(overrides={"safety": {"max_heading_error_rad": 4.0}})
 
 
-@pytest.mark.parametrize(("speed", "fires"), [(30.0, False), (60.0, True)])
+@pytest.mark.parametrize(("speed", "fires"), [(30.0, False), (60.0, True), (100.0, True)])  # 100: the case
 def test_planner_brakes_when_the_plan_breaks_the_limits_after_smoothing(speed: float, fires: bool) -> None:
     sc = toy_scenario(lead_gap_m=None, ego_speed=speed, speed_limit=11.0)
     p = _planner(sc, **NO_PRED)

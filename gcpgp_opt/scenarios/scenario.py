@@ -97,9 +97,10 @@ class Scenario:
         ts = np.asarray(self.ego.time_s, np.float64)
         if not np.all(np.isfinite(ts)) or np.any(np.diff(ts) <= 0):
             k = int(np.argmax(~np.isfinite(ts))) if not np.all(np.isfinite(ts)) else int(np.argmax(np.diff(ts) <= 0))
+            nxt = f"{ts[k + 1]:.10g} s" if k + 1 < ts.size else "none"
             raise ValueError(
                 f"scenario {self.scenario_id}: ego.time_s must be finite and strictly increasing "
-                f"(sample {k}: {ts[k]!r} s, next {ts[k + 1] if k + 1 < ts.size else None!r} s)"
+                f"(sample {k}: {ts[k]:.10g} s, next {nxt})"
             )
         if self.agents.num_steps != t:
             raise ValueError(f"scenario {self.scenario_id}: agents have {self.agents.num_steps} samples, expected {t}")
