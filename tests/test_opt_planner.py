@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 from handbuilt import toy_scenario
@@ -1061,3 +1063,67 @@ def test_route_end_stop_is_planned_only_once_it_needs_the_configured_deceleratio
     assert float(np.max(near.s_hi)) == pytest.approx(need - 1.0)  # the stop before the end is planned
     _, always = _route_end_bounds(need + 50.0, 10.0, **{"speed_qp.route_end_decel_mps2": 0.0})
     assert float(np.max(always.s_hi)) == pytest.approx(need + 50.0)  # 0: planned at any distance
+
+
+def _path_setup(half_width_m: float) -> tuple[object, object, object, object]:
+    from types import SimpleNamespace
+
+    from gcpgp_opt.opt.config import load_opt_config
+    from gcpgp_opt.opt.smoothing import ObjectsInFrame, Smoother
+    from gcpgp_opt.types import VehicleParameters
+    from solvers.reference_path import ReferencePath
+
+    cfg = load_opt_config()
+    sm = Smoother(cfg, VehicleParameters())
+    e = np.zeros((0, 81))
+    none = ObjectsInFrame(e, e, e, e, e, e, np.zeros(0, bool), np.zeros(0, bool))
+    ref = ReferencePath.from_polyline(np.array([[0.0, 0.0], [400.0, 0.0]]), ds=0.5)
+    w = half_width_m
+    frame = SimpleNamespace(ref=ref, corridor_at=lambda s: (np.full(np.shape(s), -w), np.full(np.shape(s), w)))
+    return cfg, sm, frame, none
+
+
+@pytest.mark.parametrize("heading_off", [0.0, 0.06])
+def test_path_lateral_correction_at_speed_stays_under_the_executed_lateral_limit(heading_off: float) -> None:
+    # a 125 m curve at 16 m/s (2.0 m/s^2), the ego 0.8 m outside the centreline heading further out: the road's
+    # curvature + kappa_margin would allow 4.6 m/s^2 for the correction, above limits.lat_accel_max_mps2; the
+    # margin is capped there, and the candidate's offset 0 is still reached
+    from solvers.reference_path import ReferencePath
+
+    cfg, sm, _, none = _path_setup(3.5)
+    th = np.linspace(0.0, 1.5, 400)
+    curve = ReferencePath.from_polyline(np.column_stack([125.0 * np.sin(th), 125.0 * (1.0 - np.cos(th))]), ds=0.5)
+    frame = SimpleNamespace(ref=curve, corridor_at=lambda s: (np.full(np.shape(s), -3.5), np.full(np.shape(s), 3.5)))
+    v = 16.0
+    cand_s = np.asarray(5.0 + v * np.arange(81) * 0.1, dtype=np.float64)
+    init = (-0.8, -heading_off, 0.0)  # outside of the left-hand curve
+    path, fb = sm.path.plan_path(frame, 5.0, init, cand_s, np.zeros(81), none, v)  # type: ignore[attr-defined]
+    assert not fb
+    _, _, _, kappa = curve.frenet_to_cartesian(path.s, path.l, path.dl, path.ddl)
+    assert float(np.max(np.abs(kappa))) * v**2 <= cfg.limits.lat_accel_max_mps2 * 1.02  # type: ignore[attr-defined]
+    assert abs(float(path.l[-1])) < 0.1
+
+
+@pytest.mark.parametrize(("exit_step", "passes"), [(15, False), (30, True)])
+def test_final_check_leaves_a_late_drivable_area_exit_to_replanning(exit_step: int, passes: bool) -> None:
+    # the final check's drivable gate covers selector.final_check_horizon_s (2 s = 21 samples): a roll-out whose
+    # front corners leave the drivable area at sample 30 (3 s) passes it, one leaving at sample 15 does not
+    from types import SimpleNamespace
+
+    import shapely
+
+    from gcpgp_opt.opt.config import load_opt_config
+    from gcpgp_opt.opt.stages import corners_on_drivable
+    from gcpgp_opt.types import VehicleParameters
+
+    cfg = load_opt_config()
+    params = VehicleParameters()
+    n = cfg.selector.rollout_steps + 1
+    x = np.linspace(0.0, 40.0, n)[None, :]
+    area = shapely.box(-10.0, -2.0, float(x[0, exit_step]), 2.0)  # the road ends under the front bumper there
+    shapely.prepare(area)
+    roll = SimpleNamespace(x=x, y=np.zeros_like(x), heading=np.zeros_like(x))
+    ctx = SimpleNamespace(drivable_area=area, ego_params=params)
+    near = int(round(cfg.selector.final_check_horizon_s / cfg.dt_s)) + 1
+    assert corners_on_drivable(roll, ctx, n)[0] == 0.0  # type: ignore[arg-type]  # the whole roll-out leaves it
+    assert bool(corners_on_drivable(roll, ctx, near)[0] == 1.0) is passes  # type: ignore[arg-type]

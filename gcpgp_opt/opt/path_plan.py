@@ -92,7 +92,12 @@ class PathPlanner:
         cand_v = np.gradient(cand_s[order], self.cfg.dt_s) if cand_s.shape[0] >= 2 else np.zeros_like(cand_s)
         v_k = np.maximum(np.interp(s_k, cand_s[order], np.maximum(cand_v, 0.0)), max(speed, 0.0))
         kappa_lat = p.lat_accel_max_mps2 / np.maximum(v_k, 1.0) ** 2
-        kappa_max = np.minimum(kappa_steer, np.maximum(kappa_lat, np.abs(kappa_ref) + p.kappa_margin_1pm))
+        # the road's own curvature is always allowed, plus a margin that stays under the executed-plan limit
+        # (limits.lat_accel_max_mps2) where the road leaves room for it
+        kappa_lim = self.cfg.limits.lat_accel_max_mps2 / np.maximum(v_k, 1.0) ** 2
+        kappa_road = np.abs(kappa_ref)
+        kappa_room = np.minimum(kappa_road + p.kappa_margin_1pm, np.maximum(kappa_road, kappa_lim))
+        kappa_max = np.minimum(kappa_steer, np.maximum(kappa_lat, kappa_room))
         dddl = lateral_jerk_limit(p.max_steer_rate_radps, self.params.wheel_base, speed, min_speed=2.0)
         init_c = (float(init[0]), float(np.clip(init[1], -p.dl_max, p.dl_max)), float(init[2]))
         # what the vehicle can reach laterally from its state (half the jerk-limited envelope)

@@ -15,7 +15,9 @@ from collections.abc import Collection, Mapping
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
 
+from gcpgp_opt.metrics.boxes import box_corners
 from gcpgp_opt.opt.candidates import CandidateKind, CandidateSet
 from gcpgp_opt.opt.config import GCPGPOptConfig
 from gcpgp_opt.opt.cost import CandidateScores, score_candidates, with_progress_reference
@@ -460,11 +462,24 @@ class FinalCheck:
             cfg.predictor,
             f.collided,
         )
-        # an at-fault collision of the forecast beyond the horizon is left to the next steps' re-planning
+        # an at-fault collision of the forecast, or a corner off the drivable area, beyond the horizon is left to
+        # the next steps' re-planning (the selected candidate kept both gates over the whole roll-out)
         late = sc.time_to_collision_s > cfg.selector.final_check_horizon_s + 1e-9
         at_fault = np.where(late, 1.0, sc.gates["at_fault"])
-        g = at_fault * sc.gates["drivable"] * sc.gates["direction"]
+        near = int(round(cfg.selector.final_check_horizon_s / cfg.dt_s)) + 1
+        drivable = np.where(sc.gates["drivable"] > 0, 1.0, corners_on_drivable(roll, f.context, near))
+        g = at_fault * drivable * sc.gates["direction"]
         return [bool(v > 0) for v in g]
+
+
+def corners_on_drivable(roll: BicycleRollout, context: ScoringContext, steps: int) -> FloatArray:
+    """(K,) 1.0 where all four ego corners of the first ``steps`` roll-out states lie on the drivable area."""
+    p = context.ego_params
+    x, y, h = roll.x[:, :steps], roll.y[:, :steps], roll.heading[:, :steps]
+    d = p.rear_axle_to_center
+    corners = box_corners(x + d * np.cos(h), y + d * np.sin(h), h, p.length, p.width).reshape(-1, 2)
+    ok = np.asarray(shapely.intersects_xy(context.drivable_area, corners[:, 0], corners[:, 1]), bool)
+    return np.asarray(ok.reshape(x.shape[0], -1).all(axis=1), np.float64)
 
 
 class ExecutionStage:
