@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
-
 from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 import pytest
