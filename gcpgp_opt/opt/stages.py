@@ -466,8 +466,10 @@ class FinalCheck:
         # the next steps' re-planning (the selected candidate kept both gates over the whole roll-out)
         late = sc.time_to_collision_s > cfg.selector.final_check_horizon_s + 1e-9
         at_fault = np.where(late, 1.0, sc.gates["at_fault"])
-        near = int(round(cfg.selector.final_check_horizon_s / cfg.dt_s)) + 1
-        drivable = np.where(sc.gates["drivable"] > 0, 1.0, corners_on_drivable(roll, f.context, near))
+        drivable = sc.gates["drivable"]
+        if np.any(drivable <= 0):  # (re-checked only for a plan that failed over the whole roll-out)
+            near = int(round(cfg.selector.final_check_horizon_s / cfg.dt_s)) + 1
+            drivable = np.where(drivable > 0, 1.0, corners_on_drivable(roll, f.context, near))
         g = at_fault * drivable * sc.gates["direction"]
         return [bool(v > 0) for v in g]
 
