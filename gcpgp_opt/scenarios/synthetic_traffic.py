@@ -153,47 +153,10 @@ class PathTable:
             raise ValueError(f"ego_lat_acc must be positive, got {ego_lat_acc}")
         g = self.graph
         n_l = len(g.lane_ids)
-        geoms = []
         lane_len = {lid: g.lanes[lid].length for lid in g.lane_ids}
         lane_lim = {lid: g.speed_limit(lid) or 15.0 for lid in g.lane_ids}
-        for lanes in self.paths:
-            pts = g.concatenate_centerlines(lanes)
-            d = np.diff(pts, axis=0)
-            seg = np.hypot(d[:, 0], d[:, 1])
-            keep = np.concatenate([[True], seg > 1e-6])
-            pts = pts[keep]
-            cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
-            hx, hy = _gradient(pts.T, cum)  # = np.gradient(pts[:, 0], cum), np.gradient(pts[:, 1], cum)
-            h = np.unwrap(np.arctan2(hy, hx))
-            n = int(np.floor(cum[-1] / PATH_STEP_M)) + 1
-            sq = np.arange(n) * PATH_STEP_M
-            x = np.interp(sq, cum, pts[:, 0])
-            y = np.interp(sq, cum, pts[:, 1])
-            hh = np.interp(sq, cum, h)
-            kap = _gradient_uniform(hh, PATH_STEP_M)
-            # light smoothing of the numerical curvature (vertex-spacing changes at lane joints)
-            kap = np.convolve(np.pad(kap, 2, mode="edge"), np.ones(5) / 5.0, mode="valid")
-            lens = np.array([lane_len[lid] for lid in lanes])
-            offs = np.concatenate([[0.0], np.cumsum(lens)])
-            lane_at = np.clip(np.searchsorted(offs, sq, side="right") - 1, 0, len(lanes) - 1)
-            lims = np.array([lane_lim[lid] for lid in lanes])[lane_at]
-            dk = np.abs(_gradient_uniform(kap, PATH_STEP_M))
-            with np.errstate(divide="ignore"):
-                vc = np.minimum.reduce(
-                    [
-                        np.sqrt(_LAT_ACC_DESIGN / np.maximum(np.abs(kap), 1e-9)),
-                        _YAW_RATE_DESIGN / np.maximum(np.abs(kap), 1e-9),
-                        np.sqrt(_YAW_ACC_DESIGN / np.maximum(dk, 1e-9)),
-                        np.full(n, 40.0),
-                    ]
-                )
-            env_c = _braking_envelope(vc, sq, _ENV_DECEL)
-            with np.errstate(divide="ignore"):
-                ve = np.minimum(vc, np.sqrt(_EGO_CURVE_MARGIN * ego_lat_acc / np.maximum(np.abs(kap), 1e-9)))
-            env_e = _braking_envelope(ve, sq, _EGO_ENV_DECEL)
-            env_l = _braking_envelope(lims, sq, _LIMIT_DECEL)
-            geoms.append((x, y, hh, kap, lims, env_c, env_l, float(sq[-1]), lanes, offs, env_e))
-        p_max = max(len(gm[0]) for gm in geoms) + 2
+        geoms = [_resample(g, lanes, lane_len, lane_lim, ego_lat_acc) for lanes in self.paths]
+        p_max = max(len(gm.x) for gm in geoms) + 2
         n_p = len(geoms)
         self.x = np.zeros((n_p, p_max))
         self.y = np.zeros((n_p, p_max))
@@ -205,25 +168,26 @@ class PathTable:
         self.env_e = np.zeros((n_p, p_max))
         self.length = np.zeros(n_p)
         self.lane_off = np.full((n_p, n_l + 1), np.nan)
-        k_max = max(len(gm[8]) for gm in geoms)
+        k_max = max(len(gm.lanes) for gm in geoms)
         self.seq = np.full((n_p, k_max), n_l, np.int64)
         self.seq_off = np.full((n_p, k_max + 1), np.inf)
-        for i, (x, y, hh, kap, lims, env_c, env_l, length, lanes, offs, env_e) in enumerate(geoms):
-            n = len(x)
+        for i, gm in enumerate(geoms):
+            n = len(gm.x)
             for arr, src in (
-                (self.x, x),
-                (self.y, y),
-                (self.h, hh),
-                (self.kappa, kap),
-                (self.limit, lims),
-                (self.env_c, env_c),
-                (self.env_l, env_l),
-                (self.env_e, env_e),
+                (self.x, gm.x),
+                (self.y, gm.y),
+                (self.h, gm.h),
+                (self.kappa, gm.kappa),
+                (self.limit, gm.limit),
+                (self.env_c, gm.env_c),
+                (self.env_l, gm.env_l),
+                (self.env_e, gm.env_e),
             ):
                 arr[i, :n] = src
                 arr[i, n:] = src[-1]
-            self.length[i] = length
-            idx = [g.lane_index[lid] for lid in lanes]
+            self.length[i] = gm.length
+            idx = [g.lane_index[lid] for lid in gm.lanes]
+            offs = gm.offs
             self.lane_off[i, idx] = offs[:-1]
             self.seq[i, : len(idx)] = idx
             self.seq_off[i, : len(offs)] = offs
@@ -260,6 +224,87 @@ class PathTable:
         lane = self.seq.ravel().take(pid * k + m)
         loc = s - self.seq_off.ravel().take(pid * (k + 1) + m)
         return lane, loc
+
+
+@dataclass(frozen=True)
+class _PathSamples:
+    """One lane chain resampled every ``PATH_STEP_M`` (P samples).
+
+    Attributes:
+        lanes: the lane chain.
+        x, y: (P,) [m] centreline; ``h`` (P,) [rad] unwrapped heading; ``kappa`` (P,) [1/m] curvature.
+        limit: (P,) [m/s] speed limit.
+        env_c, env_l, env_e: (P,) [m/s] curve, speed-limit and the ego's curve braking envelopes.
+        length: [m] arc length of the last sample.
+        offs: (len(lanes) + 1,) [m] start arc length of every lane, then the chain's end.
+    """
+
+    lanes: tuple[str, ...]
+    x: FloatArray
+    y: FloatArray
+    h: FloatArray
+    kappa: FloatArray
+    limit: FloatArray
+    env_c: FloatArray
+    env_l: FloatArray
+    env_e: FloatArray
+    length: float
+    offs: FloatArray
+
+
+def _resample(
+    g: LaneGraph, lanes: tuple[str, ...], lane_len: dict[str, float], lane_lim: dict[str, float], ego_lat_acc: float
+) -> _PathSamples:
+    """Resample a lane chain (``lane_len`` / ``lane_lim``: [m] length and [m/s] speed limit of every lane;
+    ``ego_lat_acc`` [m/s^2] the ego's curve limit)."""
+    pts = g.concatenate_centerlines(lanes)
+    d = np.diff(pts, axis=0)
+    seg = np.hypot(d[:, 0], d[:, 1])
+    keep = np.concatenate([[True], seg > 1e-6])
+    pts = pts[keep]
+    cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+    hx, hy = _gradient(pts.T, cum)  # = np.gradient(pts[:, 0], cum), np.gradient(pts[:, 1], cum)
+    h = np.unwrap(np.arctan2(hy, hx))
+    n = int(np.floor(cum[-1] / PATH_STEP_M)) + 1
+    sq = np.arange(n) * PATH_STEP_M
+    x = np.interp(sq, cum, pts[:, 0])
+    y = np.interp(sq, cum, pts[:, 1])
+    hh = np.interp(sq, cum, h)
+    kap = _gradient_uniform(hh, PATH_STEP_M)
+    # light smoothing of the numerical curvature (vertex-spacing changes at lane joints)
+    kap = np.convolve(np.pad(kap, 2, mode="edge"), np.ones(5) / 5.0, mode="valid")
+    lens = np.array([lane_len[lid] for lid in lanes])
+    offs = np.concatenate([[0.0], np.cumsum(lens)])
+    lane_at = np.clip(np.searchsorted(offs, sq, side="right") - 1, 0, len(lanes) - 1)
+    lims = np.array([lane_lim[lid] for lid in lanes])[lane_at]
+    dk = np.abs(_gradient_uniform(kap, PATH_STEP_M))
+    with np.errstate(divide="ignore"):
+        vc = np.minimum.reduce(
+            [
+                np.sqrt(_LAT_ACC_DESIGN / np.maximum(np.abs(kap), 1e-9)),
+                _YAW_RATE_DESIGN / np.maximum(np.abs(kap), 1e-9),
+                np.sqrt(_YAW_ACC_DESIGN / np.maximum(dk, 1e-9)),
+                np.full(n, 40.0),
+            ]
+        )
+    env_c = _braking_envelope(vc, sq, _ENV_DECEL)
+    with np.errstate(divide="ignore"):
+        ve = np.minimum(vc, np.sqrt(_EGO_CURVE_MARGIN * ego_lat_acc / np.maximum(np.abs(kap), 1e-9)))
+    env_e = _braking_envelope(ve, sq, _EGO_ENV_DECEL)
+    env_l = _braking_envelope(lims, sq, _LIMIT_DECEL)
+    return _PathSamples(
+        lanes=lanes,
+        x=x,
+        y=y,
+        h=hh,
+        kappa=kap,
+        limit=lims,
+        env_c=env_c,
+        env_l=env_l,
+        env_e=env_e,
+        length=float(sq[-1]),
+        offs=offs,
+    )
 
 
 def _gradient_uniform(f: FloatArray, h: float) -> FloatArray:
@@ -588,25 +633,40 @@ class _InitialFleet:
     width: np.ndarray  # (n_all,) [m]
 
 
-def _initial_fleet(
-    smap: SyntheticMap, ego: EgoPlan, spec: TrafficSpec, rng: np.random.Generator, ps: _Paths, k_total: int
-) -> _InitialFleet:
-    """Sample the agents around (not on) the ego, on exit chains, ahead of it and flowing in (draws from ``rng``)."""
-    g = smap.graph
-    dt = DT_S
-    paths, route_choices, ego_pid0, lc_pid, path_c0 = ps.table, ps.route_choices, ps.ego_pid0, ps.lc_pid, ps.path_c0
-    veh_pid: list[int] = [ego_pid0]
-    veh_s: list[float] = [ego.s0]
-    veh_v: list[float] = [ego.v0]
-    veh_spawn: list[int] = [0]
-    styles: list[DriverStyle] = [ego.style]
-    lengths: list[float] = [EGO_PARAMS.length]
-    widths: list[float] = [EGO_PARAMS.width]
+_NearEgo = Callable[[int, float, float], bool]
+
+
+@dataclass
+class _FleetDraft:
+    """The vehicles of a run as they are sampled (ego first), one list entry per vehicle."""
+
+    pid: list[int] = field(default_factory=list)  # path
+    s: list[float] = field(default_factory=list)  # [m] arc length on the path
+    v: list[float] = field(default_factory=list)  # [m/s]
+    spawn: list[int] = field(default_factory=list)  # step at which the vehicle enters (0: from the start)
+    styles: list[DriverStyle] = field(default_factory=list)
+    lengths: list[float] = field(default_factory=list)  # [m]
+    widths: list[float] = field(default_factory=list)  # [m]
+
+    def add(self, pid: int, s: float, v: float, spawn: int, style: DriverStyle, length: float, width: float) -> None:
+        self.pid.append(pid)
+        self.s.append(s)
+        self.v.append(v)
+        self.spawn.append(spawn)
+        self.styles.append(style)
+        self.lengths.append(length)
+        self.widths.append(width)
+
+
+def _near_ego_test(ego: EgoPlan, spec: TrafficSpec, ps: _Paths) -> _NearEgo:
+    """``near(pid, s, length)``: a vehicle of that length at arc length s on path pid would be within the exclusion
+    radius around the ego (on the ego's lane chain or its lane-change target chain)."""
+    paths = ps.table
     ego_front0 = ego.s0 + EGO_PARAMS.front_length
     ego_rear0 = ego.s0 - EGO_PARAMS.rear_length
     # ego position in lane terms for exclusion of initial agents around it
-    ego_off = paths.lane_off[ego_pid0]
-    lc_off = paths.lane_off[lc_pid] if lc_pid >= 0 else None
+    ego_off = paths.lane_off[ps.ego_pid0]
+    lc_off = paths.lane_off[ps.lc_pid] if ps.lc_pid >= 0 else None
 
     def _near_ego(pid: int, s: float, length: float) -> bool:
         lane, loc = paths.lane_at(np.array([pid]), np.array([s]))
@@ -620,81 +680,101 @@ def _initial_fleet(
                 return True
         return False
 
-    n_entries = len(smap.entry_chains)
-    for ci in range(n_entries):
+    return _near_ego
+
+
+def _entry_agents(
+    smap: SyntheticMap, spec: TrafficSpec, rng: np.random.Generator, ps: _Paths, near: _NearEgo, draft: _FleetDraft
+) -> None:
+    """Initial vehicles over the first part of every entry chain (up to the stop line / road end)."""
+    paths, route_choices, path_c0 = ps.table, ps.route_choices, ps.path_c0
+    for ci in range(len(smap.entry_chains)):
         for pid in route_choices[ci][:1]:
             length = paths.length[pid]
-            # initial vehicles over the first part of the chain (up to the stop line / road end)
             stop_at = path_c0[pid] if np.isfinite(path_c0[pid]) else length - 30.0
             s = float(rng.uniform(3.0, 25.0))
             while s < stop_at - 6.0:
                 route_pid = int(rng.choice(route_choices[ci]))
                 st = DriverStyle.sample_agent(rng)
                 ln = float(rng.uniform(4.2, 5.4))
-                if not _near_ego(route_pid, s, ln):
-                    veh_pid.append(route_pid)
-                    veh_s.append(s)
-                    veh_v.append(float(rng.uniform(0.6, 1.0)) * float(paths.limit[route_pid, 0]) * st.speed_factor)
-                    veh_spawn.append(0)
-                    styles.append(st)
-                    lengths.append(ln)
-                    widths.append(float(rng.uniform(1.8, 2.1)))
+                if not near(route_pid, s, ln):
+                    v = float(rng.uniform(0.6, 1.0)) * float(paths.limit[route_pid, 0]) * st.speed_factor
+                    draft.add(route_pid, s, v, 0, st, ln, float(rng.uniform(1.8, 2.1)))
                 s += ln + float(rng.exponential(1.0 / spec.density_per_m)) + 8.0
-    # vehicles already on exit chains (junction maps): first segments
-    if smap.connectors:
-        for lid, ch in smap.exit_chains.items():
-            if g.lanes[lid].predecessors and not g.lanes[g.lanes[lid].predecessors[0]].is_connector:
-                continue
-            pid = paths.id_of(ch)
-            s = float(rng.uniform(10.0, 40.0))
-            while s < min(paths.length[pid] - 20.0, 160.0):
-                st = DriverStyle.sample_agent(rng)
-                ln = float(rng.uniform(4.2, 5.4))
-                if not _near_ego(pid, s, ln):
-                    veh_pid.append(pid)
-                    veh_s.append(s)
-                    veh_v.append(float(rng.uniform(0.7, 1.0)) * float(paths.limit[pid, 0]) * st.speed_factor)
-                    veh_spawn.append(0)
-                    styles.append(st)
-                    lengths.append(ln)
-                    widths.append(float(rng.uniform(1.8, 2.1)))
-                s += ln + float(rng.exponential(1.0 / spec.density_per_m)) + 8.0
-    if spec.lead_vehicle:
-        st = DriverStyle.sample_agent(rng)
-        st = DriverStyle(**{**st.__dict__, "speed_factor": float(rng.uniform(0.6, 0.85))})
-        ln = float(rng.uniform(4.3, 5.2))
-        gap = ego.v0 * ego.style.headway_s + ego.style.min_gap_m + float(rng.uniform(2.0, 15.0))
-        veh_pid.append(ego_pid0)
-        veh_s.append(ego_front0 + gap + ln / 2)
-        veh_v.append(ego.v0 * float(rng.uniform(0.8, 1.0)))
-        veh_spawn.append(0)
-        styles.append(st)
-        lengths.append(ln)
-        widths.append(float(rng.uniform(1.8, 2.1)))
-    # inflow
-    for ci in range(n_entries):
+
+
+def _exit_agents(
+    smap: SyntheticMap, spec: TrafficSpec, rng: np.random.Generator, ps: _Paths, near: _NearEgo, draft: _FleetDraft
+) -> None:
+    """Vehicles already on the first segments of the exit chains (junction maps)."""
+    g, paths = smap.graph, ps.table
+    if not smap.connectors:
+        return
+    for lid, ch in smap.exit_chains.items():
+        if g.lanes[lid].predecessors and not g.lanes[g.lanes[lid].predecessors[0]].is_connector:
+            continue
+        pid = paths.id_of(ch)
+        s = float(rng.uniform(10.0, 40.0))
+        while s < min(paths.length[pid] - 20.0, 160.0):
+            st = DriverStyle.sample_agent(rng)
+            ln = float(rng.uniform(4.2, 5.4))
+            if not near(pid, s, ln):
+                v = float(rng.uniform(0.7, 1.0)) * float(paths.limit[pid, 0]) * st.speed_factor
+                draft.add(pid, s, v, 0, st, ln, float(rng.uniform(1.8, 2.1)))
+            s += ln + float(rng.exponential(1.0 / spec.density_per_m)) + 8.0
+
+
+def _lead_agent(ego: EgoPlan, rng: np.random.Generator, ps: _Paths, draft: _FleetDraft) -> None:
+    """A slower leader ahead of the ego (following_lane)."""
+    st = DriverStyle.sample_agent(rng)
+    st = DriverStyle(**{**st.__dict__, "speed_factor": float(rng.uniform(0.6, 0.85))})
+    ln = float(rng.uniform(4.3, 5.2))
+    gap = ego.v0 * ego.style.headway_s + ego.style.min_gap_m + float(rng.uniform(2.0, 15.0))
+    s = ego.s0 + EGO_PARAMS.front_length + gap + ln / 2
+    v = ego.v0 * float(rng.uniform(0.8, 1.0))
+    draft.add(ps.ego_pid0, s, v, 0, st, ln, float(rng.uniform(1.8, 2.1)))
+
+
+def _inflow_agents(
+    smap: SyntheticMap, spec: TrafficSpec, rng: np.random.Generator, ps: _Paths, k_total: int, draft: _FleetDraft
+) -> None:
+    """Vehicles entering at the start of every entry chain over the run (exponential headways + 1.5 s)."""
+    dt, paths, route_choices = DT_S, ps.table, ps.route_choices
+    for ci in range(len(smap.entry_chains)):
         t = float(rng.exponential(1.0 / spec.inflow_per_s))
         while t < k_total * dt:
             st = DriverStyle.sample_agent(rng)
             route_pid = int(rng.choice(route_choices[ci]))
-            veh_pid.append(route_pid)
-            veh_s.append(0.0)
-            veh_v.append(float(paths.limit[route_pid, 0]) * st.speed_factor * 0.9)
-            veh_spawn.append(int(t / dt))
-            styles.append(st)
-            lengths.append(float(rng.uniform(4.2, 5.4)))
-            widths.append(float(rng.uniform(1.8, 2.1)))
+            v = float(paths.limit[route_pid, 0]) * st.speed_factor * 0.9
+            draft.add(route_pid, 0.0, v, int(t / dt), st, float(rng.uniform(4.2, 5.4)), float(rng.uniform(1.8, 2.1)))
             t += float(rng.exponential(1.0 / spec.inflow_per_s)) + 1.5
 
-    n_all = len(veh_pid)
-    spawn_k = np.array(veh_spawn, np.int64)
-    length_all = np.array(lengths)
-    width_all = np.array(widths)
+
+def _initial_fleet(
+    smap: SyntheticMap, ego: EgoPlan, spec: TrafficSpec, rng: np.random.Generator, ps: _Paths, k_total: int
+) -> _InitialFleet:
+    """Sample the agents around (not on) the ego, on exit chains, ahead of it and flowing in (draws from ``rng``)."""
+    draft = _FleetDraft()
+    draft.add(ps.ego_pid0, ego.s0, ego.v0, 0, ego.style, EGO_PARAMS.length, EGO_PARAMS.width)
+    near = _near_ego_test(ego, spec, ps)
+    _entry_agents(smap, spec, rng, ps, near, draft)
+    _exit_agents(smap, spec, rng, ps, near, draft)
+    if spec.lead_vehicle:
+        _lead_agent(ego, rng, ps, draft)
+    _inflow_agents(smap, spec, rng, ps, k_total, draft)
+    return _fleet_arrays(draft, ps.table)
+
+
+def _fleet_arrays(draft: _FleetDraft, paths: PathTable) -> _InitialFleet:
+    """The sampled vehicles as fleet arrays (initial speeds capped by the curve envelope)."""
+    styles = draft.styles
+    n_all = len(draft.pid)
+    length_all = np.array(draft.lengths)
     fleet_all: dict[str, np.ndarray] = {
         "gid": np.arange(n_all, dtype=np.int64),
-        "pid": np.array(veh_pid, np.int64),
-        "s": np.array(veh_s, np.float64),
-        "v": np.array(veh_v, np.float64),
+        "pid": np.array(draft.pid, np.int64),
+        "s": np.array(draft.s, np.float64),
+        "v": np.array(draft.v, np.float64),
         "a": np.zeros(n_all),
         "length": length_all,
         "front_off": length_all / 2.0,
@@ -723,7 +803,9 @@ def _initial_fleet(
     fleet_all["front_off"][0] = EGO_PARAMS.front_length
     fleet_all["rear_off"][0] = EGO_PARAMS.rear_length
     fleet_all["v"] = np.minimum(fleet_all["v"], paths.sample(fleet_all["pid"], fleet_all["s"], paths.env_c))
-    return _InitialFleet(arrays=fleet_all, spawn_k=spawn_k, length=length_all, width=width_all)
+    return _InitialFleet(
+        arrays=fleet_all, spawn_k=np.array(draft.spawn, np.int64), length=length_all, width=np.array(draft.widths)
+    )
 
 
 # ---------------------------------------------------------------------------------------------- run state
