@@ -221,6 +221,38 @@ def _bfs_roadblocks(graph: LaneGraph, start: str, goals: set[str], max_depth: in
     return None
 
 
+def _from_start(graph: LaneGraph, rbs: list[str], start_rbs: set[str]) -> list[str]:
+    """The route from the ego's start roadblocks ``start_rbs``: cut before the first one on the route; for a start
+    off the route, the roadblocks that lead back onto it prepended (unchanged if none is found)."""
+    on_route = start_rbs & set(rbs)
+    if on_route:
+        first = min(rbs.index(r) for r in on_route)
+        return rbs[first:]
+    for srb in start_rbs:
+        back = _bfs_roadblocks(graph, rbs[0], {srb}, 15, forward=False)
+        if back is not None:
+            return [*back[::-1], *rbs]
+        fwd = _bfs_roadblocks(graph, srb, set(rbs[:3]), 30, forward=True)
+        if fwd is not None:
+            cut = rbs.index(fwd[-1])
+            return [srb, *fwd[:-1], *rbs[cut:]]
+    return rbs
+
+
+def _bridge_gaps(graph: LaneGraph, rbs: list[str]) -> list[str]:
+    """``rbs`` with the roadblocks between consecutive unlinked ones (forward BFS, depth <= 30) filled in."""
+    filled = [rbs[0]]
+    for nxt in rbs[1:]:
+        if nxt in graph.roadblock_successors(filled[-1]):
+            filled.append(nxt)
+            continue
+        bridge = _bfs_roadblocks(graph, filled[-1], {nxt}, 30, forward=True)
+        if bridge is None:
+            raise RouteError(f"route gap between roadblocks {filled[-1]!r} and {nxt!r} cannot be bridged")
+        filled.extend(bridge)
+    return filled
+
+
 def repair_route(
     graph: LaneGraph,
     roadblock_ids: Sequence[str],
@@ -246,33 +278,8 @@ def repair_route(
         raise RouteError("route has no roadblock present in the map")
     if start_xy is not None and start_heading is not None:
         src = start_lanes(graph, start_xy, start_heading)
-        start_rbs = {graph.lanes[lid].roadblock_id for lid in src}
-        if start_rbs and not start_rbs & set(rbs):
-            fixed = None
-            for srb in start_rbs:
-                back = _bfs_roadblocks(graph, rbs[0], {srb}, 15, forward=False)
-                if back is not None:
-                    fixed = [*back[::-1], *rbs]
-                    break
-                fwd = _bfs_roadblocks(graph, srb, set(rbs[:3]), 30, forward=True)
-                if fwd is not None:
-                    cut = rbs.index(fwd[-1])
-                    fixed = [srb, *fwd[:-1], *rbs[cut:]]
-                    break
-            if fixed is not None:
-                rbs = fixed
-        elif start_rbs & set(rbs):
-            first = min(rbs.index(r) for r in start_rbs & set(rbs))
-            rbs = rbs[first:]
-    filled = [rbs[0]]
-    for nxt in rbs[1:]:
-        if nxt in graph.roadblock_successors(filled[-1]):
-            filled.append(nxt)
-            continue
-        bridge = _bfs_roadblocks(graph, filled[-1], {nxt}, 30, forward=True)
-        if bridge is None:
-            raise RouteError(f"route gap between roadblocks {filled[-1]!r} and {nxt!r} cannot be bridged")
-        filled.extend(bridge)
+        rbs = _from_start(graph, rbs, {graph.lanes[lid].roadblock_id for lid in src})
+    filled = _bridge_gaps(graph, rbs)
     allowed = {lid for rb in filled for lid in graph.roadblocks[rb]}
     if start_xy is not None and start_heading is not None:
         sources = [lid for lid in start_lanes(graph, start_xy, start_heading) if lid in allowed]
