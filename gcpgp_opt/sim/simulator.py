@@ -230,36 +230,9 @@ def _simulate(
         controller = TwoStageController()
     obs = observation if observation is not None else make_observation(scenario, mode)
     obs.reset()
-
-    # ---- buffers over columns 0 .. n_past + n_iter - 1 (column n_past + i = iteration i)
-    width = n_past + n_iter
-    log_ego = scenario.ego
-    ego_buf = {f: np.empty(width) for f in _EGO_FIELDS}
-    for f in _EGO_FIELDS:
-        ego_buf[f][: n_past + 1] = getattr(log_ego, f)[k0 - n_past : k0 + 1]
-    if closed_loop and not initial_steering_from_log:  # the devkit's initial ego state (module docstring)
-        ego_buf["steering_angle"][n_past] = 0.0
-        ego_buf["yaw_rate"][n_past] = 0.0
-    log_agents = scenario.agents
-    n_agents = log_agents.num_agents
-    agent_buf = {f: np.zeros((n_agents, width), bool if f == "valid" else np.float64) for f in _AGENT_FIELDS}
-    for f in _AGENT_FIELDS:
-        agent_buf[f][:, :n_past] = getattr(log_agents, f)[:, k0 - n_past : k0]
-    _write_obs(agent_buf, n_past, obs.observe(0), log_agents)
-
-    # ---- planner initialisation (planner problems are failures, not simulator errors)
-    try:
-        planner.initialize(
-            PlannerInitialization(
-                map=scenario.map,
-                route=scenario.route,
-                mission_goal=scenario.mission_goal,
-                ego_params=scenario.ego_params,
-                dt=dt,
-            )
-        )
-    except Exception as exc:
-        failures.append((0, f"initialize raised {_one_line(exc)}"))
+    ego_buf, agent_buf = _buffers(scenario, n_past, n_iter, closed_loop and not initial_steering_from_log)
+    _write_obs(agent_buf, n_past, obs.observe(0), scenario.agents)
+    _initialize(planner, scenario, failures)
 
     initial = EgoStates(**{f: ego_buf[f][n_past : n_past + 1].copy() for f in _EGO_FIELDS})
     state = BicycleState.from_ego_states(initial) if closed_loop else None
@@ -272,33 +245,10 @@ def _simulate(
     runtimes = np.zeros(n_iter)
     reports: list[dict[str, float]] = []
     last_valid: tuple[int, Trajectory] | None = None
-    track_ids = log_agents.track_id
-    agent_types = log_agents.agent_type
 
     for i in range(n_iter):
         col = n_past + i
-        k = k0 + i
-        sl = slice(col - n_past, col + 1)
-        ego_hist = EgoStates(**{f: _readonly(ego_buf[f][sl]) for f in _EGO_FIELDS})
-        agent_hist = AgentTracks(
-            track_id=track_ids, agent_type=agent_types, **{f: _readonly(agent_buf[f][:, sl]) for f in _AGENT_FIELDS}
-        )
-        inp = PlannerInput(
-            iteration=i,
-            time_s=i * dt,
-            ego_history=ego_hist,
-            agent_history=agent_hist,
-            traffic_lights=scenario.traffic_lights.at(k),
-        )
-        # ---- plan (timed)
-        t0 = time.perf_counter()
-        reason: str | None
-        try:
-            traj_out, runtime = planner.compute_trajectory(inp)
-            reason = check_trajectory(traj_out)
-        except Exception as exc:
-            traj_out, runtime = None, time.perf_counter() - t0
-            reason = f"planner raised {_one_line(exc)}"
+        traj_out, runtime, reason = _plan(planner, _planner_input(scenario, ego_buf, agent_buf, i, n_past))
         if reason is None:
             assert isinstance(traj_out, Trajectory)
             traj = traj_out
@@ -308,11 +258,7 @@ def _simulate(
             traj = _fallback(last_valid, i, ego_buf, col, dt, tracker_lookahead)
         trajectories.append(traj)
         runtimes[i] = runtime
-        try:
-            rep = planner.step_report()
-            reports.append({str(key): float(val) for key, val in dict(rep).items()})
-        except Exception:
-            reports.append({})
+        reports.append(_step_report(planner))
         if i == n_iter - 1:
             break
         # ---- propagate ego and observation
@@ -325,22 +271,11 @@ def _simulate(
                 ego_buf[f][col + 1] = getattr(nxt, f)[0]
         else:
             for f in _EGO_FIELDS:
-                ego_buf[f][col + 1] = getattr(log_ego, f)[k + 1]
+                ego_buf[f][col + 1] = getattr(scenario.ego, f)[k0 + i + 1]
         obs.update(i, current)
-        _write_obs(agent_buf, col + 1, obs.observe(i + 1), log_agents)
+        _write_obs(agent_buf, col + 1, obs.observe(i + 1), scenario.agents)
 
-    rec = slice(n_past, n_past + n_iter)
-    ego = EgoStates(**{f: ego_buf[f][rec].copy() for f in _EGO_FIELDS})
-    if closed_loop:
-        ego = EgoStates(**{**{f: getattr(ego, f) for f in _EGO_FIELDS}, "time_s": np.arange(n_iter) * dt})
-    agents = AgentTracks(
-        track_id=track_ids.copy(),
-        agent_type=agent_types.copy(),
-        **{f: agent_buf[f][:, rec].copy() for f in _AGENT_FIELDS},
-    )
-    lights = TrafficLights(
-        lane_ids=scenario.traffic_lights.lane_ids, status=scenario.traffic_lights.status[:, k0 : k0 + n_iter].copy()
-    )
+    ego, agents, lights = _recorded(scenario, ego_buf, agent_buf, slice(n_past, n_past + n_iter), closed_loop)
     return SimulationHistory(
         scenario=scenario,
         mode=mode,
@@ -352,6 +287,114 @@ def _simulate(
         failures=failures,
         step_reports=reports,
     )
+
+
+def _buffers(
+    scenario: Scenario, n_past: int, n_iter: int, zero_steering: bool
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Ego (W,) and agent (N, W) buffers over columns 0 .. W - 1 = n_past + n_iter - 1 (column n_past + i =
+    iteration i), filled with the log's history up to iteration 0 (the ego's iteration-0 state included; the
+    agents' is the first observation). ``zero_steering``: the devkit's initial ego state (module docstring)."""
+    width = n_past + n_iter
+    k0 = scenario.num_history
+    log_ego = scenario.ego
+    ego_buf = {f: np.empty(width) for f in _EGO_FIELDS}
+    for f in _EGO_FIELDS:
+        ego_buf[f][: n_past + 1] = getattr(log_ego, f)[k0 - n_past : k0 + 1]
+    if zero_steering:
+        ego_buf["steering_angle"][n_past] = 0.0
+        ego_buf["yaw_rate"][n_past] = 0.0
+    log_agents = scenario.agents
+    n_agents = log_agents.num_agents
+    agent_buf = {f: np.zeros((n_agents, width), bool if f == "valid" else np.float64) for f in _AGENT_FIELDS}
+    for f in _AGENT_FIELDS:
+        agent_buf[f][:, :n_past] = getattr(log_agents, f)[:, k0 - n_past : k0]
+    return ego_buf, agent_buf
+
+
+def _initialize(planner: AbstractPlanner, scenario: Scenario, failures: list[tuple[int, str]]) -> None:
+    """Planner initialisation (planner problems are failures, not simulator errors)."""
+    try:
+        planner.initialize(
+            PlannerInitialization(
+                map=scenario.map,
+                route=scenario.route,
+                mission_goal=scenario.mission_goal,
+                ego_params=scenario.ego_params,
+                dt=scenario.dt,
+            )
+        )
+    except Exception as exc:
+        failures.append((0, f"initialize raised {_one_line(exc)}"))
+
+
+def _planner_input(
+    scenario: Scenario, ego_buf: dict[str, np.ndarray], agent_buf: dict[str, np.ndarray], i: int, n_past: int
+) -> PlannerInput:
+    """The planner's input at iteration i: read-only views of the last ``n_past`` + 1 buffer columns."""
+    col = n_past + i
+    sl = slice(col - n_past, col + 1)
+    log_agents = scenario.agents
+    ego_hist = EgoStates(**{f: _readonly(ego_buf[f][sl]) for f in _EGO_FIELDS})
+    agent_hist = AgentTracks(
+        track_id=log_agents.track_id,
+        agent_type=log_agents.agent_type,
+        **{f: _readonly(agent_buf[f][:, sl]) for f in _AGENT_FIELDS},
+    )
+    return PlannerInput(
+        iteration=i,
+        time_s=i * scenario.dt,
+        ego_history=ego_hist,
+        agent_history=agent_hist,
+        traffic_lights=scenario.traffic_lights.at(scenario.num_history + i),
+    )
+
+
+def _plan(planner: AbstractPlanner, inp: PlannerInput) -> tuple[Trajectory | None, float, str | None]:
+    """(the planner's trajectory, [s] its runtime, why it is unusable or None): timed, exceptions caught."""
+    t0 = time.perf_counter()
+    reason: str | None
+    try:
+        traj_out, runtime = planner.compute_trajectory(inp)
+        reason = check_trajectory(traj_out)
+    except Exception as exc:
+        traj_out, runtime = None, time.perf_counter() - t0
+        reason = f"planner raised {_one_line(exc)}"
+    return traj_out, runtime, reason
+
+
+def _step_report(planner: AbstractPlanner) -> dict[str, float]:
+    """The planner's step report as floats ({} when it raises)."""
+    try:
+        rep = planner.step_report()
+        return {str(key): float(val) for key, val in dict(rep).items()}
+    except Exception:
+        return {}
+
+
+def _recorded(
+    scenario: Scenario,
+    ego_buf: dict[str, np.ndarray],
+    agent_buf: dict[str, np.ndarray],
+    rec: slice,
+    closed_loop: bool,
+) -> tuple[EgoStates, AgentTracks, TrafficLights]:
+    """The simulated iterations ``rec`` of the buffers (copies); closed-loop ego times on the iteration grid."""
+    ego = EgoStates(**{f: ego_buf[f][rec].copy() for f in _EGO_FIELDS})
+    n_iter = rec.stop - rec.start
+    if closed_loop:
+        ego = EgoStates(**{**{f: getattr(ego, f) for f in _EGO_FIELDS}, "time_s": np.arange(n_iter) * scenario.dt})
+    log_agents = scenario.agents
+    agents = AgentTracks(
+        track_id=log_agents.track_id.copy(),
+        agent_type=log_agents.agent_type.copy(),
+        **{f: agent_buf[f][:, rec].copy() for f in _AGENT_FIELDS},
+    )
+    k0 = scenario.num_history
+    lights = TrafficLights(
+        lane_ids=scenario.traffic_lights.lane_ids, status=scenario.traffic_lights.status[:, k0 : k0 + n_iter].copy()
+    )
+    return ego, agents, lights
 
 
 def _write_obs(agent_buf: dict[str, np.ndarray], col: int, tracks: AgentTracks, log_agents: AgentTracks) -> None:
