@@ -168,6 +168,76 @@ class _IDMAgent:
         return np.concatenate([[[px[0], py[0]]], self.coarse[i0:i1], [[px[1], py[1]]]])
 
 
+@dataclass(frozen=True)
+class _Obstacles:
+    """The M obstacles of one IDM-agents update: ego (kind 0), open-loop boxes (1), agents (2), stop lines (3).
+
+    Attributes:
+        geoms: (M,) shapely geometries.
+        kind: (M,) int64 kind of each.
+        agent_of: (M,) the agent index of kind-2 obstacles (-1: other kinds).
+        owner: (M,) the agent whose route a kind-3 stop line is on (-1: other kinds).
+        num_agents: the number of active agents.
+    """
+
+    geoms: npt.NDArray[np.object_]
+    kind: npt.NDArray[np.int64]
+    agent_of: np.ndarray
+    owner: np.ndarray
+    num_agents: int
+
+
+def _nearest(
+    obs: _Obstacles, corridors: npt.NDArray[np.object_], own: npt.NDArray[np.object_]
+) -> tuple[npt.NDArray[np.int64], FloatArray]:
+    """Per agent the nearest obstacle that intersects its corridor (not itself; stop lines only its own) and the
+    distance [m] from its footprint (-1 / inf: none)."""
+    tree = STRtree(obs.geoms)
+    qi, oi = tree.query(corridors, predicate="intersects")
+    keep = (obs.agent_of[oi] != qi) & ((obs.kind[oi] != 3) | (obs.owner[oi] == qi))
+    qi, oi = qi[keep], oi[keep]
+    dist = np.asarray(shapely.distance(own[qi], obs.geoms[oi]), np.float64) if len(qi) else np.zeros(0)
+    best = np.full(obs.num_agents, -1, np.int64)
+    best_d = np.full(obs.num_agents, np.inf)
+    order = np.lexsort((dist, qi))
+    first = np.ones(len(order), bool)
+    first[1:] = qi[order][1:] != qi[order][:-1]
+    sel = order[first]
+    best[qi[sel]] = oi[sel]
+    best_d[qi[sel]] = dist[sel]
+    return best, best_d
+
+
+def _leader_states(
+    agents: list[_IDMAgent],
+    obs: _Obstacles,
+    best: npt.NDArray[np.int64],
+    best_d: FloatArray,
+    ego_speed: float,
+    ego_heading: float,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(speeds (A,) [m/s], gaps (A,) [m] to the nearest obstacle or the path end, leader speeds (A,) [m/s] along
+    each agent's heading; static obstacles stand still)."""
+    kind, agent_of = obs.kind, obs.agent_of
+    n_ag = len(agents)
+    v = np.array([a.velocity for a in agents])
+    headings = np.array([a.xyh[2] for a in agents])
+    gap = np.empty(n_ag)
+    v_lead = np.zeros(n_ag)
+    for j, a in enumerate(agents):
+        o = best[j]
+        if o < 0:
+            gap[j] = (a.path_length - a.progress) - a.length / 2.0
+            continue
+        gap[j] = best_d[j]
+        if kind[o] == 0:
+            v_lead[j] = ego_speed * np.cos(float(wrap_angle(ego_heading - headings[j])))
+        elif kind[o] == 2:
+            other = int(agent_of[o])
+            v_lead[j] = v[other] * np.cos(float(wrap_angle(headings[other] - headings[j])))
+    return v, gap, v_lead
+
+
 class IDMAgentsObservation(AbstractObservation):
     """nuPlan's ``IDMAgents`` (reactive agents, ``nuplan_benchmark.md`` §3.4).
 
@@ -330,12 +400,7 @@ class IDMAgentsObservation(AbstractObservation):
         ego_center = np.array(ego_poly.centroid.coords[0])
         ego_speed = float(np.hypot(ego_state.velocity[0], ego_state.lateral_velocity[0]))
         ego_heading = float(ego_state.heading[0])
-        for a in self._agents:
-            if a.active:
-                x, y, _ = a.xyh
-                if np.hypot(x - ego_center[0], y - ego_center[1]) > AGENT_RADIUS_M:
-                    a.active = False
-                    self.num_removed_far += 1
+        self._drop_far(ego_center)
         agents = [a for a in self._agents if a.active]
         if not agents:
             self._iteration = iteration + 1
@@ -351,8 +416,39 @@ class IDMAgentsObservation(AbstractObservation):
         self._first_update = False
         own = np.array([a.geometry for a in agents], dtype=object)
         corridors = self._corridors(agents)
-        # obstacles: ego, open-loop boxes (i + 1), agents, stop lines of red connectors (owner-filtered)
-        tracks = sc.agents
+        obs = self._obstacles(graph, agents, own, ego_poly, red, k_next)
+        best, best_d = _nearest(obs, corridors, own)
+        v, gap, v_lead = _leader_states(agents, obs, best, best_d, ego_speed, ego_heading)
+        gap = np.maximum(gap, par.min_gap)
+        v_dot = idm_acceleration(v, gap, v_lead, par, target_velocity=targets)
+        v_dot = np.clip(v_dot, -par.decel_max, par.accel_max)
+        for j, a in enumerate(agents):
+            a.progress = min(a.progress + v[j] * dt, a.path_length)
+            a.velocity = max(float(v[j] + dt * v_dot[j]), 0.0)
+            a.refresh_pose()
+        self._iteration = iteration + 1
+
+    # ------------------------------------------------------------------ helpers
+    def _drop_far(self, ego_center: FloatArray) -> None:
+        """Deactivate the agents beyond ``AGENT_RADIUS_M`` of the ego's centre."""
+        for a in self._agents:
+            if a.active:
+                x, y, _ = a.xyh
+                if np.hypot(x - ego_center[0], y - ego_center[1]) > AGENT_RADIUS_M:
+                    a.active = False
+                    self.num_removed_far += 1
+
+    def _obstacles(
+        self,
+        graph: LaneGraph,
+        agents: list[_IDMAgent],
+        own: npt.NDArray[np.object_],
+        ego_poly: BaseGeometry,
+        red: set[str],
+        k_next: int,
+    ) -> _Obstacles:
+        """The ego, the open-loop boxes at ``k_next``, the agents and the stop lines of red connectors on routes."""
+        tracks = self._scenario.agents
         ol = self._open_loop_rows[tracks.valid[self._open_loop_rows, k_next]]
         ol_polys = (
             box_polygons(
@@ -375,52 +471,12 @@ class IDMAgentsObservation(AbstractObservation):
                         stop_owner.append(j)
         n_ag = len(agents)
         n_ol = len(ol_polys)
-        obstacles = np.concatenate(
-            [np.array([ego_poly], dtype=object), ol_polys, own, np.array(stop_geoms, dtype=object)]
-        )
+        geoms = np.concatenate([np.array([ego_poly], dtype=object), ol_polys, own, np.array(stop_geoms, dtype=object)])
         kind = np.concatenate([[0], np.full(n_ol, 1), np.full(n_ag, 2), np.full(len(stop_geoms), 3)]).astype(np.int64)
         agent_of = np.concatenate([[-1], np.full(n_ol, -1), np.arange(n_ag), np.full(len(stop_geoms), -1)])
         owner = np.concatenate([[-1], np.full(n_ol, -1), np.full(n_ag, -1), np.asarray(stop_owner, np.int64)])
-        tree = STRtree(obstacles)
-        qi, oi = tree.query(corridors, predicate="intersects")
-        keep = (agent_of[oi] != qi) & ((kind[oi] != 3) | (owner[oi] == qi))
-        qi, oi = qi[keep], oi[keep]
-        dist = np.asarray(shapely.distance(own[qi], obstacles[oi]), np.float64) if len(qi) else np.zeros(0)
-        # per agent nearest
-        best = np.full(n_ag, -1, np.int64)
-        best_d = np.full(n_ag, np.inf)
-        order = np.lexsort((dist, qi))
-        first = np.ones(len(order), bool)
-        first[1:] = qi[order][1:] != qi[order][:-1]
-        sel = order[first]
-        best[qi[sel]] = oi[sel]
-        best_d[qi[sel]] = dist[sel]
-        # leader states
-        v = np.array([a.velocity for a in agents])
-        headings = np.array([a.xyh[2] for a in agents])
-        gap = np.empty(n_ag)
-        v_lead = np.zeros(n_ag)
-        for j, a in enumerate(agents):
-            o = best[j]
-            if o < 0:
-                gap[j] = (a.path_length - a.progress) - a.length / 2.0
-                continue
-            gap[j] = best_d[j]
-            if kind[o] == 0:
-                v_lead[j] = ego_speed * np.cos(float(wrap_angle(ego_heading - headings[j])))
-            elif kind[o] == 2:
-                other = int(agent_of[o])
-                v_lead[j] = v[other] * np.cos(float(wrap_angle(headings[other] - headings[j])))
-        gap = np.maximum(gap, par.min_gap)
-        v_dot = idm_acceleration(v, gap, v_lead, par, target_velocity=targets)
-        v_dot = np.clip(v_dot, -par.decel_max, par.accel_max)
-        for j, a in enumerate(agents):
-            a.progress = min(a.progress + v[j] * dt, a.path_length)
-            a.velocity = max(float(v[j] + dt * v_dot[j]), 0.0)
-            a.refresh_pose()
-        self._iteration = iteration + 1
+        return _Obstacles(geoms=geoms, kind=kind, agent_of=agent_of, owner=owner, num_agents=n_ag)
 
-    # ------------------------------------------------------------------ helpers
     def _plan_route(self, graph: LaneGraph, a: _IDMAgent, green: set[str], red: set[str]) -> float:
         """Grow the route (nuPlan's ``plan_route``); returns the agent's target speed [m/s]."""
         par = self.params
