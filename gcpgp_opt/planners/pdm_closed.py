@@ -167,7 +167,6 @@ def generate_proposals(
         decel_max=cfg.decel_max,
         exponent=cfg.exponent,
     )
-    offsets = np.array([p.offset_m for p in paths])
     lengths = np.array([p.length for p in paths])
     # ego progress on every path (via the centreline's arc length)
     s_c0 = float(centerline.project(np.asarray(rear_xy))[0])
@@ -176,24 +175,7 @@ def generate_proposals(
     # objects in the centreline frame at the leader-refresh samples
     refresh = np.arange(0, k_out + 1, cfg.leader_refresh_steps)
     kf = forecast.time_s.shape[0]
-    rk = np.minimum(refresh, kf - 1)
-    o = forecast.num_objects
-    if o:
-        s_o, lat_o, hl_o, hw_o, dh_o = frenet_boxes(
-            centerline,
-            forecast.x[:, rk],
-            forecast.y[:, rk],
-            forecast.heading[:, rk],
-            forecast.length[:, None],
-            forecast.width[:, None],
-        )  # (O, R)
-        spd = np.where(forecast.is_static[:, None], 0.0, forecast.speed[:, None] * np.cos(dh_o))
-        # per path: (P, O, R)
-        s_path = np.stack([p.from_base_s(s_o) for p in paths])
-        lat_path = lat_o[None] - offsets[:, None, None]
-        in_corr = np.abs(lat_path) - hw_o[None] <= params.width / 2.0
-        rear_path = s_path - hl_o[None]
-        centre_path = s_path
+    objs = _proposal_objects(paths, centerline, forecast, path_idx, np.minimum(refresh, kf - 1), params.width)
     horizon = float(v0.max()) * cfg.corridor_horizon_s
 
     s = np.empty((b, k_out + 1))
@@ -204,33 +186,13 @@ def generate_proposals(
     front_off = params.front_length
     centre_off = params.rear_axle_to_center
     end_b = lengths[path_idx]
-    rows = np.arange(b)
-    if o:
-        # per proposal (B, O, R): rear of the objects inside its path's corridor (inf outside), their centres
-        rear_b = np.where(in_corr, rear_path, np.inf)[path_idx]
-        centre_b = centre_path[path_idx]
-        spd_pos = np.maximum(spd, 0.0)
     lead_rear = end_b.copy()  # free road: a stop at the path end
     v_lead = np.zeros(b)
     for k in range(k_out):
         sk, vk = s[:, k], v[:, k]
         front = sk + front_off
         if k % cfg.leader_refresh_steps == 0:
-            r = k // cfg.leader_refresh_steps
-            lead_rear = end_b.copy()
-            v_lead = np.zeros(b)
-            if o:
-                rear_k = rear_b[:, :, r]
-                cand = np.where(
-                    (centre_b[:, :, r] > (sk + centre_off)[:, None]) & (rear_k <= (front + horizon)[:, None]),
-                    rear_k,
-                    np.inf,
-                )
-                j = np.argmin(cand, axis=1)
-                rj = cand[rows, j]
-                use = rj < lead_rear
-                lead_rear = np.where(use, rj, lead_rear)
-                v_lead = np.where(use, spd_pos[j, r], v_lead)
+            lead_rear, v_lead = _leaders(objs, k // cfg.leader_refresh_steps, sk + centre_off, front + horizon, end_b)
         acc = idm_acceleration(vk, np.maximum(lead_rear - front, 1e-3), v_lead, idm, target_velocity=v0)
         acc = np.minimum(np.maximum(acc, -cfg.decel_max), cfg.accel_max)
         vn = vk + acc * dt
@@ -242,13 +204,7 @@ def generate_proposals(
         v[:, k + 1] = np.maximum(vn, 0.0)
         s[:, k + 1] = sk + ds
     a[:, -1] = a[:, -2]
-    x = np.empty_like(s)
-    y = np.empty_like(s)
-    hh = np.empty_like(s)
-    for pi, path in enumerate(paths):
-        rows = path_idx == pi
-        xy, head = path.interpolate(s[rows])
-        x[rows], y[rows], hh[rows] = xy[..., 0], xy[..., 1], head
+    x, y, hh = _path_poses(paths, path_idx, s)
     return Proposals(
         time_s=np.arange(k_out + 1, dtype=np.float64) * dt,
         path_index=path_idx,
@@ -260,6 +216,84 @@ def generate_proposals(
         velocity=v,
         acceleration=a,
     )
+
+
+@dataclass(frozen=True)
+class _ProposalObjects:
+    """The forecast objects as every proposal sees them at the R leader-refresh samples.
+
+    Attributes:
+        rear: (B, O, R) [m] object rear arc length on the proposal's path inside its corridor (inf outside).
+        centre: (B, O, R) [m] object centre arc length on the proposal's path.
+        speed: (O, R) [m/s] object speed along the centreline, clipped at 0 (static objects: 0).
+    """
+
+    rear: FloatArray
+    centre: FloatArray
+    speed: FloatArray
+
+
+def _proposal_objects(
+    paths: list[RoutePath],
+    centerline: RoutePath,
+    forecast: ObjectForecast,
+    path_idx: np.ndarray,
+    rk: np.ndarray,
+    ego_width: float,
+) -> _ProposalObjects | None:
+    """The objects at forecast samples ``rk`` (R,) in every proposal's path frame (None: no objects); ``path_idx``
+    (B,) the path of every proposal, ``ego_width`` [m] the corridor width."""
+    if not forecast.num_objects:
+        return None
+    s_o, lat_o, hl_o, hw_o, dh_o = frenet_boxes(
+        centerline,
+        forecast.x[:, rk],
+        forecast.y[:, rk],
+        forecast.heading[:, rk],
+        forecast.length[:, None],
+        forecast.width[:, None],
+    )  # (O, R)
+    spd = np.where(forecast.is_static[:, None], 0.0, forecast.speed[:, None] * np.cos(dh_o))
+    # per path: (P, O, R)
+    offsets = np.array([p.offset_m for p in paths])
+    s_path = np.stack([p.from_base_s(s_o) for p in paths])
+    lat_path = lat_o[None] - offsets[:, None, None]
+    in_corr = np.abs(lat_path) - hw_o[None] <= ego_width / 2.0
+    rear_path = s_path - hl_o[None]
+    return _ProposalObjects(
+        rear=np.where(in_corr, rear_path, np.inf)[path_idx], centre=s_path[path_idx], speed=np.maximum(spd, 0.0)
+    )
+
+
+def _leaders(
+    objs: _ProposalObjects | None, r: int, centre: FloatArray, reach: FloatArray, end: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """(B,) [m] rear arc length and (B,) [m/s] speed of every proposal's leader at refresh sample r: the nearest
+    object in the corridor whose centre is ahead of the ego's ``centre`` and whose rear is within ``reach``; the
+    path ``end`` (standing) when none."""
+    lead_rear = end.copy()
+    v_lead = np.zeros(len(end))
+    if objs is not None:
+        rear_k = objs.rear[:, :, r]
+        cand = np.where((objs.centre[:, :, r] > centre[:, None]) & (rear_k <= reach[:, None]), rear_k, np.inf)
+        j = np.argmin(cand, axis=1)
+        rj = cand[np.arange(len(end)), j]
+        use = rj < lead_rear
+        lead_rear = np.where(use, rj, lead_rear)
+        v_lead = np.where(use, objs.speed[j, r], v_lead)
+    return lead_rear, v_lead
+
+
+def _path_poses(paths: list[RoutePath], path_idx: np.ndarray, s: FloatArray) -> tuple[FloatArray, ...]:
+    """(B, K) x, y [m] and heading [rad] of arc lengths ``s`` (B, K) on each proposal's path."""
+    x = np.empty_like(s)
+    y = np.empty_like(s)
+    hh = np.empty_like(s)
+    for pi, path in enumerate(paths):
+        rows = path_idx == pi
+        xy, head = path.interpolate(s[rows])
+        x[rows], y[rows], hh[rows] = xy[..., 0], xy[..., 1], head
+    return x, y, hh
 
 
 def braking_trajectory(
