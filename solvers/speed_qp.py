@@ -123,6 +123,35 @@ def crossing_bounds(
     return s_lo, s_hi
 
 
+def reference_within_upper_bound(
+    t: np.ndarray, s_ref: np.ndarray, v_ref: np.ndarray, s_hi: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The reference (s_ref, v_ref) lowered to what the upper station bound leaves: s_ref ≤ min_{τ ≥ t} s_hi(τ).
+
+    A reference beyond the bound (a candidate that ignores a slow lead or a stop) makes the QP trade early
+    progress for speed later: with ``w_v`` pulling towards a speed the bound forbids, the optimum falls back
+    from the bound first so that it can drive faster towards it. With the reference at the lowest bound still
+    ahead of each knot (non-decreasing, so a reachable target) and its speed the slope of that envelope where
+    it is clipped, the QP tracks what it can follow.
+
+    Args:
+        t: Knot times, (n,) [s].
+        s_ref: Reference stations, (n,) non-decreasing [m].
+        v_ref: Reference speeds, (n,) [m/s].
+        s_hi: Upper station bound, (n,) [m] (inf = none).
+
+    Returns:
+        (s_ref, v_ref), each (n,); unchanged where the reference stays below the envelope.
+    """
+    env = np.minimum.accumulate(np.asarray(s_hi, float)[::-1])[::-1]
+    over = s_ref > env
+    if not over.any():
+        return s_ref, v_ref
+    s_new = np.minimum(s_ref, env)
+    v_env = np.maximum(np.gradient(s_new, t), 0.0)
+    return s_new, np.where(over, np.minimum(v_ref, v_env), v_ref)
+
+
 # ---------------------------------------------------------------------------------------------- problem
 @dataclass(frozen=True)
 class SpeedQPWeights:

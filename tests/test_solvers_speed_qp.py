@@ -10,8 +10,10 @@ from hypothesis import strategies as st
 from solvers.speed_qp import (
     SpeedQP,
     SpeedQPProblem,
+    SpeedQPWeights,
     crossing_bounds,
     curvature_speed_limit,
+    reference_within_upper_bound,
     solve_speed_qp,
     st_upper_bound,
     stop_line_upper_bound,
@@ -209,3 +211,53 @@ def test_station_weights_pull_the_late_knots_to_their_reference():
     assert abs(weighted.s[5] - s_ref[5]) < 0.5  # the first half second still follows its reference
     with pytest.raises(ValueError, match="station_weights"):
         SpeedQP(station_weights=np.ones(3))
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(0, 2**31))
+def test_reference_within_upper_bound_is_a_monotone_reference_below_every_later_bound(seed):
+    rng = np.random.default_rng(seed)
+    v_ref = rng.uniform(0, 20, N)
+    s_ref = np.concatenate([[0.0], np.cumsum(0.5 * (v_ref[1:] + v_ref[:-1]) * DT)])
+    lead = st_upper_bound(T, rng.uniform(0, 40), rng.uniform(0, 10), 1.0, 1.0)
+    s_hi = lead if rng.random() < 0.7 else np.full(N, np.inf)
+    _, hi = crossing_bounds(T, rng.uniform(5, 60), rng.uniform(60, 70), rng.uniform(0, 6), rng.uniform(6, 8))
+    s_hi = np.maximum(np.minimum(s_hi, hi), 0.0)
+    s2, v2 = reference_within_upper_bound(T, s_ref, v_ref, s_hi)
+    later_min = np.array([s_hi[i:].min() for i in range(N)])
+    assert np.all(s2 <= later_min + 1e-12) and np.all(s2 <= s_ref)
+    assert np.all(np.diff(s2) >= -1e-12)  # still a station profile
+    assert np.all(v2 >= 0.0) and np.all(v2 <= v_ref)
+    keep = s_ref <= later_min
+    np.testing.assert_array_equal(s2[keep], s_ref[keep])
+    np.testing.assert_array_equal(v2[keep], v_ref[keep])
+
+
+def _behind_a_slow_lead() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Ego at 0.2 m/s, a lead whose bound moves at 1.5 m/s, a candidate that speeds up to 6 m/s through it."""
+    s_hi = st_upper_bound(T, 3.5, 1.5, 1.0, 1.0)
+    v_ref = np.minimum(0.5 + 1.0 * T, 6.0)
+    s_ref = np.concatenate([[0.0], np.cumsum(0.5 * (v_ref[1:] + v_ref[:-1]) * DT)])
+    return s_hi, s_ref, v_ref
+
+
+def _solve_behind_lead(s_ref: np.ndarray, v_ref: np.ndarray, s_hi: np.ndarray):
+    prob = SpeedQPProblem(
+        v_max=np.full(N, 15.0), s_hi=s_hi, s_lo=np.full(N, -np.inf), s_ref=s_ref, v_ref=v_ref, init=(0.0, 0.2, 0.0),
+        a_min=-3.0, a_max=1.2, j_min=-3.0, j_max=3.0,
+    )  # fmt: skip
+    r = SpeedQP(weights=SpeedQPWeights(w_s=0.5, w_v=10.0, w_a=1.0, w_j=3.0)).solve(prob)
+    assert r.status is SolveStatus.OPTIMAL
+    return r
+
+
+def test_a_reference_past_a_slow_lead_holds_the_qp_back_and_the_clipped_one_follows_the_lead():
+    s_hi, s_ref, v_ref = _behind_a_slow_lead()
+    raw = _solve_behind_lead(s_ref, v_ref, s_hi)
+    clipped = _solve_behind_lead(*reference_within_upper_bound(T, s_ref, v_ref, s_hi), s_hi)
+    one_s = int(1.0 / DT)
+    # the raw reference: the optimum stays back (to drive faster towards the bound later); clipped: it closes up
+    assert raw.v[one_s] < 0.2  # slower than it started after 1 s, 2.3 m behind the bound
+    assert raw.s[4 * one_s] < 0.5 * s_hi[4 * one_s]
+    assert clipped.v[one_s] > 1.0 and clipped.s[4 * one_s] > 0.85 * s_hi[4 * one_s]
+    assert np.all(clipped.s <= s_hi + TOL)

@@ -3,7 +3,8 @@
 ``v <= min(speed limit, sqrt(a_lat / |kappa|))`` along the smoothed path, station upper bounds from lead objects
 (gap + time gap), crossing objects (yield windows, unless the candidate clears the conflict before), merging
 objects (behind them at the lead gap from their entry on), RED connectors on the path (stop before the stop line
-when that is still possible) and the route end; ``s_ref`` / ``v_ref`` from the candidate. Failure -> ruckig
+when that is still possible) and the route end; ``s_ref`` / ``v_ref`` from the candidate, lowered to the station
+bound where it runs past it. Failure -> ruckig
 cruise / stop (counted, :class:`~gcpgp_opt.opt.smoothing.Smoother`).
 """
 
@@ -19,7 +20,14 @@ import numpy as np
 from gcpgp_opt.opt.config import GCPGPOptConfig, SpeedQPConfig
 from gcpgp_opt.opt.route_frame import ArcLength, ObjectsInFrame, PathPlan, RouteFrame
 from gcpgp_opt.types import FloatArray, VehicleParameters
-from solvers.speed_qp import SpeedQP, SpeedQPProblem, SpeedQPResult, SpeedQPWeights, curvature_speed_limit
+from solvers.speed_qp import (
+    SpeedQP,
+    SpeedQPProblem,
+    SpeedQPResult,
+    SpeedQPWeights,
+    curvature_speed_limit,
+    reference_within_upper_bound,
+)
 from solvers.status import SolveStatus
 
 _LIMIT_PASSES = 3  # [-] speed-QP re-solves with the limits at the reached stations
@@ -44,7 +52,8 @@ class SpeedPlan:
         t: (T,) [s]; v_max: (T,) [m/s]; s_hi: (T,) [m] station upper bound relative to s0 (inf = none);
         s_hard: (T,) [m] the part of s_hi from objects and red lights (for the profile check);
         result: the QP solution (None when the QP was disabled or failed);
-        v_ref: (T,) [m/s] candidate speed; s_ref: (T,) [m] candidate station relative to s0;
+        v_ref: (T,) [m/s] candidate speed; s_ref: (T,) [m] candidate station relative to s0 (both lowered to the
+            envelope of ``s_hi`` where the candidate runs past it);
         limit_s, limit_v: (M,) station-based speed limit (stations relative to s0 [m], [m/s]);
         a_max: [m/s^2] acceleration bound of this cycle (lowered in turns, see ``centre_accel_max_mps2``).
     """
@@ -184,6 +193,8 @@ class SpeedPlanner:
                 s_hi = np.minimum(s_hi, d_end)
         s_hi = np.maximum(s_hi, 0.0)
         s_hi[0] = max(s_hi[0], 0.0)
+        # the candidate's profile as far as the bound lets it go (a reference past a slow lead holds the QP back)
+        s_ref, v_ref = reference_within_upper_bound(t, s_ref, v_ref, s_hi)
         # the centre's longitudinal acceleration is a + d (omega^2 + alpha): leave room for the turn terms
         k_ref = np.interp(s_ref, ps - s0, kappa)
         omega = v_ref * k_ref
