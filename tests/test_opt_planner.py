@@ -1126,3 +1126,24 @@ def test_final_check_leaves_a_late_drivable_area_exit_to_replanning(exit_step: i
     near = int(round(cfg.selector.final_check_horizon_s / cfg.dt_s)) + 1
     assert corners_on_drivable(roll, ctx, n)[0] == 0.0  # type: ignore[arg-type]  # the whole roll-out leaves it
     assert bool(corners_on_drivable(roll, ctx, near)[0] == 1.0) is passes  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("drift", [0.03, 0.05])
+def test_a_lateral_drift_at_speed_is_corrected_under_the_lateral_acceleration_bound(drift: float) -> None:
+    # the ego 1.5 m off a straight lane's centre (outside its corridor) drifting farther out at 16 m/s, as in a
+    # recorded lane change: the corridor leaves the reach of the lateral-acceleration bound, so the correction
+    # back to the centre is planned under it, not at the steering limit (a sharp swerve the safety gate refuses)
+    from gcpgp_opt.opt.path_plan import reachable_offset
+
+    cfg, sm, frame, none = _path_setup(1.75)
+    v = 16.0
+    cand_s = np.asarray(5.0 + v * np.arange(81) * 0.1, dtype=np.float64)
+    path, fb = sm.path.plan_path(frame, 5.0, (1.5, drift, 0.0), cand_s, np.zeros(81), none, v)  # type: ignore[attr-defined]
+    assert not fb
+    _, _, _, kappa = frame.ref.frenet_to_cartesian(path.s, path.l, path.dl, path.ddl)  # type: ignore[attr-defined]
+    assert float(np.max(np.abs(kappa))) * v**2 <= cfg.path_qp.lat_accel_max_mps2 * 1.02  # type: ignore[attr-defined]
+    assert abs(float(path.l[-1])) < 0.1
+    d = np.linspace(0.0, 60.0, 121)
+    e = reachable_offset(d, 0.01, 0.005)
+    assert np.all(np.diff(e) >= 0.0) and np.all(e <= 0.01 * d**3 / 6.0 + 1e-12)  # below the jerk-only reach
+    np.testing.assert_allclose(np.diff(e, 2)[-10:] / 0.5**2, 0.005, rtol=1e-6)  # then the curvature bound held

@@ -2,9 +2,10 @@
 
 The knot spacing is the smallest configured one covering the candidate's reach. Corridor = lane area around the
 path (the path's lanes and their on-route neighbours) minus half the ego width and the clearance, narrowed around
-static objects on the side the candidate passes them; curvature bounds from the steering-angle limit,
-|d^3 l / ds^3| from the steering-rate limit. ``l_ref`` = the candidate's offset. Failure -> the raw candidate
-path (counted).
+static objects on the side the candidate passes them, and widened to what the ego can reach from its lateral
+state under the steering-rate and lateral-acceleration bounds; curvature bounds from the lateral acceleration at
+the driven speed and the steering-angle limit, |d^3 l / ds^3| from the steering-rate limit. ``l_ref`` = the
+candidate's offset. Failure -> the raw candidate path (counted).
 """
 
 from __future__ import annotations
@@ -20,6 +21,19 @@ from gcpgp_opt.types import FloatArray, VehicleParameters
 from solvers.path_qp import PathQP, PathQPProblem, PathQPWeights, lateral_jerk_limit
 
 _RELAXED_CORRIDOR_M = 1.0  # [m] corridor widening of the path-QP retry that keeps the lateral-acceleration bound
+_ENVELOPE_ROOM_M = 40.0  # [m] stretch whose curvature room (bound minus road curvature) sizes the reachable envelope
+_MIN_ROOM_1PM = 1e-4  # [1/m] curvature room floor of the reachable envelope
+
+
+def reachable_offset(dist: FloatArray, dddl_max: float, room: float) -> FloatArray:
+    """(N,) [m] largest lateral deviation from the straight continuation after ``dist`` (N,) [m], from l'' = 0, with
+    |l'''| <= ``dddl_max`` [1/m^2] and |l''| <= ``room`` [1/m] (floored at 1e-4): a jerk ramp, then the curvature
+    bound held."""
+    room = max(room, _MIN_ROOM_1PM)
+    d1 = room / max(dddl_max, 1e-12)
+    ramp = dddl_max * dist**3 / 6.0
+    held = dddl_max * d1**3 / 6.0 + 0.5 * dddl_max * d1**2 * (dist - d1) + 0.5 * room * (dist - d1) ** 2
+    return np.asarray(np.where(dist <= d1, ramp, held), np.float64)
 
 
 # ------------------------------------------------------------------------------------------------ path planner
@@ -100,10 +114,16 @@ class PathPlanner:
         kappa_max = np.minimum(kappa_steer, np.maximum(kappa_lat, kappa_room))
         dddl = lateral_jerk_limit(p.max_steer_rate_radps, self.params.wheel_base, speed, min_speed=2.0)
         init_c = (float(init[0]), float(np.clip(init[1], -p.dl_max, p.dl_max)), float(init[2]))
-        # what the vehicle can reach laterally from its state (half the jerk-limited envelope)
+        # what the vehicle can reach laterally from its state: half the envelope that the steering rate and the
+        # lateral-acceleration bound leave (a corridor it cannot reach under that bound would only leave the
+        # steering-limit attempts: a sharp correction of a lateral drift at speed)
         dist = s_k - s0
         centre = init_c[0] + init_c[1] * dist
-        envelope = 0.5 * (0.5 * abs(init_c[2]) * dist**2 + dddl * dist**3 / 6.0) + 0.05
+        near = dist < _ENVELOPE_ROOM_M
+        near[:2] = True
+        room = float(np.min((kappa_max - np.abs(kappa_ref))[near]))
+        jerk_only = 0.5 * abs(init_c[2]) * dist**2 + dddl * dist**3 / 6.0
+        envelope = 0.5 * np.minimum(jerk_only, reachable_offset(dist, dddl, room)) + 0.05
         qp = self._path_qp(ds)
         # attempts (curvature bound, static-object nudges, corridor widening): then without the nudges; then the
         # lane corridor widened by ``_RELAXED_CORRIDOR_M`` (a comfortable correction that crosses the lane line a
