@@ -81,7 +81,8 @@ cost:
 
 selector:
   rollout_steps: 40             # [-] 0.1 s steps of the controller rollout that is scored (4 s)
-  hysteresis: 0.02              # [-] score margin needed to leave the previous plan
+  hysteresis: 0.0               # [-] score margin needed to leave the previous plan (0: the best score; the
+                                # previous plan keeps ties and its consistency term)
   emergency_ttc_s: 2.0          # [s] brake when the selection hits (at fault) within this ...
   emergency_max_speed_mps: 5.0  # [m/s] ... at or below this ego speed
   final_check: true             # [bool] re-gate the smoothed plan on a controller rollout

@@ -221,7 +221,7 @@ class SelectorConfig:
 
     rollout_steps: Steps = 40  # [-] candidates are simulated through the controller for this many 0.1 s steps
     # [-] another candidate replaces the previous plan only if it scores this much more
-    hysteresis: Annotated[float, Field(ge=0, lt=1)] = 0.02
+    hysteresis: Annotated[float, Field(ge=0, lt=1)] = 0.0
     emergency_ttc_s: Positive = 2.0  # [s] brake when the selected candidate hits (at fault) within this ...
     emergency_max_speed_mps: NonNegative = 5.0  # [m/s] ... and the ego is not faster than this (PDM)
     final_check: bool = True  # re-gate the smoothed plan on a controller rollout; else try the next candidate
