@@ -50,7 +50,7 @@ def lane_from_centerline(
     )
 
 
-def straight(p0: Sequence[float], p1: Sequence[float], step: float = 1.0) -> FloatArray:
+def straight(p0: Sequence[float] | FloatArray, p1: Sequence[float] | FloatArray, step: float = 1.0) -> FloatArray:
     """(P, 2) straight segment from p0 to p1 sampled every ``step`` [m]."""
     a, b = np.asarray(p0, float), np.asarray(p1, float)
     n = max(int(np.ceil(np.hypot(*(b - a)) / step)), 1) + 1

@@ -334,6 +334,330 @@ def _turn_of(a_angle: float, b_angle: float) -> Turn | None:
     return None  # U-turn
 
 
+@dataclass(frozen=True)
+class _ArmFrame:
+    """Frame of a junction arm at its mouth (the stop line).
+
+    Attributes:
+        u: (2,) unit vector from the junction centre outwards along the arm.
+        n: (2,) unit normal, ``u`` turned left by 90 degrees: approach lanes lie at +n, exit lanes at -n.
+        mouth_m: [m] distance of the stop line from the junction centre along ``u``.
+        lane_width: [m] lane width.
+        edge_in: [m] lateral offset (along ``n``) of the approach side's road edge (>= 0).
+        edge_out: [m] lateral offset of the exit side's road edge (<= 0).
+    """
+
+    u: FloatArray
+    n: FloatArray
+    mouth_m: float
+    lane_width: float
+    edge_in: float
+    edge_out: float
+
+    def __post_init__(self) -> None:
+        if self.u.shape != (2,) or self.n.shape != (2,):
+            raise ValueError("_ArmFrame: u and n must have shape (2,)")
+        if self.mouth_m <= 0 or self.lane_width <= 0 or self.edge_in < 0 or self.edge_out > 0:
+            raise ValueError("_ArmFrame: mouth distance and lane width must be positive, edges on their sides")
+
+    def at(self, s: float, y: float) -> FloatArray:
+        """(2,) [m] the point ``s`` along the arm from the centre, ``y`` to its left."""
+        return self.u * s + self.n * y
+
+
+@dataclass(frozen=True)
+class _ArmLanes:
+    """Straight lanes of one junction arm.
+
+    Attributes:
+        lanes: lane id -> lane: the approach lanes, then the exit lanes (lane by lane, far to near).
+        entry_chains: per approach lane (index 0 next to the road centre), its lane ids from the map boundary
+            to the stop line.
+        exit_chains: per exit lane (index 0 next to the road centre), its lane ids from the mouth to the map
+            boundary.
+        entry_xy: (n_in, 2) [m] end points of the approach lanes (on the stop line).
+        exit_xy: (n_out, 2) [m] start points of the exit lanes (on the mouth).
+    """
+
+    lanes: dict[str, Lane]
+    entry_chains: tuple[tuple[str, ...], ...]
+    exit_chains: tuple[tuple[str, ...], ...]
+    entry_xy: FloatArray
+    exit_xy: FloatArray
+
+    def __post_init__(self) -> None:
+        if self.entry_xy.shape != (len(self.entry_chains), 2) or self.exit_xy.shape != (len(self.exit_chains), 2):
+            raise ValueError("_ArmLanes: entry_xy / exit_xy must be (n_in, 2) / (n_out, 2)")
+
+
+def _draw_arm(
+    rng: np.random.Generator, angle: float, major: bool, n_through: int, speed: float, signal: bool, pocket: bool
+) -> _Arm:
+    """An approach of ``n_through`` through lanes [speed: m/s] with random turn pockets (signalised
+    junctions only; ``pocket``: a left-turn lane is required). Its exit lane count is set later."""
+    want_left = signal and (pocket or rng.random() < 0.55)
+    n_left = (2 if (n_through >= 3 and rng.random() < 0.4) else 1) if want_left else 0
+    n_right = 1 if (signal and rng.random() < 0.3) else 0
+    return _Arm(angle, n_left, n_through, n_right, 0, speed, major)
+
+
+def _draw_arms(
+    rng: np.random.Generator, family: MapFamily, require_left_pocket_on: int | None
+) -> tuple[float, float, list[_Arm]]:
+    """Rotation [rad], lane width [m] and the arms of a random junction of ``family``.
+
+    Arms run counter-clockwise from the first major arm (4-way: major, minor, major, minor; T: the stem is
+    arm 1). Exit lanes: enough for the straight traffic from the opposite arm and for dual lefts; the T stem
+    has as many exit lanes as approach lanes.
+    """
+    four = family in (MapFamily.FOUR_WAY_SIGNAL, MapFamily.FOUR_WAY_STOP)
+    rot = float(rng.uniform(-np.pi, np.pi))
+    w = float(np.round(rng.uniform(3.0, 3.8), 2))
+    base = np.array([0.0, 0.5, 1.0, 1.5] if four else [0.0, 0.5, 1.0]) * np.pi
+    majors = [True, False, True, False] if four else [True, False, True]
+    angles = wrap_angle(base + rot + rng.uniform(-0.08, 0.08, len(base)))
+    v_major = float(np.round(rng.uniform(10.0, 17.0), 1))
+    v_minor = float(np.round(rng.uniform(8.0, min(v_major, 13.5)), 1))
+    signal = family.is_signalised
+    n_major = int(rng.choice([1, 2, 3], p=[0.3, 0.5, 0.2]))
+    n_minor = int(rng.choice([1, 2], p=[0.6, 0.4]))
+    if not signal:
+        n_major = min(n_major, 2)
+        n_minor = 1
+    arms: list[_Arm] = []
+    for a, ang in enumerate(angles):
+        if not four and a == 1:  # T stem: 1 or 2 lanes, no pockets (left-most turns left, right-most right)
+            arms.append(_Arm(float(ang), 0, n_minor, 0, 0, v_minor, False))
+            continue
+        major = majors[a]
+        n_th = n_major if major else n_minor
+        arms.append(
+            _draw_arm(rng, float(ang), major, n_th, v_major if major else v_minor, signal, require_left_pocket_on == a)
+        )
+    return rot, w, [replace(ar, n_out=_exit_lane_count(arms, b, four)) for b, ar in enumerate(arms)]
+
+
+def _exit_lane_count(arms: list[_Arm], b: int, four: bool) -> int:
+    """Number of exit lanes of arm ``b``: straight traffic from the opposite arm, lefts (dual lefts too)."""
+    need = 1
+    for a, ar in enumerate(arms):
+        if a == b:
+            continue
+        t = _turn_of(ar.angle, arms[b].angle)
+        if t is Turn.STRAIGHT:
+            need = max(need, ar.n_through)
+        elif t is Turn.LEFT:
+            need = max(need, ar.n_left, 1)
+    if not four and b == 1:
+        need = max(need, arms[1].n_through)
+    return need
+
+
+def _mouth_distances(arms: list[_Arm], w: float, four: bool, crosswalk_w: float, corner: float) -> FloatArray:
+    """(A,) [m] stop-line distances from the centre: clear the crossing roads (lane width ``w`` [m]), the curb
+    corner allowance ``corner`` [m] and the crosswalk (``crosswalk_w`` [m] wide)."""
+    na = len(arms)
+    dist = np.zeros(na)
+    for a in range(na):
+        ext = 0.0
+        for b in range(na):
+            if b == a:
+                continue
+            rel = float(wrap_angle(arms[b].angle - arms[a].angle))
+            if abs(rel) > 3 * np.pi / 4:
+                continue
+            side_w = (arms[b].n_out if rel > 0 else arms[b].n_in) * w  # the side of road b facing arm a
+            ext = max(ext, side_w / max(np.sin(abs(rel)), 0.7))
+        if not four and a != 1:  # major arms of a T: clear the stem's width too
+            ext = max(ext, max(arms[1].n_in, arms[1].n_out) * w)
+        dist[a] = ext + corner + crosswalk_w + 1.3
+    # T: the side of the major road away from the stem has no crossing road; keep symmetric boxes anyway
+    return dist
+
+
+def _arm_frame(ar: _Arm, mouth_m: float, w: float) -> _ArmFrame:
+    u = np.array([np.cos(ar.angle), np.sin(ar.angle)])
+    return _ArmFrame(u, np.array([-u[1], u[0]]), mouth_m, w, ar.n_in * w, -ar.n_out * w)
+
+
+def _lane_chain(
+    tag: str, j: int, n_lanes: int, frame: _ArmFrame, y: float, stations: list[float], speed: float
+) -> dict[str, Lane]:
+    """Lane ``j`` (of ``n_lanes`` side by side) of a straight chain ``y`` [m] left of the arm axis: one lane
+    ``<tag><k>.<j>`` (roadblock ``rb-<tag><k>``) from ``stations[k]`` to ``stations[k + 1]`` [m] along the arm."""
+    lanes: dict[str, Lane] = {}
+    for k in range(len(stations) - 1):
+        lid = f"{tag}{k}.{j}"
+        lanes[lid] = lane_from_centerline(
+            lid,
+            straight(frame.at(stations[k], y), frame.at(stations[k + 1], y), step=5.0),
+            frame.lane_width,
+            resample_m=None,
+            roadblock_id=f"rb-{tag}{k}",
+            speed_limit_mps=speed,
+            left_neighbor=f"{tag}{k}.{j - 1}" if j > 0 else None,
+            right_neighbor=f"{tag}{k}.{j + 1}" if j + 1 < n_lanes else None,
+            successors=(f"{tag}{k + 1}.{j}",) if k + 2 < len(stations) else (),
+        )
+    return lanes
+
+
+def _arm_lanes(a: int, ar: _Arm, frame: _ArmFrame, seg_in: list[float], seg_out: FloatArray) -> _ArmLanes:
+    """Approach lanes (``a<a>i<k>.<j>``, segments ``seg_in`` [m] far to near) and exit lanes
+    (``a<a>o<k>.<j>``, segments ``seg_out`` [m] near to far) of arm ``a``."""
+    w, d0 = frame.lane_width, frame.mouth_m
+    inbound = [d0 + sum(seg_in)]
+    for length in seg_in:
+        inbound.append(inbound[-1] - length)
+    outbound = [d0]
+    for length in seg_out:
+        outbound.append(outbound[-1] + length)
+    lanes: dict[str, Lane] = {}
+    entry: list[tuple[str, ...]] = []
+    for j in range(ar.n_in):  # towards the centre, at +n (j + 0.5) w; j = 0 next to the centre line
+        chain = _lane_chain(f"a{a}i", j, ar.n_in, frame, (j + 0.5) * w, inbound, ar.speed)
+        lanes.update(chain)
+        entry.append(tuple(chain))
+    exits: list[tuple[str, ...]] = []
+    for j in range(ar.n_out):  # outwards, at -n (j + 0.5) w
+        chain = _lane_chain(f"a{a}o", j, ar.n_out, frame, -(j + 0.5) * w, outbound, ar.speed)
+        lanes.update(chain)
+        exits.append(tuple(chain))
+    entry_xy = np.array([frame.at(d0, (j + 0.5) * w) for j in range(ar.n_in)]).reshape(-1, 2)
+    exit_xy = np.array([frame.at(d0, -(j + 0.5) * w) for j in range(ar.n_out)]).reshape(-1, 2)
+    return _ArmLanes(lanes, tuple(entry), tuple(exits), entry_xy, exit_xy)
+
+
+def _draw_control(rng: np.random.Generator, family: MapFamily) -> Control:
+    """Junction control of ``family`` (T yield: a stop or a yield sign on the stem, drawn for every family)."""
+    minor = Control.MINOR_STOP if rng.random() < 0.5 else Control.MINOR_YIELD
+    return {
+        MapFamily.FOUR_WAY_SIGNAL: Control.SIGNAL,
+        MapFamily.T_SIGNAL: Control.SIGNAL,
+        MapFamily.FOUR_WAY_STOP: Control.ALL_WAY_STOP,
+        MapFamily.T_YIELD: minor,
+    }[family]
+
+
+def _connector_pairs(ar: _Arm, br: _Arm, turn: Turn) -> list[tuple[int, int]]:
+    """(approach lane, exit lane) index pairs connected for the movement ``turn`` from arm ``ar`` to ``br``:
+    straight lanes one to one, left pockets one to one (else the inner through lane), the outer lane right."""
+    if turn is Turn.STRAIGHT:
+        return [(ar.n_left + j, j) for j in range(min(ar.n_through, br.n_out))]
+    if turn is Turn.LEFT:
+        if ar.n_left:
+            return [(j, j) for j in range(min(ar.n_left, br.n_out))]
+        return [(0, 0)] if ar.n_through else []
+    return [(ar.n_in - 1, br.n_out - 1)] if ar.n_in else []
+
+
+def _connector_priority(control: Control, turn: Turn, ar: _Arm, stem: bool) -> tuple[int, bool, StopLineKind | None]:
+    """(rank, protected, stop kind) of the connectors leaving arm ``ar`` with ``turn`` (``stem``: the arm is
+    the stem of a T)."""
+    if control is Control.SIGNAL:
+        if turn is Turn.LEFT and ar.n_left:
+            return 2, True, StopLineKind.TRAFFIC_LIGHT
+        rank = 1 if turn is Turn.LEFT and not stem else 2  # permitted left: yields to opposing traffic
+        return rank, False, StopLineKind.TRAFFIC_LIGHT
+    if control is Control.ALL_WAY_STOP:
+        return 1, False, StopLineKind.STOP_SIGN
+    if stem:
+        return 1, False, StopLineKind.STOP_SIGN if control is Control.MINOR_STOP else StopLineKind.YIELD
+    return (2 if turn is Turn.LEFT else 3), False, None
+
+
+def _junction_connectors(
+    arms: list[_Arm], arm_lanes: list[_ArmLanes], control: Control, four: bool, w: float
+) -> tuple[dict[str, Lane], list[ConnectorInfo]]:
+    """Connector lanes ``c<a>.<ja>-<b>.<jb>`` (roadblock ``rbc-a<a>-a<b>``) from approach lane ja of arm a to
+    exit lane jb of arm b, and their :class:`ConnectorInfo`."""
+    lanes: dict[str, Lane] = {}
+    conns: list[ConnectorInfo] = []
+    for a, ar in enumerate(arms):
+        for b, br in enumerate(arms):
+            turn = None if a == b else _turn_of(ar.angle, br.angle)
+            if turn is None:
+                continue
+            rank, protected, stop_kind = _connector_priority(control, turn, ar, not four and a == 1)
+            for ja, jb in _connector_pairs(ar, br, turn):
+                cid = f"c{a}.{ja}-{b}.{jb}"
+                src_lane = arm_lanes[a].entry_chains[ja][-1]
+                dst_lane = arm_lanes[b].exit_chains[jb][0]
+                lanes[cid] = lane_from_centerline(
+                    cid,
+                    smooth_connector(
+                        arm_lanes[a].entry_xy[ja], float(ar.angle + np.pi), arm_lanes[b].exit_xy[jb], float(br.angle)
+                    ),
+                    w,
+                    resample_m=None,
+                    roadblock_id=f"rbc-a{a}-a{b}",
+                    speed_limit_mps=min(ar.speed, br.speed),
+                    successors=(dst_lane,),
+                    is_connector=True,
+                    has_traffic_light=control is Control.SIGNAL,
+                )
+                conns.append(ConnectorInfo(cid, a, b, turn, src_lane, dst_lane, rank, protected, stop_kind))
+    return lanes, conns
+
+
+def _arm_markings(
+    a: int, ar: _Arm, frame: _ArmFrame, crosswalk_w: float, conns: list[ConnectorInfo]
+) -> tuple[StopLine | None, Crosswalk, CrosswalkInfo]:
+    """Stop line of arm ``a`` (a 0.5 m strip upstream of the approach ends; None: none or mixed kinds) and its
+    crosswalk (``crosswalk_w`` [m] wide, 0.8 m inside the mouth) as polygon and walking line."""
+    u, n, d0 = frame.u, frame.n, frame.mouth_m
+    ymin, ymax = frame.edge_out, frame.edge_in
+    kinds_here = {c.stop_kind for c in conns if c.from_arm == a}
+    sl_kind = next(iter(kinds_here)) if len(kinds_here) == 1 else None
+    stop_line = None
+    if sl_kind is not None and ar.n_in:
+        poly = Polygon([u * d0, u * d0 + n * ymax, u * (d0 + 0.5) + n * ymax, u * (d0 + 0.5)])
+        stop_line = StopLine(f"stop-a{a}", poly, sl_kind, tuple(c.lane_id for c in conns if c.from_arm == a))
+    c_hi, c_lo = d0 - 0.8, d0 - 0.8 - crosswalk_w
+    cid = f"cw-a{a}"
+    poly = Polygon(
+        [
+            u * c_lo + n * (ymin - 0.5),
+            u * c_hi + n * (ymin - 0.5),
+            u * c_hi + n * (ymax + 0.5),
+            u * c_lo + n * (ymax + 0.5),
+        ]
+    )
+    um = 0.5 * (c_hi + c_lo)
+    walk = CrosswalkInfo(cid, a, u * um + n * (ymin - 1.5), u * um + n * (ymax + 1.5), crosswalk_w)
+    return stop_line, Crosswalk(cid, poly), walk
+
+
+def _intersection_polygon(frames: list[_ArmFrame], conns: list[ConnectorInfo], lanes: dict[str, Lane]) -> Polygon:
+    """Convex hull of the arm mouths and of the connector boundaries (connectors may bulge slightly outside
+    the mouths)."""
+    pts = [np.asarray([fr.at(fr.mouth_m, y) for fr in frames for y in (fr.edge_out, fr.edge_in)])]
+    for c in conns:
+        ln = lanes[c.lane_id]
+        pts += [ln.left_boundary, ln.right_boundary]
+    return shapely.convex_hull(shapely.MultiPoint(np.concatenate(pts)))
+
+
+def _junction_params(w: float, rot: float, arms: list[_Arm], control: Control) -> dict[str, object]:
+    """Generation parameters of a junction (JSON-serialisable)."""
+    return {
+        "lane_width_m": w,
+        "rotation_rad": round(rot, 4),
+        "arms": [
+            {
+                "angle": round(ar.angle, 4),
+                "left": ar.n_left,
+                "through": ar.n_through,
+                "right": ar.n_right,
+                "out": ar.n_out,
+                "speed_limit_mps": ar.speed,
+            }
+            for ar in arms
+        ],
+        "control": control.value,
+    }
+
+
 def build_junction(
     rng: np.random.Generator,
     family: MapFamily,
@@ -355,290 +679,48 @@ def build_junction(
     if not family.is_junction:
         raise ValueError(f"{family.value} is not a junction family")
     four = family in (MapFamily.FOUR_WAY_SIGNAL, MapFamily.FOUR_WAY_STOP)
-    rot = float(rng.uniform(-np.pi, np.pi))
-    w = float(np.round(rng.uniform(3.0, 3.8), 2))  # [m] lane width
-    if four:
-        base = np.array([0.0, 0.5, 1.0, 1.5]) * np.pi
-        majors = [True, False, True, False]
-    else:
-        base = np.array([0.0, 0.5, 1.0]) * np.pi
-        majors = [True, False, True]
-    jitter = rng.uniform(-0.08, 0.08, len(base))
-    angles = wrap_angle(base + rot + jitter)
-    v_major = float(np.round(rng.uniform(10.0, 17.0), 1))
-    v_minor = float(np.round(rng.uniform(8.0, min(v_major, 13.5)), 1))
-    signal = family.is_signalised
-    n_major = int(rng.choice([1, 2, 3], p=[0.3, 0.5, 0.2]))
-    n_minor = int(rng.choice([1, 2], p=[0.6, 0.4]))
-    if not signal:
-        n_major = min(n_major, 2)
-        n_minor = 1
-    arms: list[_Arm] = []
-    for a, ang in enumerate(angles):
-        major = majors[a]
-        n_th = n_major if major else n_minor
-        if not four and a == 1:  # T stem: left/right only
-            n_left = 0
-            n_th = 0
-            n_right = 0
-        else:
-            want_left = signal and (require_left_pocket_on == a or rng.random() < 0.55)
-            n_left = (2 if (n_th >= 3 and rng.random() < 0.4) else 1) if want_left else 0
-            n_right = 1 if (signal and rng.random() < 0.3) else 0
-        arms.append(_Arm(float(ang), n_left, n_th, n_right, 0, v_major if major else v_minor, major))
-    if not four:  # stem approach lanes: 1 or 2 lanes (left-most turns left, right-most turns right)
-        arms[1] = _Arm(arms[1].angle, 0, n_minor, 0, 0, v_minor, False)
-    # exit lanes: enough for straight traffic from the opposite arm and for dual lefts
-    na = len(arms)
-    outs = []
-    for b in range(na):
-        need = 1
-        for a in range(na):
-            if a == b:
-                continue
-            t = _turn_of(arms[a].angle, arms[b].angle)
-            if t is Turn.STRAIGHT:
-                need = max(need, arms[a].n_through)
-            elif t is Turn.LEFT:
-                need = max(need, arms[a].n_left, 1)
-        if not four and b == 1:
-            need = max(need, n_minor)
-        outs.append(need)
-    arms = [
-        _Arm(ar.angle, ar.n_left, ar.n_through, ar.n_right, outs[i], ar.speed, ar.major) for i, ar in enumerate(arms)
-    ]
-
-    # stop-line distances from the centre: clear the crossing roads, the corner radius and the crosswalk
+    rot, w, arms = _draw_arms(rng, family, require_left_pocket_on)
     cw = float(rng.uniform(3.0, 4.0))  # [m] crosswalk width
     corner = float(rng.uniform(4.5, 7.5))  # [m] curb corner allowance (right-turn peak radius >= ~8 m)
-    dist = np.zeros(na)
-    for a in range(na):
-        ext = 0.0
-        for b in range(na):
-            if b == a:
-                continue
-            rel = float(wrap_angle(arms[b].angle - arms[a].angle))
-            if abs(rel) > 3 * np.pi / 4:
-                continue
-            side_w = (arms[b].n_out if rel > 0 else arms[b].n_in) * w  # the side of road b facing arm a
-            ext = max(ext, side_w / max(np.sin(abs(rel)), 0.7))
-        for_t = (not four) and a != 1
-        if for_t:  # major arms of a T: clear the stem's width too
-            ext = max(ext, max(arms[1].n_in, arms[1].n_out) * w)
-        dist[a] = ext + corner + cw + 1.3
-    # T: the side of the major road away from the stem has no crossing road; keep symmetric boxes anyway
-
+    dist = _mouth_distances(arms, w, four, cw, corner)
+    frames = [_arm_frame(ar, dist[a], w) for a, ar in enumerate(arms)]
     l_in = 170.0  # [m] approach length
     l_out = max(min_exit_length, 26.0 * max(ar.speed for ar in arms) + 60.0)
-    lanes: dict[str, Lane] = {}
-    seg_in = [l_in - 60.0, 60.0]  # far, near segment lengths
     n_seg_out = max(int(np.ceil(l_out / 90.0)), 2)
-    seg_out = np.full(n_seg_out, l_out / n_seg_out)
-    kinds: dict[str, str] = {}
-    entry_chains: list[tuple[str, ...]] = []
-    exit_chains: dict[str, tuple[str, ...]] = {}
-    in_lane_last: dict[tuple[int, int], str] = {}
-    out_lane_first: dict[tuple[int, int], str] = {}
-    in_pose: dict[tuple[int, int], tuple[FloatArray, float]] = {}
-    out_pose: dict[tuple[int, int], tuple[FloatArray, float]] = {}
-    arm_frames = []
-    for a, ar in enumerate(arms):
-        u = np.array([np.cos(ar.angle), np.sin(ar.angle)])
-        n = np.array([-u[1], u[0]])
-        arm_frames.append((u, n))
-        d0 = dist[a]
-        # incoming lanes (towards the centre): offset +n*(j+0.5)w, j = 0 next to the centre line
-        for j in range(ar.n_in):
-            y = (j + 0.5) * w
-            kind = "left" if j < ar.n_left else ("through" if j < ar.n_left + ar.n_through else "right")
-            chain = []
-            u_start = d0 + l_in
-            for k, L in enumerate(seg_in):
-                p_start = u * u_start + n * y
-                p_end = u * (u_start - L) + n * y
-                lid = f"a{a}i{k}.{j}"
-                chain.append(lid)
-                kinds[lid] = kind
-                lanes[lid] = lane_from_centerline(
-                    lid,
-                    straight(p_start, p_end, step=5.0),
-                    w,
-                    resample_m=None,
-                    roadblock_id=f"rb-a{a}i{k}",
-                    speed_limit_mps=ar.speed,
-                    left_neighbor=f"a{a}i{k}.{j - 1}" if j > 0 else None,
-                    right_neighbor=f"a{a}i{k}.{j + 1}" if j + 1 < ar.n_in else None,
-                    successors=(f"a{a}i{k + 1}.{j}",) if k + 1 < len(seg_in) else (),
-                )
-                u_start -= L
-            entry_chains.append(tuple(chain))
-            in_lane_last[(a, j)] = chain[-1]
-            in_pose[(a, j)] = (u * d0 + n * y, float(ar.angle + np.pi))
-        # outgoing lanes: offset -n*(j+0.5)w
-        for j in range(ar.n_out):
-            y = -(j + 0.5) * w
-            chain = []
-            u_start = d0
-            for k, L in enumerate(seg_out):
-                lid = f"a{a}o{k}.{j}"
-                chain.append(lid)
-                lanes[lid] = lane_from_centerline(
-                    lid,
-                    straight(u * u_start + n * y, u * (u_start + L) + n * y, step=5.0),
-                    w,
-                    resample_m=None,
-                    roadblock_id=f"rb-a{a}o{k}",
-                    speed_limit_mps=ar.speed,
-                    left_neighbor=f"a{a}o{k}.{j - 1}" if j > 0 else None,
-                    right_neighbor=f"a{a}o{k}.{j + 1}" if j + 1 < ar.n_out else None,
-                    successors=(f"a{a}o{k + 1}.{j}",) if k + 1 < len(seg_out) else (),
-                )
-                u_start += L
-            for k in range(len(chain)):
-                exit_chains[chain[k]] = tuple(chain[k:])
-            out_lane_first[(a, j)] = chain[0]
-            out_pose[(a, j)] = (u * d0 + n * y, float(ar.angle))
-
-    control = {
-        MapFamily.FOUR_WAY_SIGNAL: Control.SIGNAL,
-        MapFamily.T_SIGNAL: Control.SIGNAL,
-        MapFamily.FOUR_WAY_STOP: Control.ALL_WAY_STOP,
-        MapFamily.T_YIELD: Control.MINOR_STOP if rng.random() < 0.5 else Control.MINOR_YIELD,
-    }[family]
-
-    # connectors
-    conns: list[ConnectorInfo] = []
+    arm_lanes = [
+        _arm_lanes(a, ar, frames[a], [l_in - 60.0, 60.0], np.full(n_seg_out, l_out / n_seg_out))
+        for a, ar in enumerate(arms)
+    ]
+    control = _draw_control(rng, family)
+    conn_lanes, conns = _junction_connectors(arms, arm_lanes, control, four, w)
+    lanes = {lid: ln for al in arm_lanes for lid, ln in al.lanes.items()} | conn_lanes
     succ_add: dict[str, list[str]] = {}
-    for a, ar in enumerate(arms):
-        for b, br in enumerate(arms):
-            if a == b:
-                continue
-            turn = _turn_of(ar.angle, br.angle)
-            if turn is None:
-                continue
-            pairs: list[tuple[int, int]] = []
-            if turn is Turn.STRAIGHT:
-                pairs = [(ar.n_left + j, j) for j in range(min(ar.n_through, br.n_out))]
-            elif turn is Turn.LEFT:
-                if ar.n_left:
-                    pairs = [(j, j) for j in range(min(ar.n_left, br.n_out))]
-                elif ar.n_through:
-                    pairs = [(0, 0)]
-            else:
-                src = ar.n_in - 1
-                pairs = [(src, br.n_out - 1)] if ar.n_in else []
-            for ja, jb in pairs:
-                p0, h0 = in_pose[(a, ja)]
-                p1, h1 = out_pose[(b, jb)]
-                cid = f"c{a}.{ja}-{b}.{jb}"
-                src_lane = in_lane_last[(a, ja)]
-                dst_lane = out_lane_first[(b, jb)]
-                protected = False
-                if control is Control.SIGNAL:
-                    if turn is Turn.LEFT and ar.n_left:
-                        rank, protected = 2, True
-                    elif turn is Turn.LEFT and not (not four and a == 1):
-                        rank = 1  # permitted left: yields to opposing traffic
-                    else:
-                        rank = 2
-                    stop_kind: StopLineKind | None = StopLineKind.TRAFFIC_LIGHT
-                elif control is Control.ALL_WAY_STOP:
-                    rank, stop_kind = 1, StopLineKind.STOP_SIGN
-                else:
-                    if a == 1:
-                        rank = 1
-                        stop_kind = StopLineKind.STOP_SIGN if control is Control.MINOR_STOP else StopLineKind.YIELD
-                    else:
-                        rank = 2 if turn is Turn.LEFT else 3
-                        stop_kind = None
-                lanes[cid] = lane_from_centerline(
-                    cid,
-                    smooth_connector(p0, h0, p1, h1),
-                    w,
-                    resample_m=None,
-                    roadblock_id=f"rbc-a{a}-a{b}",
-                    speed_limit_mps=min(ar.speed, br.speed),
-                    successors=(dst_lane,),
-                    is_connector=True,
-                    has_traffic_light=control is Control.SIGNAL,
-                )
-                succ_add.setdefault(src_lane, []).append(cid)
-                conns.append(ConnectorInfo(cid, a, b, turn, src_lane, dst_lane, rank, protected, stop_kind))
+    for c in conns:
+        succ_add.setdefault(c.src_lane, []).append(c.lane_id)
     for lid, extra in succ_add.items():
         lanes[lid] = replace(lanes[lid], successors=tuple(lanes[lid].successors) + tuple(extra))
     lanes = link_lanes(lanes)
-
-    # stop lines (0.5 m strip upstream of each approach's end), crosswalks, intersection polygon
-    stop_lines: list[StopLine] = []
-    crosswalks: list[CrosswalkInfo] = []
-    cw_polys: list[Crosswalk] = []
-    box_pts = []
-    for a, ar in enumerate(arms):
-        u, n = arm_frames[a]
-        d0 = dist[a]
-        ymin, ymax = -ar.n_out * w, ar.n_in * w
-        box_pts += [u * d0 + n * ymin, u * d0 + n * ymax]
-        kinds_here = {c.stop_kind for c in conns if c.from_arm == a}
-        sl_kind = next(iter(kinds_here)) if len(kinds_here) == 1 else None
-        if sl_kind is not None and ar.n_in:
-            poly = Polygon([u * d0, u * d0 + n * ymax, u * (d0 + 0.5) + n * ymax, u * (d0 + 0.5)])
-            stop_lines.append(StopLine(f"stop-a{a}", poly, sl_kind, tuple(c.lane_id for c in conns if c.from_arm == a)))
-        c_hi, c_lo = d0 - 0.8, d0 - 0.8 - cw
-        cid = f"cw-a{a}"
-        poly = Polygon(
-            [
-                u * c_lo + n * (ymin - 0.5),
-                u * c_hi + n * (ymin - 0.5),
-                u * c_hi + n * (ymax + 0.5),
-                u * c_lo + n * (ymax + 0.5),
-            ]
-        )
-        cw_polys.append(Crosswalk(cid, poly))
-        um = 0.5 * (c_hi + c_lo)
-        crosswalks.append(CrosswalkInfo(cid, a, u * um + n * (ymin - 1.5), u * um + n * (ymax + 1.5), cw))
-    # hull of the arm mouths and of the connector boundaries (connectors may bulge slightly outside the mouths)
-    conn_pts = [np.asarray(box_pts)]
-    for c in conns:
-        ln = lanes[c.lane_id]
-        conn_pts += [ln.left_boundary, ln.right_boundary]
-    inter_poly = shapely.convex_hull(shapely.MultiPoint(np.concatenate(conn_pts)))
-
-    sig = _signal_plan(rng, arms, conns, crosswalks, four) if control is Control.SIGNAL else None
+    marks = [_arm_markings(a, ar, frames[a], cw, conns) for a, ar in enumerate(arms)]
+    crosswalks = [walk for _, _, walk in marks]
+    inter_poly = _intersection_polygon(frames, conns, lanes)
     graph = LaneGraph(
         lanes=lanes,
-        stop_lines=tuple(stop_lines),
-        crosswalks=tuple(cw_polys),
+        stop_lines=tuple(sl for sl, _, _ in marks if sl is not None),
+        crosswalks=tuple(poly for _, poly, _ in marks),
         intersections=(inter_poly,),
         extra_drivable=shoulder_polygons([ln.polygon for ln in lanes.values()] + [inter_poly]) if shoulders else (),
         map_id=_content_id(family, lanes),
     )
-    params = {
-        "lane_width_m": w,
-        "rotation_rad": round(rot, 4),
-        "arms": [
-            {
-                "angle": round(ar.angle, 4),
-                "left": ar.n_left,
-                "through": ar.n_through,
-                "right": ar.n_right,
-                "out": ar.n_out,
-                "speed_limit_mps": ar.speed,
-            }
-            for ar in arms
-        ],
-        "control": control.value,
-    }
-    del kinds
     return SyntheticMap(
         graph=graph,
         family=family,
         control=control,
         connectors=tuple(conns),
-        entry_chains=tuple(entry_chains),
-        exit_chains=exit_chains,
+        entry_chains=tuple(chain for al in arm_lanes for chain in al.entry_chains),
+        exit_chains={chain[k]: chain[k:] for al in arm_lanes for chain in al.exit_chains for k in range(len(chain))},
         crosswalks=tuple(crosswalks),
-        signal=sig,
-        params=params,
+        signal=_signal_plan(rng, arms, conns, crosswalks, four) if control is Control.SIGNAL else None,
+        params=_junction_params(w, rot, arms, control),
     )
 
 
