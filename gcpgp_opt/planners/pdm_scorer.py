@@ -28,6 +28,7 @@ separating-axis call on the surviving pairs; shapely only in batch point queries
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 import shapely
@@ -208,6 +209,292 @@ def _comfortable(rollout: BicycleRollout, params: VehicleParameters) -> FloatArr
     return is_comfortable(signals).astype(np.float64)
 
 
+@dataclass(frozen=True)
+class _EgoBoxes:
+    """Ego footprints of B proposals at K samples.
+
+    Attributes:
+        x, y: (B, K) [m] rear-axle positions (the origin of the bearing to an object).
+        cx, cy: (B, K) [m] box centres.
+        heading: (B, K) [rad].
+        speed: (B, K) [m/s].
+        corners: (B, K, 4, 2) [m] box corners.
+        length, width: [m] box size.
+    """
+
+    x: FloatArray
+    y: FloatArray
+    cx: FloatArray
+    cy: FloatArray
+    heading: FloatArray
+    speed: FloatArray
+    corners: FloatArray
+    length: float
+    width: float
+
+    def __post_init__(self) -> None:
+        bk = self.x.shape
+        if len(bk) != 2 or any(getattr(self, n).shape != bk for n in ("y", "cx", "cy", "heading", "speed")):
+            raise ValueError("_EgoBoxes: x, y, cx, cy, heading and speed must share one (B, K) shape")
+        if self.corners.shape != (*bk, 4, 2):
+            raise ValueError(f"_EgoBoxes.corners must have shape {(*bk, 4, 2)}")
+
+    @classmethod
+    def of(cls, rollout: BicycleRollout, p: VehicleParameters) -> _EgoBoxes:
+        d = p.rear_axle_to_center
+        h = rollout.heading
+        cx, cy = rollout.x + d * np.cos(h), rollout.y + d * np.sin(h)
+        corners = box_corners(cx, cy, h, p.length, p.width)
+        return cls(rollout.x, rollout.y, cx, cy, h, rollout.velocity, corners, p.length, p.width)
+
+    @cached_property
+    def xy(self) -> FloatArray:
+        """(B, K, 2) [m] box centres."""
+        return np.stack([self.cx, self.cy], axis=-1)
+
+    @property
+    def diag(self) -> float:
+        """[m] box diagonal."""
+        return float(np.hypot(self.length, self.width))
+
+    def bearing(self, obj_xy: FloatArray, bi: np.ndarray, ki: np.ndarray) -> FloatArray:
+        """(N,) [rad] absolute bearing of the points ``obj_xy`` (N, 2) [m] from proposal ``bi`` at sample ``ki``."""
+        rel = obj_xy - np.stack([self.x[bi, ki], self.y[bi, ki]], axis=-1)
+        return np.abs(wrap_angle(np.arctan2(rel[:, 1], rel[:, 0]) - self.heading[bi, ki]))
+
+
+@dataclass(frozen=True)
+class _ObjectBoxes:
+    """Object footprints of the forecast at its Kf samples.
+
+    Attributes:
+        xy: (O, Kf, 2) [m] box centres.
+        corners: (O, Kf, 4, 2) [m] box corners.
+        diag: (O,) [m] box diagonals.
+        valid: (O,) True for the objects the collision and TTC checks consider.
+        static: (O,) True for static or stopped objects (collisions with them are the ego's fault).
+    """
+
+    xy: FloatArray
+    corners: FloatArray
+    diag: FloatArray
+    valid: BoolArray
+    static: BoolArray
+
+    def __post_init__(self) -> None:
+        o = self.xy.shape[0]
+        if self.corners.shape[:2] != self.xy.shape[:2] or any(
+            a.shape != (o,) for a in (self.diag, self.valid, self.static)
+        ):
+            raise ValueError("_ObjectBoxes: xy (O, Kf, 2), corners (O, Kf, 4, 2), diag / valid / static (O,)")
+
+    @classmethod
+    def of(cls, forecast: ObjectForecast, ignore_track_ids: frozenset[int]) -> _ObjectBoxes:
+        return cls(
+            xy=np.stack([forecast.x, forecast.y], axis=-1),
+            corners=forecast.corners(),
+            diag=np.hypot(forecast.length, forecast.width),
+            valid=~np.isin(forecast.track_id, np.fromiter(ignore_track_ids, np.int64, len(ignore_track_ids))),
+            static=forecast.is_static | (forecast.speed <= STOPPED_SPEED_THRESHOLD_MPS),
+        )
+
+
+@dataclass(frozen=True)
+class _Collisions:
+    """First collisions of B proposals with O objects.
+
+    Attributes:
+        gate: (B,) no-at-fault-collision gate in {0, ``static_collision_score``, 1}.
+        time_s: (B,) [s] time of the first at-fault collision (inf: none).
+        hit: (B, O) True where the proposal collides with the object (at fault or not).
+        first_k: (B, O) sample of that first collision (0 where ``hit`` is False).
+    """
+
+    gate: FloatArray
+    time_s: FloatArray
+    hit: BoolArray
+    first_k: np.ndarray
+
+
+def _area_masks(ego: _EgoBoxes, context: ScoringContext) -> tuple[FloatArray, BoolArray, BoolArray]:
+    """Drivable-area gate (B,), centre on the route (B, K) and the TTC's "not behind" samples (B, K): in an
+    intersection, off the route or a corner off the drivable area (batched shapely point queries)."""
+    b, k = ego.cx.shape
+    flat = ego.corners.reshape(-1, 2)
+    on_drivable = np.asarray(shapely.intersects_xy(context.drivable_area, flat[:, 0], flat[:, 1]), bool)
+    corners_ok = on_drivable.reshape(b, k, 4)
+    drivable_gate = np.asarray(corners_ok.all(axis=(1, 2)), np.float64)
+    on_route = np.asarray(shapely.intersects_xy(context.on_route_area, ego.cx.ravel(), ego.cy.ravel()), bool).reshape(
+        b, k
+    )
+    in_inter = context.map.in_intersection(ego.xy.reshape(-1, 2)).reshape(b, k)
+    loose = in_inter | ~on_route | ~corners_ok.all(axis=-1)
+    return drivable_gate, on_route, loose
+
+
+def _direction_gate(ego: _EgoBoxes, on_route: BoolArray, cfg: PDMScorerConfig) -> FloatArray:
+    """(B,) driving-direction gate: the longest distance driven off the route in one contiguous stretch."""
+    b, k = ego.cx.shape
+    step = np.zeros((b, k))
+    step[:, 1:] = np.hypot(np.diff(ego.cx, axis=1), np.diff(ego.cy, axis=1))
+    off = ~on_route
+    step_off = np.where(off, step, 0.0)
+    cum = np.cumsum(step_off, axis=1)
+    # reset the running sum where a stretch starts: subtract the cumulative value before the stretch
+    start = off & ~np.concatenate([np.zeros((b, 1), bool), off[:, :-1]], axis=1)
+    base = np.where(start, cum - step_off, np.nan)
+    base = _ffill(base)
+    stretch = np.where(off, cum - np.nan_to_num(base), 0.0)
+    worst = stretch.max(axis=1)
+    return np.where(worst < cfg.direction_compliant_m, 1.0, np.where(worst < cfg.direction_partial_m, 0.5, 0.0))
+
+
+def _collisions(
+    ego: _EgoBoxes,
+    forecast: ObjectForecast,
+    objs: _ObjectBoxes,
+    context: ScoringContext,
+    t: FloatArray,
+    cfg: PDMScorerConfig,
+) -> _Collisions:
+    """First collision of every (proposal, object) pair, classified as nuPlan does (all pairs at once);
+    ``t``: (K,) [s] sample times from now."""
+    b, k = ego.cx.shape
+    overlap = _overlap_pairs(ego.xy, ego.corners, ego.diag, objs.xy[:, :k], objs.corners[:, :k], objs.diag, objs.valid)
+    hit_any, hit_k = _first_true(overlap, axis=1)  # (B, O)
+    gate = np.ones(b)
+    t_coll = np.full(b, np.inf)
+    bi, oi = np.nonzero(hit_any)
+    ki = hit_k[bi, oi]
+    moving_ego = ego.speed[bi, ki] > STOPPED_SPEED_THRESHOLD_MPS
+    rear = ego.bearing(objs.xy[oi, ki], bi, ki) > REAR_ANGLE_THRESHOLD_RAD
+    front = segment_box_overlap(ego.corners[bi, ki, FL], ego.corners[bi, ki, FR], objs.corners[oi, ki])
+    at_fault = moving_ego & (objs.static[oi] | (~rear & front))
+    lateral = np.flatnonzero(moving_ego & ~objs.static[oi] & ~rear & ~front)
+    for j in lateral:  # rare: lane look-ups only for lateral hits
+        at_fault[j] = in_multiple_lanes(context.map, ego.corners[bi[j], ki[j]])
+    for j in np.flatnonzero(at_fault):
+        t_coll[bi[j]] = min(t_coll[bi[j]], float(t[ki[j]]))
+        is_agent = int(forecast.agent_type[oi[j]]) != int(AgentType.STATIC)
+        gate[bi[j]] = min(gate[bi[j]], 0.0 if is_agent else cfg.static_collision_score)
+    return _Collisions(gate, t_coll, hit_any.copy(), hit_k)
+
+
+@dataclass(frozen=True)
+class _ShiftedEgo:
+    """Ego box centres carried on at constant velocity for S positive TTC shifts.
+
+    Attributes:
+        shifts: (S,) [s] look-ahead shifts.
+        kidx: (S, K) forecast sample at each shifted time (held at the last one).
+        sx, sy: (S, B, K) [m] shifted box centres.
+        eligible: (B, K, O) pairs the TTC checks: a moving ego, a valid object not yet collided with.
+    """
+
+    shifts: FloatArray
+    kidx: np.ndarray
+    sx: FloatArray
+    sy: FloatArray
+    eligible: BoolArray
+
+    def __post_init__(self) -> None:
+        s = self.shifts.shape[0]
+        if self.kidx.shape[0] != s or self.sx.shape != self.sy.shape or self.sx.shape[0] != s:
+            raise ValueError("_ShiftedEgo: kidx (S, K), sx / sy (S, B, K)")
+        if self.eligible.shape[:2] != self.sx.shape[1:]:
+            raise ValueError("_ShiftedEgo.eligible must be (B, K, O)")
+
+
+def _projected_hits(
+    cv: bool, shifted: _ShiftedEgo, ego: _EgoBoxes, forecast: ObjectForecast, objs: _ObjectBoxes, loose: BoolArray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(proposal, sample) indices of the TTC infractions with the objects placed by their forecast at the
+    shifted time (``cv`` False), or by their pose now carried on at its heading and speed (``cv`` True)."""
+    k = ego.cx.shape[1]
+    shifts = shifted.shifts
+    if cv:  # the pose at t carried on at its heading and speed; the cone taken at t
+        ov = np.where(objs.static, 0.0, forecast.speed)[:, None, None] * shifts[None, :, None]  # (O, S, 1)
+        oh = forecast.heading[:, None, :k]  # (O, 1, K)
+        ox = forecast.x[:, None, :k] + ov * np.cos(oh)  # (O, S, K)
+        oy = forecast.y[:, None, :k] + ov * np.sin(oh)
+    else:  # the forecast at t + shift
+        ox = forecast.x[:, shifted.kidx]  # (O, S, K)
+        oy = forecast.y[:, shifted.kidx]
+    dist = np.hypot(
+        shifted.sx[..., None] - np.moveaxis(ox, 0, -1)[:, None],
+        shifted.sy[..., None] - np.moveaxis(oy, 0, -1)[:, None],
+    )
+    cand = dist <= 0.5 * (ego.diag + objs.diag)  # (S, B, K, O) circle pre-check
+    cand &= shifted.eligible[None]
+    si, bi, ki, oi = np.nonzero(cand)
+    if not len(si):
+        return bi, ki
+    ec = box_corners(shifted.sx[si, bi, ki], shifted.sy[si, bi, ki], ego.heading[bi, ki], ego.length, ego.width)
+    if cv:
+        oc = box_corners(
+            ox[oi, si, ki], oy[oi, si, ki], forecast.heading[oi, ki], forecast.length[oi], forecast.width[oi]
+        )
+        at = ki  # the cone at the unshifted sample (the metric's iteration)
+    else:
+        at = shifted.kidx[si, ki]
+        oc = objs.corners[oi, at]
+    hit = boxes_overlap(ec, oc)
+    bi, ki, oi, at = bi[hit], ki[hit], oi[hit], at[hit]
+    bearing = ego.bearing(objs.xy[oi, at], bi, ki)
+    counts = np.where(loose[bi, ki], bearing <= NOT_BEHIND_ANGLE_RAD, bearing < AHEAD_ANGLE_RAD)
+    return bi[counts], ki[counts]
+
+
+def _ttc_infractions(
+    ego: _EgoBoxes,
+    forecast: ObjectForecast,
+    objs: _ObjectBoxes,
+    coll: _Collisions,
+    loose: BoolArray,
+    dt: float,
+    cfg: PDMScorerConfig,
+) -> BoolArray:
+    """(B, K) TTC infractions: constant-velocity shifted footprints against the objects at the shifted time
+    (``dt`` [s]: the sample step)."""
+    b, k = ego.cx.shape
+    ttc_hit = np.zeros((b, k), bool)
+    # an overlap at shift 0 is a collision, and collided objects are excluded from TTC: only positive shifts
+    shifts = np.array([s for s in cfg.ttc_shifts_s if s > 0.0])
+    if not (len(shifts) and forecast.num_objects):
+        return ttc_hit
+    kf = forecast.time_s.shape[0]
+    h = ego.heading
+    # an object leaves the TTC check from its first collision with that proposal on, not before it
+    # (nuPlan: "collided tracks are excluded from later ... TTC checks")
+    not_yet = ~(coll.hit[:, None, :] & (np.arange(k)[None, :, None] >= coll.first_k[:, None, :]))  # (B, K, O)
+    shifted = _ShiftedEgo(
+        shifts=shifts,
+        kidx=np.minimum(np.arange(k)[None, :] + np.round(shifts / dt).astype(np.int64)[:, None], kf - 1),
+        sx=ego.cx[None] + (ego.speed * np.cos(h))[None] * shifts[:, None, None],
+        sy=ego.cy[None] + (ego.speed * np.sin(h))[None] * shifts[:, None, None],
+        eligible=(objs.valid[None, None, :] & not_yet) & (ego.speed > STOPPED_EGO_SPEED_MPS)[:, :, None],
+    )
+    for cv in {"forecast": (False,), "constant_velocity": (True,), "both": (False, True)}[cfg.ttc_projection]:
+        bi, ki = _projected_hits(cv, shifted, ego, forecast, objs, loose)
+        ttc_hit[bi, ki] = True
+    return ttc_hit
+
+
+def _progress(
+    ego: _EgoBoxes, context: ScoringContext, gates: FloatArray, cfg: PDMScorerConfig
+) -> tuple[FloatArray, FloatArray]:
+    """(B,) [m] raw centreline progress of the centre and (B,) progress gated and normalised by the best
+    proposal's."""
+    s0, _ = context.centerline.project(ego.xy[:, 0])
+    s1, _ = context.centerline.project(ego.xy[:, -1])
+    progress_m = np.maximum(s1 - s0, 0.0)
+    gated = progress_m * gates
+    best = float(gated.max()) if len(gated) else 0.0
+    if best > cfg.progress_min_m:
+        return progress_m, gated / best
+    return progress_m, np.where(gates > 0, 1.0, 0.0)
+
+
 # ------------------------------------------------------------------------------------------------ scorer
 def score_proposals(
     rollout: BicycleRollout,
@@ -226,149 +513,36 @@ def score_proposals(
         ignore_track_ids: objects excluded from collision and TTC checks (already collided).
     """
     cfg = config or PDMScorerConfig()
-    p = context.ego_params
-    b, k = rollout.x.shape
+    k = rollout.x.shape[1]
     t = rollout.time_s - rollout.time_s[0]
     dt = float(t[1] - t[0]) if k > 1 else 0.1
     kf = forecast.time_s.shape[0]
     if kf < k:
         raise ValueError(f"forecast has {kf} samples, the rollout needs {k}")
-    d = p.rear_axle_to_center
-    h = rollout.heading
-    cx, cy = rollout.x + d * np.cos(h), rollout.y + d * np.sin(h)
-    ego_xy = np.stack([cx, cy], axis=-1)  # (B, K, 2)
-    ego_c = box_corners(cx, cy, h, p.length, p.width)  # (B, K, 4, 2)
-    ego_diag = float(np.hypot(p.length, p.width))
-    speed = rollout.velocity
-
-    # ---- drivable area / route / intersection masks (batched shapely point queries)
-    flat = ego_c.reshape(-1, 2)
-    on_drivable = np.asarray(shapely.intersects_xy(context.drivable_area, flat[:, 0], flat[:, 1]), bool)
-    corners_ok = on_drivable.reshape(b, k, 4)
-    drivable_gate = np.asarray(corners_ok.all(axis=(1, 2)), np.float64)
-    on_route = np.asarray(shapely.intersects_xy(context.on_route_area, cx.ravel(), cy.ravel()), bool).reshape(b, k)
-    in_inter = context.map.in_intersection(ego_xy.reshape(-1, 2)).reshape(b, k)
-    loose = in_inter | ~on_route | ~corners_ok.all(axis=-1)  # "not behind" instead of "ahead" for TTC
-
-    # ---- driving direction: wrong-way distance per contiguous off-route stretch
-    step = np.zeros((b, k))
-    step[:, 1:] = np.hypot(np.diff(cx, axis=1), np.diff(cy, axis=1))
-    off = ~on_route
-    step_off = np.where(off, step, 0.0)
-    cum = np.cumsum(step_off, axis=1)
-    # reset the running sum where a stretch starts: subtract the cumulative value before the stretch
-    start = off & ~np.concatenate([np.zeros((b, 1), bool), off[:, :-1]], axis=1)
-    base = np.where(start, cum - step_off, np.nan)
-    base = _ffill(base)
-    stretch = np.where(off, cum - np.nan_to_num(base), 0.0)
-    worst = stretch.max(axis=1)
-    direction_gate = np.where(
-        worst < cfg.direction_compliant_m, 1.0, np.where(worst < cfg.direction_partial_m, 0.5, 0.0)
-    )
-
-    # ---- collisions
-    obj_c_all = forecast.corners()  # (O, Kf, 4, 2)
-    obj_xy_all = np.stack([forecast.x, forecast.y], axis=-1)  # (O, Kf, 2)
-    obj_diag = np.hypot(forecast.length, forecast.width)
-    valid = ~np.isin(forecast.track_id, np.fromiter(ignore_track_ids, np.int64, len(ignore_track_ids)))
-    overlap = _overlap_pairs(ego_xy, ego_c, ego_diag, obj_xy_all[:, :k], obj_c_all[:, :k], obj_diag, valid)
-    hit_any, hit_k = _first_true(overlap, axis=1)  # (B, O)
-    static_obj = forecast.is_static | (forecast.speed <= STOPPED_SPEED_THRESHOLD_MPS)
-    collision_gate = np.ones(b)
-    t_coll = np.full(b, np.inf)
-    collided = hit_any.copy()  # any collision (at fault or not) removes the object from TTC
-    bi, oi = np.nonzero(hit_any)  # first collision of every (proposal, object) pair, classified at once
-    ki = hit_k[bi, oi]
-    moving_ego = speed[bi, ki] > STOPPED_SPEED_THRESHOLD_MPS
-    rel = obj_xy_all[oi, ki] - np.stack([rollout.x[bi, ki], rollout.y[bi, ki]], axis=-1)
-    bearing = np.abs(wrap_angle(np.arctan2(rel[:, 1], rel[:, 0]) - h[bi, ki]))
-    rear = bearing > REAR_ANGLE_THRESHOLD_RAD
-    front = segment_box_overlap(ego_c[bi, ki, FL], ego_c[bi, ki, FR], obj_c_all[oi, ki])
-    at_fault = moving_ego & (static_obj[oi] | (~rear & front))
-    lateral = np.flatnonzero(moving_ego & ~static_obj[oi] & ~rear & ~front)
-    for j in lateral:  # rare: lane look-ups only for lateral hits
-        at_fault[j] = in_multiple_lanes(context.map, ego_c[bi[j], ki[j]])
-    for j in np.flatnonzero(at_fault):
-        t_coll[bi[j]] = min(t_coll[bi[j]], float(t[ki[j]]))
-        is_agent = int(forecast.agent_type[oi[j]]) != int(AgentType.STATIC)
-        collision_gate[bi[j]] = min(collision_gate[bi[j]], 0.0 if is_agent else cfg.static_collision_score)
-
-    # ---- TTC: constant-velocity shifted footprints against the objects at the shifted time
-    ttc_hit = np.zeros((b, k), bool)
-    moving = speed > STOPPED_EGO_SPEED_MPS
-    # an overlap at shift 0 is a collision, and collided objects are excluded from TTC: only positive shifts
-    shifts = np.array([s for s in cfg.ttc_shifts_s if s > 0.0])
-    if len(shifts) and forecast.num_objects:
-        kidx = np.minimum(np.arange(k)[None, :] + np.round(shifts / dt).astype(np.int64)[:, None], kf - 1)  # (S, K)
-        sx = cx[None] + (speed * np.cos(h))[None] * shifts[:, None, None]  # (S, B, K)
-        sy = cy[None] + (speed * np.sin(h))[None] * shifts[:, None, None]
-        # an object leaves the TTC check from its first collision with that proposal on, not before it
-        # (nuPlan: "collided tracks are excluded from later ... TTC checks")
-        not_yet = ~(collided[:, None, :] & (np.arange(k)[None, :, None] >= hit_k[:, None, :]))  # (B, K, O)
-        for cv in {"forecast": (False,), "constant_velocity": (True,), "both": (False, True)}[cfg.ttc_projection]:
-            if cv:  # the pose at t carried on at its heading and speed; the cone taken at t
-                ov = np.where(static_obj, 0.0, forecast.speed)[:, None, None] * shifts[None, :, None]  # (O, S, 1)
-                oh = forecast.heading[:, None, :k]  # (O, 1, K)
-                ox = forecast.x[:, None, :k] + ov * np.cos(oh)  # (O, S, K)
-                oy = forecast.y[:, None, :k] + ov * np.sin(oh)
-            else:  # the forecast at t + shift
-                ox = forecast.x[:, kidx]  # (O, S, K)
-                oy = forecast.y[:, kidx]
-            dist = np.hypot(
-                sx[..., None] - np.moveaxis(ox, 0, -1)[:, None], sy[..., None] - np.moveaxis(oy, 0, -1)[:, None]
-            )
-            cand = dist <= 0.5 * (ego_diag + obj_diag)  # (S, B, K, O) circle pre-check
-            cand &= (valid[None, None, :] & not_yet)[None]
-            cand &= moving[None, :, :, None]
-            si, bi, ki, oi = np.nonzero(cand)
-            if not len(si):
-                continue
-            ec = box_corners(sx[si, bi, ki], sy[si, bi, ki], h[bi, ki], p.length, p.width)
-            if cv:
-                oc = box_corners(
-                    ox[oi, si, ki], oy[oi, si, ki], forecast.heading[oi, ki], forecast.length[oi], forecast.width[oi]
-                )
-                at = ki  # the cone at the unshifted sample (the metric's iteration)
-            else:
-                at = kidx[si, ki]
-                oc = obj_c_all[oi, at]
-            hit = boxes_overlap(ec, oc)
-            bi, ki, oi, at = bi[hit], ki[hit], oi[hit], at[hit]
-            rel = obj_xy_all[oi, at] - np.stack([rollout.x[bi, ki], rollout.y[bi, ki]], axis=-1)
-            bearing = np.abs(wrap_angle(np.arctan2(rel[:, 1], rel[:, 0]) - h[bi, ki]))
-            counts = np.where(loose[bi, ki], bearing <= NOT_BEHIND_ANGLE_RAD, bearing < AHEAD_ANGLE_RAD)
-            ttc_hit[bi[counts], ki[counts]] = True
-    ttc_any, ttc_k = _first_true(ttc_hit, axis=1)
+    ego = _EgoBoxes.of(rollout, context.ego_params)
+    objs = _ObjectBoxes.of(forecast, ignore_track_ids)
+    drivable_gate, on_route, loose = _area_masks(ego, context)
+    direction_gate = _direction_gate(ego, on_route, cfg)
+    coll = _collisions(ego, forecast, objs, context, t, cfg)
+    ttc_any, ttc_k = _first_true(_ttc_infractions(ego, forecast, objs, coll, loose, dt, cfg), axis=1)
     ttc_term = np.where(ttc_any, 0.0, 1.0)
-    t_ttc = np.where(ttc_any, t[ttc_k], np.inf)
-
-    # ---- progress along the centreline (centre), gated and normalised by the best proposal
-    s0, _ = context.centerline.project(ego_xy[:, 0])
-    s1, _ = context.centerline.project(ego_xy[:, -1])
-    progress_m = np.maximum(s1 - s0, 0.0)
-    gates = collision_gate * drivable_gate * direction_gate
-    gated = progress_m * gates
-    best = float(gated.max()) if b else 0.0
-    if best > cfg.progress_min_m:
-        progress = gated / best
-    else:
-        progress = np.where(gates > 0, 1.0, 0.0)
-
-    comfort = _comfortable(rollout, p)
+    gates = coll.gate * drivable_gate * direction_gate
+    progress_m, progress = _progress(ego, context, gates, cfg)
+    comfort = _comfortable(rollout, context.ego_params)
     weighted = (cfg.weight_progress * progress + cfg.weight_ttc * ttc_term + cfg.weight_comfort * comfort) / (
         cfg.weight_progress + cfg.weight_ttc + cfg.weight_comfort
     )
     return ProposalScores(
         total=gates * weighted,
-        no_collision=collision_gate,
+        no_collision=coll.gate,
         drivable_area=drivable_gate,
         driving_direction=direction_gate,
         progress_m=progress_m,
         progress=progress,
         ttc=ttc_term,
         comfort=comfort,
-        time_to_collision_s=t_coll,
-        time_to_ttc_infraction_s=t_ttc,
+        time_to_collision_s=coll.time_s,
+        time_to_ttc_infraction_s=np.where(ttc_any, t[ttc_k], np.inf),
     )
 
 
