@@ -606,6 +606,183 @@ def _uniform(indices: IntArray, n: int) -> npt.NDArray[np.float32]:
 
 
 # ============================================================================ per-step sample
+@dataclass(frozen=True)
+class _HistoryFrames:
+    """The target-history rows of one sample on the ego history's 0.1 s buffer.
+
+    Attributes:
+        times: (T,) [s] buffer sample times, oldest first.
+        t_now: [s] the current time (the last sample).
+        idx: (H,) buffer sample nearest to each history row's time.
+        ok: (H,) True where that sample is within the time tolerance.
+    """
+
+    times: FloatArray
+    t_now: float
+    idx: IntArray
+    ok: npt.NDArray[np.bool_]
+
+    def __post_init__(self) -> None:
+        if self.idx.shape != self.ok.shape or self.idx.ndim != 1:
+            raise ValueError("_HistoryFrames: idx and ok must be (H,)")
+
+
+@dataclass(frozen=True)
+class _FutureTargets:
+    """Training targets of one sample (zeros, all invalid, at inference).
+
+    Attributes:
+        xy: (16, 2) float32 [m] expert rear-axle positions at 0.5 .. 8 s, ego frame.
+        valid: (16,) True where the expert future has a sample at that time.
+        evf: (N, E + 1) edges visited by the expert (GT traversal).
+        node_seq: (16,) visited node sequence (``n + N``: the goal state of node n).
+    """
+
+    xy: npt.NDArray[np.float32]
+    valid: npt.NDArray[np.bool_]
+    evf: npt.NDArray[np.bool_]
+    node_seq: IntArray
+
+    def __post_init__(self) -> None:
+        if self.xy.shape != (FUTURE_STEPS, 2) or self.valid.shape != (FUTURE_STEPS,):
+            raise ValueError(f"_FutureTargets: xy must be ({FUTURE_STEPS}, 2), valid ({FUTURE_STEPS},)")
+        if self.node_seq.shape != (FUTURE_STEPS,) or self.evf.ndim != 2:
+            raise ValueError(f"_FutureTargets: node_seq must be ({FUTURE_STEPS},), evf (N, E + 1)")
+
+
+def _history_frames(ego_history: EgoStates, agent_history: AgentTracks, config: FeatureConfig) -> _HistoryFrames:
+    """The history rows of a sample at the last ``ego_history`` time; raises :class:`FeatureError` for an empty
+    or non-finite ego history and for agents on another time axis."""
+    if len(ego_history) == 0:
+        raise FeatureError("empty ego history")
+    if agent_history.num_steps != len(ego_history):
+        raise FeatureError("agent and ego histories must share the time axis")
+    times = ego_history.time_s
+    t_now = float(times[-1])
+    hist_idx, hist_ok = _match_times(times, _history_times(config, t_now))
+    ego_fields = (
+        ego_history.x,
+        ego_history.y,
+        ego_history.heading,
+        ego_history.velocity,
+        ego_history.lateral_velocity,
+        ego_history.acceleration,
+        ego_history.yaw_rate,
+    )
+    if not all(np.all(np.isfinite(f[hist_idx[hist_ok]])) for f in ego_fields) or not np.isfinite(t_now):
+        raise FeatureError("non-finite value in the ego history")
+    return _HistoryFrames(times, t_now, hist_idx, hist_ok)
+
+
+def _map_nodes(graph: LaneGraph, config: FeatureConfig, node_cache: MapNodeCache | MapNodes | None) -> MapNodes:
+    """The nodes of ``graph``: ``node_cache`` itself, its entry for the map, or built now (``None``)."""
+    if isinstance(node_cache, MapNodes):
+        nodes = node_cache
+    elif isinstance(node_cache, MapNodeCache):
+        nodes = node_cache.get(graph, config)
+    else:
+        nodes = build_map_nodes(graph, config)
+    if nodes.map_id != graph.map_id or len(nodes.lane_ids) != len(graph.lanes):
+        raise ValueError(f"node cache of map {nodes.map_id!r} does not belong to map {graph.map_id!r}")
+    return nodes
+
+
+def _node_features(
+    g: _Graph,
+    nodes: MapNodes,
+    red_lane: npt.NDArray[np.bool_],
+    node_on_route: npt.NDArray[np.bool_],
+    config: FeatureConfig,
+) -> npt.NDArray[np.float32]:
+    """(N, P, F) node features: pose (x, y, heading), stop-line / crosswalk / carpark flags, the boundary flag,
+    then the optional red-light (``red_lane``: (L,) per lane) and on-route flags; zero at padded poses."""
+    lane_of_node = nodes.lane_index[g.sel]
+    feats = np.zeros((len(g.sel), NUM_POSES_PER_NODE, config.num_node_features), np.float32)
+    feats[..., 0:2] = g.xy
+    feats[..., 2] = g.heading
+    feats[..., 3:6] = nodes.flags[g.sel]
+    feats[..., 6] = (~g.has_succ)[:, None]
+    c = NUM_BASE_NODE_FEATURES
+    if config.use_red_light:
+        feats[..., c] = red_lane[lane_of_node][:, None]
+        c += 1
+    if config.use_route_feature:
+        feats[..., c] = node_on_route[:, None]
+    feats *= g.valid[..., None]
+    return feats
+
+
+def _init_nodes(g: _Graph, node_on_route: npt.NDArray[np.bool_], config: FeatureConfig) -> tuple[IntArray, IntArray]:
+    """Init-node candidates of PGP (3 m / pi/4, else the closest node) and of GC-PGP (restricted to route
+    nodes); raises :class:`FeatureError` when no node pose is within ``max_lane_distance_m``."""
+    dist0, yaw0 = _nearest_pose(g.xy, g.heading, g.valid, (0.0, 0.0), 0.0)
+    if float(dist0.min()) > config.max_lane_distance_m:
+        raise FeatureError(
+            f"no lane within {config.max_lane_distance_m:g} m of the ego (closest node {float(dist0.min()):.1f} m)"
+        )
+    init_ok = (dist0 <= config.init_distance_m + 1e-9) & (yaw0 <= config.init_yaw_rad + 1e-12)
+    init_pgp = np.flatnonzero(init_ok) if np.any(init_ok) else np.array([int(np.argmin(dist0))])
+    init_route = _assign(dist0, yaw0, config.init_distance_m, config.init_yaw_rad, node_on_route, True)
+    return init_pgp, init_route
+
+
+def _target_history(
+    ego_history: EgoStates, frames: _HistoryFrames, ego_xy: tuple[float, float], ego_heading: float
+) -> npt.NDArray[np.float32]:
+    """(H, 5) ego history rows (x, y [m] ego frame, v [m/s], a [m/s^2], yaw rate [rad/s]), each row with its
+    own dynamics (not quirk Q9); zero where the buffer has no sample."""
+    target = np.zeros((HISTORY_STEPS, 5), np.float32)
+    hi = frames.idx[frames.ok]
+    target[frames.ok, 0:2] = to_ego_frame(np.stack([ego_history.x[hi], ego_history.y[hi]], -1), ego_xy, ego_heading)
+    target[frames.ok, 2] = ego_history.speed[hi]
+    target[frames.ok, 3] = ego_history.acceleration[hi]
+    target[frames.ok, 4] = ego_history.yaw_rate[hi]
+    return target
+
+
+def _agent_node_valid(g: _Graph, agent_now: FloatArray, config: FeatureConfig) -> npt.NDArray[np.bool_]:
+    """(N, V) agent ``v`` (current ego-frame position ``agent_now[v]`` [m]) is within ``agent_node_radius_m``
+    of a pose of node n."""
+    n, v = len(g.sel), agent_now.shape[0]
+    if not v:
+        return np.zeros((n, 0), bool)
+    # one cdist over all poses; padded poses repeat the node's last valid pose, so no masking is needed
+    d2 = cdist(g.xy.reshape(-1, 2), agent_now, "sqeuclidean").reshape(n, NUM_POSES_PER_NODE, v)
+    return np.min(d2, axis=1) <= config.agent_node_radius_m**2 + 1e-9
+
+
+def _future_targets(
+    future: EgoStates | None,
+    t_now: float,
+    ego_xy: tuple[float, float],
+    ego_heading: float,
+    g: _Graph,
+    node_on_route: npt.NDArray[np.bool_],
+    init_route: npt.NDArray[np.float32],
+    config: FeatureConfig,
+) -> _FutureTargets:
+    """Expert future and GT traversal (``future`` None or empty: none; the node sequence then stays at the
+    goal state of the most likely route init node, ``init_route``: (N,) its distribution)."""
+    n = len(g.sel)
+    future_xy = np.zeros((FUTURE_STEPS, 2), np.float32)
+    future_valid = np.zeros(FUTURE_STEPS, bool)
+    evf = np.zeros(g.s_next.shape, bool)
+    node_seq = np.full(FUTURE_STEPS, int(np.argmax(init_route)) + n, np.int64)
+    if future is not None and len(future):
+        ft = t_now + config.future_step_s * np.arange(1, FUTURE_STEPS + 1, dtype=np.float64)
+        f_idx, f_ok = _match_times(future.time_s, ft)
+        fi = f_idx[f_ok]
+        fxy = to_ego_frame(np.stack([future.x[fi], future.y[fi]], -1), ego_xy, ego_heading)
+        if not np.all(np.isfinite(fxy)):
+            raise FeatureError("non-finite value in the expert future")
+        future_xy[f_ok] = fxy
+        future_valid = f_ok
+        if len(fi):
+            fh = wrap_angle(future.heading[fi] - ego_heading)
+            node_seq, evf = _gt_traversal(g, fxy, fh, node_on_route, config)
+    return _FutureTargets(future_xy, future_valid, evf, node_seq)
+
+
 def build_sample(
     map: LaneGraph,  # noqa: A002 - name fixed by the API
     route: Route,
@@ -633,116 +810,34 @@ def build_sample(
     Raises:
         FeatureError: non-finite history, or no lane node near the ego.
     """
-    if len(ego_history) == 0:
-        raise FeatureError("empty ego history")
-    if agent_history.num_steps != len(ego_history):
-        raise FeatureError("agent and ego histories must share the time axis")
-    times = ego_history.time_s
-    t_now = float(times[-1])
-    hist_idx, hist_ok = _match_times(times, _history_times(config, t_now))
-    ego_fields = (
-        ego_history.x,
-        ego_history.y,
-        ego_history.heading,
-        ego_history.velocity,
-        ego_history.lateral_velocity,
-        ego_history.acceleration,
-        ego_history.yaw_rate,
-    )
-    if not all(np.all(np.isfinite(f[hist_idx[hist_ok]])) for f in ego_fields) or not np.isfinite(t_now):
-        raise FeatureError("non-finite value in the ego history")
+    frames = _history_frames(ego_history, agent_history, config)
     ex, ey, eh = float(ego_history.x[-1]), float(ego_history.y[-1]), float(ego_history.heading[-1])
     ego_xy = (ex, ey)
-
-    if isinstance(node_cache, MapNodes):
-        nodes = node_cache
-    elif isinstance(node_cache, MapNodeCache):
-        nodes = node_cache.get(map, config)
-    else:
-        nodes = build_map_nodes(map, config)
-    if nodes.map_id != map.map_id or len(nodes.lane_ids) != len(map.lanes):
-        raise ValueError(f"node cache of map {nodes.map_id!r} does not belong to map {map.map_id!r}")
+    nodes = _map_nodes(map, config, node_cache)
     g = _select_graph(nodes, ego_xy, eh, config)
     n = len(g.sel)
     lane_of_node = nodes.lane_index[g.sel]
-
-    # ---- node features
     red_lane = _lane_mask(nodes.lane_ids, map.lane_index, red_lights)
-    route_lane = _lane_mask(nodes.lane_ids, map.lane_index, route.on_route_lane_ids)
-    node_on_route = route_lane[lane_of_node]
-    feats = np.zeros((n, NUM_POSES_PER_NODE, config.num_node_features), np.float32)
-    feats[..., 0:2] = g.xy
-    feats[..., 2] = g.heading
-    feats[..., 3:6] = nodes.flags[g.sel]
-    feats[..., 6] = (~g.has_succ)[:, None]
-    c = NUM_BASE_NODE_FEATURES
-    if config.use_red_light:
-        feats[..., c] = red_lane[lane_of_node][:, None]
-        c += 1
-    if config.use_route_feature:
-        feats[..., c] = node_on_route[:, None]
-    feats *= g.valid[..., None]
-
-    # ---- init distributions (PGP: 3 m / pi/4, else closest; GC-PGP: restricted to route nodes)
-    dist0, yaw0 = _nearest_pose(g.xy, g.heading, g.valid, (0.0, 0.0), 0.0)
-    if float(dist0.min()) > config.max_lane_distance_m:
-        raise FeatureError(
-            f"no lane within {config.max_lane_distance_m:g} m of the ego (closest node {float(dist0.min()):.1f} m)"
-        )
-    init_ok = (dist0 <= config.init_distance_m + 1e-9) & (yaw0 <= config.init_yaw_rad + 1e-12)
-    init_pgp = np.flatnonzero(init_ok) if np.any(init_ok) else np.array([int(np.argmin(dist0))])
-    init_route = _assign(dist0, yaw0, config.init_distance_m, config.init_yaw_rad, node_on_route, True)
-
-    # ---- edges on route
+    node_on_route = _lane_mask(nodes.lane_ids, map.lane_index, route.on_route_lane_ids)[lane_of_node]
+    feats = _node_features(g, nodes, red_lane, node_on_route, config)
+    init_pgp, init_route = _init_nodes(g, node_on_route, config)
     non_term = (g.edge_type == EDGE_SUCCESSOR) | (g.edge_type == EDGE_PROXIMAL)
     edge_on_route = non_term & node_on_route[np.minimum(g.s_next, n - 1)]
     edge_on_route[:, -1] = True
-
-    # ---- target history (x, y, v, a, yaw rate), each row with its own dynamics (not quirk Q9)
-    target = np.zeros((HISTORY_STEPS, 5), np.float32)
-    hi = hist_idx[hist_ok]
-    target[hist_ok, 0:2] = to_ego_frame(np.stack([ego_history.x[hi], ego_history.y[hi]], -1), ego_xy, eh)
-    target[hist_ok, 2] = ego_history.speed[hi]
-    target[hist_ok, 3] = ego_history.acceleration[hi]
-    target[hist_ok, 4] = ego_history.yaw_rate[hi]
-
-    # ---- agents
-    agent_feats, agent_valid, agent_now = _agent_features(agent_history, times, hist_idx, hist_ok, ego_xy, eh, config)
-    v = agent_feats.shape[0]
-    if v:
-        # one cdist over all poses; padded poses repeat the node's last valid pose, so no masking is needed
-        d2 = cdist(g.xy.reshape(-1, 2), agent_now, "sqeuclidean").reshape(n, NUM_POSES_PER_NODE, v)
-        agent_node_valid = np.min(d2, axis=1) <= config.agent_node_radius_m**2 + 1e-9
-    else:
-        agent_node_valid = np.zeros((n, 0), bool)
-
-    # ---- future and GT traversal
-    future_xy = np.zeros((FUTURE_STEPS, 2), np.float32)
-    future_valid = np.zeros(FUTURE_STEPS, bool)
-    evf = np.zeros(g.s_next.shape, bool)
+    target = _target_history(ego_history, frames, ego_xy, eh)
+    agent_feats, agent_valid, agent_now = _agent_features(
+        agent_history, frames.times, frames.idx, frames.ok, ego_xy, eh, config
+    )
     init_route_dist = _uniform(init_route, n)
-    node_seq = np.full(FUTURE_STEPS, int(np.argmax(init_route_dist)) + n, np.int64)
-    if future is not None and len(future):
-        ft = t_now + config.future_step_s * np.arange(1, FUTURE_STEPS + 1, dtype=np.float64)
-        f_idx, f_ok = _match_times(future.time_s, ft)
-        fi = f_idx[f_ok]
-        fxy = to_ego_frame(np.stack([future.x[fi], future.y[fi]], -1), ego_xy, eh)
-        if not np.all(np.isfinite(fxy)):
-            raise FeatureError("non-finite value in the expert future")
-        future_xy[f_ok] = fxy
-        future_valid = f_ok
-        if len(fi):
-            fh = wrap_angle(future.heading[fi] - eh)
-            node_seq, evf = _gt_traversal(g, fxy, fh, node_on_route, config)
-
+    fut = _future_targets(future, frames.t_now, ego_xy, eh, g, node_on_route, init_route_dist, config)
     return PGPSample(
         target_history=target,
-        target_history_valid=hist_ok.copy(),
+        target_history_valid=frames.ok.copy(),
         node_feats=feats,
         node_pose_valid=g.valid.copy(),
         agent_feats=agent_feats,
         agent_valid=agent_valid,
-        agent_node_valid=agent_node_valid,
+        agent_node_valid=_agent_node_valid(g, agent_now, config),
         s_next=g.s_next,
         edge_type=g.edge_type,
         edge_on_route=edge_on_route,
@@ -750,10 +845,10 @@ def build_sample(
         init_node=_uniform(init_pgp, n),
         init_node_on_route=init_route_dist,
         node_lane_ids=tuple(nodes.lane_ids[i] for i in lane_of_node),
-        future_xy=future_xy,
-        future_valid=future_valid,
-        evf_gt=evf,
-        node_seq_gt=node_seq,
+        future_xy=fut.xy,
+        future_valid=fut.valid,
+        evf_gt=fut.evf,
+        node_seq_gt=fut.node_seq,
     )
 
 
