@@ -351,6 +351,163 @@ def _lane_status(graph: LaneGraph, traffic_lights: dict[str, TrafficLightStatus]
     return status
 
 
+@dataclass(frozen=True)
+class _SampleFrame:
+    """Where and when one sample is taken.
+
+    Attributes:
+        origin: (2,) [m] the ego rear axle now (map frame): the origin of the ego frame.
+        heading: [rad] the ego heading now (the ego frame's x axis).
+        times: (T,) [s] the history's buffer times, oldest first.
+        t_now: [s] the current time.
+        fidx: (K,) buffer sample nearest to each polyline frame time (newest first).
+        fok: (K,) True where that sample is within the time tolerance.
+    """
+
+    origin: FloatArray
+    heading: float
+    times: FloatArray
+    t_now: float
+    fidx: IntArray
+    fok: BoolArray
+
+    def __post_init__(self) -> None:
+        if self.origin.shape != (2,):
+            raise ValueError("_SampleFrame.origin must have shape (2,)")
+        if self.fidx.shape != self.fok.shape or self.fidx.ndim != 1:
+            raise ValueError("_SampleFrame: fidx and fok must be (K,)")
+
+
+def _sample_frame(ego_history: EgoStates, agent_history: AgentTracks, config: UrbanDriverFeatureConfig) -> _SampleFrame:
+    """The frame of a sample at the last ``ego_history`` state; raises :class:`UrbanDriverFeatureError` for an
+    empty history, histories on different time axes or time stamps that are not finite and increasing."""
+    if len(ego_history) == 0:
+        raise UrbanDriverFeatureError("empty ego history")
+    if agent_history.num_steps != len(ego_history):
+        raise UrbanDriverFeatureError("agent and ego histories must share the time axis")
+    times = ego_history.time_s
+    if not np.all(np.isfinite(times)) or (len(times) > 1 and np.any(np.diff(times) <= 0)):
+        raise UrbanDriverFeatureError("ego history time stamps must be finite and increasing")
+    ex, ey, eh = float(ego_history.x[-1]), float(ego_history.y[-1]), float(ego_history.heading[-1])
+    t_now = float(times[-1])
+    fidx, fok = _frame_indices(times, t_now + config.frame_offsets_s)
+    return _SampleFrame(np.array([ex, ey]), eh, times, t_now, fidx, fok)
+
+
+def _ego_polyline(
+    ego_history: EgoStates, frame: _SampleFrame, config: UrbanDriverFeatureConfig
+) -> tuple[npt.NDArray[np.float32], BoolArray]:
+    """(1, N, F) ego polyline (x, y [m], heading [rad], newest first) and (1, N) validity."""
+    fidx, fok, eh = frame.fidx, frame.fok, frame.heading
+    k = len(fidx)
+    ego = np.zeros((1, config.num_points, config.feature_dim), np.float32)
+    ego_valid = np.zeros((1, config.num_points), bool)
+    ego[0, :k, 0:2] = to_ego_frame(np.stack([ego_history.x[fidx], ego_history.y[fidx]], -1), frame.origin, eh)
+    ego[0, :k, 2] = wrap_angle(ego_history.heading[fidx] - eh)
+    ego_valid[0, :k] = fok
+    ego[0, :k][~fok] = 0.0
+    return ego, ego_valid
+
+
+def _agent_polylines(
+    agent_history: AgentTracks, frame: _SampleFrame, config: UrbanDriverFeatureConfig
+) -> tuple[npt.NDArray[np.float32], BoolArray]:
+    """(1, A, N, F) polylines of the ``max_agents`` nearest VEHICLE tracks observed now (x, y [m], heading
+    [rad], vx, vy [m/s], yaw rate [rad/s], length, width [m]; ego frame, newest first) and (1, A, N) validity."""
+    n_a = config.max_agents
+    agents = np.zeros((1, n_a, config.num_points, config.feature_dim), np.float32)
+    agents_valid = np.zeros((1, n_a, config.num_points), bool)
+    now = agent_history.valid[:, -1] & (agent_history.agent_type == int(AgentType.VEHICLE))
+    cand = np.flatnonzero(now) if agent_history.num_agents and n_a else np.zeros(0, np.int64)
+    if not len(cand):
+        return agents, agents_valid
+    fidx, fok, eh = frame.fidx, frame.fok, frame.heading
+    ex, ey = frame.origin
+    dist = np.hypot(agent_history.x[cand, -1] - ex, agent_history.y[cand, -1] - ey)
+    keep = cand[np.argsort(dist, kind="stable")[:n_a]]
+    sub = agent_history.select(keep)
+    v = sub.valid[:, fidx] & fok[None, :]
+    xy = to_ego_frame(np.stack([sub.x[:, fidx], sub.y[:, fidx]], -1), frame.origin, eh)
+    c, s = np.cos(eh), np.sin(eh)
+    vx, vy = sub.vx[:, fidx], sub.vy[:, fidx]
+    feats = np.stack(
+        [
+            xy[..., 0],
+            xy[..., 1],
+            wrap_angle(sub.heading[:, fidx] - eh),
+            c * vx + s * vy,
+            -s * vx + c * vy,
+            _yaw_rate(np.nan_to_num(sub.heading), sub.valid, frame.times, fidx),
+            sub.length[:, fidx],
+            sub.width[:, fidx],
+        ],
+        -1,
+    )
+    feats = np.where(v[..., None], np.nan_to_num(feats), 0.0)
+    agents[0, : len(keep), : len(fidx), :8] = feats
+    agents_valid[0, : len(keep), : len(fidx)] = v
+    return agents, agents_valid
+
+
+def _map_polylines(
+    graph: LaneGraph,
+    route: Route,
+    traffic_lights: dict[str, TrafficLightStatus],
+    cache: MapPolylineCache,
+    frame: _SampleFrame,
+    config: UrbanDriverFeatureConfig,
+) -> tuple[npt.NDArray[np.float32], BoolArray]:
+    """(1, M, N, F) map polylines within ``map_radius_m`` (layer by layer, nearest first; lanes with the
+    traffic-light one-hot) and (1, M, N) validity; raises :class:`UrbanDriverFeatureError` off the map."""
+    n_pts = config.num_points
+    map_feats = np.zeros((1, config.num_map_polylines, n_pts, config.feature_dim), np.float32)
+    map_valid = np.zeros((1, config.num_map_polylines, n_pts), bool)
+    near = graph.lanes_near(frame.origin, config.map_radius_m)  # STRtree prefilter of the lane layers
+    lane_ok = np.zeros(cache.num_lanes, bool)
+    lane_ok[[graph.lane_index[lid] for lid in near]] = True
+    if not lane_ok.any():
+        raise UrbanDriverFeatureError(f"no lane within {config.map_radius_m:g} m of the ego (off the map)")
+    on_route = lane_ok & np.isin(cache.roadblock_ids, np.array(route.roadblock_ids, dtype=np.str_))
+    status = _lane_status(graph, traffic_lights)
+    layers: tuple[tuple[_Layer, BoolArray | None], ...] = (
+        (cache.center, lane_ok),
+        (cache.left, lane_ok),
+        (cache.right, lane_ok),
+        (cache.stop, None),
+        (cache.crosswalk, None),
+        (cache.center, on_route),
+    )
+    start = 0
+    r, step = config.map_radius_m, config.densify_step_m
+    for li, ((layer, allowed), size) in enumerate(zip(layers, config.layer_sizes, strict=True)):
+        elems, _, s_lo, s_hi = layer.query(frame.origin, r, step, allowed)
+        elems, s_lo, s_hi = elems[:size], s_lo[:size], s_hi[:size]
+        n_e = len(elems)
+        if n_e:
+            pts = to_ego_frame(layer.sample(elems, s_lo, s_hi, n_pts), frame.origin, frame.heading)
+            map_feats[0, start : start + n_e, :, 0:2] = pts
+            if MAP_LAYERS[li] == PolylineType.LANE:
+                map_feats[0, start : start + n_e, :, 2:6] = np.eye(4, dtype=np.float32)[status[elems]][:, None, :]
+            map_valid[0, start : start + n_e] = True
+        start += size
+    return map_feats, map_valid
+
+
+def _expert_target(future: EgoStates | None, frame: _SampleFrame) -> tuple[npt.NDArray[np.float32], BoolArray]:
+    """(1, 16, 3) expert future x, y [m], heading [rad] at 0.5 .. 8 s (ego frame) and (1, 16) validity; zeros
+    without a future."""
+    target = np.zeros((1, NUM_FUTURE_POSES, 3), np.float32)
+    target_valid = np.zeros((1, NUM_FUTURE_POSES), bool)
+    if future is not None and len(future):
+        ft = frame.t_now + FUTURE_STEP_S * np.arange(1, NUM_FUTURE_POSES + 1, dtype=np.float64)
+        idx, ok = _frame_indices(future.time_s, ft)
+        target[0, :, 0:2] = to_ego_frame(np.stack([future.x[idx], future.y[idx]], -1), frame.origin, frame.heading)
+        target[0, :, 2] = wrap_angle(future.heading[idx] - frame.heading)
+        target[0][~ok] = 0.0
+        target_valid[0] = ok
+    return target, target_valid
+
+
 def build_features(
     graph: LaneGraph,
     route: Route,
@@ -376,108 +533,15 @@ def build_features(
         UrbanDriverFeatureError: empty or non-finite history, histories on different time axes, a cache of
             another map, or no lane within ``map_radius_m`` of the ego.
     """
-    if len(ego_history) == 0:
-        raise UrbanDriverFeatureError("empty ego history")
-    if agent_history.num_steps != len(ego_history):
-        raise UrbanDriverFeatureError("agent and ego histories must share the time axis")
-    times = ego_history.time_s
-    if not np.all(np.isfinite(times)) or (len(times) > 1 and np.any(np.diff(times) <= 0)):
-        raise UrbanDriverFeatureError("ego history time stamps must be finite and increasing")
+    frame = _sample_frame(ego_history, agent_history, config)
     if cache is None:
         cache = MapPolylineCache.build(graph, config.densify_step_m)
     elif cache.map_id != graph.map_id or cache.num_lanes != len(graph.lanes):
         raise UrbanDriverFeatureError(f"map cache of {cache.map_id!r} does not belong to map {graph.map_id!r}")
-    n_pts, n_f = config.num_points, config.feature_dim
-    ex, ey, eh = float(ego_history.x[-1]), float(ego_history.y[-1]), float(ego_history.heading[-1])
-    origin = np.array([ex, ey])
-    t_now = float(times[-1])
-    fidx, fok = _frame_indices(times, t_now + config.frame_offsets_s)
-    k = len(fidx)
-
-    # ---- ego polyline (newest first)
-    ego = np.zeros((1, n_pts, n_f), np.float32)
-    ego_valid = np.zeros((1, n_pts), bool)
-    exy = to_ego_frame(np.stack([ego_history.x[fidx], ego_history.y[fidx]], -1), origin, eh)
-    ego[0, :k, 0:2] = exy
-    ego[0, :k, 2] = wrap_angle(ego_history.heading[fidx] - eh)
-    ego_valid[0, :k] = fok
-    ego[0, :k][~fok] = 0.0
-
-    # ---- agents: nearest VEHICLE tracks observed now
-    n_a = config.max_agents
-    agents = np.zeros((1, n_a, n_pts, n_f), np.float32)
-    agents_valid = np.zeros((1, n_a, n_pts), bool)
-    if agent_history.num_agents and n_a:
-        now = agent_history.valid[:, -1] & (agent_history.agent_type == int(AgentType.VEHICLE))
-        cand = np.flatnonzero(now)
-        if len(cand):
-            dist = np.hypot(agent_history.x[cand, -1] - ex, agent_history.y[cand, -1] - ey)
-            keep = cand[np.argsort(dist, kind="stable")[:n_a]]
-            sub = agent_history.select(keep)
-            v = sub.valid[:, fidx] & fok[None, :]
-            xy = to_ego_frame(np.stack([sub.x[:, fidx], sub.y[:, fidx]], -1), origin, eh)
-            c, s = np.cos(eh), np.sin(eh)
-            vx, vy = sub.vx[:, fidx], sub.vy[:, fidx]
-            feats = np.stack(
-                [
-                    xy[..., 0],
-                    xy[..., 1],
-                    wrap_angle(sub.heading[:, fidx] - eh),
-                    c * vx + s * vy,
-                    -s * vx + c * vy,
-                    _yaw_rate(np.nan_to_num(sub.heading), sub.valid, times, fidx),
-                    sub.length[:, fidx],
-                    sub.width[:, fidx],
-                ],
-                -1,
-            )
-            feats = np.where(v[..., None], np.nan_to_num(feats), 0.0)
-            agents[0, : len(keep), :k, :8] = feats
-            agents_valid[0, : len(keep), :k] = v
-
-    # ---- map layers
-    m_total = config.num_map_polylines
-    map_feats = np.zeros((1, m_total, n_pts, n_f), np.float32)
-    map_valid = np.zeros((1, m_total, n_pts), bool)
-    near = graph.lanes_near(origin, config.map_radius_m)  # STRtree prefilter of the lane layers
-    lane_ok = np.zeros(cache.num_lanes, bool)
-    lane_ok[[graph.lane_index[lid] for lid in near]] = True
-    if not lane_ok.any():
-        raise UrbanDriverFeatureError(f"no lane within {config.map_radius_m:g} m of the ego (off the map)")
-    on_route = lane_ok & np.isin(cache.roadblock_ids, np.array(route.roadblock_ids, dtype=np.str_))
-    status = _lane_status(graph, traffic_lights)
-    layers: tuple[tuple[_Layer, BoolArray | None], ...] = (
-        (cache.center, lane_ok),
-        (cache.left, lane_ok),
-        (cache.right, lane_ok),
-        (cache.stop, None),
-        (cache.crosswalk, None),
-        (cache.center, on_route),
-    )
-    start = 0
-    r, step = config.map_radius_m, config.densify_step_m
-    for li, ((layer, allowed), size) in enumerate(zip(layers, config.layer_sizes, strict=True)):
-        elems, _, s_lo, s_hi = layer.query(origin, r, step, allowed)
-        elems, s_lo, s_hi = elems[:size], s_lo[:size], s_hi[:size]
-        n_e = len(elems)
-        if n_e:
-            pts = to_ego_frame(layer.sample(elems, s_lo, s_hi, n_pts), origin, eh)
-            map_feats[0, start : start + n_e, :, 0:2] = pts
-            if MAP_LAYERS[li] == PolylineType.LANE:
-                map_feats[0, start : start + n_e, :, 2:6] = np.eye(4, dtype=np.float32)[status[elems]][:, None, :]
-            map_valid[0, start : start + n_e] = True
-        start += size
-
-    # ---- expert future
-    target = np.zeros((1, NUM_FUTURE_POSES, 3), np.float32)
-    target_valid = np.zeros((1, NUM_FUTURE_POSES), bool)
-    if future is not None and len(future):
-        ft = t_now + FUTURE_STEP_S * np.arange(1, NUM_FUTURE_POSES + 1, dtype=np.float64)
-        idx, ok = _frame_indices(future.time_s, ft)
-        target[0, :, 0:2] = to_ego_frame(np.stack([future.x[idx], future.y[idx]], -1), origin, eh)
-        target[0, :, 2] = wrap_angle(future.heading[idx] - eh)
-        target[0][~ok] = 0.0
-        target_valid[0] = ok
+    ego, ego_valid = _ego_polyline(ego_history, frame, config)
+    agents, agents_valid = _agent_polylines(agent_history, frame, config)
+    map_feats, map_valid = _map_polylines(graph, route, traffic_lights, cache, frame, config)
+    target, target_valid = _expert_target(future, frame)
     return UrbanDriverFeatures(
         ego=ego,
         ego_valid=ego_valid,
