@@ -63,6 +63,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import shapely
 from shapely.geometry import LineString, Polygon
 from shapely.strtree import STRtree
@@ -344,8 +345,36 @@ class _MapBuild:
     metadata: dict[str, object]
 
 
-def _build_map(scene: Any, path: Path) -> _MapBuild:
-    network = scene.lanelet_network
+@dataclass(frozen=True)
+class _LaneAttributes:
+    """What the :class:`Lane` of each drivable lanelet carries besides its geometry (all keyed by lane id).
+
+    Attributes:
+        successors, predecessors: linked lanes (both declarations, made symmetric; ascending ids).
+        left, right: same-direction neighbour (None: none).
+        roadblock_of: roadblock id (``rb<smallest lanelet id>`` of the same-direction adjacency component).
+        speed_limit: [m/s] (None: no sign on this lanelet while the scene has signs).
+        lit: lanes controlled by a traffic light.
+    """
+
+    successors: dict[str, list[str]]
+    predecessors: dict[str, list[str]]
+    left: dict[str, str | None]
+    right: dict[str, str | None]
+    roadblock_of: dict[str, str]
+    speed_limit: dict[str, float | None]
+    lit: frozenset[str]
+
+    def __post_init__(self) -> None:
+        keys = set(self.successors)
+        for name in ("predecessors", "left", "right", "roadblock_of", "speed_limit"):
+            if set(getattr(self, name)) != keys:
+                raise ValueError(f"_LaneAttributes.{name} must have an entry per lane")
+
+
+def _split_lanelets(network: Any, path: Path) -> tuple[dict[str, Any], list[Crosswalk]]:
+    """Drivable lanelets (lane id -> lanelet, file order) and the crosswalk polygons; sidewalk and bicycle
+    lanelets are dropped."""
     drivable: dict[str, Any] = {}
     crosswalks: list[Crosswalk] = []
     for ll in network.lanelets:
@@ -359,8 +388,11 @@ def _build_map(scene: Any, path: Path) -> _MapBuild:
         drivable[str(ll.lanelet_id)] = ll
     if not drivable:
         raise CommonRoadError(f"{path}: CommonRoad file has no drivable lanelets")
+    return drivable, crosswalks
 
-    # symmetric topology restricted to drivable lanelets
+
+def _topology(drivable: dict[str, Any]) -> tuple[dict[str, list[str]], dict[str, list[str]]]:
+    """Successors and predecessors from both declarations, restricted to drivable lanelets (no self links)."""
     edges: set[tuple[str, str]] = set()
     for lid, ll in drivable.items():
         edges.update((lid, str(s)) for s in ll.successor if str(s) in drivable)
@@ -371,8 +403,12 @@ def _build_map(scene: Any, path: Path) -> _MapBuild:
         if a != b:
             succ[a].append(b)
             pred[b].append(a)
+    return succ, pred
 
-    # same-direction neighbours (kept only when the neighbour exists) and roadblocks
+
+def _neighbours(drivable: dict[str, Any]) -> tuple[dict[str, str | None], dict[str, str | None], dict[str, str]]:
+    """Same-direction left / right neighbours (kept only when the neighbour is drivable) and the roadblock of
+    every lane."""
     left: dict[str, str | None] = {}
     right: dict[str, str | None] = {}
     uf = _UnionFind(drivable)
@@ -384,23 +420,25 @@ def _build_map(scene: Any, path: Path) -> _MapBuild:
         for nb in (left[lid], right[lid]):
             if nb is not None:
                 uf.union(lid, nb)
-    roadblock_of = {lid: f"rb{uf.find(lid)}" for lid in drivable}
+    return left, right, {lid: f"rb{uf.find(lid)}" for lid in drivable}
 
-    limits = _speed_limits(network)
-    has_limits = any(int(lid) in limits for lid in drivable)
-    fallback_limit = DEFAULT_SPEED_LIMIT_MPS if has_limits else inferred_speed_limit(scene)
 
-    # connectors from CommonRoad intersections
-    cr_intersections: list[set[str]] = []
+def _cr_intersections(network: Any, drivable: dict[str, Any]) -> list[set[str]]:
+    """Per CommonRoad intersection with drivable members, the lanelets in its incomings' successor sets."""
+    out: list[set[str]] = []
     for inter in network.intersections:
         members: set[str] = set()
         for inc in inter.incomings:
             for group in incoming_successors(inc):
                 members.update(str(x) for x in group if str(x) in drivable)
         if members:
-            cr_intersections.append(members)
+            out.append(members)
+    return out
 
-    # traffic lights -> controlled lanes
+
+def _light_lanes(network: Any, drivable: dict[str, Any], succ: dict[str, list[str]]) -> dict[int, tuple[str, ...]]:
+    """Traffic light id -> the lanes it controls (the successors of the lanelets referring to it, or the
+    lanelet itself without successors); lights without a cycle are left out."""
     light_lanes_l: dict[int, list[str]] = {}
     for lid, ll in drivable.items():
         for tl_id in ll.traffic_lights:
@@ -408,57 +446,66 @@ def _build_map(scene: Any, path: Path) -> _MapBuild:
             lst = light_lanes_l.setdefault(int(tl_id), [])
             lst.extend(t for t in targets if t not in lst)
     lights_by_id = {tl.traffic_light_id: tl for tl in network.traffic_lights}
-    light_lanes = {
+    return {
         k: tuple(v)
         for k, v in light_lanes_l.items()
         if k in lights_by_id and getattr(lights_by_id[k], "traffic_light_cycle", None) is not None
     }
-    lit = {lid for v in light_lanes.values() for lid in v}
 
-    def make_lanes(connectors: set[str]) -> dict[str, Lane]:
-        out: dict[str, Lane] = {}
-        for lid, ll in drivable.items():
-            lb, rb = _dedupe(ll.left_vertices), _dedupe(ll.right_vertices)
-            centre = _dedupe(np.asarray(ll.center_vertices, np.float64))
-            if len(centre) < 2 or polyline_arclength(centre)[-1] < 1e-3:
-                raise CommonRoadError(f"{path}: lanelet {lid} has a degenerate centreline")
-            centre = resample_polyline(centre, CENTERLINE_STEP_M)
-            if len(lb) < 2 or len(rb) < 2:
-                raise CommonRoadError(f"{path}: lanelet {lid} has a degenerate boundary")
-            limit = limits.get(int(lid)) if has_limits else fallback_limit
-            out[lid] = Lane(
-                id=lid,
-                centerline=centre,
-                left_boundary=lb,
-                right_boundary=rb,
-                successors=tuple(succ[lid]),
-                predecessors=tuple(pred[lid]),
-                left_neighbor=left[lid],
-                right_neighbor=right[lid],
-                speed_limit_mps=limit,
-                roadblock_id=roadblock_of[lid],
-                is_connector=lid in connectors,
-                has_traffic_light=lid in lit,
-            )
-        return out
 
+def _make_lanes(drivable: dict[str, Any], attrs: _LaneAttributes, connectors: set[str], path: Path) -> dict[str, Lane]:
+    """A :class:`Lane` per drivable lanelet (``connectors``: the lane ids that are connectors)."""
+    out: dict[str, Lane] = {}
+    for lid, ll in drivable.items():
+        lb, rb = _dedupe(ll.left_vertices), _dedupe(ll.right_vertices)
+        centre = _dedupe(np.asarray(ll.center_vertices, np.float64))
+        if len(centre) < 2 or polyline_arclength(centre)[-1] < 1e-3:
+            raise CommonRoadError(f"{path}: lanelet {lid} has a degenerate centreline")
+        centre = resample_polyline(centre, CENTERLINE_STEP_M)
+        if len(lb) < 2 or len(rb) < 2:
+            raise CommonRoadError(f"{path}: lanelet {lid} has a degenerate boundary")
+        out[lid] = Lane(
+            id=lid,
+            centerline=centre,
+            left_boundary=lb,
+            right_boundary=rb,
+            successors=tuple(attrs.successors[lid]),
+            predecessors=tuple(attrs.predecessors[lid]),
+            left_neighbor=attrs.left[lid],
+            right_neighbor=attrs.right[lid],
+            speed_limit_mps=attrs.speed_limit[lid],
+            roadblock_id=attrs.roadblock_of[lid],
+            is_connector=lid in connectors,
+            has_traffic_light=lid in attrs.lit,
+        )
+    return out
+
+
+def _lanes_and_junctions(
+    drivable: dict[str, Any], attrs: _LaneAttributes, cr_intersections: list[set[str]], path: Path
+) -> tuple[dict[str, Lane], list[Polygon], str]:
+    """Lanes, intersection polygons and their source (``"commonroad"``, ``"inferred"`` or ``"none"``):
+    CommonRoad intersections where the file has them, else inferred from crossing lanelets."""
     typed_intersection = {
         lid for lid, ll in drivable.items() if "intersection" in {_enum_value(t) for t in ll.lanelet_type}
     }
     intersections: list[Polygon] = []
     if cr_intersections:
-        source = "commonroad"
-        lanes = make_lanes(set().union(*cr_intersections) | typed_intersection)
+        lanes = _make_lanes(drivable, attrs, set().union(*cr_intersections) | typed_intersection, path)
         for group in cr_intersections:
             union = shapely.union_all([lanes[lid].polygon for lid in sorted(group, key=int)])
             intersections.extend(_polygon_parts(union))
-    else:
-        lanes = make_lanes(typed_intersection)
-        inferred, intersections = _infer_intersections(lanes, roadblock_of)
-        source = "inferred" if intersections else "none"
-        if inferred - typed_intersection:
-            lanes = make_lanes(inferred | typed_intersection)
+        return lanes, intersections, "commonroad"
+    lanes = _make_lanes(drivable, attrs, typed_intersection, path)
+    inferred, intersections = _infer_intersections(lanes, attrs.roadblock_of)
+    if inferred - typed_intersection:
+        lanes = _make_lanes(drivable, attrs, inferred | typed_intersection, path)
+    return lanes, intersections, "inferred" if intersections else "none"
 
+
+def _stop_lines(drivable: dict[str, Any]) -> list[StopLine]:
+    """A ``STOP_LINE_WIDTH_M`` wide stop polygon per lanelet stop line (traffic-light kind when it refers to a
+    light)."""
     stop_lines: list[StopLine] = []
     for lid, ll in drivable.items():
         sl = ll.stop_line
@@ -469,11 +516,33 @@ def _build_map(scene: Any, path: Path) -> _MapBuild:
             continue
         kind = StopLineKind.TRAFFIC_LIGHT if (sl.traffic_light_ref or ll.traffic_lights) else StopLineKind.STOP_SIGN
         stop_lines.append(StopLine(f"stop{lid}", seg.buffer(STOP_LINE_WIDTH_M / 2.0, cap_style="flat"), kind, (lid,)))
+    return stop_lines
 
+
+def _build_map(scene: Any, path: Path) -> _MapBuild:
+    network = scene.lanelet_network
+    drivable, crosswalks = _split_lanelets(network, path)
+    succ, pred = _topology(drivable)
+    left, right, roadblock_of = _neighbours(drivable)
+    limits = _speed_limits(network)
+    has_limits = any(int(lid) in limits for lid in drivable)
+    fallback_limit = DEFAULT_SPEED_LIMIT_MPS if has_limits else inferred_speed_limit(scene)
+    cr_intersections = _cr_intersections(network, drivable)
+    light_lanes = _light_lanes(network, drivable, succ)
+    attrs = _LaneAttributes(
+        successors=succ,
+        predecessors=pred,
+        left=left,
+        right=right,
+        roadblock_of=roadblock_of,
+        speed_limit={lid: limits.get(int(lid)) if has_limits else fallback_limit for lid in drivable},
+        lit=frozenset(lid for v in light_lanes.values() for lid in v),
+    )
+    lanes, intersections, source = _lanes_and_junctions(drivable, attrs, cr_intersections, path)
     interiors = _junction_interiors(lanes, intersections)
     graph = LaneGraph(
         lanes=lanes,
-        stop_lines=tuple(stop_lines),
+        stop_lines=tuple(_stop_lines(drivable)),
         crosswalks=tuple(crosswalks),
         intersections=tuple(intersections),
         extra_drivable=interiors
@@ -544,89 +613,132 @@ def _scene_dt(scene: Any, path: Path) -> float:
     return dt
 
 
+@dataclass(frozen=True)
+class _TrackRow:
+    """One obstacle on the 0.1 s grid of T samples (zero where it is not valid).
+
+    Attributes:
+        x, y: (T,) [m] box centre.
+        heading: (T,) [rad].
+        speed: (T,) [m/s] signed recorded speed.
+        vx, vy: (T,) [m/s] velocity (speed along the heading).
+        acceleration: (T,) [m/s^2] recorded (nan where not recorded).
+        valid: (T,) True where the obstacle is recorded (static obstacles: everywhere).
+        length, width: [m] box size.
+        dynamic: False for a static obstacle.
+    """
+
+    x: FloatArray
+    y: FloatArray
+    heading: FloatArray
+    speed: FloatArray
+    vx: FloatArray
+    vy: FloatArray
+    acceleration: FloatArray
+    valid: BoolArray
+    length: float
+    width: float
+    dynamic: bool
+
+    def __post_init__(self) -> None:
+        t = self.valid.shape
+        for name in ("x", "y", "heading", "speed", "vx", "vy", "acceleration"):
+            if getattr(self, name).shape != t:
+                raise ValueError(f"_TrackRow.{name} must have shape {t}")
+
+
+def _sorted_states(o: Any, dt_scene: float, path: Path) -> tuple[FloatArray, list[Any]]:
+    """(S,) [s] recording times and the S states of obstacle ``o`` (initial state and trajectory), in time order."""
+    states = [o.initial_state]
+    pred = getattr(o, "prediction", None)
+    traj = getattr(pred, "trajectory", None)
+    if traj is not None:
+        states += list(traj.state_list)
+    steps = np.array([int(s.time_step) for s in states], float)
+    order = np.argsort(steps, kind="stable")
+    if len(steps) > 1 and not np.all(np.diff(steps[order]) > 0):
+        raise CommonRoadError(f"{path}: obstacle {o.obstacle_id} has repeated time steps")
+    return steps[order] * dt_scene, [states[i] for i in order]
+
+
+def _track_row(
+    o: Any, t: FloatArray, states: list[Any], grid: np.ndarray, smoothing: TrackSmoothing | None
+) -> _TrackRow:
+    """Obstacle ``o`` (states at times ``t`` [s]) on ``grid`` [s]: a static one holds its first pose, a dynamic
+    one is interpolated over its recorded span and smoothed; positions refer to the box centre."""
+    num_t = len(grid)
+    pos = np.array([np.asarray(s.position, float)[:2] for s in states])
+    head = np.array([float(getattr(s, "orientation", 0.0) or 0.0) for s in states])
+    vel = np.array([float(getattr(s, "velocity", 0.0) or 0.0) for s in states])
+    vel_y = [getattr(s, "velocity_y", None) for s in states]
+    acc = np.array([np.nan if getattr(s, "acceleration", None) is None else float(s.acceleration) for s in states])
+    length, width = _shape_box(o.obstacle_shape)
+    static = _enum_value(o.obstacle_role) == "static"  # a dynamic obstacle seen once is valid once
+    x, y, heading, speed, a = (np.zeros(num_t) for _ in range(5))
+    if static:
+        m = np.ones(num_t, bool)
+        x[:], y[:], heading[:] = pos[0, 0], pos[0, 1], head[0]
+    else:
+        m = (grid >= t[0] - 1e-6) & (grid <= t[-1] + 1e-6)
+        tq = grid[m]
+        x[m] = np.interp(tq, t, pos[:, 0])
+        y[m] = np.interp(tq, t, pos[:, 1])
+        if all(v is not None for v in vel_y) and not any(hasattr(s, "orientation") for s in states):
+            vx, vy = vel, np.array(vel_y, float)
+            head = np.arctan2(vy, vx)
+            vel = np.hypot(vx, vy)
+        heading[m] = wrap_angle(np.interp(tq, t, np.unwrap(head)))
+        speed[m] = np.interp(tq, t, vel)
+        a[m] = np.interp(tq, t, acc) if np.all(np.isfinite(acc)) else np.nan
+    # rectangles may be referenced to a point shifted along the heading (e.g. the rear axle): use the centre
+    shift = -float(getattr(o.obstacle_shape, "origin_x_shift", 0.0) or 0.0)
+    if shift:
+        x[m] += shift * np.cos(heading[m])
+        y[m] += shift * np.sin(heading[m])
+    if not static and smoothing is not None:
+        sm = smooth_track(grid[m].astype(np.float64), x[m], y[m], heading[m], smoothing)
+        if sm is not None:
+            x[m], y[m], heading[m] = sm.x, sm.y, sm.heading
+            speed[m], a[m] = sm.speed, sm.acceleration
+    vx_row, vy_row = speed * np.cos(heading), speed * np.sin(heading)
+    return _TrackRow(x, y, heading, speed, vx_row, vy_row, a, m, length, width, not static)
+
+
+def _stack(rows: list[_TrackRow], name: str, num_t: int, dtype: npt.DTypeLike = np.float64) -> np.ndarray:
+    """(N, T) field ``name`` of every row."""
+    out: np.ndarray = np.zeros((len(rows), num_t), dtype)
+    for i, r in enumerate(rows):
+        out[i] = getattr(r, name)
+    return out
+
+
 def _scene_tracks(scene: Any, path: Path, smoothing: TrackSmoothing | None) -> _SceneTracks:
     dt_scene = _scene_dt(scene, path)
     obstacles = [o for o in (*scene.dynamic_obstacles, *scene.static_obstacles) if _agent_type(o) is not None]
     per: list[tuple[Any, AgentType, np.ndarray, list[Any]]] = []
     t_max = 0.0
     for o in obstacles:
-        states = [o.initial_state]
-        pred = getattr(o, "prediction", None)
-        traj = getattr(pred, "trajectory", None)
-        if traj is not None:
-            states += list(traj.state_list)
-        steps = np.array([int(s.time_step) for s in states], float)
-        order = np.argsort(steps, kind="stable")
-        if len(steps) > 1 and not np.all(np.diff(steps[order]) > 0):
-            raise CommonRoadError(f"{path}: obstacle {o.obstacle_id} has repeated time steps")
-        states = [states[i] for i in order]
-        t = steps[order] * dt_scene
+        t, states = _sorted_states(o, dt_scene, path)
         per.append((o, _agent_type(o), t, states))  # type: ignore[arg-type]
         t_max = max(t_max, float(t[-1]))
     num_t = int(math.floor(t_max / DT_S + 1e-6)) + 1
     grid = np.arange(num_t) * DT_S
-    n = len(per)
-    arr = {f: np.zeros((n, num_t)) for f in ("x", "y", "heading", "vx", "vy", "length", "width", "acc", "speed")}
-    valid = np.zeros((n, num_t), bool)
-    is_dyn = np.zeros(n, bool)
-    for i, (o, _, t, states) in enumerate(per):
-        pos = np.array([np.asarray(s.position, float)[:2] for s in states])
-        head = np.array([float(getattr(s, "orientation", 0.0) or 0.0) for s in states])
-        vel = np.array([float(getattr(s, "velocity", 0.0) or 0.0) for s in states])
-        vel_y = [getattr(s, "velocity_y", None) for s in states]
-        acc = np.array([np.nan if getattr(s, "acceleration", None) is None else float(s.acceleration) for s in states])
-        length, width = _shape_box(o.obstacle_shape)
-        static = _enum_value(o.obstacle_role) == "static"  # a dynamic obstacle seen once is valid once
-        is_dyn[i] = not static
-        if static:
-            m = np.ones(num_t, bool)
-            arr["x"][i], arr["y"][i], arr["heading"][i] = pos[0, 0], pos[0, 1], head[0]
-            arr["speed"][i] = 0.0
-            arr["acc"][i] = 0.0
-        else:
-            m = (grid >= t[0] - 1e-6) & (grid <= t[-1] + 1e-6)
-            tq = grid[m]
-            arr["x"][i, m] = np.interp(tq, t, pos[:, 0])
-            arr["y"][i, m] = np.interp(tq, t, pos[:, 1])
-            if all(v is not None for v in vel_y) and not any(hasattr(s, "orientation") for s in states):
-                vx, vy = vel, np.array(vel_y, float)
-                head = np.arctan2(vy, vx)
-                vel = np.hypot(vx, vy)
-            arr["heading"][i, m] = wrap_angle(np.interp(tq, t, np.unwrap(head)))
-            arr["speed"][i, m] = np.interp(tq, t, vel)
-            arr["acc"][i, m] = np.interp(tq, t, acc) if np.all(np.isfinite(acc)) else np.nan
-        valid[i] = m
-        # rectangles may be referenced to a point shifted along the heading (e.g. the rear axle): use the centre
-        shift = -float(getattr(o.obstacle_shape, "origin_x_shift", 0.0) or 0.0)
-        if shift:
-            arr["x"][i, m] += shift * np.cos(arr["heading"][i, m])
-            arr["y"][i, m] += shift * np.sin(arr["heading"][i, m])
-        if not static and smoothing is not None:
-            tq = grid[m].astype(np.float64)
-            sm = smooth_track(tq, arr["x"][i, m], arr["y"][i, m], arr["heading"][i, m], smoothing)
-            if sm is not None:
-                arr["x"][i, m], arr["y"][i, m], arr["heading"][i, m] = sm.x, sm.y, sm.heading
-                arr["speed"][i, m], arr["acc"][i, m] = sm.speed, sm.acceleration
-        arr["vx"][i] = arr["speed"][i] * np.cos(arr["heading"][i])
-        arr["vy"][i] = arr["speed"][i] * np.sin(arr["heading"][i])
-        arr["length"][i], arr["width"][i] = length, width
+    rows = [_track_row(o, t, states, grid, smoothing) for o, _, t, states in per]
     ids = np.array([int(p[0].obstacle_id) for p in per], np.int64)
     if len(np.unique(ids)) != len(ids):
         raise CommonRoadError(f"{path}: duplicate obstacle ids")
     tracks = AgentTracks(
         track_id=ids,
         agent_type=np.array([int(p[1]) for p in per], np.int64),
-        x=arr["x"],
-        y=arr["y"],
-        heading=arr["heading"],
-        vx=arr["vx"],
-        vy=arr["vy"],
-        length=arr["length"],
-        width=arr["width"],
-        valid=valid,
+        **{f: _stack(rows, f, num_t) for f in ("x", "y", "heading", "vx", "vy", "length", "width")},
+        valid=_stack(rows, "valid", num_t, bool),
     )
     return _SceneTracks(
-        tracks=tracks, is_dynamic=is_dyn, acceleration=arr["acc"], speed=arr["speed"], time_s=grid.astype(np.float64)
+        tracks=tracks,
+        is_dynamic=np.array([r.dynamic for r in rows], bool).reshape(len(rows)),
+        acceleration=_stack(rows, "acceleration", num_t),
+        speed=_stack(rows, "speed", num_t),
+        time_s=grid.astype(np.float64),
     )
 
 
