@@ -226,7 +226,9 @@ def _dataset_record(config: BenchmarkConfig, report: Any, scenarios: Sequence[Sc
         "paths": [str(p) for p in config.scenario_dirs],
         "split": config.split,
         "split_rule": SPLIT_RULE,
-        "track_smoothing": "none" if config.raw_tracks else scenarios[0].metadata.get("track_smoothing", "")
+        "track_smoothing": "none"
+        if config.raw_tracks
+        else scenarios[0].metadata.get("track_smoothing", "")
         if scenarios
         else "",
         "files_read": files,
@@ -1089,6 +1091,100 @@ class RunOutput:
             self._unlock()
 
 
+def _out_path(out_dir: str | os.PathLike[str], resume: bool, overwrite: bool) -> Path:
+    """The output directory's path, refused when empty, when both flags are given or when it names a file."""
+    if str(out_dir).strip() == "":
+        raise BenchmarkError("--out must name a directory, got an empty path")
+    if resume and overwrite:
+        raise BenchmarkError("--resume and --overwrite exclude each other")
+    path = Path(out_dir)
+    if path.exists() and not path.is_dir():
+        raise BenchmarkError(f"--out {path} is an existing file, not a directory; nothing was written")
+    return path
+
+
+def _make_out_dir(path: Path, resume: bool) -> list[Path]:
+    """Create the missing directory ``path`` (refused with ``resume``); returns the directories created,
+    deepest first."""
+    if resume:
+        raise BenchmarkError(f"--resume: {path} does not exist, so there is no run to resume")
+    created: list[Path] = []
+    p = path
+    while not p.exists() and p != p.parent:
+        created.append(p)
+        p = p.parent
+    try:
+        path.mkdir(parents=True)
+    except OSError as exc:
+        raise BenchmarkError(f"--out {path} cannot be created ({exc.strerror or exc})") from exc
+    return created
+
+
+def _writable_entries(path: Path) -> list[str]:
+    """The sorted entry names of ``path`` (the lock file left out), after a probe file shows it is writable."""
+    try:
+        fd, probe = tempfile.mkstemp(dir=path, prefix=".gcpgp-opt-probe-")
+        os.close(fd)
+        os.unlink(probe)
+        return sorted(e.name for e in path.iterdir() if e.name != LOCK_FILE)
+    except OSError as exc:
+        raise BenchmarkError(f"--out {path} is not writable ({exc.strerror or exc})") from exc
+
+
+def _run_document(path: Path, entries: list[str], overwrite: bool) -> Any:
+    """The previous run's ``run.json`` (None: none; with ``overwrite`` an unreadable one reads as an empty run)."""
+    if RUN_FILE not in entries:
+        return None
+    try:
+        doc = json.loads((path / RUN_FILE).read_text(encoding="utf-8"))
+        ok = isinstance(doc, dict) and doc.get("format") == RUN_FORMAT and isinstance(doc.get("request"), dict)
+        if not ok:
+            raise ValueError(f"not a {RUN_FORMAT} document")
+    except (OSError, ValueError) as exc:
+        if not overwrite:
+            raise BenchmarkError(
+                f"--out {path}: {RUN_FILE} is unreadable ({_one_line(exc)}); pass --overwrite to start over"
+            ) from exc
+        doc = {"format": RUN_FORMAT, "request": {}}
+    return doc
+
+
+def _check_reuse(
+    path: Path, doc: Any, entries: list[str], request: dict[str, Any], resume: bool, overwrite: bool
+) -> None:
+    """Refuse to resume anything but the same request's run, and to write over a run or other files without
+    ``overwrite``."""
+    if resume:
+        if doc is None:
+            raise BenchmarkError(f"--resume: {path} holds no benchmark run ({RUN_FILE} missing)")
+        diff = _difference(doc["request"], request)
+        if diff is not None:
+            raise BenchmarkError(
+                f"--resume: the run in {path} was made with another request ({diff}); "
+                "repeat its options or start over with --overwrite"
+            )
+        return
+    if overwrite:
+        return
+    if doc is not None:
+        if doc.get("state") == "complete":
+            raise BenchmarkError(
+                f"--out {path} holds a finished benchmark run; pass --overwrite to replace it or choose another --out"
+            )
+        ids = [str(i) for i in doc.get("scenario_ids") or []]
+        saved = len(_read_records(path / RESULTS_FILE, ids, list(doc["request"].get("planners") or [])))
+        raise BenchmarkError(
+            f"--out {path} holds an interrupted benchmark run ({saved} of {len(ids)} scenarios saved); "
+            "pass --resume to continue it or --overwrite to start over"
+        )
+    if entries:
+        raise BenchmarkError(
+            f"--out {path} is not empty ({len(entries)} entries, e.g. {entries[0]}) and holds no benchmark "
+            "run; pass --overwrite to write into it anyway (other files are kept) or choose a new or "
+            "empty directory"
+        )
+
+
 def prepare_output(
     out_dir: str | os.PathLike[str], request: dict[str, Any], *, resume: bool = False, overwrite: bool = False
 ) -> RunOutput:
@@ -1103,75 +1199,13 @@ def prepare_output(
         BenchmarkError: one line; nothing was written (a directory created here is removed again by
             :meth:`RunOutput.discard`).
     """
-    if str(out_dir).strip() == "":
-        raise BenchmarkError("--out must name a directory, got an empty path")
-    if resume and overwrite:
-        raise BenchmarkError("--resume and --overwrite exclude each other")
-    path = Path(out_dir)
-    if path.exists() and not path.is_dir():
-        raise BenchmarkError(f"--out {path} is an existing file, not a directory; nothing was written")
-    created: list[Path] = []
-    if not path.exists():
-        if resume:
-            raise BenchmarkError(f"--resume: {path} does not exist, so there is no run to resume")
-        p = path
-        while not p.exists() and p != p.parent:
-            created.append(p)
-            p = p.parent
-        try:
-            path.mkdir(parents=True)
-        except OSError as exc:
-            raise BenchmarkError(f"--out {path} cannot be created ({exc.strerror or exc})") from exc
+    path = _out_path(out_dir, resume, overwrite)
+    created = [] if path.exists() else _make_out_dir(path, resume)
     out = RunOutput(path, request, resume, overwrite, created, None)
     try:
-        try:
-            fd, probe = tempfile.mkstemp(dir=path, prefix=".gcpgp-opt-probe-")
-            os.close(fd)
-            os.unlink(probe)
-            entries = sorted(e.name for e in path.iterdir() if e.name != LOCK_FILE)
-        except OSError as exc:
-            raise BenchmarkError(f"--out {path} is not writable ({exc.strerror or exc})") from exc
-        doc: Any = None
-        if RUN_FILE in entries:
-            try:
-                doc = json.loads((path / RUN_FILE).read_text(encoding="utf-8"))
-                ok = isinstance(doc, dict) and doc.get("format") == RUN_FORMAT and isinstance(doc.get("request"), dict)
-                if not ok:
-                    raise ValueError(f"not a {RUN_FORMAT} document")
-            except (OSError, ValueError) as exc:
-                if not overwrite:
-                    raise BenchmarkError(
-                        f"--out {path}: {RUN_FILE} is unreadable ({_one_line(exc)}); pass --overwrite to start over"
-                    ) from exc
-                doc = {"format": RUN_FORMAT, "request": {}}
-        if resume:
-            if doc is None:
-                raise BenchmarkError(f"--resume: {path} holds no benchmark run ({RUN_FILE} missing)")
-            diff = _difference(doc["request"], request)
-            if diff is not None:
-                raise BenchmarkError(
-                    f"--resume: the run in {path} was made with another request ({diff}); "
-                    "repeat its options or start over with --overwrite"
-                )
-        elif not overwrite:
-            if doc is not None:
-                if doc.get("state") == "complete":
-                    raise BenchmarkError(
-                        f"--out {path} holds a finished benchmark run; pass --overwrite to replace it "
-                        "or choose another --out"
-                    )
-                ids = [str(i) for i in doc.get("scenario_ids") or []]
-                saved = len(_read_records(path / RESULTS_FILE, ids, list(doc["request"].get("planners") or [])))
-                raise BenchmarkError(
-                    f"--out {path} holds an interrupted benchmark run ({saved} of {len(ids)} scenarios saved); "
-                    "pass --resume to continue it or --overwrite to start over"
-                )
-            if entries:
-                raise BenchmarkError(
-                    f"--out {path} is not empty ({len(entries)} entries, e.g. {entries[0]}) and holds no benchmark "
-                    "run; pass --overwrite to write into it anyway (other files are kept) or choose a new or "
-                    "empty directory"
-                )
+        entries = _writable_entries(path)
+        doc = _run_document(path, entries, overwrite)
+        _check_reuse(path, doc, entries, request, resume, overwrite)
         out = RunOutput(path, request, resume, overwrite, created, doc)
     except BaseException:
         out.discard()
@@ -1180,6 +1214,154 @@ def prepare_output(
 
 
 # ------------------------------------------------------------------------------------------------ the run
+@dataclass(frozen=True)
+class _LoadedRun:
+    """What a run holds before its first task.
+
+    Attributes:
+        scenarios: the scenarios to run (index = scenario index of the run).
+        notes: notes of the scenario loading (the run's notes are appended here).
+        dataset: the dataset record (empty for given scenarios).
+        planner_notes: planner name -> notes of its checks.
+        done: scenario index -> results of the scenarios a resumed run already finished.
+    """
+
+    scenarios: list[Scenario]
+    notes: list[str]
+    dataset: dict[str, Any]
+    planner_notes: dict[str, list[str]]
+    done: dict[int, list[ScenarioResult]]
+
+    def __post_init__(self) -> None:
+        if not self.scenarios:
+            raise ValueError("_LoadedRun needs at least one scenario")
+
+
+@dataclass(frozen=True)
+class _Outcome:
+    """How a run's task loop ended.
+
+    Attributes:
+        state: ``"complete"``, ``"interrupted"`` (Ctrl-C, SIGTERM) or ``"failed"``.
+        tasks_start_s: [s] ``time.perf_counter()`` when the tasks started (None: they never did).
+        stop: the Ctrl-C or :class:`Terminated` (SIGTERM) that interrupted the run.
+        lost: the :class:`WorkersLost` that ended it.
+        failure: any other exception (re-raised once the partial files are written).
+    """
+
+    state: str
+    tasks_start_s: float | None
+    stop: KeyboardInterrupt | None
+    lost: WorkersLost | None
+    failure: BaseException | None
+
+    def __post_init__(self) -> None:
+        if self.state not in ("complete", "interrupted", "failed"):
+            raise ValueError(f"_Outcome.state: unknown state {self.state!r}")
+
+
+def _check_request(config: BenchmarkConfig, out_dir: object, resume: bool, overwrite: bool) -> dict[str, str]:
+    """Planner names, dask and the output flags; returns the SHA-256 of the planners' config files."""
+    _check_planner_names(config)
+    if config.dask_scheduler is not None:
+        try:
+            import distributed  # noqa: F401
+        except ImportError as exc:
+            raise BenchmarkError(
+                "--dask-scheduler needs dask distributed; install it with pip install 'gcpgp-opt[distributed]'"
+            ) from exc
+    sha = _config_files(config)
+    if out_dir is None and (resume or overwrite):
+        raise BenchmarkError("resume / overwrite need an output directory")
+    return sha
+
+
+def _load_run(config: BenchmarkConfig, scenarios: Sequence[Scenario] | None, output: RunOutput | None) -> _LoadedRun:
+    """Check the planners, load the scenarios (unless given) and start the output; a failure discards the
+    output directory."""
+    notes: list[str] = []
+    dataset: dict[str, Any] = {}
+    try:
+        planner_notes = check_planners(config, [p for p in config.planners if p != "log-replay"])
+        if scenarios is None:
+            loaded, notes, dataset = load_scenarios(config)
+        else:
+            loaded = list(scenarios)[: config.num_scenarios]
+            if not loaded:
+                raise BenchmarkError("no scenarios to run")
+        if "log-replay" in config.planners:
+            planner_notes.update(check_planners(config, ["log-replay"], scenario=loaded[0]))
+        ids = [sc.scenario_id for sc in loaded]
+        done = output.start(ids) if output is not None else {}
+    except BaseException:
+        if output is not None:
+            output.discard()
+        raise
+    return _LoadedRun(loaded, notes, dataset, planner_notes, done)
+
+
+def _run_tasks(
+    config: BenchmarkConfig,
+    loaded: _LoadedRun,
+    out: Path | None,
+    todo: list[int],
+    output: RunOutput | None,
+) -> _Outcome:
+    """Run the scenarios ``todo``, adding each one's results to ``loaded.done`` (and saving them to
+    ``output``) as they come; every exception ends the loop and is reported in the outcome."""
+    state = "complete"
+    failure: BaseException | None = None
+    stop: KeyboardInterrupt | None = None
+    lost: WorkersLost | None = None
+    stream: ResultStream | None = None
+    t1: float | None = None
+    try:
+        tasks = make_tasks(config, loaded.scenarios, out, indices=todo)
+        t1 = time.perf_counter()
+        stream = _execute(config, tasks)
+        for index, results in stream:
+            loaded.done[index] = results
+            if output is not None:
+                output.append(index, results)
+    except KeyboardInterrupt as exc:
+        state, stop = "interrupted", exc
+    except WorkersLost as exc:
+        state, lost = "failed", exc
+    except BaseException as exc:  # saved scenarios are kept; the partial files are written before re-raising
+        state, failure = "failed", exc
+    finally:
+        close = getattr(stream, "close", None)
+        if callable(close):
+            close()
+    return _Outcome(state, t1, stop, lost, failure)
+
+
+def _partial_note(outcome: _Outcome, num_done: int, num_scenarios: int) -> str:
+    why = f"{outcome.state}: {outcome.lost}" if outcome.lost is not None else outcome.state
+    if isinstance(outcome.stop, Terminated):
+        why = f"{outcome.state} by {signal_name(outcome.stop.signum)}"
+    return f"partial run: {num_done} of {num_scenarios} scenarios ({why}); continue it with --resume"
+
+
+def _finish(run: BenchmarkRun, outcome: _Outcome, output: RunOutput | None, num_done: int, num_scenarios: int) -> None:
+    """Write the output files (``partial`` ones for an unfinished run), then raise what ended the run early."""
+    if output is not None:
+        try:
+            output.finish(run, "interrupted" if outcome.state == "complete" and run.partial else outcome.state)
+        except Exception:
+            if outcome.failure is None and outcome.state == "complete":
+                raise
+    if outcome.failure is not None:
+        raise outcome.failure
+    if outcome.lost is not None:
+        path = output.path if output is not None else None
+        raise BenchmarkFailed(str(outcome.lost), num_done, num_scenarios, path, run)
+    if outcome.stop is not None:
+        if output is None:
+            raise outcome.stop
+        raise BenchmarkInterrupted(num_done, num_scenarios, output.path, getattr(outcome.stop, "signum", signal.SIGINT))
+
+
 def run_benchmark(
     config: BenchmarkConfig,
     out_dir: str | os.PathLike[str] | None = None,
@@ -1204,102 +1386,38 @@ def run_benchmark(
             processes, a Dask cluster without workers for ``dask_worker_timeout_s``, ``KilledWorker``); the
             finished scenarios are saved and the ``partial`` files written as for Ctrl-C.
     """
-    _check_planner_names(config)
-    if config.dask_scheduler is not None:
-        try:
-            import distributed  # noqa: F401
-        except ImportError as exc:
-            raise BenchmarkError(
-                "--dask-scheduler needs dask distributed; install it with pip install 'gcpgp-opt[distributed]'"
-            ) from exc
-    sha = _config_files(config)
-    if out_dir is None and (resume or overwrite):
-        raise BenchmarkError("resume / overwrite need an output directory")
+    sha = _check_request(config, out_dir, resume, overwrite)
     output = None
     if out_dir is not None:
         output = prepare_output(out_dir, request_record(config, sha), resume=resume, overwrite=overwrite)
     t0 = time.perf_counter()
-    notes: list[str] = []
-    dataset: dict[str, Any] = {}
-    try:
-        planner_notes = check_planners(config, [p for p in config.planners if p != "log-replay"])
-        if scenarios is None:
-            loaded, notes, dataset = load_scenarios(config)
-        else:
-            loaded = list(scenarios)[: config.num_scenarios]
-            if not loaded:
-                raise BenchmarkError("no scenarios to run")
-        if "log-replay" in config.planners:
-            planner_notes.update(check_planners(config, ["log-replay"], scenario=loaded[0]))
-        ids = [sc.scenario_id for sc in loaded]
-        done = output.start(ids) if output is not None else {}
-    except BaseException:
-        if output is not None:
-            output.discard()
-        raise
+    loaded = _load_run(config, scenarios, output)
+    num_scenarios, done = len(loaded.scenarios), loaded.done
     if on_loaded is not None:
-        on_loaded(len(loaded))
-    planner_notes = {name: planner_notes.get(name, []) for name in config.planners}
+        on_loaded(num_scenarios)
+    planner_notes = {name: loaded.planner_notes.get(name, []) for name in config.planners}
+    notes = loaded.notes
     notes.extend(f"{name}: {n}" for name, ns in planner_notes.items() for n in ns)
     if output is not None and len(set(output.commits)) > 1:
         notes.append(f"resumed run: its parts ran at commits {', '.join(output.commits)}")
     out = Path(out_dir) if out_dir is not None else None
-    todo = [i for i in range(len(loaded)) if i not in done]
-    state, failure = "complete", None
-    stop: KeyboardInterrupt | None = None  # Ctrl-C, or Terminated (SIGTERM)
-    lost: WorkersLost | None = None
-    stream: ResultStream | None = None
-    t1: float | None = None
-    try:
-        tasks = make_tasks(config, loaded, out, indices=todo)
-        t1 = time.perf_counter()
-        stream = _execute(config, tasks)
-        for index, results in stream:
-            done[index] = results
-            if output is not None:
-                output.append(index, results)
-    except KeyboardInterrupt as exc:
-        state, stop = "interrupted", exc
-    except WorkersLost as exc:
-        state, lost = "failed", exc
-    except BaseException as exc:  # saved scenarios are kept; the partial files are written before re-raising
-        state, failure = "failed", exc
-    finally:
-        close = getattr(stream, "close", None)
-        if callable(close):
-            close()
+    outcome = _run_tasks(config, loaded, out, [i for i in range(num_scenarios) if i not in done], output)
     t2 = time.perf_counter()
-    t1 = t2 if t1 is None else t1
+    t1 = t2 if outcome.tasks_start_s is None else outcome.tasks_start_s
     order = {p: i for i, p in enumerate(config.planners)}
     results = sorted((r for g in done.values() for r in g), key=lambda r: (r.index, order[r.planner]))
-    partial = len(done) < len(loaded)
+    partial = len(done) < num_scenarios
     if partial:
-        why = f"{state}: {lost}" if lost is not None else state
-        if isinstance(stop, Terminated):
-            why = f"{state} by {signal_name(stop.signum)}"
-        notes.append(f"partial run: {len(done)} of {len(loaded)} scenarios ({why}); continue it with --resume")
+        notes.append(_partial_note(outcome, len(done), num_scenarios))
     run = BenchmarkRun(
         config=config,
         results=results,
         notes=notes,
         wall_time_s=(output.previous_wall_time_s if output is not None else 0.0) + (t2 - t1),
         load_time_s=t1 - t0,
-        dataset=dataset,
+        dataset=loaded.dataset,
         partial=partial,
         planner_notes=planner_notes,
     )
-    if output is not None:
-        try:
-            output.finish(run, "interrupted" if state == "complete" and partial else state)
-        except Exception:
-            if failure is None and state == "complete":
-                raise
-    if failure is not None:
-        raise failure
-    if lost is not None:
-        raise BenchmarkFailed(str(lost), len(done), len(loaded), output.path if output is not None else None, run)
-    if stop is not None:
-        if output is None:
-            raise stop
-        raise BenchmarkInterrupted(len(done), len(loaded), output.path, getattr(stop, "signum", signal.SIGINT))
+    _finish(run, outcome, output, len(done), num_scenarios)
     return run
