@@ -16,7 +16,7 @@ from gcpgp_opt.predict.checkpoint import CheckpointError, CheckpointMeta, load_c
 from gcpgp_opt.predict.features import FeatureConfig, MapNodeCache, collate, sample_from_scenario
 from gcpgp_opt.predict.losses import LossWeights, total_loss
 from gcpgp_opt.predict.model import PGPConfig, PGPModel
-from gcpgp_opt.predict.train import TrainConfig, evaluate, fit
+from gcpgp_opt.predict.train import TrainConfig, TrainData, evaluate, fit
 from gcpgp_opt.scenarios.scenario import Scenario
 
 FCFG = FeatureConfig()
@@ -70,8 +70,7 @@ def _fit(out: Path, batch: PGPBatch, epochs: int, resume: bool = False) -> list[
     res = fit(
         model,
         FCFG,
-        train_batches,
-        lambda: [batch],
+        TrainData(train_batches, lambda: [batch]),
         cfg,
         out,
         CheckpointMeta(variant="pgp", data_seed=3),

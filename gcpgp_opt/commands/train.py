@@ -89,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
     from gcpgp_opt.predict.dataset import PGPDataset, RandomFlip, make_loader, split_scenarios
     from gcpgp_opt.predict.features import FeatureConfig
     from gcpgp_opt.predict.model import PGPModel, count_parameters
-    from gcpgp_opt.predict.train import PGPFileConfig, fit, warm_start
+    from gcpgp_opt.predict.train import PGPFileConfig, TrainData, fit, warm_start
     from gcpgp_opt.provenance import git_commit
     from gcpgp_opt.scenarios.suite import GENERATOR_VERSION, load_suite
 
@@ -191,13 +191,11 @@ def run(args: argparse.Namespace) -> int:
     res = fit(
         model,
         fcfg,
-        train_batches,
-        val_fn,
+        TrainData(train_batches, val_fn, extra_val),
         tcfg,
         args.out,
         meta,
         resume=args.resume,
-        extra_val=extra_val,
         progress=not args.no_progress,
     )
     print(

@@ -207,16 +207,174 @@ def _record_from_dict(d: dict[str, Any]) -> EpochRecord:
     return EpochRecord(**d)
 
 
+@dataclass(frozen=True)
+class TrainData:
+    """The batches :func:`fit` trains and validates on.
+
+    Attributes:
+        train: epoch index -> iterable of training batches (the caller shuffles per epoch).
+        val: () -> validation batches (None: the training loss picks the best checkpoint).
+        extra_val: name -> () -> batches of an additional validation set (logged as ``val_<name>_<metric>``).
+    """
+
+    train: Callable[[int], Iterable[PGPBatch]]
+    val: Callable[[], Iterable[PGPBatch]] | None = None
+    extra_val: Mapping[str, Callable[[], Iterable[PGPBatch]]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not callable(self.train) or (self.val is not None and not callable(self.val)):
+            raise TypeError("TrainData: train and val must be callables")
+        if not all(callable(fn) for fn in self.extra_val.values()):
+            raise TypeError("TrainData: every extra_val entry must be a callable")
+
+
+@dataclass(frozen=True)
+class _RunFiles:
+    """The files :func:`fit` writes: ``model.pt`` (best), ``last.pt`` (resumable) and ``metrics.csv``."""
+
+    best: Path
+    last: Path
+    csv: Path
+
+    @classmethod
+    def under(cls, out: Path) -> _RunFiles:
+        out.mkdir(parents=True, exist_ok=True)
+        return cls(out / "model.pt", out / "last.pt", out / "metrics.csv")
+
+
+@dataclass(frozen=True)
+class _Optimisation:
+    """The optimiser, its schedule and the training generator (their state is saved for resuming)."""
+
+    opt: torch.optim.Optimizer
+    sched: torch.optim.lr_scheduler.StepLR
+    gen: torch.Generator
+
+    @classmethod
+    def new(cls, model: PGPModel, cfg: TrainConfig) -> _Optimisation:
+        opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        sched = torch.optim.lr_scheduler.StepLR(opt, step_size=cfg.lr_step_epochs, gamma=cfg.lr_gamma)
+        return cls(opt, sched, torch.Generator().manual_seed(cfg.seed))
+
+    def state(self) -> dict[str, Any]:
+        return {
+            "optimizer": self.opt.state_dict(),
+            "scheduler": self.sched.state_dict(),
+            "generator": self.gen.get_state(),
+        }
+
+
+def _resume(
+    model: PGPModel, feature_config: FeatureConfig, last_path: Path, optim: _Optimisation
+) -> tuple[int, float, list[EpochRecord]]:
+    """Load ``last_path`` into ``model`` and ``optim``; returns the epochs done, the best score and the history."""
+    ck = load_checkpoint(last_path, expected_model_config=model.config, expected_feature_config=feature_config)
+    if ck.train_state is None:
+        raise ValueError(f"{last_path}: has no training state to resume from")
+    model.load_state_dict(ck.model.state_dict())
+    ts = ck.train_state
+    optim.opt.load_state_dict(ts["optimizer"])
+    optim.sched.load_state_dict(ts["scheduler"])
+    optim.gen.set_state(ts["generator"])
+    return int(ts["epoch"]), float(ts["best"]), [_record_from_dict(d) for d in ts["history"]]
+
+
+def _train_epoch(
+    model: PGPModel, data: TrainData, optim: _Optimisation, cfg: TrainConfig, epoch: int, progress: bool
+) -> tuple[dict[str, float], int]:
+    """One pass over the epoch's training batches (teacher-forced during pre-training); returns the per-sample
+    means of the loss terms and the number of samples."""
+    model.train()
+    teacher = epoch < cfg.pretrain_epochs
+    sums = {"loss": 0.0, "min_ade": 0.0, "bc": 0.0}
+    n_samples = 0
+    n_batches = 0
+    it: Iterable[PGPBatch] = data.train(epoch)
+    if progress:
+        from gcpgp_opt.progress import progress_bar
+
+        desc = f"epoch {epoch + 1}/{cfg.epochs}{' (pre-train)' if teacher else ''}"
+        it = progress_bar(it, desc=desc, leave=False)
+    for batch in it:
+        res = total_loss(
+            model(batch, generator=optim.gen, num_samples=cfg.train_num_samples, teacher_forcing=teacher),
+            batch,
+            cfg.loss_weights,
+        )
+        if not torch.isfinite(res["loss"]):
+            raise FloatingPointError(f"non-finite training loss at epoch {epoch + 1}")
+        optim.opt.zero_grad(set_to_none=True)
+        res["loss"].backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip_norm)
+        optim.opt.step()
+        bs = batch.batch_size
+        for k in sums:
+            sums[k] += float(res[k].detach()) * bs
+        n_samples += bs
+        n_batches += 1
+    if n_batches == 0:
+        raise ValueError("the training loader produced no batches")
+    return {k: v / n_samples for k, v in sums.items()}, n_samples
+
+
+def _validate(model: PGPModel, data: TrainData, cfg: TrainConfig) -> dict[str, float]:
+    """Validation metrics (empty without validation sets); extra sets' metrics are prefixed by their name."""
+    val: dict[str, float] = {}
+    if data.val is not None:
+        val = evaluate(model, data.val(), num_samples=cfg.val_num_samples)
+    for name, fn in data.extra_val.items():
+        val.update({f"{name}_{k}": v for k, v in evaluate(model, fn(), num_samples=cfg.val_num_samples).items()})
+    return val
+
+
+def _save_epoch(
+    files: _RunFiles,
+    model: PGPModel,
+    feature_config: FeatureConfig,
+    meta: CheckpointMeta,
+    optim: _Optimisation,
+    best: float,
+    improved: bool,
+    history: list[EpochRecord],
+) -> None:
+    """Checkpoints after the last epoch of ``history`` (``model.pt`` only when it ``improved``) and the CSV log."""
+    rec = history[-1]
+    metrics = {
+        "epoch": float(rec.epoch),
+        **{f"train_{k}": v for k, v in rec.train.items()},
+        **{f"val_{k}": v for k, v in rec.val.items()},
+    }
+    ep_meta = dataclasses.replace(meta, epochs=rec.epoch, metrics=metrics)
+    if improved:
+        save_checkpoint(files.best, model, feature_config, ep_meta)
+    train_state = {
+        **optim.state(),
+        "epoch": rec.epoch,
+        "best": best,
+        "history": [_record_to_dict(r) for r in history],
+    }
+    save_checkpoint(files.last, model, feature_config, ep_meta, train_state=train_state)
+    _write_csv(files.csv, history)
+
+
+def _epoch_line(rec: EpochRecord, epochs: int, teacher: bool, improved: bool) -> str:
+    tr, val = rec.train, rec.val
+    val_txt = " ".join(f"{k}={v:.3f}" for k, v in val.items() if k != "count" and not k.endswith("_count"))
+    return (
+        f"epoch {rec.epoch}/{epochs}{' [pre-train]' if teacher else ''} lr={rec.lr:.2e} "
+        f"loss={tr['loss']:.3f} min_ade={tr['min_ade']:.3f} bc={tr['bc']:.3f} "
+        f"{val_txt} ({rec.wall_s:.1f} s, {rec.samples_per_s:.1f} samples/s){' *' if improved else ''}"
+    )
+
+
 def fit(
     model: PGPModel,
     feature_config: FeatureConfig,
-    train_batches: Callable[[int], Iterable[PGPBatch]],
-    val_batches: Callable[[], Iterable[PGPBatch]] | None,
+    data: TrainData,
     cfg: TrainConfig,
     out_dir: str | Path,
     meta: CheckpointMeta,
     resume: bool = False,
-    extra_val: Mapping[str, Callable[[], Iterable[PGPBatch]]] | None = None,
     log: Callable[[str], None] = print,
     progress: bool = False,
 ) -> TrainResult:
@@ -225,80 +383,29 @@ def fit(
     Args:
         model: the model (its config decides the route-conditioning variant).
         feature_config: stored in the checkpoints.
-        train_batches: epoch index -> iterable of training batches (the caller shuffles per epoch).
-        val_batches: () -> validation batches (None: the training loss picks the best checkpoint).
+        data: training batches per epoch and the validation sets.
         cfg: hyper-parameters.
         out_dir: output folder.
         meta: provenance stored in the checkpoints (epochs and metrics are filled in here).
         resume: continue from ``out_dir/last.pt``.
-        extra_val: name -> batches of additional validation sets (logged as ``val_<name>_<metric>``).
         log: line printer.
         progress: show a progress bar per epoch (plain lines off a terminal: :mod:`gcpgp_opt.progress`).
     """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    best_path, last_path, csv_path = out / "model.pt", out / "last.pt", out / "metrics.csv"
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    sched = torch.optim.lr_scheduler.StepLR(opt, step_size=cfg.lr_step_epochs, gamma=cfg.lr_gamma)
-    gen = torch.Generator().manual_seed(cfg.seed)
+    files = _RunFiles.under(Path(out_dir))
+    optim = _Optimisation.new(model, cfg)
     start_epoch = 0
     best = math.inf
     history: list[EpochRecord] = []
     if resume:
-        ck = load_checkpoint(last_path, expected_model_config=model.config, expected_feature_config=feature_config)
-        if ck.train_state is None:
-            raise ValueError(f"{last_path}: has no training state to resume from")
-        model.load_state_dict(ck.model.state_dict())
-        ts = ck.train_state
-        opt.load_state_dict(ts["optimizer"])
-        sched.load_state_dict(ts["scheduler"])
-        gen.set_state(ts["generator"])
-        start_epoch = int(ts["epoch"])
-        best = float(ts["best"])
-        history = [_record_from_dict(d) for d in ts["history"]]
-        log(f"resumed from {last_path} at epoch {start_epoch}")
-    weights = cfg.loss_weights
+        start_epoch, best, history = _resume(model, feature_config, files.last, optim)
+        log(f"resumed from {files.last} at epoch {start_epoch}")
     for epoch in range(start_epoch, cfg.epochs):
-        model.train()
-        teacher = epoch < cfg.pretrain_epochs
         t0 = time.perf_counter()
-        sums = {"loss": 0.0, "min_ade": 0.0, "bc": 0.0}
-        n_samples = 0
-        n_batches = 0
-        it: Iterable[PGPBatch] = train_batches(epoch)
-        if progress:
-            from gcpgp_opt.progress import progress_bar
-
-            desc = f"epoch {epoch + 1}/{cfg.epochs}{' (pre-train)' if teacher else ''}"
-            it = progress_bar(it, desc=desc, leave=False)
-        for batch in it:
-            res = total_loss(
-                model(batch, generator=gen, num_samples=cfg.train_num_samples, teacher_forcing=teacher),
-                batch,
-                weights,
-            )
-            if not torch.isfinite(res["loss"]):
-                raise FloatingPointError(f"non-finite training loss at epoch {epoch + 1}")
-            opt.zero_grad(set_to_none=True)
-            res["loss"].backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip_norm)
-            opt.step()
-            bs = batch.batch_size
-            for k in sums:
-                sums[k] += float(res[k].detach()) * bs
-            n_samples += bs
-            n_batches += 1
-        if n_batches == 0:
-            raise ValueError("the training loader produced no batches")
+        train_means, n_samples = _train_epoch(model, data, optim, cfg, epoch, progress)
         train_wall = time.perf_counter() - t0
-        lr = float(opt.param_groups[0]["lr"])
-        sched.step()
-        train_means = {k: v / n_samples for k, v in sums.items()}
-        val: dict[str, float] = {}
-        if val_batches is not None:
-            val = evaluate(model, val_batches(), num_samples=cfg.val_num_samples)
-        for name, fn in (extra_val or {}).items():
-            val.update({f"{name}_{k}": v for k, v in evaluate(model, fn(), num_samples=cfg.val_num_samples).items()})
+        lr = float(optim.opt.param_groups[0]["lr"])
+        optim.sched.step()
+        val = _validate(model, data, cfg)
         rec = EpochRecord(
             epoch=epoch + 1,
             lr=lr,
@@ -312,31 +419,9 @@ def fit(
         improved = math.isfinite(score) and score < best
         if improved:
             best = score
-        metrics = {
-            "epoch": float(epoch + 1),
-            **{f"train_{k}": v for k, v in train_means.items()},
-            **{f"val_{k}": v for k, v in val.items()},
-        }
-        ep_meta = dataclasses.replace(meta, epochs=epoch + 1, metrics=metrics)
-        if improved:
-            save_checkpoint(best_path, model, feature_config, ep_meta)
-        train_state = {
-            "optimizer": opt.state_dict(),
-            "scheduler": sched.state_dict(),
-            "generator": gen.get_state(),
-            "epoch": epoch + 1,
-            "best": best,
-            "history": [_record_to_dict(r) for r in history],
-        }
-        save_checkpoint(last_path, model, feature_config, ep_meta, train_state=train_state)
-        _write_csv(csv_path, history)
-        val_txt = " ".join(f"{k}={v:.3f}" for k, v in val.items() if k != "count" and not k.endswith("_count"))
-        log(
-            f"epoch {epoch + 1}/{cfg.epochs}{' [pre-train]' if teacher else ''} lr={lr:.2e} "
-            f"loss={train_means['loss']:.3f} min_ade={train_means['min_ade']:.3f} bc={train_means['bc']:.3f} "
-            f"{val_txt} ({rec.wall_s:.1f} s, {rec.samples_per_s:.1f} samples/s){' *' if improved else ''}"
-        )
-    if not best_path.exists():
+        _save_epoch(files, model, feature_config, meta, optim, best, improved, history)
+        log(_epoch_line(rec, cfg.epochs, epoch < cfg.pretrain_epochs, improved))
+    if not files.best.exists():
         # every score was NaN (e.g. no valid future in val): keep the last weights as the result
-        save_checkpoint(best_path, model, feature_config, dataclasses.replace(meta, epochs=cfg.epochs))
-    return TrainResult(history=tuple(history), best_val_min_ade_5=best, best_path=best_path, last_path=last_path)
+        save_checkpoint(files.best, model, feature_config, dataclasses.replace(meta, epochs=cfg.epochs))
+    return TrainResult(history=tuple(history), best_val_min_ade_5=best, best_path=files.best, last_path=files.last)
