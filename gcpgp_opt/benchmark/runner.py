@@ -1337,6 +1337,7 @@ def _run_tasks(
 
 
 def _partial_note(outcome: _Outcome, num_done: int, num_scenarios: int) -> str:
+    """The note of a run that left scenarios unfinished (why, and how to continue it)."""
     why = f"{outcome.state}: {outcome.lost}" if outcome.lost is not None else outcome.state
     if isinstance(outcome.stop, Terminated):
         why = f"{outcome.state} by {signal_name(outcome.stop.signum)}"

@@ -358,6 +358,7 @@ def _save_epoch(
 
 
 def _epoch_line(rec: EpochRecord, epochs: int, teacher: bool, improved: bool) -> str:
+    """The log line of an epoch (``*``: a new best checkpoint)."""
     tr, val = rec.train, rec.val
     val_txt = " ".join(f"{k}={v:.3f}" for k, v in val.items() if k != "count" and not k.endswith("_count"))
     return (

@@ -370,7 +370,7 @@ class _ArmLanes:
     """Straight lanes of one junction arm.
 
     Attributes:
-        lanes: lane id -> lane: the approach lanes, then the exit lanes (lane by lane, far to near).
+        lanes: lane id -> lane: the approach lanes, then the exit lanes (lane by lane, segments in driving order).
         entry_chains: per approach lane (index 0 next to the road centre), its lane ids from the map boundary
             to the stop line.
         exit_chains: per exit lane (index 0 next to the road centre), its lane ids from the mouth to the map
@@ -529,7 +529,8 @@ def _arm_lanes(a: int, ar: _Arm, frame: _ArmFrame, seg_in: list[float], seg_out:
 
 
 def _draw_control(rng: np.random.Generator, family: MapFamily) -> Control:
-    """Junction control of ``family`` (T yield: a stop or a yield sign on the stem, drawn for every family)."""
+    """Junction control of ``family`` (T yield: a stop or a yield sign on the stem; that draw is made for every
+    family)."""
     minor = Control.MINOR_STOP if rng.random() < 0.5 else Control.MINOR_YIELD
     return {
         MapFamily.FOUR_WAY_SIGNAL: Control.SIGNAL,
