@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from gcpgp_opt.opt.config import CostConfig, GateConfig, PredictorConfig
 from gcpgp_opt.opt.cost import (
     TERMS,
+    CandidateInputs,
     combine,
     consistency_cost,
     margin_collision_gate,
@@ -196,18 +197,8 @@ def test_score_candidates_drivable_gate_both_sides() -> None:
     y_out = -1.75 + P.width / 2 - 0.3
     roll = _rollout(np.array([[y_in] * T, [y_out] * T]), 5.0)
     empty = _forecast(1000.0, 1000.0).select(np.zeros(0, int))
-    s = score_candidates(
-        roll,
-        np.ones(2),
-        empty,
-        ctx,
-        np.full((2, T), 15.0),
-        roll.y.copy(),
-        None,
-        GateConfig(),
-        CostConfig(),
-        PredictorConfig(),
-    )
+    inputs = CandidateInputs(np.ones(2), np.full((2, T), 15.0), roll.y.copy())
+    s = score_candidates(roll, inputs, empty, ctx, GateConfig(), CostConfig(), PredictorConfig())
     assert s.gates["drivable"].tolist() == [1.0, 0.0]
     assert s.score[0] > 0 and s.score[1] == 0.0
 
@@ -224,33 +215,12 @@ def test_score_candidates_at_fault_gate_and_progress_preference() -> None:
         ),
     )
     empty = _forecast(1000.0, 1000.0).select(np.zeros(0, int))
-    s = score_candidates(
-        both,
-        np.ones(3),
-        empty,
-        ctx,
-        np.full((3, T), 15.0),
-        np.zeros((3, T)),
-        None,
-        GateConfig(),
-        CostConfig(),
-        PredictorConfig(),
-    )
+    inputs = CandidateInputs(np.ones(3), np.full((3, T), 15.0), np.zeros((3, T)))
+    s = score_candidates(both, inputs, empty, ctx, GateConfig(), CostConfig(), PredictorConfig())
     assert s.score[0] > s.score[2]  # more progress, all else equal -> better
     # a stopped car 20 m ahead: the fast candidates hit it at fault, the slow one stops short of it
     blocker = _forecast(x=20.0 + P.rear_axle_to_center + 20.0, y=0.0)
-    s2 = score_candidates(
-        both,
-        np.ones(3),
-        blocker,
-        ctx,
-        np.full((3, T), 15.0),
-        np.zeros((3, T)),
-        None,
-        GateConfig(),
-        CostConfig(),
-        PredictorConfig(),
-    )
+    s2 = score_candidates(both, inputs, blocker, ctx, GateConfig(), CostConfig(), PredictorConfig())
     assert s2.gates["at_fault"][0] == 0.0 and s2.score[0] == 0.0
     assert np.isfinite(s2.time_to_collision_s[0])
 
@@ -332,10 +302,11 @@ def test_ttc_term_counts_a_car_pointing_across_the_lane_whose_forecast_turns_awa
     from tests.test_pdm_closed import _turning_away, context, road, rollout_line
 
     g = road()
-    args = (np.full((1, 41), 15.0), np.zeros((1, 41)), None, GateConfig(), CostConfig(), PredictorConfig())
+    inputs = CandidateInputs(np.ones(1), np.full((1, 41), 15.0), np.zeros((1, 41)))
+    cfgs = (GateConfig(), CostConfig(), PredictorConfig())
     f = _turning_away()
-    crossing = score_candidates(rollout_line([0.0], [3.0]), np.ones(1), f, context(g), *args)
+    crossing = score_candidates(rollout_line([0.0], [3.0]), inputs, f, context(g), *cfgs)
     assert crossing.terms["ttc"][0] == 1.0 and crossing.gates["at_fault"][0] == 1.0
     away = dataclasses.replace(f, heading=np.zeros_like(f.heading))  # along its lane now as well
-    clear = score_candidates(rollout_line([0.0], [3.0]), np.ones(1), away, context(g), *args)
+    clear = score_candidates(rollout_line([0.0], [3.0]), inputs, away, context(g), *cfgs)
     assert clear.terms["ttc"][0] == 0.0

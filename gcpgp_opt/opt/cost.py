@@ -332,39 +332,78 @@ def _margin_gate(
     return margin_gate
 
 
+@dataclass(frozen=True)
+class CandidateInputs:
+    """What :func:`score_candidates` needs of K candidates besides their roll-out (S samples each).
+
+    Attributes:
+        probability: (K,) [-] mode probabilities (converted to float64).
+        speed_limit: (K, S) [m/s] speed limit at the roll-out samples (inf = none).
+        lateral_m: (K, S) [m] lateral offsets of the roll-out from the route centreline.
+        previous_xy: (S, 2) [m] the previous plan at the roll-out times (nan where undefined) — or, with
+            ``candidate_x`` / ``candidate_y``, (T, 2) at the candidates' own times; None: no previous plan.
+        candidate_x, candidate_y: optional (K, T) [m] candidate positions for the consistency term (then weighted
+            by time over ``consistency_horizon_s``: the plan ends matter most); None (both): the roll-out, uniform
+            weights.
+        reference_mask: optional (K,) bool, the candidates whose expected progress normalises the progress term
+            when ``cost_cfg.progress_reference`` is "predictor" (the predictor modes); None or no gated-in one ->
+            the best gated progress.
+    """
+
+    probability: FloatArray
+    speed_limit: FloatArray
+    lateral_m: FloatArray
+    previous_xy: FloatArray | None = None
+    candidate_x: FloatArray | None = None
+    candidate_y: FloatArray | None = None
+    reference_mask: BoolArray | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "probability", np.asarray(self.probability, np.float64))
+        k = self.probability.shape
+        if len(k) != 1:
+            raise ValueError("CandidateInputs.probability must have shape (K,)")
+        if self.speed_limit.ndim != 2 or self.speed_limit.shape[0] != k[0]:
+            raise ValueError("CandidateInputs.speed_limit must have shape (K, S)")
+        if self.lateral_m.shape != self.speed_limit.shape:
+            raise ValueError("CandidateInputs.lateral_m must match speed_limit (K, S)")
+        if (self.candidate_x is None) != (self.candidate_y is None):
+            raise ValueError("CandidateInputs.candidate_x and candidate_y are given together or not at all")
+        if self.candidate_x is not None and self.candidate_y is not None:
+            if self.candidate_x.shape != self.candidate_y.shape or self.candidate_x.shape[0] != k[0]:
+                raise ValueError("CandidateInputs.candidate_x / candidate_y must have one shape (K, T)")
+        if self.previous_xy is not None and (self.previous_xy.ndim != 2 or self.previous_xy.shape[1] != 2):
+            raise ValueError("CandidateInputs.previous_xy must have shape (S, 2) or (T, 2)")
+        if self.reference_mask is not None and self.reference_mask.shape != k:
+            raise ValueError("CandidateInputs.reference_mask must have shape (K,)")
+
+    @property
+    def candidate_xy(self) -> tuple[FloatArray, FloatArray] | None:
+        """(candidate_x, candidate_y), or None when they are not given."""
+        if self.candidate_x is None or self.candidate_y is None:
+            return None
+        return self.candidate_x, self.candidate_y
+
+
 def score_candidates(
     rollout: BicycleRollout,
-    probability: npt.ArrayLike,
+    inputs: CandidateInputs,
     forecast: ObjectForecast,
     context: ScoringContext,
-    speed_limit: FloatArray,
-    lateral_m: FloatArray,
-    previous_xy: FloatArray | None,
     gates_cfg: GateConfig,
     cost_cfg: CostConfig,
     predictor_cfg: PredictorConfig,
     ignore_track_ids: frozenset[int] = frozenset(),
-    candidate_xy: tuple[FloatArray, FloatArray] | None = None,
-    reference_mask: BoolArray | None = None,
 ) -> CandidateScores:
     """Score K simulated candidates (module docstring).
 
     Args:
         rollout: (K, S) simulated rear-axle states starting now, at the forecast's step.
-        probability: (K,) [-] mode probabilities.
+        inputs: the candidates' probabilities, speed limits, lateral offsets, previous plan and positions.
         forecast: objects over >= S + max TTC shift samples.
         context: PDM scoring context (map, centreline, on-route and drivable areas, ego geometry).
-        speed_limit: (K, S) [m/s] speed limit at the rollout samples (inf = none).
-        lateral_m: (K, S) [m] lateral offsets of the rollout from the route centreline.
-        previous_xy: previous plan (nan where undefined) or None, at the rollout times — or, with
-            ``candidate_xy``, at the candidates' own (T,) times.
         gates_cfg, cost_cfg, predictor_cfg: configuration.
         ignore_track_ids: objects excluded (already collided).
-        candidate_xy: optional (K, T) candidate positions for the consistency term (then weighted by time
-            over ``consistency_horizon_s``: the plan ends matter most); default the rollout, uniform weights.
-        reference_mask: (K,) candidates whose expected progress normalises the progress term when
-            ``cost_cfg.progress_reference`` is "predictor" (the predictor modes); None or no gated-in one ->
-            the best gated progress.
     """
     pdm_cfg = PDMScorerConfig(
         weight_progress=1.0,
@@ -393,20 +432,20 @@ def score_candidates(
         "direction": base.driving_direction,
     }
     gate_all = base.no_collision * margin_gate * base.drivable_area * base.driving_direction
-    prob = np.asarray(probability, np.float64)
+    prob = inputs.probability
     ref = None
     if cost_cfg.progress_reference == "predictor":
         ref = progress_reference(
-            base.progress_m, gate_all, prob, reference_mask, cost_cfg.progress_reference_min_fraction
+            base.progress_m, gate_all, prob, inputs.reference_mask, cost_cfg.progress_reference_min_fraction
         )
     terms = {
         "progress": progress_cost(base.progress_m, gate_all, cost_cfg.progress_min_m, ref),
         "ttc": 1.0 - base.ttc,
         "comfort": 1.0 - base.comfort,
-        "speed_limit": speed_limit_cost(rollout.velocity, speed_limit, dt, cost_cfg.speed_tolerance_mps),
-        "route_deviation": route_deviation_cost(lateral_m, cost_cfg.route_deviation_scale_m),
+        "speed_limit": speed_limit_cost(rollout.velocity, inputs.speed_limit, dt, cost_cfg.speed_tolerance_mps),
+        "route_deviation": route_deviation_cost(inputs.lateral_m, cost_cfg.route_deviation_scale_m),
         "mode_probability": mode_probability_cost(prob, predictor_cfg.probability_floor),
-        "consistency": _consistency(rollout, previous_xy, candidate_xy, cost_cfg),
+        "consistency": _consistency(rollout, inputs.previous_xy, inputs.candidate_xy, cost_cfg),
     }
     return _assemble(gates, terms, cost_cfg, base.progress_m, base.time_to_collision_s)
 

@@ -20,7 +20,7 @@ import shapely
 from gcpgp_opt.metrics.boxes import box_corners
 from gcpgp_opt.opt.candidates import CandidateKind, CandidateSet
 from gcpgp_opt.opt.config import GCPGPOptConfig
-from gcpgp_opt.opt.cost import CandidateScores, score_candidates, with_progress_reference
+from gcpgp_opt.opt.cost import CandidateInputs, CandidateScores, score_candidates, with_progress_reference
 from gcpgp_opt.opt.selector import Selection, select_candidate
 from gcpgp_opt.opt.smoothing import (
     ArcLength,
@@ -256,21 +256,16 @@ class SelectionStage:
         cfg = self.cfg
         rs, rl = f.frame.ref.project(np.stack([rollout.x.ravel(), rollout.y.ravel()], axis=-1))
         shape = rollout.x.shape
-        return score_candidates(
-            rollout,
-            cands.probability,
-            f.forecast,
-            f.context,
-            f.frame.speed_limit_at(rs).reshape(shape),
-            rl.reshape(shape),
-            prev_xy,
-            cfg.gates,
-            cfg.cost,
-            cfg.predictor,
-            f.collided,
-            (cands.x, cands.y),
-            cands.kind == int(CandidateKind.PREDICTOR),
+        inputs = CandidateInputs(
+            probability=cands.probability,
+            speed_limit=f.frame.speed_limit_at(rs).reshape(shape),
+            lateral_m=rl.reshape(shape),
+            previous_xy=prev_xy,
+            candidate_x=cands.x,
+            candidate_y=cands.y,
+            reference_mask=cands.kind == int(CandidateKind.PREDICTOR),
         )
+        return score_candidates(rollout, inputs, f.forecast, f.context, cfg.gates, cfg.cost, cfg.predictor, f.collided)
 
     def _tail(
         self, f: Features, cands: CandidateSet, scores: CandidateScores, idx: int
@@ -449,19 +444,8 @@ class FinalCheck:
             cfg.dt_s,
         )
         n = roll.x.shape[1]
-        sc = score_candidates(
-            roll,
-            np.full(k, probability),
-            f.forecast,
-            f.context,
-            np.full((k, n), np.inf),
-            np.zeros((k, n)),
-            None,
-            cfg.gates,
-            cfg.cost,
-            cfg.predictor,
-            f.collided,
-        )
+        inputs = CandidateInputs(np.full(k, probability), np.full((k, n), np.inf), np.zeros((k, n)))
+        sc = score_candidates(roll, inputs, f.forecast, f.context, cfg.gates, cfg.cost, cfg.predictor, f.collided)
         # an at-fault collision of the forecast, or a corner off the drivable area, beyond the horizon is left to
         # the next steps' re-planning (the selected candidate kept both gates over the whole roll-out)
         late = sc.time_to_collision_s > cfg.selector.final_check_horizon_s + 1e-9
