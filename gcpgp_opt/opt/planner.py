@@ -85,6 +85,7 @@ from gcpgp_opt.opt.candidates import (
 from gcpgp_opt.opt.config import GCPGPOptConfig, load_opt_config
 from gcpgp_opt.opt.cost import CandidateScores
 from gcpgp_opt.opt.report import FALLBACK_STAGES, ORIGINS, VIOLATIONS, SelectionSummary, StepReport
+from gcpgp_opt.opt.route_frame import ReferenceFit
 from gcpgp_opt.opt.selector import Selection
 from gcpgp_opt.opt.smoothing import CasadiStage, ComposedPlan, ObjectsInFrame, Refiner, RouteFrame, Smoother
 from gcpgp_opt.opt.stages import (
@@ -122,6 +123,8 @@ __all__ = [
 class PredictorUnavailableError(ValueError):
     """The configured predictor cannot be built (e.g. its checkpoint is missing, corrupt or refused) and the
     planner was not made with ``allow_predictor_fallback=True``."""
+
+
 _ORIGIN_OF_KIND = {
     int(CandidateKind.PREDICTOR): "learned",
     int(CandidateKind.RULE_BASED): "rule_based",
@@ -547,10 +550,12 @@ class GCPGPOptPlanner(AbstractPlanner):
             cfg.reference_ds_m,
             cfg.candidates.default_speed_limit_mps,
             init.route.roadblock_ids[-1],
-            max_curvature=self._reference_max_curvature(),
-            max_deviation=cfg.path_qp.reference_max_deviation_m,
-            max_curvature_rate=cfg.path_qp.reference_max_curvature_rate_1pm2 or None,
-            rate_max_deviation=cfg.path_qp.reference_rate_max_deviation_m,
+            ReferenceFit(
+                max_curvature=self._reference_max_curvature(),
+                max_deviation=cfg.path_qp.reference_max_deviation_m,
+                max_curvature_rate=cfg.path_qp.reference_max_curvature_rate_1pm2 or None,
+                rate_max_deviation=cfg.path_qp.reference_rate_max_deviation_m,
+            ),
             extension_m=cfg.limits.v_max_mps * cfg.horizon_s,
         )
         return self._frame

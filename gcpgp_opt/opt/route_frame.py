@@ -28,6 +28,32 @@ _DEFAULT_HALF_LANE_M = 1.75  # [m] corridor half width where no lane polygon is 
 
 # ------------------------------------------------------------------------------------------------ frame
 @dataclass(frozen=True)
+class ReferenceFit:
+    """How :meth:`RouteFrame.build` fits the reference path (:meth:`ReferencePath.from_polyline`): a smoothing fit
+    where the interpolating spline curves more than the car can steer, or its curvature jumps at a kinked join.
+
+    Attributes:
+        max_curvature: [1/m] curvature bound of the fit (None: always interpolate).
+        max_deviation: [m] the fit never moves a vertex farther than this.
+        max_curvature_rate: [1/m^2] bound on |dκ/ds| (None: no rate bound).
+        rate_max_deviation: [m] the deviation cap when only the rate bound is broken (None: ``max_deviation``).
+    """
+
+    max_curvature: float | None = None
+    max_deviation: float = 0.5
+    max_curvature_rate: float | None = None
+    rate_max_deviation: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.max_curvature is not None and not (self.max_curvature > 0 and self.max_deviation > 0):
+            raise ValueError("max_curvature and max_deviation must be > 0")
+        if self.max_curvature_rate is not None and not (self.max_curvature_rate > 0 and self.max_deviation > 0):
+            raise ValueError("max_curvature_rate and max_deviation must be > 0")
+        if self.rate_max_deviation is not None and not self.rate_max_deviation > 0:
+            raise ValueError("rate_max_deviation must be > 0")
+
+
+@dataclass(frozen=True)
 class RouteFrame:
     """Route reference path and static per-station data (built once per centreline).
 
@@ -71,10 +97,7 @@ class RouteFrame:
         ds: float,
         default_speed_limit: float,
         route_last_roadblock: str | None = None,
-        max_curvature: float | None = None,
-        max_deviation: float = 0.5,
-        max_curvature_rate: float | None = None,
-        rate_max_deviation: float | None = None,
+        fit: ReferenceFit = ReferenceFit(),
         extension_m: float = 0.0,
     ) -> RouteFrame:
         """Reference path (spline at ``ds``), lane corridor, speed limits and connector spans of a centreline.
@@ -83,10 +106,7 @@ class RouteFrame:
         this long past the end (the corridor and speed limit of the last lane carry on): whether the plan may
         enter it is the speed plan's route-end rule (:meth:`gcpgp_opt.opt.speed_plan.SpeedPlanner.speed_bounds`).
 
-        ``max_curvature`` [1/m] / ``max_deviation`` [m] / ``max_curvature_rate`` [1/m^2] / ``rate_max_deviation``
-        [m]: see
-        :meth:`ReferencePath.from_polyline` (a smoothing fit where the interpolating spline curves more than the
-        car can steer, or its curvature jumps at a kinked join).
+        ``fit``: the curvature / curvature-rate bounds of the reference fit (:class:`ReferenceFit`).
         """
         last = centerline.lane_ids[-1]
         route_end = route_last_roadblock is not None and graph.lanes[last].roadblock_id == route_last_roadblock
@@ -97,7 +117,7 @@ class RouteFrame:
             steps = np.arange(1, int(np.ceil(extension_m / ds)) + 1)[:, None] * ds
             points = np.vstack([points, points[-1] + steps * d[None]])
         ref = ReferencePath.from_polyline(
-            points, ds, max_curvature, max_deviation, max_curvature_rate, rate_max_deviation
+            points, ds, fit.max_curvature, fit.max_deviation, fit.max_curvature_rate, fit.rate_max_deviation
         )
         end_s = float(ref.project(centerline.points[-1:])[0][0]) if points is not centerline.points else ref.length
         on = set(on_route)
