@@ -43,6 +43,25 @@ class CandidateError(ValueError):
 
 
 @dataclass(frozen=True)
+class OutputGrid:
+    """The planner's output grid: ``num_steps + 1`` samples ``dt_s`` apart, sample 0 = now.
+
+    Attributes:
+        num_steps: [-] steps after now (>= 1).
+        dt_s: [s] sample spacing (> 0).
+    """
+
+    num_steps: int
+    dt_s: float
+
+    def __post_init__(self) -> None:
+        if self.num_steps < 1:
+            raise CandidateError(f"OutputGrid.num_steps must be >= 1, got {self.num_steps}")
+        if not (np.isfinite(self.dt_s) and self.dt_s > 0):
+            raise CandidateError(f"OutputGrid.dt_s must be a positive finite time [s], got {self.dt_s}")
+
+
+@dataclass(frozen=True)
 class CandidateSet:
     """K candidates over T samples.
 
@@ -161,11 +180,11 @@ def rule_based_candidates(
     speed_limit: float,
     config: CandidateConfig,
     params: VehicleParameters,
-    num_steps: int,
-    dt: float,
+    grid: OutputGrid,
     probability: float,
 ) -> CandidateSet:
-    """PDM proposals (len(paths) offsets x speed fractions), via PDM-Closed's own generator."""
+    """PDM proposals (len(paths) offsets x speed fractions) on ``grid``, via PDM-Closed's own generator."""
+    num_steps = grid.num_steps
     pdm = PDMClosedConfig(
         lateral_offsets_m=tuple(p.offset_m for p in paths),
         target_fractions=config.speed_fractions,
@@ -175,7 +194,7 @@ def rule_based_candidates(
         accel_max=config.idm_accel_max_mps2,
         decel_max=config.idm_decel_max_mps2,
         exponent=config.idm_exponent,
-        dt_s=dt,
+        dt_s=grid.dt_s,
         num_scored_steps=min(40, num_steps),
         num_output_steps=num_steps,
     )

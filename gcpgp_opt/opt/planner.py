@@ -76,6 +76,7 @@ import numpy as np
 from gcpgp_opt.opt.candidates import (
     CandidateKind,
     CandidateSet,
+    OutputGrid,
     emergency_candidate,
     predictor_candidates,
     previous_plan_candidate,
@@ -502,8 +503,7 @@ class GCPGPOptPlanner(AbstractPlanner):
                     limit,
                     cfg.candidates,
                     self._init.ego_params,
-                    cfg.num_steps,
-                    cfg.dt_s,
+                    OutputGrid(cfg.num_steps, cfg.dt_s),
                     prob,
                 )
             )
