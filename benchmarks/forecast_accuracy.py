@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from gcpgp_opt.opt.config import ForecastConfig, GCPGPOptConfig, load_opt_config
-from gcpgp_opt.planners.forecast import ForecastMemory, ObjectForecast, step_forecast_tracked
+from gcpgp_opt.planners.forecast import EgoBox, ForecastMemory, ObjectForecast, step_forecast_tracked
 from gcpgp_opt.scenarios.scenario import Scenario
 from gcpgp_opt.scenarios.suite import load_suite
 from gcpgp_opt.types import AgentTracks, AgentType
@@ -55,7 +55,7 @@ def scenario_forecasts(
     """(iteration, forecast) at every ``stride``-th iteration (and the one after it, for flicker) of ``sc``."""
     out: list[tuple[int, ObjectForecast]] = []
     memory = ForecastMemory()
-    kwargs = {**fc.step_kwargs(), "mode": mode}
+    settings = dataclasses.replace(fc.step_settings(), mode=mode)
     ego = sc.ego
     for i in range(sc.num_iterations):
         if i % stride not in (0, 1):
@@ -67,13 +67,10 @@ def scenario_forecasts(
             (),
             hist,
             (),
-            (float(ego.x[k]), float(ego.y[k])),
-            float(ego.heading[k]),
-            sc.ego_params.length,
-            sc.ego_params.width,
+            EgoBox(float(ego.x[k]), float(ego.y[k]), float(ego.heading[k]), sc.ego_params.length, sc.ego_params.width),
             times,
             set(),
-            **kwargs,
+            settings,
             memory=memory,
         )
         if i % stride in (0, 1):

@@ -10,6 +10,8 @@ import pytest
 from gcpgp_opt.maps.builders import lane_from_centerline, link_lanes, straight
 from gcpgp_opt.maps.lane_graph import LaneGraph
 from gcpgp_opt.planners.forecast import (
+    EgoBox,
+    ForecastSettings,
     LaneFollowingConfig,
     ObjectForecast,
     constant_velocity_forecast,
@@ -116,13 +118,15 @@ def test_unmatched_objects_keep_the_constant_velocity_path(junction: LaneGraph, 
 
 def test_step_forecast_mode_switch_and_validation(junction: LaneGraph) -> None:
     agents = _track(10.6, 4.4, np.pi / 4, 5.0)
-    kw = dict(radius=200.0, max_vehicles=5, max_pedestrians=5, max_bicycles=5, max_static=5, red_light_depth=2.0)
-    args: tuple[Any, ...] = (junction, set(), agents, set(), (-40.0, 0.0), 0.0, 4.5, 2.0, T, set())
-    cv = step_forecast(*args, **kw)  # type: ignore[arg-type]
-    lf = step_forecast(*args, mode="lane_following", **kw)  # type: ignore[arg-type]
+    kw: dict[str, Any] = dict(
+        radius=200.0, max_vehicles=5, max_pedestrians=5, max_bicycles=5, max_static=5, red_light_depth=2.0
+    )
+    args: tuple[Any, ...] = (junction, set(), agents, set(), EgoBox(-40.0, 0.0, 0.0, 4.5, 2.0), T, set())
+    cv = step_forecast(*args, ForecastSettings(**kw))
+    lf = step_forecast(*args, ForecastSettings(mode="lane_following", **kw))
     assert cv.x[0, -1] != pytest.approx(lf.x[0, -1], abs=1.0)
     with pytest.raises(ValueError, match="unknown forecast mode"):
-        step_forecast(*args, mode="telepathy", **kw)  # type: ignore[arg-type]
+        ForecastSettings(mode="telepathy", **kw)
     with pytest.raises(ValueError, match="max_lateral_m"):
         LaneFollowingConfig(max_lateral_m=0.0)
 

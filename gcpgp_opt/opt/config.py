@@ -100,19 +100,22 @@ class ForecastConfig:
     accel_decay_s: NonNegative = 0.0  # [s] moving vehicles' current acceleration decays over this (0 = constant speed)
     accel_window_s: Positive = 2.0  # [s] speed history whose least-squares slope is that acceleration
 
-    def step_kwargs(self) -> dict[str, Any]:
-        """The keyword arguments of :func:`~gcpgp_opt.planners.forecast.step_forecast_tracked` these settings set
-        (radius, per-class caps, red-light depth, mode and lane following)."""
-        return {
-            "radius": self.radius_m,
-            "max_vehicles": self.max_vehicles,
-            "max_pedestrians": self.max_pedestrians,
-            "max_bicycles": self.max_bicycles,
-            "max_static": self.max_static,
-            "red_light_depth": self.red_light_depth_m,
-            "mode": self.mode,
-            "lane_following": self.lane_following(),
-        }
+    def step_settings(self) -> Any:
+        """The :class:`~gcpgp_opt.planners.forecast.ForecastSettings` of
+        :func:`~gcpgp_opt.planners.forecast.step_forecast_tracked` these settings set (radius, per-class caps,
+        red-light depth, mode and lane following)."""
+        from gcpgp_opt.planners.forecast import ForecastSettings
+
+        return ForecastSettings(
+            radius=self.radius_m,
+            max_vehicles=self.max_vehicles,
+            max_pedestrians=self.max_pedestrians,
+            max_bicycles=self.max_bicycles,
+            max_static=self.max_static,
+            red_light_depth=self.red_light_depth_m,
+            mode=self.mode,
+            lane_following=self.lane_following(),
+        )
 
     def lane_following(self) -> Any:
         """The :class:`~gcpgp_opt.planners.forecast.LaneFollowingConfig` of these settings."""

@@ -101,7 +101,7 @@ from gcpgp_opt.opt.stages import (
 )
 from gcpgp_opt.planners.base import AbstractPlanner, PlannerInitialization, PlannerInput
 from gcpgp_opt.planners.centerline import CenterlineError, RoutePath, route_centerline
-from gcpgp_opt.planners.forecast import ForecastMemory, ObjectForecast, step_forecast_tracked
+from gcpgp_opt.planners.forecast import EgoBox, ForecastMemory, ObjectForecast, step_forecast_tracked
 from gcpgp_opt.planners.pdm_closed import PDMClosedConfig, braking_trajectory
 from gcpgp_opt.planners.pdm_scorer import ScoringContext
 from gcpgp_opt.sim.bicycle import KinematicBicycle
@@ -292,7 +292,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         params = initialization.ego_params
         self._controller = TwoStageController(LQRTracker(vehicle=params), KinematicBicycle(params))
         self._smoother = Smoother(cfg, params)
-        self._forecast_kwargs = cfg.forecast.step_kwargs()
+        self._forecast_settings = cfg.forecast.step_settings()
         if self._injected_predictor is not None:
             self._predictor = self._injected_predictor
         elif cfg.predictor.enabled:
@@ -578,13 +578,10 @@ class GCPGPOptPlanner(AbstractPlanner):
             self._init.route.on_route_lane_ids,
             current_input.agent_history,
             current_input.red_lights,
-            centre,
-            heading,
-            params.length,
-            params.width,
+            EgoBox(centre[0], centre[1], heading, params.length, params.width),
             times,
             self._collided,
-            **self._forecast_kwargs,
+            self._forecast_settings,
             memory=self._forecast_memory,
         )
         return objects

@@ -39,7 +39,7 @@ from gcpgp_opt.types import AgentTracks, AgentType, BoolArray, FloatArray, IntAr
 ForecastMode = Literal["constant_velocity", "lane_following"]
 """Object forecast modes (``forecast.mode`` of the gcpgp-opt config)."""
 FORECAST_MODES: tuple[str, ...] = get_args(ForecastMode)
-"""Names accepted by :func:`step_forecast` ``mode``."""
+"""Names accepted by :attr:`ForecastSettings.mode`."""
 
 RED_LIGHT_TRACK_ID_BASE = -1_000_000
 """Red-light pseudo-objects get ids ``RED_LIGHT_TRACK_ID_BASE - i`` (never clash with log track ids >= 0)."""
@@ -478,54 +478,84 @@ def red_light_forecast(
     )
 
 
+@dataclass(frozen=True)
+class EgoBox:
+    """The ego's box now: :func:`step_forecast` marks the tracks overlapping it as collided and keeps the objects
+    near its centre.
+
+    Attributes:
+        x, y: [m] box centre.
+        heading: [rad] box heading.
+        length, width: [m] box size (> 0).
+    """
+
+    x: float
+    y: float
+    heading: float
+    length: float
+    width: float
+
+    def __post_init__(self) -> None:
+        if not (self.length > 0 and self.width > 0):
+            raise ValueError(f"EgoBox length and width must be > 0 [m], got {self.length}, {self.width}")
+
+    @property
+    def centre(self) -> tuple[float, float]:
+        """(x, y) [m]."""
+        return (self.x, self.y)
+
+
+@dataclass(frozen=True)
+class ForecastSettings:
+    """What :func:`step_forecast` forecasts: the radius and per-class caps of the constant-velocity forecast, the
+    red-light boxes and the forecast mode.
+
+    Attributes:
+        radius: [m] objects (and red-light connector entries) within this distance of the ego centre (> 0).
+        max_vehicles, max_pedestrians, max_bicycles, max_static: [-] per-class caps, nearest first (>= 0).
+        red_light_depth: [m] length of the red-light box at a connector entry (> 0).
+        mode: one of :data:`FORECAST_MODES`.
+        lane_following: lane matching of ``mode == "lane_following"`` (None: the defaults).
+    """
+
+    radius: float
+    max_vehicles: int
+    max_pedestrians: int
+    max_bicycles: int
+    max_static: int
+    red_light_depth: float
+    mode: str = "constant_velocity"
+    lane_following: LaneFollowingConfig | None = None
+
+    def __post_init__(self) -> None:
+        if self.mode not in FORECAST_MODES:
+            raise ValueError(f"unknown forecast mode {self.mode!r}; expected one of {FORECAST_MODES}")
+        if not self.radius > 0:
+            raise ValueError(f"ForecastSettings.radius must be > 0 [m], got {self.radius}")
+        if min(self.max_vehicles, self.max_pedestrians, self.max_bicycles, self.max_static) < 0:
+            raise ValueError("ForecastSettings per-class caps must be >= 0")
+        if not self.red_light_depth > 0:
+            raise ValueError(f"ForecastSettings.red_light_depth must be > 0 [m], got {self.red_light_depth}")
+
+
 def step_forecast(
     graph: LaneGraph,
     on_route_lane_ids: Collection[str],
     agents: AgentTracks,
     red_lights: Collection[str],
-    centre: tuple[float, float],
-    heading: float,
-    ego_length: float,
-    ego_width: float,
+    ego: EgoBox,
     times: FloatArray,
     collided: set[int],
-    *,
-    radius: float,
-    max_vehicles: int,
-    max_pedestrians: int,
-    max_bicycles: int,
-    max_static: int,
-    red_light_depth: float,
-    mode: str = "constant_velocity",
-    lane_following: LaneFollowingConfig | None = None,
+    settings: ForecastSettings,
 ) -> ObjectForecast:
     """One planning step's forecast (PDM recipe step 5, shared by ``pdm-closed`` and ``gcpgp-opt``).
 
     Tracks overlapping the ego box now are added to ``collided`` (the caller's per-scenario set: a track
     collides once and is then ignored), then the constant-velocity forecast of the remaining objects within
-    ``radius`` [m] (per-class caps) — moved along their lanes when ``mode == "lane_following"`` — is joined
-    with the RED on-route connectors as static obstacles.
+    ``settings.radius`` [m] (per-class caps) — moved along their lanes when ``settings.mode == "lane_following"``
+    — is joined with the RED on-route connectors as static obstacles.
     """
-    objects, _ = step_forecast_tracked(
-        graph,
-        on_route_lane_ids,
-        agents,
-        red_lights,
-        centre,
-        heading,
-        ego_length,
-        ego_width,
-        times,
-        collided,
-        radius=radius,
-        max_vehicles=max_vehicles,
-        max_pedestrians=max_pedestrians,
-        max_bicycles=max_bicycles,
-        max_static=max_static,
-        red_light_depth=red_light_depth,
-        mode=mode,
-        lane_following=lane_following,
-    )
+    objects, _ = step_forecast_tracked(graph, on_route_lane_ids, agents, red_lights, ego, times, collided, settings)
     return objects
 
 
@@ -534,37 +564,25 @@ def step_forecast_tracked(
     on_route_lane_ids: Collection[str],
     agents: AgentTracks,
     red_lights: Collection[str],
-    centre: tuple[float, float],
-    heading: float,
-    ego_length: float,
-    ego_width: float,
+    ego: EgoBox,
     times: FloatArray,
     collided: set[int],
-    *,
-    radius: float,
-    max_vehicles: int,
-    max_pedestrians: int,
-    max_bicycles: int,
-    max_static: int,
-    red_light_depth: float,
-    mode: str = "constant_velocity",
-    lane_following: LaneFollowingConfig | None = None,
+    settings: ForecastSettings,
     memory: ForecastMemory | None = None,
 ) -> tuple[ObjectForecast, ForecastMemory]:
     """:func:`step_forecast` carrying a :class:`ForecastMemory` from the previous step: (forecast, memory).
 
     Tracks overlapping the ego box now are added to ``collided`` (the caller's per-scenario set: a track
     collides once and is then ignored), then the constant-velocity forecast of the remaining objects within
-    ``radius`` [m] (per-class caps) — moved along their lanes when ``mode == "lane_following"`` — is joined
-    with the RED on-route connectors as static obstacles.
+    ``settings.radius`` [m] (per-class caps) — moved along their lanes when ``settings.mode == "lane_following"``
+    — is joined with the RED on-route connectors as static obstacles.
     """
-    if mode not in FORECAST_MODES:
-        raise ValueError(f"unknown forecast mode {mode!r}; expected one of {FORECAST_MODES}")
     from gcpgp_opt.metrics.boxes import boxes_overlap
 
     k = agents.num_steps - 1
+    centre = ego.centre
     if agents.num_agents:
-        ego_c = box_corners(centre[0], centre[1], heading, ego_length, ego_width)
+        ego_c = box_corners(ego.x, ego.y, ego.heading, ego.length, ego.width)
         ag_c = box_corners(
             agents.x[:, k], agents.y[:, k], agents.heading[:, k], agents.length[:, k], agents.width[:, k]
         )
@@ -574,16 +592,17 @@ def step_forecast_tracked(
         agents,
         centre,
         times,
-        radius=radius,
-        max_vehicles=max_vehicles,
-        max_pedestrians=max_pedestrians,
-        max_bicycles=max_bicycles,
-        max_static=max_static,
+        radius=settings.radius,
+        max_vehicles=settings.max_vehicles,
+        max_pedestrians=settings.max_pedestrians,
+        max_bicycles=settings.max_bicycles,
+        max_static=settings.max_static,
         exclude_ids=collided,
     )
     mem = memory if memory is not None else ForecastMemory()
-    if mode == "lane_following":
-        objects, _, mem = lane_following_forecast_tracked(graph, agents, objects, lane_following, mem)
+    if settings.mode == "lane_following":
+        objects, _, mem = lane_following_forecast_tracked(graph, agents, objects, settings.lane_following, mem)
     connectors = [lid for lid in sorted(on_route_lane_ids) if graph.lanes[lid].is_connector]
-    red = red_light_forecast(graph, connectors, red_lights, centre, times, depth=red_light_depth, radius=radius)
+    depth, radius = settings.red_light_depth, settings.radius
+    red = red_light_forecast(graph, connectors, red_lights, centre, times, depth=depth, radius=radius)
     return ObjectForecast.concatenate([objects, red]), mem

@@ -38,7 +38,7 @@ import numpy as np
 
 from gcpgp_opt.planners.base import AbstractPlanner, PlannerInitialization, PlannerInput
 from gcpgp_opt.planners.centerline import CenterlineError, RoutePath, frenet_boxes, route_centerline
-from gcpgp_opt.planners.forecast import ObjectForecast, step_forecast
+from gcpgp_opt.planners.forecast import EgoBox, ForecastSettings, ObjectForecast, step_forecast
 from gcpgp_opt.planners.pdm_scorer import PDMScorerConfig, ProposalScores, ScoringContext, score_proposals
 from gcpgp_opt.sim.bicycle import BicycleState, KinematicBicycle
 from gcpgp_opt.sim.controller import BicycleRollout, TwoStageController
@@ -460,18 +460,17 @@ class PDMClosedPlanner(AbstractPlanner):
             self._init.route.on_route_lane_ids,
             current_input.agent_history,
             current_input.red_lights,
-            centre,
-            heading,
-            params.length,
-            params.width,
+            EgoBox(centre[0], centre[1], heading, params.length, params.width),
             times,
             self._collided,
-            radius=cfg.forecast_radius_m,
-            max_vehicles=cfg.max_vehicles,
-            max_pedestrians=cfg.max_pedestrians,
-            max_bicycles=cfg.max_bicycles,
-            max_static=cfg.max_static,
-            red_light_depth=cfg.red_light_depth_m,
+            ForecastSettings(
+                radius=cfg.forecast_radius_m,
+                max_vehicles=cfg.max_vehicles,
+                max_pedestrians=cfg.max_pedestrians,
+                max_bicycles=cfg.max_bicycles,
+                max_static=cfg.max_static,
+                red_light_depth=cfg.red_light_depth_m,
+            ),
         )
 
     def _speed_limit(self, centerline: RoutePath, s: float) -> float:
