@@ -325,14 +325,10 @@ class PGPPlanner(AbstractPlanner):
         feature_config: the feature config the model was trained with.
         name: registry name (reports).
         route_conditioning: model forward override (None = the model's own variant).
-        selection: ``most-probable`` or ``filter-on-route``.
         seed: base seed of the per-step generators.
-        num_samples: K (None = the model's, 1000).
-        num_threads: torch threads during the forward (restored afterwards; None = leave as is).
-        filter_radius_m: [m] end-point distance to an on-route centreline for ``filter-on-route``.
-        fallback_decel: [m/s^2] deceleration of the fallback stop.
-        resample_per_step: a generator seeded from ``(seed, iteration)`` per step (True) or from ``seed`` alone
-            (False: common random numbers across the steps).
+        options: the inference options (:class:`PGPPlannerOptions`: selection, K, torch threads, route-filter
+            radius, fallback deceleration, per-step resampling); None = the defaults. A ``selection`` of None
+            means ``most-probable`` here (the factories resolve the per-planner default before).
     """
 
     def __init__(
@@ -341,14 +337,11 @@ class PGPPlanner(AbstractPlanner):
         feature_config: FeatureConfig,
         name: str = "pgp",
         route_conditioning: str | None = None,
-        selection: str = "most-probable",
         seed: int = 0,
-        num_samples: int | None = None,
-        num_threads: int | None = 1,
-        filter_radius_m: float = 5.0,
-        fallback_decel: float = 3.0,
-        resample_per_step: bool = True,
+        options: PGPPlannerOptions | None = None,
     ) -> None:
+        opts = options if options is not None else PGPPlannerOptions()
+        selection = opts.selection or "most-probable"
         if selection not in SELECTIONS:
             raise ValueError(f"selection must be one of {SELECTIONS}, got {selection!r}")
         if model.config.node_feat_size != feature_config.num_node_features:
@@ -360,11 +353,11 @@ class PGPPlanner(AbstractPlanner):
         self.route_conditioning = route_conditioning
         self.selection = selection
         self.seed = int(seed)
-        self.num_samples = num_samples
-        self.num_threads = num_threads
-        self.filter_radius_m = float(filter_radius_m)
-        self.fallback_decel = float(fallback_decel)
-        self.resample_per_step = bool(resample_per_step)
+        self.num_samples = opts.num_samples
+        self.num_threads = opts.num_threads
+        self.filter_radius_m = float(opts.filter_radius_m)
+        self.fallback_decel = float(opts.fallback_decel)
+        self.resample_per_step = bool(opts.resample_per_step)
         self._init: PlannerInitialization | None = None
         self._cache = MapNodeCache(max_maps=1)
         self._route_geom: shapely.Geometry | None = None
@@ -555,14 +548,7 @@ def _make(
 ) -> PGPPlanner:
     opts = _options(name, dict(options), fixed_selection)
     model, fcfg = _load(variant_dir, checkpoint)
-    return PGPPlanner(
-        model,
-        fcfg,
-        name=name,
-        route_conditioning=route_conditioning,
-        seed=seed,
-        **asdict(opts),
-    )
+    return PGPPlanner(model, fcfg, name=name, route_conditioning=route_conditioning, seed=seed, options=opts)
 
 
 def make_pgp(checkpoint: str | None = None, seed: int = 0, **options: Any) -> PGPPlanner:
