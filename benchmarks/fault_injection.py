@@ -319,30 +319,10 @@ class Cluster:
 
 
 # ------------------------------------------------------------------------------------------------ one run
-def inject(
-    args: argparse.Namespace,
-    row: Row,
-    root: Path,
-    sandbox: Path,
-    ref_csv: bytes,
-    ref_summary: Any,
-    cluster: Cluster | None,
-) -> None:
-    tag = f"run-{row.run:02d}"
-    out = sandbox / "runs" / tag / "out"
-    cache = sandbox / "runs" / tag / "cache" if row.cold_cache else sandbox / "cache"
-    log = root / "logs" / f"{tag}.log"
-    allowed = [str(out.relative_to(sandbox)), str(cache.relative_to(sandbox))]
-    scheduler = cluster.address if cluster is not None else None
-    argv = benchmark_argv(args, out, cache, scheduler)
-    if cluster is not None:
-        cluster.wait_idle(30.0)  # tasks of a previous (killed) run's client may still be finishing
-    before = snapshot(sandbox)
-    pgids: set[int] = set()
-
-    proc = start(argv, sandbox, log)
+def _kill(args: argparse.Namespace, row: Row, proc: subprocess.Popen[bytes], cluster: Cluster | None) -> None:
+    """Kill the run ``row.delay_s`` after its start (worker-kill: after its first task reached a worker) by
+    ``row.kind``, unless it finished before; records the exit status and when it was killed in ``row``."""
     t0 = time.monotonic()
-    pgids.add(proc.pid)
     try:
         if row.kind == "worker-kill":
             assert cluster is not None
@@ -373,16 +353,13 @@ def inject(
             row.notes.append(f"still running {args.timeout:.0f} s after the kill; killed its group")
             kill_group(proc.pid)
             row.rc_at_kill = proc.wait()
-    if row.kind == "worker-kill" and cluster is not None and not cluster.wait_workers(args.workers):
-        row.notes.append("the dask cluster did not get its workers back")
-    left = wait_gone({proc.pid}, str(out), args.grace)
-    if left:
-        row.orphans += [f"after the kill: {p}" for p in left]
-        kill_group(proc.pid)  # clean up, so that the next runs are not disturbed
-        wait_gone({proc.pid}, str(out), 5.0)
-    row.state_at_kill = run_state(out)
-    row.saved_at_kill = saved_records(out)
 
+
+def _resume_to_end(
+    args: argparse.Namespace, row: Row, argv: list[str], sandbox: Path, log: Path, pgids: set[int]
+) -> int | None:
+    """``--resume`` (a fresh start when nothing was saved yet) until the run exits 0 or ``args.max_resumes``
+    attempts; the last exit status (the kill's when it finished)."""
     rc = row.rc_at_kill
     attempts = 0
     while rc != 0 and attempts < args.max_resumes:
@@ -398,6 +375,13 @@ def inject(
         if rc != 0:
             last = [ln for ln in text.splitlines() if ln.strip()][-1:] or ["(no output)"]
             row.notes.append(f"attempt {attempts} exit {rc}: {last[0][:200]}")
+    return rc
+
+
+def _check_outputs(
+    args: argparse.Namespace, row: Row, out: Path, rc: int | None, ref_csv: bytes, ref_summary: Any
+) -> None:
+    """Completion (every scenario saved once), ``scenarios.csv`` and ``summary.json`` against the reference."""
     lines = read_bytes(out / "results.jsonl") or b""
     row.completed = (
         rc == 0
@@ -410,6 +394,44 @@ def inject(
     if not row.summary_identical and view is not None and isinstance(ref_summary, dict):
         keys = sorted(k for k in set(view) | set(ref_summary) if view.get(k) != ref_summary.get(k))
         row.notes.append(f"summary.json differs in {keys}")
+
+
+def inject(
+    args: argparse.Namespace,
+    row: Row,
+    root: Path,
+    sandbox: Path,
+    ref_csv: bytes,
+    ref_summary: Any,
+    cluster: Cluster | None,
+) -> None:
+    tag = f"run-{row.run:02d}"
+    out = sandbox / "runs" / tag / "out"
+    cache = sandbox / "runs" / tag / "cache" if row.cold_cache else sandbox / "cache"
+    log = root / "logs" / f"{tag}.log"
+    allowed = [str(out.relative_to(sandbox)), str(cache.relative_to(sandbox))]
+    scheduler = cluster.address if cluster is not None else None
+    argv = benchmark_argv(args, out, cache, scheduler)
+    if cluster is not None:
+        cluster.wait_idle(30.0)  # tasks of a previous (killed) run's client may still be finishing
+    before = snapshot(sandbox)
+    pgids: set[int] = set()
+
+    proc = start(argv, sandbox, log)
+    pgids.add(proc.pid)
+    _kill(args, row, proc, cluster)
+    if row.kind == "worker-kill" and cluster is not None and not cluster.wait_workers(args.workers):
+        row.notes.append("the dask cluster did not get its workers back")
+    left = wait_gone({proc.pid}, str(out), args.grace)
+    if left:
+        row.orphans += [f"after the kill: {p}" for p in left]
+        kill_group(proc.pid)  # clean up, so that the next runs are not disturbed
+        wait_gone({proc.pid}, str(out), 5.0)
+    row.state_at_kill = run_state(out)
+    row.saved_at_kill = saved_records(out)
+
+    rc = _resume_to_end(args, row, argv, sandbox, log, pgids)
+    _check_outputs(args, row, out, rc, ref_csv, ref_summary)
     left = wait_gone(pgids, str(out), args.grace)
     row.orphans += [f"at the end: {p}" for p in left]
     for g in pgids:
@@ -487,6 +509,38 @@ def fmt_table(rows: list[Row]) -> str:
         for o in r.orphans:
             text.append(f"  run {r.run}: orphan {o}")
     return "\n".join(text)
+
+
+def _report(args: argparse.Namespace, rows: list[Row], kinds: list[str], failed_setup: list[str]) -> None:
+    """The benchmark command, the table, the setup failures and the last line (and ``--json``)."""
+    print()
+    print(
+        f"benchmark: --suite {args.suite} --num-scenarios {args.num_scenarios} --seed {args.suite_seed} "
+        f"--planners {args.planners} --max-iterations {args.max_iterations} "
+        + (f"--dask-scheduler (LocalCluster, {args.workers} workers)" if args.dask else f"--workers {args.workers}")
+    )
+    print(fmt_table(rows))
+    ident = sum(r.csv_identical for r in rows)
+    by_kind = ", ".join(f"{k} {sum(r.kind == k and r.killed for r in rows)}" for k in kinds)
+    line = (
+        f"{len(rows)} runs: {ident} identical, {sum(r.completed for r in rows)} completed, "
+        f"{sum(r.killed for r in rows)} killed ({by_kind}), "
+        f"{sum(r.resumes for r in rows)} resumes, {sum(r.fresh_starts for r in rows)} fresh starts, "
+        f"{sum(len(r.stray_files) > 0 for r in rows)} with stray files, "
+        f"{sum(len(r.orphans) > 0 for r in rows)} with orphans, "
+        f"{sum(not r.summary_identical for r in rows)} with a different summary.json"
+    )
+    for f in failed_setup:
+        print(f"setup: {f}")
+    print(line)
+    if args.json:
+        Path(args.json).write_text(
+            json.dumps(
+                {"args": vars(args), "rows": [asdict(r) for r in rows], "setup_failures": failed_setup, "result": line},
+                indent=1,
+            )
+            + "\n"
+        )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -569,34 +623,7 @@ def main(argv: list[str] | None = None) -> int:
             shutil.rmtree(root, ignore_errors=True)
         else:
             print(f"kept {root}")
-    print()
-    print(
-        f"benchmark: --suite {args.suite} --num-scenarios {args.num_scenarios} --seed {args.suite_seed} "
-        f"--planners {args.planners} --max-iterations {args.max_iterations} "
-        + (f"--dask-scheduler (LocalCluster, {args.workers} workers)" if args.dask else f"--workers {args.workers}")
-    )
-    print(fmt_table(rows))
-    ident = sum(r.csv_identical for r in rows)
-    by_kind = ", ".join(f"{k} {sum(r.kind == k and r.killed for r in rows)}" for k in kinds)
-    line = (
-        f"{len(rows)} runs: {ident} identical, {sum(r.completed for r in rows)} completed, "
-        f"{sum(r.killed for r in rows)} killed ({by_kind}), "
-        f"{sum(r.resumes for r in rows)} resumes, {sum(r.fresh_starts for r in rows)} fresh starts, "
-        f"{sum(len(r.stray_files) > 0 for r in rows)} with stray files, "
-        f"{sum(len(r.orphans) > 0 for r in rows)} with orphans, "
-        f"{sum(not r.summary_identical for r in rows)} with a different summary.json"
-    )
-    for f in failed_setup:
-        print(f"setup: {f}")
-    print(line)
-    if args.json:
-        Path(args.json).write_text(
-            json.dumps(
-                {"args": vars(args), "rows": [asdict(r) for r in rows], "setup_failures": failed_setup, "result": line},
-                indent=1,
-            )
-            + "\n"
-        )
+    _report(args, rows, kinds, failed_setup)
     return 0 if all(r.ok for r in rows) and not failed_setup else 1
 
 

@@ -56,37 +56,27 @@ def _stats(name: str, values: Sequence[float]) -> str:
     return f"{name:<22} median {np.median(v):8.2f} ms   p90 {np.percentile(v, 90):8.2f} ms   (n={len(v)})"
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python benchmarks/model_timing.py", description=__doc__)
-    parser.add_argument("--checkpoint", default=None, help="model checkpoint (default: committed pgp, else random)")
-    parser.add_argument("--suite", default="synthetic-diverse")
-    parser.add_argument("--num-scenarios", type=int, default=4)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--steps", type=int, default=30, help="planning steps timed")
-    parser.add_argument("--train-steps", type=int, default=6, help="training steps timed (+1 warm-up)")
-    parser.add_argument("--batch-size", type=int, default=32)
-    parser.add_argument("--train-num-samples", type=int, default=1000, help="K during the training steps")
-    args = parser.parse_args(argv)
-    torch.set_num_threads(1)
-
+def _load_model(checkpoint: str | None) -> tuple[PGPModel, FeatureConfig]:
+    """The model (``checkpoint``, else the committed pgp one, else random weights) and its feature config."""
     from gcpgp_opt.predict.checkpoint import load_checkpoint
-    from gcpgp_opt.scenarios.suite import load_suite
 
-    ck_path = args.checkpoint or (CHECKPOINT_DIR / "pgp" / "model.pt")
+    ck_path = checkpoint or (CHECKPOINT_DIR / "pgp" / "model.pt")
     try:
         ck = load_checkpoint(ck_path)
         model, fcfg, which = ck.model, ck.feature_config, f"checkpoint {ck_path}"
     except FileNotFoundError:
-        if args.checkpoint:
+        if checkpoint:
             raise
         torch.manual_seed(0)
         fcfg = FeatureConfig()
         model, which = PGPModel(PGPConfig(node_feat_size=fcfg.num_node_features)).eval(), "random weights"
     print(f"model: {which}, {count_parameters(model)} parameters, K = {model.config.num_samples}, 1 thread")
-    scenarios = load_suite(args.suite, args.num_scenarios, args.seed)
+    return model, fcfg
 
-    # ---------------------------------------------------------------- planning step
-    per_sc = max(1, int(np.ceil(args.steps / len(scenarios))))
+
+def _time_planning(model: PGPModel, fcfg: FeatureConfig, scenarios: Sequence[Scenario], steps: int) -> None:
+    """The planning step: ``gcpgp`` steps spread over the scenarios, and the clustering alone."""
+    per_sc = max(1, int(np.ceil(steps / len(scenarios))))
     feats, mdl, post, total, clus = [], [], [], [], []
     for sc in scenarios:
         planner = PGPPlanner(model, fcfg, name="gcpgp", route_conditioning="hard", seed=0)
@@ -104,19 +94,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             post.append(rep["time_ms.postprocess"])
             if rep["fallback.features"] or rep["fallback.model"]:
                 print(f"  (fallback at {sc.scenario_id} iteration {it})")
-        with torch.no_grad():
-            try:
-                batch = planner._features(planner_input(sc, int(its[-1])))
-            except FeatureError:
-                continue
-            out = model(
-                batch, generator=torch.Generator().manual_seed(0), route_conditioning="hard", return_samples=True
-            )
-            assert out.samples is not None
-            for _ in range(3):
-                t0 = time.perf_counter()
-                cluster_modes(out.samples, model.config.num_modes, torch.Generator().manual_seed(0))
-                clus.append(1e3 * (time.perf_counter() - t0))
+        clus += _time_clustering(model, planner, sc, int(its[-1]))
     print("planning step (gcpgp, K = 1000):")
     for name, vals in (
         ("features", feats),
@@ -127,7 +105,29 @@ def main(argv: Sequence[str] | None = None) -> int:
     ):
         print("  " + _stats(name, vals))
 
-    # ---------------------------------------------------------------- training throughput
+
+def _time_clustering(model: PGPModel, planner: PGPPlanner, sc: Scenario, iteration: int) -> list[float]:
+    """[ms] three timings of the clustering alone on the samples of one forward at ``iteration`` (none when the
+    features cannot be built there)."""
+    clus: list[float] = []
+    with torch.no_grad():
+        try:
+            batch = planner._features(planner_input(sc, iteration))
+        except FeatureError:
+            return clus
+        out = model(batch, generator=torch.Generator().manual_seed(0), route_conditioning="hard", return_samples=True)
+        assert out.samples is not None
+        for _ in range(3):
+            t0 = time.perf_counter()
+            cluster_modes(out.samples, model.config.num_modes, torch.Generator().manual_seed(0))
+            clus.append(1e3 * (time.perf_counter() - t0))
+    return clus
+
+
+def _time_training(
+    model: PGPModel, fcfg: FeatureConfig, scenarios: Sequence[Scenario], args: argparse.Namespace
+) -> None:
+    """Training throughput: ``args.train_steps`` optimiser steps (+1 warm-up) of a copy of ``model``."""
     cache = MapNodeCache(max_maps=2)
     samples = []
     for sc in scenarios:
@@ -158,6 +158,27 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"training: batch {bs}, K = {args.train_num_samples}: median {1e3 * np.median(times):.0f} ms/step, "
         f"{bs / np.median(times):.1f} samples/s (1 thread, {len(samples)} samples from {len(scenarios)} scenarios)"
     )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python benchmarks/model_timing.py", description=__doc__)
+    parser.add_argument("--checkpoint", default=None, help="model checkpoint (default: committed pgp, else random)")
+    parser.add_argument("--suite", default="synthetic-diverse")
+    parser.add_argument("--num-scenarios", type=int, default=4)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--steps", type=int, default=30, help="planning steps timed")
+    parser.add_argument("--train-steps", type=int, default=6, help="training steps timed (+1 warm-up)")
+    parser.add_argument("--batch-size", type=int, default=32)
+    parser.add_argument("--train-num-samples", type=int, default=1000, help="K during the training steps")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+
+    from gcpgp_opt.scenarios.suite import load_suite
+
+    model, fcfg = _load_model(args.checkpoint)
+    scenarios = load_suite(args.suite, args.num_scenarios, args.seed)
+    _time_planning(model, fcfg, scenarios, args.steps)
+    _time_training(model, fcfg, scenarios, args)
     return 0
 
 
