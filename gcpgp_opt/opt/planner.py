@@ -76,6 +76,7 @@ import numpy as np
 from gcpgp_opt.opt.candidates import (
     CandidateKind,
     CandidateSet,
+    OutputGrid,
     emergency_candidate,
     predictor_candidates,
     previous_plan_candidate,
@@ -85,6 +86,7 @@ from gcpgp_opt.opt.candidates import (
 from gcpgp_opt.opt.config import GCPGPOptConfig, load_opt_config
 from gcpgp_opt.opt.cost import CandidateScores
 from gcpgp_opt.opt.report import FALLBACK_STAGES, ORIGINS, VIOLATIONS, SelectionSummary, StepReport
+from gcpgp_opt.opt.route_frame import ReferenceFit
 from gcpgp_opt.opt.selector import Selection
 from gcpgp_opt.opt.smoothing import CasadiStage, ComposedPlan, ObjectsInFrame, Refiner, RouteFrame, Smoother
 from gcpgp_opt.opt.stages import (
@@ -99,7 +101,7 @@ from gcpgp_opt.opt.stages import (
 )
 from gcpgp_opt.planners.base import AbstractPlanner, PlannerInitialization, PlannerInput
 from gcpgp_opt.planners.centerline import CenterlineError, RoutePath, route_centerline
-from gcpgp_opt.planners.forecast import ForecastMemory, ObjectForecast, step_forecast_tracked
+from gcpgp_opt.planners.forecast import EgoBox, ForecastMemory, ObjectForecast, step_forecast_tracked
 from gcpgp_opt.planners.pdm_closed import PDMClosedConfig, braking_trajectory
 from gcpgp_opt.planners.pdm_scorer import ScoringContext
 from gcpgp_opt.sim.bicycle import KinematicBicycle
@@ -122,6 +124,8 @@ __all__ = [
 class PredictorUnavailableError(ValueError):
     """The configured predictor cannot be built (e.g. its checkpoint is missing, corrupt or refused) and the
     planner was not made with ``allow_predictor_fallback=True``."""
+
+
 _ORIGIN_OF_KIND = {
     int(CandidateKind.PREDICTOR): "learned",
     int(CandidateKind.RULE_BASED): "rule_based",
@@ -288,7 +292,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         params = initialization.ego_params
         self._controller = TwoStageController(LQRTracker(vehicle=params), KinematicBicycle(params))
         self._smoother = Smoother(cfg, params)
-        self._forecast_kwargs = cfg.forecast.step_kwargs()
+        self._forecast_settings = cfg.forecast.step_settings()
         if self._injected_predictor is not None:
             self._predictor = self._injected_predictor
         elif cfg.predictor.enabled:
@@ -499,8 +503,7 @@ class GCPGPOptPlanner(AbstractPlanner):
                     limit,
                     cfg.candidates,
                     self._init.ego_params,
-                    cfg.num_steps,
-                    cfg.dt_s,
+                    OutputGrid(cfg.num_steps, cfg.dt_s),
                     prob,
                 )
             )
@@ -547,10 +550,12 @@ class GCPGPOptPlanner(AbstractPlanner):
             cfg.reference_ds_m,
             cfg.candidates.default_speed_limit_mps,
             init.route.roadblock_ids[-1],
-            max_curvature=self._reference_max_curvature(),
-            max_deviation=cfg.path_qp.reference_max_deviation_m,
-            max_curvature_rate=cfg.path_qp.reference_max_curvature_rate_1pm2 or None,
-            rate_max_deviation=cfg.path_qp.reference_rate_max_deviation_m,
+            ReferenceFit(
+                max_curvature=self._reference_max_curvature(),
+                max_deviation=cfg.path_qp.reference_max_deviation_m,
+                max_curvature_rate=cfg.path_qp.reference_max_curvature_rate_1pm2 or None,
+                rate_max_deviation=cfg.path_qp.reference_rate_max_deviation_m,
+            ),
             extension_m=cfg.limits.v_max_mps * cfg.horizon_s,
         )
         return self._frame
@@ -573,13 +578,10 @@ class GCPGPOptPlanner(AbstractPlanner):
             self._init.route.on_route_lane_ids,
             current_input.agent_history,
             current_input.red_lights,
-            centre,
-            heading,
-            params.length,
-            params.width,
+            EgoBox(centre[0], centre[1], heading, params.length, params.width),
             times,
             self._collided,
-            **self._forecast_kwargs,
+            self._forecast_settings,
             memory=self._forecast_memory,
         )
         return objects
