@@ -99,19 +99,7 @@ class PathPlanner:
             return raw, False
         half = 0.5 * self.params.width + p.clearance_m
         lane_lo, lane_hi = (b + sign * half for b, sign in zip(frame.corridor_at(s_k), (1.0, -1.0), strict=True))
-        _, _, _, kappa_ref = frame.ref.interpolate(s_k)
-        kappa_steer = np.full_like(kappa_ref, math.tan(p.max_steer_rad) / self.params.wheel_base)
-        # lateral acceleration of the path at the speed it is driven (the ego's or the candidate's, whichever is
-        # higher): lateral manoeuvres stay comfortable at speed; the road's own curvature is always allowed
-        cand_v = np.gradient(cand_s[order], self.cfg.dt_s) if cand_s.shape[0] >= 2 else np.zeros_like(cand_s)
-        v_k = np.maximum(np.interp(s_k, cand_s[order], np.maximum(cand_v, 0.0)), max(speed, 0.0))
-        kappa_lat = p.lat_accel_max_mps2 / np.maximum(v_k, 1.0) ** 2
-        # the road's own curvature is always allowed, plus a margin that stays under the executed-plan limit
-        # (limits.lat_accel_max_mps2) where the road leaves room for it
-        kappa_lim = self.cfg.limits.lat_accel_max_mps2 / np.maximum(v_k, 1.0) ** 2
-        kappa_road = np.abs(kappa_ref)
-        kappa_room = np.minimum(kappa_road + p.kappa_margin_1pm, np.maximum(kappa_road, kappa_lim))
-        kappa_max = np.minimum(kappa_steer, np.maximum(kappa_lat, kappa_room))
+        kappa_ref, kappa_steer, kappa_max = self._curvature_bounds(frame, s_k, cand_s[order], speed)
         dddl = lateral_jerk_limit(p.max_steer_rate_radps, self.params.wheel_base, speed, min_speed=2.0)
         init_c = (float(init[0]), float(np.clip(init[1], -p.dl_max, p.dl_max)), float(init[2]))
         # what the vehicle can reach laterally from its state: half the envelope that the steering rate and the
@@ -165,6 +153,26 @@ class PathPlanner:
             if res.status.has_solution and res.max_violation <= p.max_violation and np.all(np.isfinite(res.l)):
                 return PathPlan(res.s, res.l, res.dl, res.ddl, res), i_try >= len(attempts)
         return raw, True
+
+    def _curvature_bounds(
+        self, frame: RouteFrame, s_k: FloatArray, cand_s: FloatArray, speed: float
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(reference curvature, steering bound, lateral-acceleration bound), each (N,) [1/m] at the knots ``s_k``
+        (N,) [m]; ``cand_s`` (T,) [m] the candidate's sorted stations, ``speed`` [m/s] the ego's."""
+        p = self.cfg.path_qp
+        _, _, _, kappa_ref = frame.ref.interpolate(s_k)
+        kappa_steer = np.full_like(kappa_ref, math.tan(p.max_steer_rad) / self.params.wheel_base)
+        # lateral acceleration of the path at the speed it is driven (the ego's or the candidate's, whichever is
+        # higher): lateral manoeuvres stay comfortable at speed; the road's own curvature is always allowed
+        cand_v = np.gradient(cand_s, self.cfg.dt_s) if cand_s.shape[0] >= 2 else np.zeros_like(cand_s)
+        v_k = np.maximum(np.interp(s_k, cand_s, np.maximum(cand_v, 0.0)), max(speed, 0.0))
+        kappa_lat = p.lat_accel_max_mps2 / np.maximum(v_k, 1.0) ** 2
+        # the road's own curvature is always allowed, plus a margin that stays under the executed-plan limit
+        # (limits.lat_accel_max_mps2) where the road leaves room for it
+        kappa_lim = self.cfg.limits.lat_accel_max_mps2 / np.maximum(v_k, 1.0) ** 2
+        kappa_road = np.abs(kappa_ref)
+        kappa_room = np.minimum(kappa_road + p.kappa_margin_1pm, np.maximum(kappa_road, kappa_lim))
+        return kappa_ref, kappa_steer, np.minimum(kappa_steer, np.maximum(kappa_lat, kappa_room))
 
 
 def _raw_path(s_k: FloatArray, l_ref: FloatArray, init: tuple[float, float, float]) -> PathPlan:
