@@ -4,8 +4,7 @@
 (gap + time gap), crossing objects (yield windows, unless the candidate clears the conflict before), merging
 objects (behind them at the lead gap from their entry on), RED connectors on the path (stop before the stop line
 when that is still possible) and the route end; ``s_ref`` / ``v_ref`` from the candidate, lowered to the station
-bound where it runs past it. Failure -> ruckig
-cruise / stop (counted, :class:`~gcpgp_opt.opt.smoothing.Smoother`).
+bound where it runs past it. Failure -> ruckig cruise / stop (counted, :class:`~gcpgp_opt.opt.smoothing.Smoother`).
 """
 
 from __future__ import annotations
