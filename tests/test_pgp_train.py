@@ -198,3 +198,45 @@ def test_warm_start_preserves_the_function(real_batch: PGPBatch) -> None:
     soft = PGPModel(PGPConfig(num_samples=40, route_conditioning="soft"))
     assert warm_start(soft, src) == ["policy.soft_beta"]
     assert float(soft.policy.soft_beta.detach()) == 1.0  # type: ignore[union-attr]
+
+
+def test_train_command_adds_recorded_dev_egos_and_never_reads_eval_files(
+    small_scenario: Scenario, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from gcpgp_opt.cli import main
+    from gcpgp_opt.scenarios.real_traffic import split_of
+    from tests.test_commonroad import write_synthetic_commonroad
+
+    def load_suite(suite: str, num: int, seed: int, cache_dir=None, workers=1, progress=False):  # type: ignore[no-untyped-def]
+        return [replace(small_scenario, scenario_id=f"s{i}") for i in range(num)]
+
+    fake = types.ModuleType("gcpgp_opt.scenarios.suite")
+    fake.load_suite = load_suite  # type: ignore[attr-defined]
+    fake.GENERATOR_VERSION = "synth-test"  # type: ignore[attr-defined]
+    monkeypatch.setitem(sys.modules, "gcpgp_opt.scenarios.suite", fake)
+    recorded = tmp_path / "recorded"
+    recorded.mkdir()
+    assert split_of("ZAM_Synthetic-1.xml") == split_of("ZAM_Dev-1.xml") == "dev"
+    assert split_of("ZAM_Synthetic-2.xml") == "eval"
+    write_synthetic_commonroad(recorded / "ZAM_Synthetic-1.xml")
+    write_synthetic_commonroad(recorded / "ZAM_Dev-1.xml")
+    (recorded / "ZAM_Synthetic-2.xml").write_text("not xml: an eval file must not even be opened")
+    out = tmp_path / "ck"
+    argv = ["train", "--variant", "pgp", "--num-scenarios", "2", "--epochs", "1", "--out", str(out)]
+    argv += ["--train-num-samples", "20", "--cache-dir", str(tmp_path / "cache"), "--batch-size", "4"]
+    argv += ["--no-progress", "--val-fraction", "0.5", "--commonroad-train", str(recorded)]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "recorded traffic (dev files only): 2 files, 2 egos (1 train / 1 val), 0 files unreadable" in printed
+    ck = load_checkpoint(out / "model.pt")
+    assert ck.meta.suite == "synthetic-diverse+commonroad-dev" and ck.meta.num_scenarios == 4
+    assert f"--commonroad-train {recorded}" in ck.meta.command
+    with (out / "metrics.csv").open() as fh:
+        row = next(csv.DictReader(fh))
+    assert float(row["val_commonroad_dev_count"]) > 0 and float(row["val_commonroad_dev_min_ade_5"]) > 0
+
+    only_eval = tmp_path / "only-eval"
+    only_eval.mkdir()
+    write_synthetic_commonroad(only_eval / "ZAM_Synthetic-2.xml")
+    assert main([*argv[:-1], str(only_eval), "--out", str(tmp_path / "ck2")]) == 2
+    assert "no usable recorded ego in a dev file" in capsys.readouterr().err
