@@ -29,3 +29,11 @@ def config_path(name: str) -> Path:
 def checkpoint_path(name: str) -> Path:
     """The shipped weights of checkpoint ``name``, e.g. ``checkpoint_path("pgp")``: ``.../pgp/model.pt``."""
     return CHECKPOINT_DIR / name / "model.pt"
+
+
+def resolve_checkpoint(value: str) -> Path:
+    """A checkpoint setting as a file: a bare name (no ``/``, no ``.pt``) is a shipped checkpoint
+    (:func:`checkpoint_path`), anything else a path to the weights."""
+    if "/" not in value and "\\" not in value and not value.endswith(".pt"):
+        return checkpoint_path(value)
+    return Path(value)

@@ -82,3 +82,13 @@ def test_wheel_carries_the_shipped_configs_and_checkpoints(tmp_path: Path) -> No
         for name, path in expected.items():
             assert _sha256(zf.read(name)) == _sha256(path.read_bytes()), name
         assert "gcpgp_opt/resources.py" in names and "solvers/__init__.py" in names
+
+
+def test_a_bare_checkpoint_name_is_a_shipped_checkpoint_and_anything_else_a_path(tmp_path: Path) -> None:
+    from gcpgp_opt import resources
+
+    assert resources.resolve_checkpoint("pgp") == resources.checkpoint_path("pgp")
+    assert resources.resolve_checkpoint("pgp").is_file()
+    assert resources.resolve_checkpoint("model.pt") == Path("model.pt")
+    assert resources.resolve_checkpoint("runs/pgp") == Path("runs/pgp")
+    assert resources.resolve_checkpoint(str(tmp_path / "w.pt")) == tmp_path / "w.pt"

@@ -57,7 +57,8 @@ class PredictorConfig:
         enabled: use the learned predictor's modes as candidates (a predictor that cannot be built is an
             error unless the planner allows the fallback; a run-time failure -> rule-based proposals that step).
         variant: registry name of the predictor planner (``gcpgp`` = hard route mask).
-        checkpoint: path of the weights; empty = the predictor's default (``checkpoints/<variant>/model.pt``).
+        checkpoint: a shipped checkpoint's name (``checkpoints/<name>/model.pt``) or a path to weights; empty =
+            the predictor's default (``checkpoints/<variant>/model.pt``).
         probability_floor: [-] floor of mode probabilities in the log-probability cost.
         rule_based_probability: [-] probability assigned to candidates that are not predictor modes.
         max_modes: the most probable modes kept as candidates (fewer candidates = cheaper rollout / scoring).

@@ -104,6 +104,7 @@ from gcpgp_opt.planners.centerline import CenterlineError, RoutePath, route_cent
 from gcpgp_opt.planners.forecast import EgoBox, ForecastMemory, ObjectForecast, step_forecast_tracked
 from gcpgp_opt.planners.pdm_closed import PDMClosedConfig, braking_trajectory
 from gcpgp_opt.planners.pdm_scorer import ScoringContext
+from gcpgp_opt.resources import resolve_checkpoint
 from gcpgp_opt.sim.bicycle import KinematicBicycle
 from gcpgp_opt.sim.controller import BicycleRollout, TwoStageController
 from gcpgp_opt.sim.tracker import LQRTracker
@@ -338,7 +339,7 @@ class GCPGPOptPlanner(AbstractPlanner):
 
         pc = self.config.predictor
         try:
-            opts: dict[str, Any] = {"checkpoint": pc.checkpoint} if pc.checkpoint else {}
+            opts: dict[str, Any] = {"checkpoint": str(resolve_checkpoint(pc.checkpoint))} if pc.checkpoint else {}
             if pc.common_random_numbers:
                 opts["resample_per_step"] = False
             pred = build_planner(pc.variant, **opts)
