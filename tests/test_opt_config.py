@@ -119,6 +119,16 @@ def test_factory_accepts_overrides_and_paths(tmp_path: Path) -> None:
         make_gcpgp_opt(config_path=str(tmp_path / "missing.yaml"))
 
 
+def test_a_predictor_mapping_is_the_config_section_and_anything_without_predict_modes_is_refused() -> None:
+    p = make_gcpgp_opt(predictor={"checkpoint": "pgp", "max_modes": 3})
+    assert p.config.predictor.checkpoint == "pgp" and p.config.predictor.max_modes == 3
+    assert p._injected_predictor is None
+    with pytest.raises(TypeError, match="predictor must have predict_modes"):
+        make_gcpgp_opt(predictor=object())
+    with pytest.raises(ConfigError, match="unknown key"):
+        make_gcpgp_opt(predictor={"checkpoints": "pgp"})
+
+
 def test_parse_overrides_reads_yaml_values_and_rejects_malformed_items() -> None:
     from gcpgp_opt.opt.config import parse_overrides
 

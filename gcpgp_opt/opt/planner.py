@@ -206,6 +206,8 @@ class GCPGPOptPlanner(AbstractPlanner):
         refiner: Refiner | None = None,
         allow_predictor_fallback: bool = False,
     ) -> None:
+        if predictor is not None and not callable(getattr(predictor, "predict_modes", None)):
+            raise TypeError(f"GCPGPOptPlanner: predictor must have predict_modes(), got {type(predictor).__name__}")
         self.config = config if config is not None else load_opt_config()
         self.allow_predictor_fallback = bool(allow_predictor_fallback)
         self._injected_predictor = predictor
@@ -668,13 +670,16 @@ def make_gcpgp_opt(**options: Any) -> GCPGPOptPlanner:
 
     Options:
         config: a :class:`GCPGPOptConfig`, or a YAML path (``config_path`` is an alias).
-        predictor / refiner / allow_predictor_fallback: see :class:`GCPGPOptPlanner`.
+        predictor / refiner / allow_predictor_fallback: see :class:`GCPGPOptPlanner`; a mapping given as
+            ``predictor`` is the ``predictor`` config section instead (``predictor={"checkpoint": "pgp"}``).
         any other key: a config override, dotted (``"casadi.enabled": True``) or a section mapping
         (``casadi={"enabled": True}``).
     """
     cfg_opt = options.pop("config", None)
     path = options.pop("config_path", None)
     predictor = options.pop("predictor", None)
+    if isinstance(predictor, Mapping):
+        options["predictor"], predictor = predictor, None
     refiner = options.pop("refiner", None)
     fallback = options.pop("allow_predictor_fallback", False)
     if not isinstance(fallback, bool):
