@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -195,6 +197,83 @@ def test_dask_local_cluster_equals_serial(scenarios: list[Scenario]) -> None:
     ]
 
 
+def _spawned_children() -> list[Any]:
+    """This process's live child processes started by multiprocessing ``spawn`` (Dask workers, pool workers; not
+    the resource tracker)."""
+    psutil = pytest.importorskip("psutil")
+    out = []
+    for child in psutil.Process().children(recursive=True):
+        with contextlib.suppress(psutil.Error):
+            if "spawn_main" in " ".join(child.cmdline()) and child.status() != psutil.STATUS_ZOMBIE:
+                out.append(child)
+    return out
+
+
+def _tiny_cli_run(out: Path, *extra: str) -> list[str]:
+    return ["benchmark", "--planners", "idm", "--num-scenarios", "2", "--max-iterations", "10", "--no-progress",
+            "--out", str(out), *extra]  # fmt: skip
+
+
+def test_dask_local_n_equals_serial_and_leaves_no_worker(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``--dask-scheduler local:2`` starts a LocalCluster of 2 worker processes, gives the byte-identical
+    ``scenarios.csv`` (and summary without runtimes) of ``--workers 1``, and closes it: no worker is left."""
+    pytest.importorskip("distributed")
+    before = {p.pid for p in _spawned_children()}
+    assert main(_tiny_cli_run(tmp_path / "serial", "--workers", "1")) == 0
+    assert main(_tiny_cli_run(tmp_path / "dask", "--dask-scheduler", "local:2")) == 0
+    assert capsys.readouterr().err == ""
+    serial, dask = tmp_path / "serial", tmp_path / "dask"
+    assert (dask / "scenarios.csv").read_bytes() == (serial / "scenarios.csv").read_bytes()
+    summaries = [json.loads((d / "summary.json").read_text()) for d in (serial, dask)]
+    assert deterministic_view(summaries[0]) == deterministic_view(summaries[1])
+    assert json.loads((dask / "timings.json").read_text())["dask_scheduler"] == "local:2"
+    psutil = pytest.importorskip("psutil")
+    left = [p for p in _spawned_children() if p.pid not in before]
+    _, alive = psutil.wait_procs(left, timeout=5)  # the close joins its workers; a moment's grace on a busy machine
+    assert alive == [], f"worker processes left after the run: {[p.pid for p in alive]}"
+
+
+@pytest.mark.parametrize("spec", ["local:0", "local:x", "local:-1", "local:", "local:1.5"])
+def test_dask_local_n_must_be_a_positive_integer(tmp_path: Path, capsys: pytest.CaptureFixture[str], spec: str) -> None:
+    """``local:N`` with N not an integer >= 1: one line, exit 2, before any work (no output folder)."""
+    assert main(_tiny_cli_run(tmp_path / "out", "--dask-scheduler", spec)) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"--dask-scheduler {spec}:" in err[0] and "integer >= 1" in err[0], err
+    assert not (tmp_path / "out").exists()
+    with pytest.raises(BenchmarkError, match="integer >= 1"):
+        _config(("idm",), dask_scheduler=spec)
+
+
+def test_dask_local_cluster_workers_are_pinned_and_closed() -> None:
+    """The ``local:N`` cluster of :func:`dask_client`: N worker processes with one torch / BLAS thread each that
+    ignore SIGINT (Ctrl-C stops the run through the parent alone); none is left after the block."""
+    pytest.importorskip("distributed")
+    import os
+    import signal
+
+    import torch
+
+    from gcpgp_opt.benchmark.cluster import THREAD_VARS, dask_client, local_workers
+
+    assert local_workers("local:3") == 3 and local_workers("local", workers=4) == 4
+    assert local_workers("tcp://127.0.0.1:8786") is None and local_workers("localhost:8786") is None
+    psutil = pytest.importorskip("psutil")
+    before = {p.pid for p in _spawned_children()}
+    env = {v: os.environ.get(v) for v in THREAD_VARS}
+    with dask_client("local:2") as client:
+        assert len(client.nthreads()) == 2 and set(client.nthreads().values()) == {1}
+        pids = set(client.run(os.getpid).values())
+        assert len(pids) == 2 and os.getpid() not in pids
+        assert set(client.run(torch.get_num_threads).values()) == {1}
+        for var in THREAD_VARS:
+            assert set(client.run(os.environ.get, var).values()) == {"1"}, var
+        assert set(client.run(signal.getsignal, signal.SIGINT).values()) == {signal.SIG_IGN}
+    assert {v: os.environ.get(v) for v in THREAD_VARS} == env  # this process's own settings are restored
+    left = [p for p in _spawned_children() if p.pid not in before]
+    _, alive = psutil.wait_procs(left, timeout=5)
+    assert alive == [] and not any(psutil.pid_exists(pid) for pid in pids)
+
+
 def test_open_loop_keys_and_render(tmp_path: Path, scenarios: list[Scenario]) -> None:
     cfg = _config(("idm",), mode="open-loop", render=1, max_iterations=12)
     run = run_benchmark(cfg, out_dir=tmp_path, scenarios=scenarios[:2])
@@ -265,7 +344,6 @@ def test_commonroad_selection_balances_files_and_types() -> None:
     firsts = {select_balanced(scs, 1, seed=k)[0].i for k in range(20)}  # type: ignore[arg-type]
     assert firsts == {0, 1, 2}  # the seed shuffles within a file's type group
     assert sorted(s.i for s in select_balanced(scs, 100, seed=3)) == list(range(7))  # type: ignore[arg-type]
-
 
 
 def test_violation_and_fallback_counters_are_summed_over_steps(

@@ -3,6 +3,7 @@ LocalCluster shares the study and writes the outputs (tiny: 2 synthetic scenario
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -99,3 +100,47 @@ def test_dask_local_cluster_shares_one_study(tmp_path: Path) -> None:
     study = optuna.load_study(study_name="gcpgp-opt-tune", storage=open_storage(db, heartbeat=False))
     per = study.trials[0].user_attrs["per_scenario"]
     assert set(per) == {"cls_nr", "tpi"} and len(per["cls_nr"]) == 2  # per-scenario values kept with the trial
+
+
+def test_dask_local_n_starts_and_closes_its_own_cluster(tmp_path: Path) -> None:
+    """``dask_scheduler="local:1"``: the trials run on a LocalCluster started for the run (the benchmark's
+    ``--dask-scheduler local:N`` helper), validation on local processes; no worker process is left."""
+    pytest.importorskip("distributed")
+    psutil = pytest.importorskip("psutil")
+    from gcpgp_opt.tuning import TuneConfig, tune
+
+    def workers() -> list[psutil.Process]:
+        out = []
+        for child in psutil.Process().children(recursive=True):
+            with contextlib.suppress(psutil.Error):
+                if "spawn_main" in " ".join(child.cmdline()) and child.status() != psutil.STATUS_ZOMBIE:
+                    out.append(child)
+        return out
+
+    before = {p.pid for p in workers()}
+    cfg = TuneConfig(
+        out=tmp_path / "tune",
+        trials=2,
+        num_synthetic=2,
+        validation=1,
+        max_iterations=4,
+        pruner="none",
+        dask_scheduler="local:1",
+        progress=False,
+        plots=False,
+    )
+    result = tune(cfg)
+    assert len(_finished(tmp_path / "tune" / "study.db")) == 2 and result.validation["num_scenarios"] == 1
+    _, alive = psutil.wait_procs([p for p in workers() if p.pid not in before], timeout=5)
+    assert alive == []
+
+
+@pytest.mark.parametrize("spec", ["local:0", "local:x"])
+def test_dask_local_n_must_be_a_positive_integer(tmp_path: Path, capsys: pytest.CaptureFixture[str], spec: str) -> None:
+    """As for the benchmark: one line, exit 2, nothing created."""
+    from gcpgp_opt.cli import main
+
+    assert main(["tune", "--out", str(tmp_path / "tune"), "--dask-scheduler", spec, *TINY]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"--dask-scheduler {spec}:" in err[0] and "integer >= 1" in err[0], err
+    assert not (tmp_path / "tune").exists()

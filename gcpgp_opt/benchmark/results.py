@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from gcpgp_opt.benchmark.cluster import local_workers
 from gcpgp_opt.sim.history import SimulationMode
 
 
@@ -55,7 +56,9 @@ class BenchmarkConfig:
             :mod:`gcpgp_opt.scenarios.track_filter`).
         strict: abort on an unreadable CommonRoad file instead of skipping and naming it.
         workers: local worker processes (1 = serial in this process).
-        dask_scheduler: address of a Dask scheduler (overrides ``workers``).
+        dask_scheduler: address of a Dask scheduler, or ``local:N``: a LocalCluster of N one-thread worker
+            processes started for the run and closed at its end (``local``: ``workers`` of them); overrides
+            ``workers`` (:mod:`gcpgp_opt.benchmark.cluster`).
         dask_worker_timeout_s: [s] with ``dask_scheduler``: the run fails (``WorkersLost`` of
             :mod:`gcpgp_opt.benchmark.runner`, the finished scenarios kept) once the cluster has had no worker, or the
             scheduler has not answered, for this long while scenarios are left (an adaptive cluster that starts its
@@ -100,6 +103,8 @@ class BenchmarkConfig:
             raise BenchmarkError(f"--num-scenarios must be in [1, {MAX_NUM_SCENARIOS}], got {self.num_scenarios}")
         if self.workers < 1:
             raise BenchmarkError(f"--workers must be >= 1, got {self.workers}")
+        if self.dask_scheduler is not None:
+            local_workers(self.dask_scheduler, self.workers, BenchmarkError)
         if not (math.isfinite(self.dask_worker_timeout_s) and self.dask_worker_timeout_s > 0):
             raise BenchmarkError(
                 f"--dask-worker-timeout must be a positive number of seconds, got {self.dask_worker_timeout_s}"

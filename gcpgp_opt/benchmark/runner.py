@@ -681,25 +681,15 @@ DASK_WORKER_CHECK_S = 1.0
 
 
 def _iter_dask(
-    tasks: Sequence[ScenarioTask], address: str, progress: bool, worker_timeout_s: float = 60.0
+    tasks: Sequence[ScenarioTask], address: str, progress: bool, worker_timeout_s: float = 60.0, workers: int = 1
 ) -> ResultStream:
-    """Run the tasks on the Dask scheduler at ``address``; fails with :class:`WorkersLost` once the cluster has had
-    no worker (or the scheduler has not answered) for ``worker_timeout_s`` while tasks are left, and when the
-    scheduler gives up on a task (``KilledWorker``)."""
-    try:
-        from distributed import Client
-    except ImportError as exc:
-        raise BenchmarkError(
-            "--dask-scheduler needs dask distributed; install it with pip install 'gcpgp-opt[distributed]'"
-        ) from exc
-    try:
-        client = Client(address, timeout=DASK_CONNECT_TIMEOUT_S)
-    except (OSError, TimeoutError, ValueError) as exc:
-        raise BenchmarkError(
-            f"--dask-scheduler {address}: no scheduler answered within {DASK_CONNECT_TIMEOUT_S:g} s "
-            f"({type(exc).__name__})"
-        ) from None
-    with client:
+    """Run the tasks on the Dask scheduler at ``address``, or on a LocalCluster started here for ``local:N``
+    (``local``: ``workers`` processes; closed when the stream ends, :func:`gcpgp_opt.benchmark.cluster.dask_client`);
+    fails with :class:`WorkersLost` once the cluster has had no worker (or the scheduler has not answered) for
+    ``worker_timeout_s`` while tasks are left, and when the scheduler gives up on a task (``KilledWorker``)."""
+    from gcpgp_opt.benchmark.cluster import dask_client
+
+    with dask_client(address, workers, timeout_s=DASK_CONNECT_TIMEOUT_S, error=BenchmarkError) as client:
         futures = client.map(run_task, list(tasks), pure=False, retries=DASK_TASK_RETRIES)
         index = {f.key: t for f, t in zip(futures, tasks, strict=True)}
         finished = False
@@ -776,7 +766,7 @@ def _execute(config: BenchmarkConfig, tasks: Sequence[ScenarioTask]) -> ResultSt
     if not tasks:
         return iter(())
     if config.dask_scheduler is not None:
-        return _iter_dask(tasks, config.dask_scheduler, config.progress, config.dask_worker_timeout_s)
+        return _iter_dask(tasks, config.dask_scheduler, config.progress, config.dask_worker_timeout_s, config.workers)
     if config.workers > 1 and len(tasks) > 1:
         return _iter_processes(tasks, min(config.workers, len(tasks)), config.progress)
     return _iter_serial(tasks, config.progress)
@@ -1264,12 +1254,12 @@ def _check_request(config: BenchmarkConfig, out_dir: object, resume: bool, overw
     """Planner names, dask and the output flags; returns the SHA-256 of the planners' config files."""
     _check_planner_names(config)
     if config.dask_scheduler is not None:
+        from gcpgp_opt.benchmark.cluster import NEEDS_DISTRIBUTED
+
         try:
             import distributed  # noqa: F401
         except ImportError as exc:
-            raise BenchmarkError(
-                "--dask-scheduler needs dask distributed; install it with pip install 'gcpgp-opt[distributed]'"
-            ) from exc
+            raise BenchmarkError(NEEDS_DISTRIBUTED) from exc
     sha = _config_files(config)
     if out_dir is None and (resume or overwrite):
         raise BenchmarkError("resume / overwrite need an output directory")

@@ -12,6 +12,11 @@ finished scenario is appended to ``OUT/results.jsonl``; Ctrl-C stops with one li
 (exit 130), SIGTERM likewise (exit 143), and ``--resume`` continues the run. ``OUT`` must be new or empty unless
 ``--overwrite`` (a previous run, or a folder of other files, which are kept) or ``--resume``.
 
+Scale-out: ``--workers N`` runs N local processes; ``--dask-scheduler ADDRESS`` runs on a Dask cluster someone
+else started, ``--dask-scheduler local:N`` on a ``LocalCluster`` of N one-thread worker processes that the command
+starts on 127.0.0.1 and closes at the end, also on an error, Ctrl-C or SIGTERM
+(:mod:`gcpgp_opt.benchmark.cluster`). All give the same ``scenarios.csv``.
+
 Lost workers: a ``--workers`` pool that loses a worker process is restarted (a warning line) and its unfinished
 scenarios run again; Dask reruns the tasks of a dead worker. A run that cannot go on (the pool keeps losing
 workers, the Dask cluster has had no worker for ``--dask-worker-timeout`` seconds, ``KilledWorker``) stops with one
@@ -71,7 +76,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--strict", action="store_true", help="with --scenario-dir: abort on an unreadable file instead of skipping it"
     )
     parser.add_argument("--workers", type=int, default=1, help="local worker processes (default 1 = serial)")
-    parser.add_argument("--dask-scheduler", default=None, metavar="ADDRESS", help="run on a Dask cluster")
+    parser.add_argument(
+        "--dask-scheduler",
+        default=None,
+        metavar="ADDRESS|local:N",
+        help="run on a Dask cluster: the scheduler at ADDRESS (e.g. tcp://host:8786), or local:N, a LocalCluster "
+        "of N one-thread worker processes started here and closed at the end (also on an error or Ctrl-C); the "
+        "same scenarios.csv as serial or --workers",
+    )
     parser.add_argument(
         "--dask-worker-timeout",
         type=float,

@@ -45,7 +45,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--storage", default=None, help="sqlite:///PATH (or another RDB URL) or a journal file path")
     a("--study-name", default="gcpgp-opt-tune")
     a("--workers", type=int, default=1, help="local worker processes sharing the study (default 1)")
-    a("--dask-scheduler", default=None, metavar="ADDRESS", help="run trials on a Dask cluster ('local': start one)")
+    a(
+        "--dask-scheduler",
+        default=None,
+        metavar="ADDRESS|local:N",
+        help="run trials on a Dask cluster: the scheduler at ADDRESS, or local:N, a LocalCluster of N one-thread "
+        "processes started here and closed at the end (local: --workers of them)",
+    )
     a("--pick", default="first", help="first | knee | trial:N: which trial's config is written")
     a("--no-progress", action="store_true", help="no progress line")
     a("--no-plots", action="store_true", help="do not draw the pictures")

@@ -15,12 +15,12 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import os
 import sys
 import time
 from collections.abc import Iterator, Sequence
 from typing import Any
 
+from gcpgp_opt.benchmark.cluster import dask_client, one_thread_env
 from gcpgp_opt.tuning import output
 from gcpgp_opt.tuning import study as st
 from gcpgp_opt.tuning.config import TuneConfig, TuneResult, bench_config
@@ -121,21 +121,6 @@ def _progress(cfg: TuneConfig, study: Any, start: int) -> Iterator[Any]:
             counter.close()
 
 
-@contextlib.contextmanager
-def _one_thread_env() -> Iterator[None]:
-    """Spawned workers inherit one-thread BLAS / OpenMP settings (set before they import numpy or torch)."""
-    old = {v: os.environ.get(v) for v in st.THREAD_VARS}
-    os.environ.update({v: "1" for v in st.THREAD_VARS})
-    try:
-        yield
-    finally:
-        for v, val in old.items():
-            if val is None:
-                os.environ.pop(v, None)
-            else:
-                os.environ[v] = val
-
-
 DASK_WORKER_TIMEOUT_S = 60.0
 """[s] a Dask run stops (finished trials kept) once the cluster has had no worker for this long."""
 
@@ -161,7 +146,7 @@ def _run_local(job: st.TrialJob, shares: Sequence[int], refresh: Any) -> None:
 
     from gcpgp_opt.benchmark.runner import _stop_pool, _worker_init
 
-    with _one_thread_env():
+    with one_thread_env():
         pool = ProcessPoolExecutor(len(shares), mp_context=mp.get_context("spawn"), initializer=_worker_init)
         futures = [pool.submit(st.run_trials, job, n, i) for i, n in enumerate(shares)]
     ok = False
@@ -172,31 +157,11 @@ def _run_local(job: st.TrialJob, shares: Sequence[int], refresh: Any) -> None:
         _stop_pool(pool, wait=ok)
 
 
-@contextlib.contextmanager
-def dask_client(address: str, workers: int) -> Iterator[Any]:
-    """A Dask client of the scheduler at ``address`` (``local``: a LocalCluster of ``workers`` processes)."""
-    try:
-        from distributed import Client, LocalCluster
-    except ImportError as exc:
-        raise TuneError("--dask-scheduler needs dask distributed (pip install 'gcpgp-opt[distributed]')") from exc
-    if address == "local":
-        with _one_thread_env(), LocalCluster(n_workers=workers, threads_per_worker=1) as cluster:
-            with Client(cluster) as client:
-                yield client
-        return
-    try:
-        client = Client(address, timeout=10)
-    except (OSError, TimeoutError, ValueError) as exc:
-        raise TuneError(
-            f"--dask-scheduler {address}: no scheduler answered within 10 s ({type(exc).__name__})"
-        ) from None
-    with client:
-        yield client
-
-
 def _run_dask(job: st.TrialJob, cfg: TuneConfig, remaining: int, refresh: Any) -> None:
+    """Run the trials on the Dask scheduler of ``cfg.dask_scheduler`` (an address, or ``local:N`` / ``local``: a
+    LocalCluster started here and closed at the end, :func:`gcpgp_opt.benchmark.cluster.dask_client`)."""
     assert cfg.dask_scheduler is not None
-    with dask_client(cfg.dask_scheduler, cfg.workers) as client:
+    with dask_client(cfg.dask_scheduler, cfg.workers, timeout_s=10.0, error=TuneError) as client:
         n = cfg.workers if cfg.workers > 1 else max(1, len(client.nthreads()))
         shares = st.quotas(remaining, n)
         futures = [

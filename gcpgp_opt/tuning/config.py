@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from gcpgp_opt.benchmark.cluster import local_workers
 from gcpgp_opt.opt.config import DEFAULT_CONFIG_PATH
 from gcpgp_opt.tuning import study as st
 from gcpgp_opt.tuning.space import DEFAULT_SPACE_PATH
@@ -34,8 +35,9 @@ class TuneConfig:
         chunk_size: scenarios per intermediate value (pruning step).
         sampler / pruner / sampler_seed: :func:`gcpgp_opt.tuning.study.make_sampler` / ``make_pruner``.
         storage / study_name: Optuna storage (None: ``sqlite:///OUT/study.db``) and study name.
-        workers / dask_scheduler: local worker processes; a Dask scheduler address (``local``: a LocalCluster
-            of ``workers`` processes started here) instead.
+        workers / dask_scheduler: local worker processes; a Dask scheduler address instead, or ``local:N``: a
+            LocalCluster of N one-thread processes started here and closed at the end (``local``: ``workers``
+            of them; :mod:`gcpgp_opt.benchmark.cluster`).
         pick: rule choosing the written trial (:mod:`gcpgp_opt.tuning.output`).
         progress / plots: show the progress line; draw the pictures.
     """
@@ -82,6 +84,8 @@ class TuneConfig:
                 raise TuneError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.validation < 0 or (self.max_iterations is not None and self.max_iterations < 4):
             raise TuneError("validation must be >= 0 and max_iterations >= 4 (the comfort metric needs 4 samples)")
+        if self.dask_scheduler is not None:
+            local_workers(self.dask_scheduler, self.workers, TuneError)
         if self.sampler not in SAMPLERS or self.pruner not in PRUNERS:
             raise TuneError(f"sampler must be one of {SAMPLERS} and pruner one of {PRUNERS}")
 

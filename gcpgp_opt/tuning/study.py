@@ -26,6 +26,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from gcpgp_opt.benchmark.cluster import THREAD_VARS
 from gcpgp_opt.errors import UserError
 from gcpgp_opt.sim.history import SimulationMode
 from gcpgp_opt.tuning.space import SearchSpace
@@ -52,7 +53,6 @@ HEARTBEAT_S = 20
 """[s] RDB storage heartbeat of a running trial."""
 GRACE_S = 120
 """[s] a running trial silent for this long (its process died) is marked failed by the next trial that starts."""
-THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 PLANNER = "gcpgp-opt"
 
 

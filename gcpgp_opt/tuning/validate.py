@@ -13,6 +13,7 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
+from gcpgp_opt.benchmark.cluster import local_workers
 from gcpgp_opt.opt.config import DEFAULT_CONFIG_PATH
 from gcpgp_opt.tuning import output, report
 from gcpgp_opt.tuning import study as st
@@ -30,11 +31,13 @@ def _run_both(cfg: TuneConfig, val: Sequence[Any], params: dict[str, Any]) -> di
     """mode value -> {"tuned": results, "base": results}, each in validation-scenario order."""
     from gcpgp_opt.benchmark.runner import _execute, make_tasks
 
-    dask = cfg.dask_scheduler if cfg.dask_scheduler != "local" else None
+    # a LocalCluster of the trials (local:N) is closed by now: validation runs on N local processes instead
+    local = local_workers(cfg.dask_scheduler, cfg.workers) if cfg.dask_scheduler is not None else None
+    dask = cfg.dask_scheduler if local is None else None
     out: dict[str, dict[str, list[Any]]] = {}
     n = len(val)
     for mode in st.modes_of(cfg.objectives):
-        bench = bench_config(cfg, mode=mode, workers=cfg.workers, dask_scheduler=dask)
+        bench = bench_config(cfg, mode=mode, workers=local or cfg.workers, dask_scheduler=dask)
         tuned = make_tasks(
             dataclasses.replace(bench, planner_options={st.PLANNER: {"config": str(cfg.base), **params}}), val, None
         )
