@@ -274,6 +274,28 @@ def test_dask_local_cluster_workers_are_pinned_and_closed() -> None:
     assert alive == [] and not any(psutil.pid_exists(pid) for pid in pids)
 
 
+def _worker_threads(task: object) -> list[tuple[str | None, int]]:
+    """Stands in for ``run_task`` inside a pool worker: the worker's OpenMP setting and torch thread count."""
+    import os
+
+    import torch
+
+    return [(os.environ.get("OMP_NUM_THREADS"), torch.get_num_threads())]
+
+
+def test_pool_workers_run_with_one_thread(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``--workers`` pool processes start with one-thread BLAS / OpenMP / torch; this process's settings stay."""
+    import os
+
+    from gcpgp_opt.benchmark import runner
+
+    before = os.environ.get("OMP_NUM_THREADS")
+    monkeypatch.setattr(runner, "run_task", _worker_threads)
+    out = list(runner._one_pool(dict.fromkeys((0, 1), None), 2))  # type: ignore[arg-type]
+    assert sorted(r for _, rs in out for r in rs) == [("1", 1), ("1", 1)]
+    assert os.environ.get("OMP_NUM_THREADS") == before
+
+
 def test_open_loop_keys_and_render(tmp_path: Path, scenarios: list[Scenario]) -> None:
     cfg = _config(("idm",), mode="open-loop", render=1, max_iterations=12)
     run = run_benchmark(cfg, out_dir=tmp_path, scenarios=scenarios[:2])

@@ -14,13 +14,13 @@ Both run the same picklable tasks with the same code as the serial and ``--worke
 the same ``scenarios.csv`` on either (:mod:`gcpgp_opt.benchmark.runner`). :func:`dask_client` is the one place
 that reads the spec and makes the client; :func:`local_workers` checks a spec without starting anything.
 
-The ``local:N`` workers and ``tune``'s ``--workers`` pool pin torch and the BLAS / OpenMP libraries to one thread
-(the workers are the parallelism): they are started inside :func:`one_thread_env`, so they inherit
+The ``local:N`` workers and the ``--workers`` pools of both commands pin torch and the BLAS / OpenMP libraries to
+one thread (the workers are the parallelism): they are started inside :func:`one_thread_env`, so they inherit
 :data:`THREAD_VARS` = 1 before they import numpy or torch (torch then uses one thread too). The ``local:N`` cluster
-keeps it for its whole life, so a worker that a Dask nanny restarts after a crash is pinned as well (the
-benchmark's own ``--workers`` pool is not pinned, as before). The ``local:N`` workers also run the ``--workers``
-pool's initializer (:func:`dask_setup`, a Dask preload): they ignore SIGINT, so Ctrl-C, which reaches the whole
-process group, stops the run through this process alone (one line, no worker tracebacks).
+keeps it for its whole life, so a worker that a Dask nanny restarts after a crash is pinned as well. The ``local:N``
+workers also run the ``--workers`` pool's initializer (:func:`dask_setup`, a Dask preload): they ignore SIGINT, so
+Ctrl-C, which reaches the whole process group, stops the run through this process alone (one line, no worker
+tracebacks).
 """
 
 from __future__ import annotations

@@ -641,14 +641,17 @@ def _one_pool(pending: dict[int, ScenarioTask], workers: int) -> ResultStream:
     from concurrent.futures import Future, ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
 
+    from gcpgp_opt.benchmark.cluster import one_thread_env
+
     ctx = mp.get_context("spawn")
     pool = ProcessPoolExecutor(max_workers=min(workers, len(pending)), mp_context=ctx, initializer=_worker_init)
     futures: dict[Future[list[ScenarioResult]], int] = {}
     finished = False
     try:
         try:
-            for i, t in pending.items():
-                futures[pool.submit(run_task, t)] = i
+            with one_thread_env():  # the workers start on these submits and inherit one-thread BLAS / torch
+                for i, t in pending.items():
+                    futures[pool.submit(run_task, t)] = i
             for fut in as_completed(futures):
                 results = fut.result()
                 del pending[futures[fut]]
