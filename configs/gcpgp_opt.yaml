@@ -11,7 +11,7 @@ reference_ds_m: 0.5          # [m] route reference-path resampling
 predictor:
   enabled: true              # GC-PGP modes as candidates (load failure: an error unless --allow-predictor-fallback)
   variant: gcpgp             # predictor registry name (hard route mask)
-  checkpoint: ""             # weights path; "" = checkpoints/<variant>/model.pt
+  checkpoint: pgp-real       # a shipped checkpoint (checkpoints/<name>/model.pt) or a weights path; "" = the variant's own
   probability_floor: 0.001   # [-] floor of mode probabilities in the log-probability term
   rule_based_probability: 0.1  # [-] probability given to non-predictor candidates
   max_modes: 6               # [-] most probable modes kept as candidates

@@ -69,7 +69,7 @@ class PredictorConfig:
 
     enabled: bool = True
     variant: str = "gcpgp"
-    checkpoint: str = ""
+    checkpoint: str = "pgp-real"
     probability_floor: Annotated[float, Field(gt=0, lt=1)] = 1e-3
     rule_based_probability: OpenFraction = 0.1
     max_modes: AtLeastOne = 6
