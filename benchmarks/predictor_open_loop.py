@@ -67,7 +67,9 @@ def main() -> int:
                     flush=True,
                 )
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({"command": vars(args) | {"checkpoints": list(cks)}, "rows": rows}, default=str, indent=1))
+    args.out.write_text(
+        json.dumps({"command": vars(args) | {"checkpoints": list(cks)}, "rows": rows}, default=str, indent=1)
+    )
     return 0
 
 
