@@ -76,13 +76,33 @@ def local_workers(spec: str, workers: int = 1, error: Callable[[str], Exception]
     return int(count)
 
 
+def worker_init() -> None:
+    """Pool workers ignore SIGINT: Ctrl-C reaches the whole process group, and only the parent stops the run.
+
+    A worker also ends as soon as the benchmark process is gone (SIGKILL, the OOM killer): a
+    ``ProcessPoolExecutor`` worker would otherwise finish its scenario and then wait for work forever, an orphan
+    (found by ``benchmarks/fault_injection.py``)."""
+    import multiprocessing as mp
+    import signal
+    import threading
+    from multiprocessing.connection import wait
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    parent = mp.parent_process()
+    if parent is not None and parent.sentinel is not None:
+        sentinel = parent.sentinel
+
+        def exit_with_parent() -> None:
+            wait([sentinel])  # ready once the parent has died
+            os._exit(1)
+
+        threading.Thread(target=exit_with_parent, name="gcpgp-opt-exit-with-parent", daemon=True).start()
+
+
 def dask_setup(worker: Any) -> None:
     """Dask preload of the ``local:N`` workers (run in each worker process as it starts, restarts included): the
-    ``--workers`` pool's initializer, :func:`gcpgp_opt.benchmark.runner._worker_init` (SIGINT ignored, exit with the
-    parent process)."""
-    from gcpgp_opt.benchmark.runner import _worker_init
-
-    _worker_init()
+    ``--workers`` pool's initializer, :func:`worker_init` (SIGINT ignored, exit with the parent process)."""
+    worker_init()
 
 
 @contextlib.contextmanager

@@ -518,29 +518,6 @@ def _iter_serial(tasks: Sequence[ScenarioTask], progress: bool) -> ResultStream:
         yield t.index, run_task(t)
 
 
-def _worker_init() -> None:
-    """Pool workers ignore SIGINT: Ctrl-C reaches the whole process group, and only the parent stops the run.
-
-    A worker also ends as soon as the benchmark process is gone (SIGKILL, the OOM killer): a
-    ``ProcessPoolExecutor`` worker would otherwise finish its scenario and then wait for work forever, an orphan
-    (found by ``benchmarks/fault_injection.py``)."""
-    import multiprocessing as mp
-    import signal
-    import threading
-    from multiprocessing.connection import wait
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    parent = mp.parent_process()
-    if parent is not None and parent.sentinel is not None:
-        sentinel = parent.sentinel
-
-        def exit_with_parent() -> None:
-            wait([sentinel])  # ready once the parent has died
-            os._exit(1)
-
-        threading.Thread(target=exit_with_parent, name="gcpgp-opt-exit-with-parent", daemon=True).start()
-
-
 POOL_RESTARTS = 2
 """How often a ``--workers`` run replaces its process pool after losing a worker process (SIGKILL, the
 out-of-memory killer, a crash): the unfinished scenarios run again in a new pool; the next loss fails the run with
@@ -641,10 +618,10 @@ def _one_pool(pending: dict[int, ScenarioTask], workers: int) -> ResultStream:
     from concurrent.futures import Future, ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
 
-    from gcpgp_opt.benchmark.cluster import one_thread_env
+    from gcpgp_opt.benchmark.cluster import one_thread_env, worker_init
 
     ctx = mp.get_context("spawn")
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(pending)), mp_context=ctx, initializer=_worker_init)
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(pending)), mp_context=ctx, initializer=worker_init)
     futures: dict[Future[list[ScenarioResult]], int] = {}
     finished = False
     try:

@@ -144,10 +144,11 @@ def _run_local(job: st.TrialJob, shares: Sequence[int], refresh: Any) -> None:
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
-    from gcpgp_opt.benchmark.runner import _stop_pool, _worker_init
+    from gcpgp_opt.benchmark.cluster import worker_init
+    from gcpgp_opt.benchmark.runner import _stop_pool
 
     with one_thread_env():
-        pool = ProcessPoolExecutor(len(shares), mp_context=mp.get_context("spawn"), initializer=_worker_init)
+        pool = ProcessPoolExecutor(len(shares), mp_context=mp.get_context("spawn"), initializer=worker_init)
         futures = [pool.submit(st.run_trials, job, n, i) for i, n in enumerate(shares)]
     ok = False
     try:
