@@ -15,8 +15,10 @@ A1 and R carry a traffic light; a stop polygon ends A0; a crosswalk crosses A2/B
 
 from __future__ import annotations
 
+import contextlib
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -159,3 +161,15 @@ def build_small_scenario(graph: LaneGraph, num_iterations: int = 30, num_future:
 def small_scenario(small_lane_graph: LaneGraph) -> Scenario:
     """A 3 s scenario on ``small_lane_graph`` (see :func:`build_small_scenario`)."""
     return build_small_scenario(small_lane_graph)
+
+
+def spawned_children() -> list[Any]:
+    """This process's live child processes started by multiprocessing ``spawn`` (Dask workers, pool workers; not
+    the resource tracker); skips the test without psutil."""
+    psutil = pytest.importorskip("psutil")
+    out = []
+    for child in psutil.Process().children(recursive=True):
+        with contextlib.suppress(psutil.Error):
+            if "spawn_main" in " ".join(child.cmdline()) and child.status() != psutil.STATUS_ZOMBIE:
+                out.append(child)
+    return out

@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import json
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
@@ -21,7 +19,7 @@ from gcpgp_opt.planners.base import AbstractPlanner, PlannerInitialization, Plan
 from gcpgp_opt.planners.registry import available_planners, register_planner
 from gcpgp_opt.scenarios.scenario import Scenario
 from gcpgp_opt.types import Trajectory
-from tests.conftest import build_small_scenario
+from tests.conftest import build_small_scenario, spawned_children
 
 ITER = 25  # iterations per scenario (2.5 s) to keep the suite fast
 
@@ -197,18 +195,6 @@ def test_dask_local_cluster_equals_serial(scenarios: list[Scenario]) -> None:
     ]
 
 
-def _spawned_children() -> list[Any]:
-    """This process's live child processes started by multiprocessing ``spawn`` (Dask workers, pool workers; not
-    the resource tracker)."""
-    psutil = pytest.importorskip("psutil")
-    out = []
-    for child in psutil.Process().children(recursive=True):
-        with contextlib.suppress(psutil.Error):
-            if "spawn_main" in " ".join(child.cmdline()) and child.status() != psutil.STATUS_ZOMBIE:
-                out.append(child)
-    return out
-
-
 def _tiny_cli_run(out: Path, *extra: str) -> list[str]:
     return ["benchmark", "--planners", "idm", "--num-scenarios", "2", "--max-iterations", "10", "--no-progress",
             "--out", str(out), *extra]  # fmt: skip
@@ -218,7 +204,7 @@ def test_dask_local_n_equals_serial_and_leaves_no_worker(tmp_path: Path, capsys:
     """``--dask-scheduler local:2`` starts a LocalCluster of 2 worker processes, gives the byte-identical
     ``scenarios.csv`` (and summary without runtimes) of ``--workers 1``, and closes it: no worker is left."""
     pytest.importorskip("distributed")
-    before = {p.pid for p in _spawned_children()}
+    before = {p.pid for p in spawned_children()}
     assert main(_tiny_cli_run(tmp_path / "serial", "--workers", "1")) == 0
     assert main(_tiny_cli_run(tmp_path / "dask", "--dask-scheduler", "local:2")) == 0
     assert capsys.readouterr().err == ""
@@ -228,7 +214,7 @@ def test_dask_local_n_equals_serial_and_leaves_no_worker(tmp_path: Path, capsys:
     assert deterministic_view(summaries[0]) == deterministic_view(summaries[1])
     assert json.loads((dask / "timings.json").read_text())["dask_scheduler"] == "local:2"
     psutil = pytest.importorskip("psutil")
-    left = [p for p in _spawned_children() if p.pid not in before]
+    left = [p for p in spawned_children() if p.pid not in before]
     _, alive = psutil.wait_procs(left, timeout=5)  # the close joins its workers; a moment's grace on a busy machine
     assert alive == [], f"worker processes left after the run: {[p.pid for p in alive]}"
 
@@ -258,7 +244,7 @@ def test_dask_local_cluster_workers_are_pinned_and_closed() -> None:
     assert local_workers("local:3") == 3 and local_workers("local", workers=4) == 4
     assert local_workers("tcp://127.0.0.1:8786") is None and local_workers("localhost:8786") is None
     psutil = pytest.importorskip("psutil")
-    before = {p.pid for p in _spawned_children()}
+    before = {p.pid for p in spawned_children()}
     env = {v: os.environ.get(v) for v in THREAD_VARS}
     with dask_client("local:2") as client:
         assert len(client.nthreads()) == 2 and set(client.nthreads().values()) == {1}
@@ -269,7 +255,7 @@ def test_dask_local_cluster_workers_are_pinned_and_closed() -> None:
             assert set(client.run(os.environ.get, var).values()) == {"1"}, var
         assert set(client.run(signal.getsignal, signal.SIGINT).values()) == {signal.SIG_IGN}
     assert {v: os.environ.get(v) for v in THREAD_VARS} == env  # this process's own settings are restored
-    left = [p for p in _spawned_children() if p.pid not in before]
+    left = [p for p in spawned_children() if p.pid not in before]
     _, alive = psutil.wait_procs(left, timeout=5)
     assert alive == [] and not any(psutil.pid_exists(pid) for pid in pids)
 

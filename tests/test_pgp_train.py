@@ -135,9 +135,9 @@ def test_evaluate_metrics_are_consistent(real_batch: PGPBatch) -> None:
     assert model.training  # restored
 
 
-def test_train_command_end_to_end(small_scenario: Scenario, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from gcpgp_opt.cli import main
-    from gcpgp_opt.predict.dataset import split_scenarios
+@pytest.fixture
+def fake_suite(small_scenario: Scenario, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``load_suite(suite, num, seed)`` gives ``num`` copies of ``small_scenario`` (generator ``synth-test``)."""
 
     def load_suite(suite: str, num: int, seed: int, cache_dir=None, workers=1, progress=False):  # type: ignore[no-untyped-def]
         return [replace(small_scenario, scenario_id=f"s{i}") for i in range(num)]
@@ -146,6 +146,13 @@ def test_train_command_end_to_end(small_scenario: Scenario, tmp_path: Path, monk
     fake.load_suite = load_suite  # type: ignore[attr-defined]
     fake.GENERATOR_VERSION = "synth-test"  # type: ignore[attr-defined]
     monkeypatch.setitem(sys.modules, "gcpgp_opt.scenarios.suite", fake)
+
+
+@pytest.mark.usefixtures("fake_suite")
+def test_train_command_end_to_end(tmp_path: Path) -> None:
+    from gcpgp_opt.cli import main
+    from gcpgp_opt.predict.dataset import split_scenarios
+
     out = tmp_path / "ck"
     argv = [
         "train",
@@ -200,20 +207,14 @@ def test_warm_start_preserves_the_function(real_batch: PGPBatch) -> None:
     assert float(soft.policy.soft_beta.detach()) == 1.0  # type: ignore[union-attr]
 
 
+@pytest.mark.usefixtures("fake_suite")
 def test_train_command_adds_recorded_dev_egos_and_never_reads_eval_files(
-    small_scenario: Scenario, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     from gcpgp_opt.cli import main
     from gcpgp_opt.scenarios.real_traffic import split_of
     from tests.test_commonroad import write_synthetic_commonroad
 
-    def load_suite(suite: str, num: int, seed: int, cache_dir=None, workers=1, progress=False):  # type: ignore[no-untyped-def]
-        return [replace(small_scenario, scenario_id=f"s{i}") for i in range(num)]
-
-    fake = types.ModuleType("gcpgp_opt.scenarios.suite")
-    fake.load_suite = load_suite  # type: ignore[attr-defined]
-    fake.GENERATOR_VERSION = "synth-test"  # type: ignore[attr-defined]
-    monkeypatch.setitem(sys.modules, "gcpgp_opt.scenarios.suite", fake)
     recorded = tmp_path / "recorded"
     recorded.mkdir()
     assert split_of("ZAM_Synthetic-1.xml") == split_of("ZAM_Dev-1.xml") == "dev"

@@ -3,7 +3,6 @@ LocalCluster shares the study and writes the outputs (tiny: 2 synthetic scenario
 
 from __future__ import annotations
 
-import contextlib
 import os
 import signal
 import subprocess
@@ -12,6 +11,8 @@ import time
 from pathlib import Path
 
 import pytest
+
+from tests.conftest import spawned_children
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--num-synthetic", "2", "--max-iterations", "4", "--no-progress", "--no-plots", "--pruner", "none"]
@@ -109,15 +110,7 @@ def test_dask_local_n_starts_and_closes_its_own_cluster(tmp_path: Path) -> None:
     psutil = pytest.importorskip("psutil")
     from gcpgp_opt.tuning import TuneConfig, tune
 
-    def workers() -> list[psutil.Process]:
-        out = []
-        for child in psutil.Process().children(recursive=True):
-            with contextlib.suppress(psutil.Error):
-                if "spawn_main" in " ".join(child.cmdline()) and child.status() != psutil.STATUS_ZOMBIE:
-                    out.append(child)
-        return out
-
-    before = {p.pid for p in workers()}
+    before = {p.pid for p in spawned_children()}
     cfg = TuneConfig(
         out=tmp_path / "tune",
         trials=2,
@@ -131,7 +124,7 @@ def test_dask_local_n_starts_and_closes_its_own_cluster(tmp_path: Path) -> None:
     )
     result = tune(cfg)
     assert len(_finished(tmp_path / "tune" / "study.db")) == 2 and result.validation["num_scenarios"] == 1
-    _, alive = psutil.wait_procs([p for p in workers() if p.pid not in before], timeout=5)
+    _, alive = psutil.wait_procs([p for p in spawned_children() if p.pid not in before], timeout=5)
     assert alive == []
 
 
