@@ -136,3 +136,45 @@ def test_off_route_plan_share_threshold() -> None:
     assert off_route_plan_share([plan(5.1)], [line]) == 1.0
     assert off_route_plan_share([plan(5.1), plan(0.0), plan(-6.0), plan(1.0)], [line]) == 0.5
     assert np.isnan(off_route_plan_share([], [line]))
+
+
+def _short_scenario(num_future: int):
+    """The expert drives 10 m/s along x; its recording ends ``num_future`` samples after the last iteration."""
+    t = np.arange(I + num_future + 1) * 0.1
+    return make_scenario(two_lane_map(), straight_ego(t, 5.0, 0.0, 10.0), num_history=0, num_future=num_future)
+
+
+def _cruise_plan(sc, i, v=10.0, dy=0.0):
+    """8 s at ``v`` from the expert pose at iteration ``i`` (continues past the end of the recording)."""
+    e = sc.ego
+    t = np.arange(81) * 0.1
+    return Trajectory(t, e.x[i] + v * t, np.full(81, e.y[i] + dy), np.zeros(81), np.full(81, v), np.zeros(81))
+
+
+def test_pairs_past_the_end_of_the_recording_are_not_compared() -> None:
+    """A plan that keeps the expert's motion beyond the end of a short recording is not charged for the expert
+    'standing still' there; deviating inside the covered part still is."""
+    sc = _short_scenario(30)  # recorded until 13.0 s: frame 90 (9 s) covers 4 s; 8 s: frames 0 .. 50
+    err = plan_expert_errors(_history(sc, [_cruise_plan(sc, i) for i in range(I)]))
+    assert err.coverage[-1].tolist() == [True] * 4 + [False] * 4
+    assert np.isnan(err.displacement_m[-1, 4:]).all() and np.isfinite(err.displacement_m[-1, :4]).all()
+    res = score_open_loop(_history(sc, [_cruise_plan(sc, i) for i in range(I)]))
+    assert res.score == pytest.approx(1.0) and res.extras["covered_horizons"] == 3
+    assert res.extras["frames_8s"] == 6 and res.metrics["fde_8s"] == pytest.approx(0.0, abs=1e-9)
+    shifted = score_open_loop(_history(sc, [_cruise_plan(sc, i, dy=1.0) for i in range(I)]))
+    assert shifted.extras["ade_m"] == pytest.approx(1.0) and shifted.score < 1.0
+
+
+def test_horizons_no_frame_covers_are_left_out_and_none_is_an_error() -> None:
+    sc = _short_scenario(0)  # frame 90 has 0.9 s of expert left; frame 0 covers 9.9 s -> all horizons covered
+    res = score_open_loop(_history(sc, [_cruise_plan(sc, i) for i in range(I)]))
+    assert res.extras["covered_horizons"] == 3 and res.extras["evaluated_frames"] == 10
+    t = np.arange(50) * 0.1  # 4.9 s recorded after iteration 0: covers 3 s only
+    sc4 = make_scenario(two_lane_map(), straight_ego(t, 5.0, 0.0, 10.0), num_history=0, num_future=20)
+    r4 = score_open_loop(_history(sc4, [_cruise_plan(sc4, i) for i in range(sc4.num_iterations)]))
+    assert r4.extras["covered_horizons"] == 1 and np.isnan(r4.extras["miss_rate_5s"])
+    assert np.isnan(r4.metrics["ade_8s"]) and r4.score == pytest.approx(1.0)
+    t2 = np.arange(25) * 0.1  # 2.4 s recorded: no 3 s horizon anywhere
+    sc2 = make_scenario(two_lane_map(), straight_ego(t2, 5.0, 0.0, 10.0), num_history=0, num_future=4)
+    r2 = score_open_loop(_history(sc2, [_cruise_plan(sc2, i) for i in range(sc2.num_iterations)]))
+    assert r2.failed and "covers no frame's 3 s horizon" in (r2.failure or "")

@@ -373,6 +373,8 @@ def score_open_loop(history: SimulationHistory) -> MetricResults:
         extras.update(ade_m=ol.ade_m, fde_m=ol.fde_m, ahe_rad=ol.ahe_rad, fhe_rad=ol.fhe_rad)
         extras.update({f"miss_rate_{h}s": v for h, v in ol.miss_rates.items()})
         extras["evaluated_frames"] = float(err.num_frames)
+        extras["covered_horizons"] = float(len(ol.horizons_s))
+        extras["frames_8s"] = float(dm.num_frames)
     except Exception as exc:
         if failure is None and not isinstance(exc, ValueError):
             raise

@@ -6,11 +6,18 @@
   the query time is clamped to the plan's end for both (its last state vs the expert at that time).
 * e_j = ||p_plan - p_exp||, h_j = |wrap(theta_plan - theta_exp)|; per horizon H: ADE_H = mean(e_1..e_H),
   FDE_H = e_H, MaxDE_H = max(e_1..e_H), AHE_H = mean(h_1..h_H), FHE_H = h_H.
-* Each value is averaged over the evaluated frames and the three horizons; sub-scores are continuous,
-  max(0, 1 - value / threshold) with 8 m, 8 m, 0.8 rad, 0.8 rad.
+* Each value is averaged over the evaluated frames per horizon, then over the horizons; sub-scores are
+  continuous, max(0, 1 - value / threshold) with 8 m, 8 m, 0.8 rad, 0.8 rad.
 * Miss rate per horizon = share of frames with MaxDE_H > 6 / 8 / 16 m; the miss-rate multiplier is 1 iff all
   three are <= 0.3.
 * OLS = MR * (ADE + FDE + 2 AHE + 2 FHE) / 6.
+* Expert coverage: the devkit compares against ``get_ego_future_trajectory`` and every nuPlan scenario records
+  8 s of expert future beyond its last iteration. A recorded ego that ends sooner (most CommonRoad egos record
+  4-9 s after iteration 0) has no expert pose at the later offsets: a (frame, horizon) pair whose horizon passes
+  the end of the recording is left out (``PlanExpertErrors.covered``) instead of comparing the plan with an
+  expert frozen at its last pose. A horizon no frame covers is left out of the averages and of the miss-rate
+  multiplier; a history where no frame covers even the 3 s horizon cannot be scored (:class:`OpenLoopInputError`).
+  With nuPlan's layout every pair is covered and nothing changes.
 """
 
 from __future__ import annotations
@@ -20,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gcpgp_opt.sim.history import SimulationHistory
-from gcpgp_opt.types import FloatArray, IntArray, wrap_angle
+from gcpgp_opt.types import BoolArray, FloatArray, IntArray, wrap_angle
 
 COMPARISON_FREQUENCY_HZ = 1.0
 """[Hz] rate of evaluated iterations and of the compared poses."""
@@ -48,20 +55,37 @@ class PlanExpertErrors:
 
     Attributes:
         iterations: (F,) int64 evaluated iterations.
-        displacement_m: (F, 8) [m] centre displacement e_j.
-        heading_error_rad: (F, 8) [rad] absolute heading error h_j.
+        displacement_m: (F, 8) [m] centre displacement e_j (nan where not covered).
+        heading_error_rad: (F, 8) [rad] absolute heading error h_j (nan where not covered).
+        covered: (F, 8) bool, True where the expert's recording reaches the compared time (a prefix of each row);
+            None = all covered.
     """
 
     iterations: IntArray
     displacement_m: FloatArray
     heading_error_rad: FloatArray
+    covered: BoolArray | None = None
 
     def __post_init__(self) -> None:
         f = self.iterations.shape[0]
         k = len(COMPARISON_TIMES_S)
-        for name in ("displacement_m", "heading_error_rad"):
+        if self.covered is None:
+            object.__setattr__(self, "covered", np.ones((f, k), dtype=bool))
+        for name in ("displacement_m", "heading_error_rad", "covered"):
             if getattr(self, name).shape != (f, k):
                 raise ValueError(f"PlanExpertErrors.{name} must be ({f}, {k})")
+        if np.any(np.diff(self.coverage.astype(np.int8), axis=1) > 0):
+            raise ValueError("PlanExpertErrors.covered must be a prefix of each row")
+
+    @property
+    def coverage(self) -> BoolArray:
+        """(F, 8) the covered mask (never None after construction)."""
+        assert self.covered is not None
+        return self.covered
+
+    def frames_covering(self, horizon_s: int) -> BoolArray:
+        """(F,) True for the frames whose expert recording covers ``horizon_s`` [s]."""
+        return self.coverage[:, horizon_s - 1]
 
     @property
     def num_frames(self) -> int:
@@ -89,6 +113,7 @@ def plan_expert_errors(history: SimulationHistory) -> PlanExpertErrors:
     frames = np.arange(0, len(history.trajectories), step, dtype=np.int64)
     disp = np.zeros((len(frames), len(offsets)))
     herr = np.zeros_like(disp)
+    covered = np.zeros(disp.shape, dtype=bool)
     for f, i in enumerate(frames):
         traj = history.trajectories[int(i)]
         t0 = float(et[sc.num_history + int(i)])
@@ -99,9 +124,10 @@ def plan_expert_errors(history: SimulationHistory) -> PlanExpertErrors:
         qx = np.interp(t0 + tq, et, ex)
         qy = np.interp(t0 + tq, et, ey)
         qh = np.interp(t0 + tq, et, eh)
-        disp[f] = np.hypot(px - qx, py - qy)
-        herr[f] = np.abs(wrap_angle(ph - qh))
-    return PlanExpertErrors(iterations=frames, displacement_m=disp, heading_error_rad=herr)
+        covered[f] = t0 + offsets <= et[-1] + 1e-6
+        disp[f] = np.where(covered[f], np.hypot(px - qx, py - qy), np.nan)
+        herr[f] = np.where(covered[f], np.abs(wrap_angle(ph - qh)), np.nan)
+    return PlanExpertErrors(iterations=frames, displacement_m=disp, heading_error_rad=herr, covered=covered)
 
 
 @dataclass(frozen=True)
@@ -113,7 +139,8 @@ class OpenLoopResult:
         ade, fde, ahe, fhe: sub-scores in [0, 1].
         miss_rate_score: the miss-rate multiplier (0 or 1).
         ade_m, fde_m, ahe_rad, fhe_rad: raw values averaged over frames and horizons.
-        miss_rates: per horizon [s], share of frames missed.
+        miss_rates: per horizon [s], share of frames missed (nan for a horizon no frame covers).
+        horizons_s: the horizons [s] some frame covers (module docstring).
     """
 
     score: float
@@ -127,6 +154,7 @@ class OpenLoopResult:
     ahe_rad: float
     fhe_rad: float
     miss_rates: dict[int, float]
+    horizons_s: tuple[int, ...] = HORIZONS_S
 
 
 def _sub_score(value: float, threshold: float) -> float:
@@ -137,18 +165,24 @@ def compute_open_loop(errors: PlanExpertErrors) -> OpenLoopResult:
     """OLS of plan-vs-expert errors (module docstring)."""
     if errors.num_frames == 0:
         raise OpenLoopInputError("open loop: no evaluated frame")
-    e, h = errors.displacement_m, errors.heading_error_rad
     ade, fde, ahe, fhe = [], [], [], []
-    miss: dict[int, float] = {}
+    miss: dict[int, float] = {hz: float("nan") for hz in HORIZONS_S}
     for hz in HORIZONS_S:
-        ade.append(e[:, :hz].mean(axis=1))
-        fde.append(e[:, hz - 1])
-        ahe.append(h[:, :hz].mean(axis=1))
-        fhe.append(h[:, hz - 1])
-        miss[hz] = float(np.mean(e[:, :hz].max(axis=1) > MISS_THRESHOLDS_M[hz]))
+        rows = errors.frames_covering(hz)
+        if not rows.any():
+            continue
+        e, h = errors.displacement_m[rows, :hz], errors.heading_error_rad[rows, :hz]
+        ade.append(e.mean(axis=1).mean())
+        fde.append(e[:, -1].mean())
+        ahe.append(h.mean(axis=1).mean())
+        fhe.append(h[:, -1].mean())
+        miss[hz] = float(np.mean(e.max(axis=1) > MISS_THRESHOLDS_M[hz]))
+    if not ade:
+        raise OpenLoopInputError(f"open loop: the expert recording covers no frame's {HORIZONS_S[0]} s horizon")
+    horizons = tuple(hz for hz in HORIZONS_S if np.isfinite(miss[hz]))
     ade_m, fde_m = float(np.mean(ade)), float(np.mean(fde))
     ahe_r, fhe_r = float(np.mean(ahe)), float(np.mean(fhe))
-    mr = 1.0 if all(v <= MAX_MISS_RATE for v in miss.values()) else 0.0
+    mr = 1.0 if all(miss[hz] <= MAX_MISS_RATE for hz in horizons) else 0.0
     s_ade, s_fde = _sub_score(ade_m, ADE_THRESHOLD_M), _sub_score(fde_m, FDE_THRESHOLD_M)
     s_ahe, s_fhe = _sub_score(ahe_r, AHE_THRESHOLD_RAD), _sub_score(fhe_r, FHE_THRESHOLD_RAD)
     ols = mr * (s_ade + s_fde + 2.0 * s_ahe + 2.0 * s_fhe) / 6.0
@@ -164,4 +198,5 @@ def compute_open_loop(errors: PlanExpertErrors) -> OpenLoopResult:
         ahe_rad=ahe_r,
         fhe_rad=fhe_r,
         miss_rates=miss,
+        horizons_s=horizons,
     )

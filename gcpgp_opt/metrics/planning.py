@@ -1,7 +1,8 @@
 """The paper's planning metrics: ADE / FDE / miss rate at the 8 s horizon, and temporal plan instability (TPI).
 
 * ``ade_8s`` / ``fde_8s`` [m]: mean over the open-loop evaluated frames (:mod:`gcpgp_opt.metrics.open_loop`,
-  every 10th iteration, centre poses at +1 .. +8 s) of the 8 s average / final displacement.
+  every 10th iteration, centre poses at +1 .. +8 s) whose expert recording covers 8 s, of the 8 s average /
+  final displacement (nan when no frame does: most recorded CommonRoad egos end sooner).
 * ``mr_8s``: share of those frames whose maximum displacement over the 8 s horizon exceeds
   :data:`MISS_THRESHOLD_M` = 2 m (the PGP / nuScenes miss threshold).
 * ``tpi_m`` [m] (:func:`temporal_plan_instability`): for every pair of consecutive plans (tau, tau + 1), the
@@ -28,7 +29,7 @@ HORIZON_S = 8
 
 @dataclass(frozen=True)
 class DisplacementMetrics:
-    """Attributes: ade_m / fde_m [m], miss_rate in [0, 1] at the 8 s horizon, num_frames evaluated."""
+    """Attributes: ade_m / fde_m [m], miss_rate in [0, 1] at the 8 s horizon, num_frames evaluated (covering 8 s)."""
 
     ade_m: float
     fde_m: float
@@ -37,16 +38,17 @@ class DisplacementMetrics:
 
 
 def displacement_metrics_8s(errors: PlanExpertErrors) -> DisplacementMetrics:
-    """ADE / FDE / miss rate at 8 s from open-loop plan-vs-expert errors (nan without frames)."""
-    e = errors.displacement_m[:, :HORIZON_S]
-    if errors.num_frames == 0:
+    """ADE / FDE / miss rate at 8 s from open-loop plan-vs-expert errors (nan without a frame covering 8 s)."""
+    rows = errors.frames_covering(HORIZON_S)
+    e = errors.displacement_m[rows, :HORIZON_S]
+    if e.shape[0] == 0:
         nan = float("nan")
         return DisplacementMetrics(nan, nan, nan, 0)
     return DisplacementMetrics(
         ade_m=float(e.mean(axis=1).mean()),
         fde_m=float(e[:, -1].mean()),
         miss_rate=float(np.mean(e.max(axis=1) > MISS_THRESHOLD_M)),
-        num_frames=errors.num_frames,
+        num_frames=int(e.shape[0]),
     )
 
 
