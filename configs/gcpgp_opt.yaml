@@ -169,13 +169,13 @@ initial_state:
   replan_position_deviation_m: 1.5    # [m] pose deviation above this -> start from the measurement
 
 tail:                           # learned long-horizon tail (PDM-Hybrid split: drive the cost-based plan, forecast with the model)
-  enabled: true                 # [bool] the modes' probability-weighted mean station (gated-in modes; none: a second
-                                # selection, progress / the modes' expected progress) is the speed reference ...
-  start_s: 3.0                  # [s] ... from this plan time on ...
+  enabled: true                 # [bool] the most probable gated-in mode's stations (none gated in: a second
+                                # selection, progress / the modes' expected progress) are the speed reference ...
+  start_s: 1.0                  # [s] ... from this plan time on ...
   ramp_s: 1.0                   # [s] ... reached over this (smoothstep on the stations); the returned plan is the
                                 # selected candidate smoothed again with it, the driven plan carries no tail
   progress_reference_min_fraction: 0.5  # [-] the second selection's progress floor x the best gated progress
-  previous_weight: 0.9          # [-] weight of the previous tail in a first-order filter of the mode-mean tail's speed
+  previous_weight: 0.9          # [-] weight of the previous tail in a first-order filter of the tail's speed
   station_weight: 5.0           # [1/m^2] station tracking of the speed QP from start_s on (0 = speed_qp.w_s)
 
 safety:                         # gates on the returned plan: failing one -> straight braking (counted)

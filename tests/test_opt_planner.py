@@ -791,22 +791,21 @@ class _TwoModePredictor(_Predictor):
         return xy, np.array([self.p_slow, 1.0 - self.p_slow]), times
 
 
-def test_mode_mean_tail_moves_smoothly_with_the_mode_probabilities() -> None:
-    # the tail follows the probability-weighted mean of the modes: its plan end moves monotonically (no jump
-    # between two modes) as probability shifts from the fast to the slow mode
+def test_tail_follows_the_most_probable_gated_in_mode() -> None:
+    # both sides of p_slow = 0.5: the tail is the more probable mode's, not a blend of the two
     sc = toy_scenario()
-    ends = []
-    for p_slow in (0.1, 0.5, 0.9):
+    ends = {}
+    for p_slow in (0.1, 0.4, 0.6, 0.9):
         p = _planner(sc, predictor=_TwoModePredictor(p_slow), **{"tail.enabled": True})
         traj = p.compute_planner_trajectory(_input(sc))
         _check_trajectory(traj, sc, p)
         assert p.step_report()["tail.used"] == 1.0
-        ends.append(float(traj.x[-1]))
-    assert ends[0] > ends[1] > ends[2]
-    assert ends[0] - ends[2] > 5.0  # 0.8 of the modes' 38 m end-point gap, less the driven part
+        ends[p_slow] = float(traj.x[-1])
+    assert abs(ends[0.1] - ends[0.4]) < 0.5 and abs(ends[0.6] - ends[0.9]) < 0.5
+    assert ends[0.4] - ends[0.6] > 5.0  # the modes' end points are 38 m apart; the driven part is shared
 
 
-def test_mode_mean_tail_filter_smooths_redrawn_modes_but_keeps_a_steady_tail() -> None:
+def test_tail_filter_smooths_redrawn_modes_but_keeps_a_steady_tail() -> None:
     p = make_gcpgp_opt(**{"tail.enabled": True, "tail.previous_weight": 0.8})
     t = np.arange(81) * 0.1
     frame = object()
@@ -815,7 +814,7 @@ def test_mode_mean_tail_filter_smooths_redrawn_modes_but_keeps_a_steady_tail() -
         steady = 0.5 * i + 5.0 * t
         out = p._tail_filter.filter(0.1 * i, frame, steady)  # type: ignore[arg-type]
         np.testing.assert_allclose(out, steady, atol=1e-9)
-    # 2. the mean of re-drawn modes alternating between 4 and 6 m/s: the filtered end moves far less
+    # 2. re-drawn modes alternating between 4 and 6 m/s: the filtered end moves far less
     p2 = make_gcpgp_opt(**{"tail.enabled": True, "tail.previous_weight": 0.8})
     ends_raw, ends = [], []
     for i in range(20):

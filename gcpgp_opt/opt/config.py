@@ -63,8 +63,8 @@ class PredictorConfig:
         rule_based_probability: [-] probability assigned to candidates that are not predictor modes.
         max_modes: the most probable modes kept as candidates (fewer candidates = cheaper rollout / scoring).
         common_random_numbers: the predictor samples with the same generator seed every step (its
-            ``resample_per_step`` off): consecutive steps' modes share their random draws, so the mode-mean
-            tail and the candidates change only where the scene does.
+            ``resample_per_step`` off): consecutive steps' modes share their random draws, so the tail and
+            the candidates change only where the scene does.
     """
 
     enabled: bool = True
@@ -350,11 +350,11 @@ class TailConfig:
 
     The plan is replanned every 0.1 s, so only its first second or two are ever driven; its later part is the
     planner's forecast of its own motion (what open-loop metrics and downstream consumers read). With the tail
-    on, the probability-weighted mean station of the predictor modes that keep every hard gate (the
-    minimum-expected-error forecast, filtered over the steps with ``previous_weight``) supplies the speed-QP
-    station reference from ``start_s`` on, reached over ``ramp_s`` with a smoothstep. A step where no mode keeps
-    the gates takes a second selection over the same scored candidates instead — the progress term normalised by
-    the expected progress of the modes (floored at ``progress_reference_min_fraction`` x the best). The tail is
+    on, the stations of the most probable predictor mode that keeps every hard gate (filtered over the steps with
+    ``previous_weight``) supply the speed-QP station reference from ``start_s`` on, reached over ``ramp_s`` with
+    a smoothstep. A step where no mode keeps the gates takes a second selection over the same scored candidates
+    instead — the progress term normalised by the expected progress of the modes
+    (floored at ``progress_reference_min_fraction`` x the best). The tail is
     decoupled from the driven plan: the driven plan (the planner's own previous plan, consistency and initial
     state) carries none, and the returned plan is the same candidate smoothed again with the tail. One speed QP
     keeps every constraint (leads, red lights, curvature, limits) over the whole horizon and ruckig makes the
@@ -362,11 +362,11 @@ class TailConfig:
     """
 
     enabled: bool = True
-    start_s: Positive = 3.0  # [s] the tail's reference starts here ...
+    start_s: Positive = 1.0  # [s] the tail's reference starts here ...
     ramp_s: Positive = 1.0  # [s] ... and takes over fully after this (smoothstep on the stations)
     progress_reference_min_fraction: OpenFraction = 0.5  # [-] the second selection's progress floor x the best
-    # [-] weight of the previous step's tail in a first-order filter of the mode-mean tail's speed (re-drawn modes
-    # are noisy step to step); 0 = none
+    # [-] weight of the previous step's tail in a first-order filter of the tail's speed (re-drawn modes are noisy
+    # step to step); 0 = none
     previous_weight: Annotated[float, Field(ge=0, lt=1)] = 0.9
     station_weight: NonNegative = 5.0  # [1/m^2] station-tracking weight of the speed QP from start_s on (smoothstep
     # over ramp_s; a second persistent QP): the plan ends where the tail ends even when the driven part changes;

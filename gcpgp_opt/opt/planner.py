@@ -23,8 +23,8 @@ Recipe, every 0.1 s step (numbers are ``configs/gcpgp_opt.yaml`` defaults):
    driving direction) × weighted terms (progress, TTC, comfort, speed limit, route deviation, mode
    probability, consistency with the previous plan) (:mod:`gcpgp_opt.opt.cost`); arg-max with hysteresis
    towards the previous plan, PDM's emergency brake (:mod:`gcpgp_opt.opt.selector`).
-   **Tail** (``tail``) — the plan's long-horizon forecast from ``tail.start_s``: the probability-weighted mean
-   station of the gated-in modes, filtered over the steps (or a second selection over the same scores).
+   **Tail** (``tail``) — the plan's long-horizon forecast from ``tail.start_s``: the stations of the most
+   probable gated-in mode, filtered over the steps (or a second selection over the same scores).
 5. **Initial state** — (v, a) from the previous plan at the current time unless it deviates from the
    measurement by more than the thresholds (Autoware's rule), else the measured speed.
 6. **Path QP** — l(s) along the reference path (refitted by a smoothing spline where it curves more than the

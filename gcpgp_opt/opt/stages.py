@@ -175,9 +175,9 @@ def _emergency_index(cands: CandidateSet) -> int:
 
 
 class TailFilter:
-    """First-order filter of the mode-mean tail stations over the replanning steps (``tail.previous_weight``).
+    """First-order filter of the tail stations over the replanning steps (``tail.previous_weight``).
 
-    The new tail is (1 - w) x this step's mean + w x the previous (filtered) tail at the same absolute times,
+    The new tail is (1 - w) x this step's stations + w x the previous (filtered) tail at the same absolute times,
     continued at its last speed beyond its end (only the increments are filtered: the tail keeps this step's
     start). The modes are sampled anew every step; the filter keeps their noise out of the plan end without
     anchoring to the driven plan. It restarts when the reference path is rebuilt or :meth:`reset` is called.
@@ -192,7 +192,7 @@ class TailFilter:
         self.state = None
 
     def filter(self, now: float, frame: RouteFrame, tail_s: FloatArray) -> FloatArray:
-        """The filtered tail (T,) [m] of this step's mean stations ``tail_s`` (T,) [m]; becomes the state."""
+        """The filtered tail (T,) [m] of this step's stations ``tail_s`` (T,) [m]; becomes the state."""
         w = self.weight
         shifted = self._shifted(now, frame, tail_s.shape[0]) if w > 0 else None
         out = tail_s
@@ -270,20 +270,17 @@ class SelectionStage:
     def _tail(
         self, f: Features, cands: CandidateSet, scores: CandidateScores, idx: int
     ) -> tuple[FloatArray | None, int]:
-        """(tail stations (T,) [m] or None, the candidate standing for it or -1): the probability-weighted mean
-        station of the gated-in modes (filtered), else the candidate of a second selection whose progress is
+        """(tail stations (T,) [m] or None, the candidate standing for it or -1): the stations of the most
+        probable gated-in mode (monotone, filtered), else the candidate of a second selection whose progress is
         normalised by the modes' expected progress."""
         cfg = self.cfg
         ref = f.frame.ref
         is_mode = cands.kind == int(CandidateKind.PREDICTOR)
         modes_in = np.flatnonzero(is_mode & (scores.gate > 0))
         if modes_in.size:
-            # each mode's stations monotone
-            w_m = np.maximum(cands.probability[modes_in], 1e-9)
-            xy_m = np.stack([cands.x[modes_in], cands.y[modes_in]], axis=-1).reshape(-1, 2)
-            st_m = np.maximum.accumulate(ref.project(xy_m)[0].reshape(modes_in.size, -1), axis=1)
-            mean = np.maximum.accumulate(np.average(st_m, axis=0, weights=w_m))
-            return self.tail_filter.filter(f.now, f.frame, mean), int(modes_in[np.argmax(w_m)])
+            top = int(modes_in[np.argmax(cands.probability[modes_in])])
+            st = np.maximum.accumulate(ref.project(np.stack([cands.x[top], cands.y[top]], axis=-1))[0])
+            return self.tail_filter.filter(f.now, f.frame, st), top
         tail_scores = with_progress_reference(
             scores, cands.probability, is_mode, cfg.cost, cfg.tail.progress_reference_min_fraction
         )
