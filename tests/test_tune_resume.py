@@ -93,6 +93,11 @@ def test_dask_local_cluster_shares_one_study(tmp_path: Path) -> None:
     assert result.trial in trials and load_opt_config(result.overlay) is not None
     assert {"history.png", "pareto.png", "report.md"} <= {p.name for p in result.files}
     assert result.validation["num_scenarios"] == 1 and result.validation["sentence"]
+    import json
+
+    par = json.loads((tmp_path / "tune" / "tune.json").read_text())["result"]["parallel"]
+    assert par["trials"] == 2 and par["trial_s_sum"] > 0 and par["ratio"] > 0  # both trials ended in this run
+    assert "x one worker" in (tmp_path / "tune" / "report.md").read_text()
     import optuna
 
     from gcpgp_opt.tuning.study import open_storage

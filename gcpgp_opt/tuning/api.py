@@ -18,6 +18,7 @@ import dataclasses
 import sys
 import time
 from collections.abc import Iterator, Sequence
+from datetime import datetime
 from typing import Any
 
 from gcpgp_opt.benchmark.cluster import dask_client, one_thread_env
@@ -230,7 +231,8 @@ def tune(cfg: TuneConfig) -> TuneResult:
         sampler_seed=cfg.sampler_seed,
         num_trials=cfg.trials,
     )
+    since = datetime.now()  # Optuna stamps trials with naive local times
     run_study(cfg, job, study)
     picked = output.pick_trial(study, cfg.objectives, cfg.pick)
     verdict = validate.validate(cfg, val, dict(picked.params))
-    return validate.write_outputs(cfg, study, picked, verdict, data, len(tuning), len(val))
+    return validate.write_outputs(cfg, study, picked, verdict, (data, len(tuning), len(val)), since)

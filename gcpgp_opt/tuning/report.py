@@ -65,6 +65,16 @@ def _trial_table(trials: Sequence[Any], objectives: Sequence[str], picked: int) 
     return rows
 
 
+def _parallel_line(par: dict[str, Any]) -> str:
+    where = f"Dask {par['dask_scheduler']}" if par["dask_scheduler"] else f"{par['workers']} worker(s)"
+    if par["ratio"] is None:
+        return f"- parallel ({where}): no trial ended in this invocation"
+    return (
+        f"- parallel ({where}): this invocation's {par['trials']} trials ran {par['trial_s_sum']:.0f} s in all over "
+        f"{par['wall_s']:.0f} s of wall time: {par['ratio']:.2f}x one worker"
+    )
+
+
 def report_text(summary: dict[str, Any], study: Any, picked: Any, files: Sequence[Path], notes: Sequence[str]) -> str:
     """The Markdown report: study, data, trials, pruning saving, the picked config, validation, pictures."""
     objectives = summary["objectives"]
@@ -81,6 +91,7 @@ def report_text(summary: dict[str, Any], study: Any, picked: Any, files: Sequenc
         f"{counts['running']} running/stale",
         f"- pruning: {summary['pruning']['runs_done']} of {summary['pruning']['runs_full']} scenario runs done "
         f"({summary['pruning']['saved_share'] * 100:.1f} % saved)",
+        _parallel_line(summary["parallel"]),
         f"- picked (`--pick {summary['pick']}`): trial {picked.number}, written to `{summary['overlay']}`",
         "",
         "## Pareto front" if len(objectives) > 1 else "## Best trial",

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Sequence
+from datetime import datetime
 from typing import Any
 
 from gcpgp_opt.benchmark.cluster import local_workers
@@ -119,13 +120,43 @@ def _counts(study: Any, num_tuning: int) -> tuple[dict[str, int], dict[str, Any]
     return counts, pruning
 
 
+def parallel_share(study: Any, since: datetime) -> dict[str, Any]:
+    """The trials that ended in this invocation (started at or after ``since``): their summed run time [s] (what
+    one worker would have needed, measured in this run), the wall span from the first start to the last end [s]
+    and the ratio of the two (the speed-up of the workers over one; ``None`` without a finished trial)."""
+    from optuna.trial import TrialState
+
+    ended = [
+        t
+        for t in study.get_trials(deepcopy=False)
+        if t.state in (TrialState.COMPLETE, TrialState.PRUNED)
+        and t.datetime_start is not None
+        and t.datetime_complete is not None
+        and t.datetime_start >= since
+    ]
+    if not ended:
+        return {"trials": 0, "trial_s_sum": 0.0, "wall_s": 0.0, "ratio": None}
+    busy = sum((t.datetime_complete - t.datetime_start).total_seconds() for t in ended)
+    span = (max(t.datetime_complete for t in ended) - min(t.datetime_start for t in ended)).total_seconds()
+    return {"trials": len(ended), "trial_s_sum": busy, "wall_s": span, "ratio": busy / span if span > 0 else None}
+
+
 def write_outputs(
-    cfg: TuneConfig, study: Any, picked: Any, verdict: dict[str, Any], data: str, num_tuning: int, num_val: int
+    cfg: TuneConfig,
+    study: Any,
+    picked: Any,
+    verdict: dict[str, Any],
+    data: tuple[str, int, int],
+    since: datetime,
 ) -> TuneResult:
-    """Overlay, pictures, report.md and the summary in tune.json; returns the :class:`TuneResult`."""
+    """Overlay, pictures, report.md and the summary in tune.json; returns the :class:`TuneResult`.
+
+    ``data``: (description, tuning scenarios, validation scenarios); ``since``: when this invocation's trials began.
+    """
+    what, num_tuning, num_val = data
     values = ", ".join(f"{st.OBJECTIVES[o].label} {v:.4f}" for o, v in zip(cfg.objectives, picked.values, strict=True))
     header = [
-        f"tuned by `gcpgp-opt tune`: study {cfg.study_name}, trial {picked.number} ({values}) on {data}",
+        f"tuned by `gcpgp-opt tune`: study {cfg.study_name}, trial {picked.number} ({values}) on {what}",
         f"use: gcpgp-opt benchmark --planners gcpgp-opt --planner-config gcpgp-opt={cfg.out / output.OVERLAY_FILE}",
         verdict["sentence"],
     ]
@@ -142,9 +173,10 @@ def write_outputs(
         "pick": cfg.pick,
         "num_tuning": num_tuning,
         "num_validation": num_val,
-        "data": data,
+        "data": what,
         "trials": counts,
         "pruning": pruning,
+        "parallel": {"workers": cfg.workers, "dask_scheduler": cfg.dask_scheduler, **parallel_share(study, since)},
         "overlay": overlay.name,
         "picked": {"trial": picked.number, "values": list(picked.values), "params": picked.params},
         "validation": verdict,
