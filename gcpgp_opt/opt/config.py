@@ -362,7 +362,7 @@ class TailConfig:
     """
 
     enabled: bool = True
-    start_s: Positive = 1.0  # [s] the tail's reference starts here ...
+    start_s: Positive = 3.0  # [s] the tail's reference starts here ...
     ramp_s: Positive = 1.0  # [s] ... and takes over fully after this (smoothstep on the stations)
     progress_reference_min_fraction: OpenFraction = 0.5  # [-] the second selection's progress floor x the best
     # [-] weight of the previous step's tail in a first-order filter of the tail's speed (re-drawn modes are noisy
