@@ -156,7 +156,7 @@ def test_pairs_past_the_end_of_the_recording_are_not_compared() -> None:
     'standing still' there; deviating inside the covered part still is."""
     sc = _short_scenario(30)  # recorded until 13.0 s: frame 90 (9 s) covers 4 s; 8 s: frames 0 .. 50
     err = plan_expert_errors(_history(sc, [_cruise_plan(sc, i) for i in range(I)]))
-    assert err.coverage[-1].tolist() == [True] * 4 + [False] * 4
+    assert err.covered[-1].tolist() == [True] * 4 + [False] * 4
     assert np.isnan(err.displacement_m[-1, 4:]).all() and np.isfinite(err.displacement_m[-1, :4]).all()
     res = score_open_loop(_history(sc, [_cruise_plan(sc, i) for i in range(I)]))
     assert res.score == pytest.approx(1.0) and res.extras["covered_horizons"] == 3

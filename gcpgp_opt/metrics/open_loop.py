@@ -57,35 +57,26 @@ class PlanExpertErrors:
         iterations: (F,) int64 evaluated iterations.
         displacement_m: (F, 8) [m] centre displacement e_j (nan where not covered).
         heading_error_rad: (F, 8) [rad] absolute heading error h_j (nan where not covered).
-        covered: (F, 8) bool, True where the expert's recording reaches the compared time (a prefix of each row);
-            None = all covered.
+        covered: (F, 8) bool, True where the expert's recording reaches the compared time (a prefix of each row).
     """
 
     iterations: IntArray
     displacement_m: FloatArray
     heading_error_rad: FloatArray
-    covered: BoolArray | None = None
+    covered: BoolArray
 
     def __post_init__(self) -> None:
         f = self.iterations.shape[0]
         k = len(COMPARISON_TIMES_S)
-        if self.covered is None:
-            object.__setattr__(self, "covered", np.ones((f, k), dtype=bool))
         for name in ("displacement_m", "heading_error_rad", "covered"):
             if getattr(self, name).shape != (f, k):
                 raise ValueError(f"PlanExpertErrors.{name} must be ({f}, {k})")
-        if np.any(np.diff(self.coverage.astype(np.int8), axis=1) > 0):
+        if np.any(np.diff(self.covered.astype(np.int8), axis=1) > 0):
             raise ValueError("PlanExpertErrors.covered must be a prefix of each row")
-
-    @property
-    def coverage(self) -> BoolArray:
-        """(F, 8) the covered mask (never None after construction)."""
-        assert self.covered is not None
-        return self.covered
 
     def frames_covering(self, horizon_s: int) -> BoolArray:
         """(F,) True for the frames whose expert recording covers ``horizon_s`` [s]."""
-        return self.coverage[:, horizon_s - 1]
+        return self.covered[:, horizon_s - 1]
 
     @property
     def num_frames(self) -> int:
@@ -154,7 +145,7 @@ class OpenLoopResult:
     ahe_rad: float
     fhe_rad: float
     miss_rates: dict[int, float]
-    horizons_s: tuple[int, ...] = HORIZONS_S
+    horizons_s: tuple[int, ...]
 
 
 def _sub_score(value: float, threshold: float) -> float:
@@ -167,10 +158,12 @@ def compute_open_loop(errors: PlanExpertErrors) -> OpenLoopResult:
         raise OpenLoopInputError("open loop: no evaluated frame")
     ade, fde, ahe, fhe = [], [], [], []
     miss: dict[int, float] = {hz: float("nan") for hz in HORIZONS_S}
+    horizons: list[int] = []
     for hz in HORIZONS_S:
         rows = errors.frames_covering(hz)
         if not rows.any():
             continue
+        horizons.append(hz)
         e, h = errors.displacement_m[rows, :hz], errors.heading_error_rad[rows, :hz]
         ade.append(e.mean(axis=1).mean())
         fde.append(e[:, -1].mean())
@@ -179,7 +172,6 @@ def compute_open_loop(errors: PlanExpertErrors) -> OpenLoopResult:
         miss[hz] = float(np.mean(e.max(axis=1) > MISS_THRESHOLDS_M[hz]))
     if not ade:
         raise OpenLoopInputError(f"open loop: the expert recording covers no frame's {HORIZONS_S[0]} s horizon")
-    horizons = tuple(hz for hz in HORIZONS_S if np.isfinite(miss[hz]))
     ade_m, fde_m = float(np.mean(ade)), float(np.mean(fde))
     ahe_r, fhe_r = float(np.mean(ahe)), float(np.mean(fhe))
     mr = 1.0 if all(miss[hz] <= MAX_MISS_RATE for hz in horizons) else 0.0
@@ -198,5 +190,5 @@ def compute_open_loop(errors: PlanExpertErrors) -> OpenLoopResult:
         ahe_rad=ahe_r,
         fhe_rad=fhe_r,
         miss_rates=miss,
-        horizons_s=horizons,
+        horizons_s=tuple(horizons),
     )

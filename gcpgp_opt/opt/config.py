@@ -353,12 +353,11 @@ class TailConfig:
     on, the stations of the most probable predictor mode that keeps every hard gate (filtered over the steps with
     ``previous_weight``) supply the speed-QP station reference from ``start_s`` on, reached over ``ramp_s`` with
     a smoothstep. A step where no mode keeps the gates takes a second selection over the same scored candidates
-    instead — the progress term normalised by the expected progress of the modes
-    (floored at ``progress_reference_min_fraction`` x the best). The tail is
-    decoupled from the driven plan: the driven plan (the planner's own previous plan, consistency and initial
-    state) carries none, and the returned plan is the same candidate smoothed again with the tail. One speed QP
-    keeps every constraint (leads, red lights, curvature, limits) over the whole horizon and ruckig makes the
-    result jerk-limited.
+    instead — the progress term normalised by the expected progress of the modes (floored at
+    ``progress_reference_min_fraction`` x the best). The tail is decoupled from the driven plan: the driven plan
+    (the planner's own previous plan, consistency and initial state) carries none, and the returned plan is the
+    same candidate smoothed again with the tail. One speed QP keeps every constraint (leads, red lights,
+    curvature, limits) over the whole horizon and ruckig makes the result jerk-limited.
     """
 
     enabled: bool = True
