@@ -893,6 +893,32 @@ def _fault(monkeypatch: pytest.MonkeyPatch, name: str, *args: object) -> None:
     monkeypatch.setattr(runner, "run_task", functools.partial(getattr(_faults, name), os.getpid(), *args))
 
 
+class _LateExitProcess:
+    """A pool worker whose exit code is stored ``late`` reads after its join returned (the pool's own thread reaped
+    it meanwhile), then is ``code``."""
+
+    def __init__(self, code: int, late: int) -> None:
+        self.code, self.late = code, late
+
+    def join(self, timeout: float | None = None) -> None:
+        pass
+
+    @property
+    def exitcode(self) -> int | None:
+        self.late -= 1
+        return None if self.late >= 0 else self.code
+
+
+def test_lost_exitcode_waits_for_an_exit_code_stored_after_the_join() -> None:
+    """The killed worker's SIGKILL is reported, not the SIGTERM with which the pool stopped the other one, even when
+    the killed one's exit code is known only a moment after its join (the CI failure of stop 31: exit 143, not 3)."""
+    from gcpgp_opt.benchmark import runner
+
+    stopped, killed = _LateExitProcess(-signal.SIGTERM, 0), _LateExitProcess(-signal.SIGKILL, 2)
+    assert runner._lost_exitcode([stopped, killed]) == -signal.SIGKILL
+    assert runner._lost_exitcode([_LateExitProcess(-signal.SIGTERM, 0)]) == -signal.SIGTERM
+
+
 def test_pool_reruns_the_scenarios_of_a_killed_worker(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
 ) -> None:

@@ -538,10 +538,13 @@ def _lost_exitcode(procs: Sequence[Any]) -> int | None:
     """The exit code of the worker process whose end broke a pool: the first that is not the SIGTERM with which the
     pool stops the survivors (SIGTERM when all ended by it; None when none has ended within
     :data:`POOL_EXIT_WAIT_S`). Waits for them to end: a dead worker's exit code is known a moment after the pool
-    has seen its end."""
+    has seen its end. The pool's own thread reaps the same processes meanwhile; a join that loses that race
+    returns before the exit code is stored, so the codes are read again until all are known."""
     deadline = time.monotonic() + POOL_EXIT_WAIT_S
     for proc in procs:
         proc.join(timeout=max(0.0, deadline - time.monotonic()))
+    while any(p.exitcode is None for p in procs) and time.monotonic() < deadline:
+        time.sleep(0.01)
     codes = [p.exitcode for p in procs if p.exitcode is not None]
     return next((c for c in codes if c != -signal.SIGTERM), codes[0] if codes else None)
 
