@@ -116,8 +116,8 @@ path_qp:
   reference_curvature_fraction: 0.9  # [-] a route reference curving more than this x tan(max_steer)/L is refitted
                                 # by a smoothing spline (0 = never; kinked lanelet joins of recorded maps)
   reference_max_deviation_m: 0.5  # [m] ... that moves no centreline vertex farther than this
-  reference_max_curvature_rate_1pm2: 0.01  # [1/m^2] ... or whose |dkappa/ds| exceeds this (a kinked join: a curvature
-                                # spike a metre long that the path QP's knots miss; 0 = never) ...
+  reference_max_curvature_rate_1pm2: 0.001  # [1/m^2] ... or whose |dkappa/ds| exceeds this (a kinked join, a recorded
+                                # lane's centimetre wiggles: curvature swings the path QP's knots miss; 0 = never) ...
   reference_rate_max_deviation_m: 0.05  # [m] ... a refit for the rate alone moves no vertex farther than this
   w_l: 1.0                      # [1/m^2]
   w_dl: 20.0                    # [-]

@@ -1146,3 +1146,30 @@ def test_a_lateral_drift_at_speed_is_corrected_under_the_lateral_acceleration_bo
     e = reachable_offset(d, 0.01, 0.005)
     assert np.all(np.diff(e) >= 0.0) and np.all(e <= 0.01 * d**3 / 6.0 + 1e-12)  # below the jerk-only reach
     np.testing.assert_allclose(np.diff(e, 2)[-10:] / 0.5**2, 0.005, rtol=1e-6)  # then the curvature bound held
+
+
+def test_shipped_reference_fit_removes_centimetre_wiggles_of_a_recorded_lane() -> None:
+    """A straight lane whose centreline wiggles by 8 mm every 8 m (NGSIM US-101: curvature +-0.005 1/m a few metres
+    apart, 1.6 m/s^2 at 18 m/s, between the path QP's knots): under the old rate bound (0.01 1/m^2) the
+    interpolating spline is kept and a plan along it at 30 m/s breaks the lateral-acceleration limit; the shipped
+    bound refits it within the rate-only deviation cap, to under a third of its curvature."""
+    from gcpgp_opt.opt.config import GCPGPOptConfig
+    from solvers.reference_path import ReferencePath
+
+    cfg = GCPGPOptConfig()
+    pq = cfg.path_qp
+    x = np.arange(0.0, 400.0, 0.5)
+    pts = np.column_stack([x, 0.008 * np.sin(2 * np.pi * x / 8.0)])
+
+    def fit(rate: float) -> ReferencePath:
+        return ReferencePath.from_polyline(
+            pts, cfg.reference_ds_m, 0.2, pq.reference_max_deviation_m, rate, pq.reference_rate_max_deviation_m
+        )
+
+    raw_rate = float(np.abs(fit(1.0).dcurvature).max())
+    assert pq.reference_max_curvature_rate_1pm2 < raw_rate < 0.01
+    assert 30.0**2 * float(np.abs(fit(0.01).curvature).max()) > cfg.limits.lat_accel_max_mps2
+    shipped = fit(pq.reference_max_curvature_rate_1pm2)
+    assert 0 < shipped.fit_deviation_m <= pq.reference_rate_max_deviation_m
+    raw_kappa = float(np.abs(fit(1.0).curvature).max())
+    assert float(np.abs(shipped.curvature).max()) < 0.35 * raw_kappa

@@ -274,8 +274,9 @@ class PathQPConfig:
     reference_curvature_fraction: Fraction = 0.9  # [-] route reference curving more than this x tan(max_steer)/L
     # anywhere is refitted by a smoothing spline (0 = never; recorded maps have kinked lanelet joins)
     reference_max_deviation_m: Positive = 0.5  # [m] ... that moves no centreline vertex farther than this
-    reference_max_curvature_rate_1pm2: NonNegative = 0.01  # [1/m^2] ... or whose |dkappa/ds| exceeds this (a kinked
-    # join: a curvature spike a metre long the path QP's knots cannot see; 0 = no rate bound) ...
+    reference_max_curvature_rate_1pm2: NonNegative = 0.001  # [1/m^2] ... or whose |dkappa/ds| exceeds this (a kinked
+    # join, or a recorded lane's centimetre wiggles: curvature swings a few metres long that the path QP's knots
+    # cannot see, 0.005 1/m is 1.6 m/s^2 at 18 m/s; 0 = no rate bound) ...
     reference_rate_max_deviation_m: Positive = 0.05  # [m] ... a rate-only refit then moves no vertex farther than this
     w_l: NonNegative = 1.0
     w_dl: NonNegative = 20.0
