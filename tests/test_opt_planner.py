@@ -1166,10 +1166,10 @@ def test_shipped_reference_fit_removes_centimetre_wiggles_of_a_recorded_lane() -
             pts, cfg.reference_ds_m, 0.2, pq.reference_max_deviation_m, rate, pq.reference_rate_max_deviation_m
         )
 
-    raw_rate = float(np.abs(fit(1.0).dcurvature).max())
+    raw = fit(1.0)  # a rate bound the wiggle never reaches: the interpolating spline
+    raw_rate = float(np.abs(raw.dcurvature).max())
     assert pq.reference_max_curvature_rate_1pm2 < raw_rate < 0.01
     assert 30.0**2 * float(np.abs(fit(0.01).curvature).max()) > cfg.limits.lat_accel_max_mps2
     shipped = fit(pq.reference_max_curvature_rate_1pm2)
     assert 0 < shipped.fit_deviation_m <= pq.reference_rate_max_deviation_m
-    raw_kappa = float(np.abs(fit(1.0).curvature).max())
-    assert float(np.abs(shipped.curvature).max()) < 0.35 * raw_kappa
+    assert float(np.abs(shipped.curvature).max()) < 0.35 * float(np.abs(raw.curvature).max())
