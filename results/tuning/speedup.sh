@@ -1,5 +1,7 @@
 #!/usr/bin/env bash
 # 2 workers vs 1 worker on the same small study, one after the other in one run (results/tuning/README.md).
+# PARALLEL=dask (default) runs the trials on a Dask LocalCluster (--dask-scheduler local:N);
+# PARALLEL=processes uses --workers N local processes instead.
 set -euo pipefail
 OUT=${1:-/tmp/tune-speedup}
 rm -rf "$OUT"; mkdir -p "$OUT"
@@ -7,7 +9,8 @@ COMMON=(--scenario-dir ../shared/data/commonroad --split dev --num-scenarios 4 -
         --validation 0 --pruner none --no-plots --no-progress)
 for w in 1 2; do
   s=$(date +%s.%N)
-  python -m gcpgp_opt.cli tune "${COMMON[@]}" --workers "$w" --out "$OUT/w$w" > "$OUT/w$w.log" 2>&1
+  if [ "${PARALLEL:-dask}" = dask ]; then PAR=(--dask-scheduler "local:$w"); else PAR=(--workers "$w"); fi
+  python -m gcpgp_opt.cli tune "${COMMON[@]}" "${PAR[@]}" --out "$OUT/w$w" > "$OUT/w$w.log" 2>&1
   e=$(date +%s.%N)
   echo "workers $w wall_s $(echo "$e - $s" | bc)" | tee -a "$OUT/wall.txt"
 done
