@@ -6,6 +6,7 @@ from __future__ import annotations
 import importlib.util
 from typing import Any
 
+import numpy as np
 import pytest
 
 from gcpgp_opt.planners.peers import PEERS_EXTRA, PeerMissing
@@ -66,3 +67,100 @@ def test_cr_reactive_no_solution_falls_back_and_counts() -> None:
     assert [r["fallback.stop"] for r in reps] == [1.0, 0.0, 0.0]  # no plan yet: a stop; then the shifted plan
     assert [r["fallback.shifted_plan"] for r in reps] == [0.0, 1.0, 1.0]
     assert float(hist.ego.velocity[-1]) < float(hist.ego.velocity[0])  # braking
+
+
+def _seam_graph(gap_m: float, merge: bool = False) -> Any:
+    """A -> (B, C) fork (or A, D -> B merge) whose successor starts are ``gap_m`` [m] past A's end."""
+    from gcpgp_opt.maps.builders import lane_from_centerline, link_lanes, straight
+    from gcpgp_opt.maps.lane_graph import LaneGraph
+
+    w = 3.5
+    spec: dict[str, tuple[Any, dict[str, Any]]] = {
+        "A": (straight((0, 0), (50, 0)), {"successors": ("B",) if merge else ("B", "C")}),
+        "B": (straight((50 + gap_m, 0), (90, 0)), {}),
+    }
+    if merge:
+        d = [(30.0, -4.0), (40.0, -1.0), (44.0, -0.2), (46.0, 0.0), (48.0, 0.0), (50.0, 0.0)]
+        spec["D"] = (np.array(d), {"successors": ("B",)})  # joins B from the right, heading east at its end
+    else:
+        c = [(50.0 + gap_m, 0.0), (52.0, 0.0), (54.0, 0.0), (56.0, 0.2), (60.0, 1.0), (70.0, 4.0)]
+        spec["C"] = (np.array(c), {})  # leaves A heading east, then bears left
+    lanes = {k: lane_from_centerline(k, np.asarray(c, float), w, **kw) for k, (c, kw) in spec.items()}
+    return LaneGraph(lanes=link_lanes(lanes), map_id="seam")
+
+
+@pytest.mark.parametrize("merge", [False, True])
+@pytest.mark.parametrize("gap_m", [0.01, 0.09, 0.11])
+def test_lanelet_seams_within_the_snap_distance_are_closed(gap_m: float, merge: bool) -> None:
+    from gcpgp_opt.planners.cr_scene import SEAM_SNAP_M, _lane_vertices, close_seams
+
+    graph = _seam_graph(gap_m, merge)
+    verts = _lane_vertices(graph)
+    before = {k: v.copy() for k, v in verts.items()}
+    changed = close_seams(graph, verts)
+    closes = gap_m <= SEAM_SNAP_M
+    ends = ("A", "D") if merge else ("A",)
+    starts = ("B",) if merge else ("B", "C")
+    assert changed == (len(ends) * len(starts) if closes else 0)
+    for e in ends:
+        for s in starts:
+            assert np.array_equal(verts[e][:, -1], verts[s][:, 0]) == closes
+    moved = [k for k in verts if not np.array_equal(verts[k], before[k])]
+    assert sorted(moved) == (sorted(ends if merge else starts) if closes else [])  # the other side is kept
+    for k in moved:  # only the seam vertices move, by at most the gap
+        assert np.array_equal(verts[k][:, 1:-1], before[k][:, 1:-1])
+        assert float(np.max(np.abs(verts[k] - before[k]))) <= gap_m + 1e-9
+
+
+def test_lanelet_union_of_a_fork_with_a_centimetre_seam_gap_covers_the_seam() -> None:
+    """The union of the lanelets is what the peer's road boundary is built from: a hole is a boundary on the road."""
+    from shapely.geometry import LineString
+    from shapely.ops import unary_union
+
+    from gcpgp_opt.planners.cr_scene import lanelet_network
+
+    graph = _seam_graph(0.01)
+    seam = LineString([(50.005, -1.7), (50.005, 1.7)])  # across the lane, inside the 1 cm gap
+    union = unary_union([lt.polygon.shapely_object for lt in lanelet_network(graph).network.lanelets])
+    assert union.geom_type == "Polygon" and len(union.interiors) == 0 and union.covers(seam)
+    raw = unary_union([graph.lanes[k].polygon for k in graph.lanes])  # the lane graph itself has the gap
+    assert not raw.covers(seam)
+
+
+def test_slice_memo_computes_each_time_slice_once_until_an_object_is_added() -> None:
+    from gcpgp_opt.planners.cr_reactive import SliceMemo
+
+    class Checker:
+        def __init__(self) -> None:
+            self.calls: list[int] = []
+            self.objects: list[str] = []
+
+        def time_slice(self, t: int) -> tuple[int, int]:
+            self.calls.append(t)
+            return (t, len(self.objects))
+
+        def add_collision_object(self, obj: str) -> None:
+            self.objects.append(obj)
+
+        def number_of_obstacles(self) -> int:
+            return len(self.objects)
+
+    cc = Checker()
+    memo = SliceMemo(cc)
+    assert [memo.time_slice(t) for t in (0, 1, 0, 1, 2)] == [(0, 0), (1, 0), (0, 0), (1, 0), (2, 0)]
+    assert cc.calls == [0, 1, 2]
+    memo.add_collision_object("car")  # a new object: the slices are computed again and see it
+    assert memo.time_slice(0) == (0, 1) and cc.calls == [0, 1, 2, 0]
+    assert memo.number_of_obstacles() == 1  # everything else is the wrapped checker's
+
+
+@needs_rp
+def test_cr_reactive_plans_are_the_same_without_the_slice_memo(monkeypatch: pytest.MonkeyPatch) -> None:
+    import gcpgp_opt.planners.cr_reactive as cr
+
+    sc = build_small_scenario(build_small_lane_graph())
+    memo = simulate(sc, build_planner("cr-reactive"), SimulationMode.CLOSED_LOOP_NONREACTIVE, max_iterations=4)
+    monkeypatch.setattr(cr, "SliceMemo", lambda checker: checker)
+    plain = simulate(sc, build_planner("cr-reactive"), SimulationMode.CLOSED_LOOP_NONREACTIVE, max_iterations=4)
+    assert np.array_equal(memo.ego.x, plain.ego.x) and np.array_equal(memo.ego.y, plain.ego.y)
+    assert np.array_equal(memo.ego.velocity, plain.ego.velocity)

@@ -15,7 +15,8 @@ Every 0.1 s step:
    the speed limit of the lane under the ego (``default_speed_mps`` where none).
 4. ``ReactivePlanner.plan()`` with the peer's default configuration (``ReactivePlannerConfiguration()``: its
    cost function, 4 sampling levels, d in [-3, 3] m, t_min 0.4 s, kinematic checks) except the overrides in
-   :data:`CONFIG_OVERRIDES` (documented there).
+   :data:`CONFIG_OVERRIDES` (documented there), on the peer's own collision checker behind :class:`SliceMemo`
+   (each time slice computed once per step; the same answers).
 5. Output: the peer's rear-axle states (0.1 s, 8 s) -> our :class:`Trajectory`; the simulator's LQR tracker
    follows it like every other planner's.
 
@@ -94,6 +95,34 @@ def peer_config(params: VehicleParameters, horizon_steps: int) -> Any:
     veh.wb_front_axle = params.wheel_base - params.rear_axle_to_center
     veh._update_computed_params()
     return cfg
+
+
+class SliceMemo:
+    """The peer's collision checker, each time slice computed once per step instead of once per pose checked.
+
+    The peer's lazy check (``ReactivePlanner._check_collision_traj_sample``) asks ``time_slice(t)`` for every pose
+    of every sample it tries, and a slice copies every object active at ``t`` (the road boundary alone is
+    ~1500 rectangles on a synthetic junction: 0.5 ms; with 23 predicted agents 1.9 ms). A slice depends only on
+    the checker's objects and ``t``, so the peer gets the same answers; adding an object drops the memo. Every
+    other attribute is the wrapped ``pycrcc.CollisionChecker``'s.
+    """
+
+    def __init__(self, checker: Any) -> None:
+        self._checker = checker
+        self._slices: dict[int, Any] = {}
+
+    def time_slice(self, time_step: int) -> Any:
+        """The wrapped checker's ``time_slice(time_step)``, computed on the first call of this step."""
+        if time_step not in self._slices:
+            self._slices[time_step] = self._checker.time_slice(time_step)
+        return self._slices[time_step]
+
+    def add_collision_object(self, obj: Any) -> None:
+        self._slices.clear()
+        self._checker.add_collision_object(obj)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._checker, name)
 
 
 def _rp_state(ego: EgoStates) -> Any:
@@ -220,7 +249,7 @@ class CRReactivePlanner(AbstractPlanner):
             planner.set_collision_checker(scenario, road_boundary_obstacle=self._scene["boundary"])
             planner.reset(
                 initial_state_cart=_rp_state(ego),
-                collision_checker=planner.collision_checker,
+                collision_checker=SliceMemo(planner.collision_checker),
                 coordinate_system=planner.coordinate_system,
             )
             planner.set_desired_velocity(desired_velocity=desired, current_speed=max(float(ego.velocity[0]), 0.0))

@@ -2,7 +2,12 @@
 
 * :func:`lanelet_network`: every lane of the :class:`LaneGraph` -> a lanelet (left / centre / right polylines
   resampled to the same vertex count; successors, predecessors and same-direction neighbours kept); lanelet ids
-  ``1..L`` in ``graph.lane_ids`` order (:class:`CRMap` maps both ways).
+  ``1..L`` in ``graph.lane_ids`` order (:class:`CRMap` maps both ways). Seams are closed: where a lane's end
+  and a successor's start differ by at most ``SEAM_SNAP_M`` (each of left / centre / right), the successor's
+  first vertices are set to the lane's last ones, or, when the successor has several predecessors (a merge),
+  the lane's last vertices to the successor's first ones. CommonRoad lanelets share their seam vertices; a
+  centimetre gap leaves a zero-width hole in the lanelet union, and the peer's road boundary
+  (``create_road_boundary_obstacle``, the union's contours) then puts a boundary segment across the lane.
 * :func:`obstacles`: every valid agent within ``radius_m`` of the ego centre at the current sample -> a
   CommonRoad obstacle at time step 0 with its box; moving agents get a constant-velocity
   ``TrajectoryPrediction`` over time steps ``1..num_steps`` (``dt`` apart), static ones (``AgentType.STATIC``
@@ -28,6 +33,7 @@ from gcpgp_opt.types import AgentTracks, AgentType, FloatArray, MissionGoal
 
 GOAL_RADIUS_M = 5.0  # [m] radius of the goal circle around the mission goal
 STATIC_SPEED_MPS = 0.1  # [m/s] agents slower than this are static obstacles
+SEAM_SNAP_M = 0.1  # [m] lane end / successor start vertices at most this far apart are made equal
 
 
 @dataclass(frozen=True)
@@ -51,20 +57,53 @@ def _resample(points: FloatArray, n: int) -> FloatArray:
     return np.stack([np.interp(u, s, points[:, 0]), np.interp(u, s, points[:, 1])], axis=-1)
 
 
+def _lane_vertices(graph: LaneGraph) -> dict[str, FloatArray]:
+    """Per lane a (3, n, 2) array: left, centre, right polylines resampled to the centreline's vertex count."""
+    out = {}
+    for lid, lane in graph.lanes.items():
+        n = max(len(lane.centerline), 2)
+        out[lid] = np.stack([_resample(b, n) for b in (lane.left_boundary, lane.centerline, lane.right_boundary)])
+    return out
+
+
+def close_seams(graph: LaneGraph, verts: dict[str, FloatArray]) -> int:
+    """Make lane ends and successor starts equal where they differ by <= ``SEAM_SNAP_M`` (module docstring).
+
+    ``verts``: :func:`_lane_vertices` output, changed in place. Returns the number of seams changed.
+    """
+    changed = 0
+    for lid, lane in graph.lanes.items():
+        for sid in lane.successors:
+            if sid not in verts:
+                continue
+            end, start = verts[lid][:, -1], verts[sid][:, 0]
+            gap = float(np.max(np.hypot(*(end - start).T)))
+            if gap == 0.0 or gap > SEAM_SNAP_M:
+                continue
+            merge = sum(p in verts for p in graph.lanes[sid].predecessors) > 1
+            if merge:
+                verts[lid][:, -1] = start
+            else:
+                verts[sid][:, 0] = end
+            changed += 1
+    return changed
+
+
 def lanelet_network(graph: LaneGraph) -> CRMap:
     """The lane graph as a CommonRoad ``LaneletNetwork`` (module docstring)."""
     from commonroad.scenario.lanelet import Lanelet, LaneletNetwork
 
     ids = {lid: i + 1 for i, lid in enumerate(graph.lane_ids)}
+    verts = _lane_vertices(graph)
+    close_seams(graph, verts)
     net = LaneletNetwork()
     for lid, lane in graph.lanes.items():
-        n = max(len(lane.centerline), 2)
         left, right = lane.left_neighbor, lane.right_neighbor
         net.add_lanelet(
             Lanelet(
-                _resample(lane.left_boundary, n),
-                _resample(lane.centerline, n),
-                _resample(lane.right_boundary, n),
+                verts[lid][0],
+                verts[lid][1],
+                verts[lid][2],
                 ids[lid],
                 predecessor=[ids[p] for p in lane.predecessors if p in ids],
                 successor=[ids[s] for s in lane.successors if s in ids],
