@@ -164,3 +164,65 @@ def test_cr_reactive_plans_are_the_same_without_the_slice_memo(monkeypatch: pyte
     plain = simulate(sc, build_planner("cr-reactive"), SimulationMode.CLOSED_LOOP_NONREACTIVE, max_iterations=4)
     assert np.array_equal(memo.ego.x, plain.ego.x) and np.array_equal(memo.ego.y, plain.ego.y)
     assert np.array_equal(memo.ego.velocity, plain.ego.velocity)
+
+
+@pytest.mark.parametrize("step_m", [0.5, 0.7])
+def test_extended_path_keeps_the_path_and_adds_straight_ends(step_m: float) -> None:
+    from gcpgp_opt.planners.cr_reactive import extended_path
+
+    a = np.radians(np.linspace(-90.0, 0.0, 50))
+    pts = np.stack([20.0 * np.cos(a), 20.0 + 20.0 * np.sin(a)], axis=-1)  # a quarter circle
+    out = extended_path(pts, 100.0, 10.0, step_m)
+    k = int(np.flatnonzero(np.all(out == pts[0], axis=1))[0])
+    assert np.array_equal(out[k : k + len(pts)], pts)  # the path itself, unchanged
+    ahead, behind = out[k + len(pts) - 1 :], out[: k + 1]
+    for piece in (ahead, behind):
+        seg = np.hypot(*np.diff(piece, axis=0).T)
+        assert float(seg.max()) <= step_m + 1e-9 and float(seg.min()) > 0.0
+    for piece, (p, q), length in ((ahead, pts[-2:], 100.0), (behind[::-1], pts[1::-1], 10.0)):
+        u = (q - p) / np.hypot(*(q - p))  # the end segment's direction, outwards
+        rel = piece - q
+        assert np.allclose(rel[:, 0] * u[1] - rel[:, 1] * u[0], 0.0, atol=1e-9)  # on the end segment's line
+        assert np.all(rel @ u >= -1e-12) and np.isclose(float(rel[-1] @ u), length)  # outwards, the length
+
+
+@needs_rp
+def test_peer_frame_of_the_extended_path_reaches_past_the_route_end() -> None:
+    """commonroad-clcs 2025.2 raises for a point past the frame's end; the peer's plan() then fails the step."""
+    from commonroad_rp.utility.utils_coordinate_system import create_coordinate_system
+
+    from gcpgp_opt.planners.cr_reactive import CRReactiveConfig, extended_path
+
+    pts = np.stack([np.arange(0.0, 60.5, 0.5), np.zeros(121)], axis=-1)  # a route ending 60 m on
+    with np.errstate(divide="ignore", invalid="ignore"):
+        plain = create_coordinate_system(pts)
+        cfg = CRReactiveConfig()
+        ext = create_coordinate_system(extended_path(pts, cfg.path_extension_m, 0.1 * cfg.path_extension_m, 0.5))
+    s_end = float(ext.convert_to_curvilinear_coords(60.0, 0.0)[0])
+    with pytest.raises(Exception, match="outside of curvilinear projection domain"):
+        plain.convert_to_cartesian_coords(float(plain.convert_to_curvilinear_coords(60.0, 0.0)[0]) + 100.0, 0.0)
+    xy = ext.convert_to_cartesian_coords(s_end + 100.0, 0.0)  # 8 s at 12.5 m/s past the route's end
+    assert abs(float(xy[0]) - 160.0) < 0.5 and abs(float(xy[1])) < 0.1
+
+
+@needs_rp
+@pytest.mark.parametrize(
+    ("obstacle_y", "speed", "expected"),
+    [(0.0, 5.0, True), (3.0, 5.0, False), (0.0, 0.05, False), (0.0, 0.06, True)],
+)
+def test_starts_in_collision_only_for_a_moving_ego_whose_box_collides(
+    obstacle_y: float, speed: float, expected: bool
+) -> None:
+    """At or below the peer's standstill speed it plans a standstill itself, so the shortcut must not answer."""
+    from types import SimpleNamespace
+
+    import commonroad_dc.pycrcc as pycrcc
+
+    from gcpgp_opt.planners.cr_reactive import starts_in_collision
+
+    cc = pycrcc.CollisionChecker()
+    cc.add_collision_object(pycrcc.RectOBB(0.5, 0.5, 0.0, 2.0, obstacle_y))  # 1 m square around (2, y)
+    x0 = SimpleNamespace(position=np.array([0.0, 0.0]), orientation=0.0, velocity=speed, time_step=0)
+    veh = SimpleNamespace(length=4.0, width=1.8, wb_rear_axle=1.5)  # box centre 1.5 m ahead of the rear axle
+    planner = SimpleNamespace(x_0=x0, vehicle_params=veh, collision_checker=cc)
+    assert starts_in_collision(planner) is expected

@@ -5,7 +5,8 @@ Frenet planner), unmodified, behind our planner API. Install it with ``pip insta
 Every 0.1 s step:
 
 1. (first step) Reference path: our route centreline (:func:`~gcpgp_opt.planners.centerline.route_centerline`,
-   the PDM one: successors-only Dijkstra over on-route lanes) handed to the peer's own
+   the PDM one: successors-only Dijkstra over on-route lanes), extended straight past both ends
+   (:func:`extended_path`, ``path_extension_m``), handed to the peer's own
    ``create_coordinate_system`` (its default spline smoothing and resampling). The CommonRoad scene: the whole
    lane graph as a lanelet network (:mod:`gcpgp_opt.planners.cr_scene`) and the peer's road-boundary obstacle
    built from it once (``commonroad_dc`` ``create_road_boundary_obstacle``).
@@ -23,8 +24,10 @@ Every 0.1 s step:
 No solution (``plan()`` returns None, or the peer raises, e.g. the ego is outside its curvilinear frame): our
 fallback is the previous plan shifted by 0.1 s with a 3 m/s^2 braking tail to 8 s (the simulator's own
 fallback), or a 3 m/s^2 straight stop when there is none. The peer's own fallback (a standstill trajectory,
-planned by the peer when the ego is stopped and no sample is feasible) is its normal output. Step report:
-``fallback.no_solution`` / ``fallback.peer_error`` / ``fallback.no_reference`` (no route lane under the ego,
+planned by the peer when the ego is stopped and no sample is feasible) is its normal output. A moving ego whose
+current box already collides (:func:`starts_in_collision`) is a no-solution step found without calling
+``plan()``. Step report: ``fallback.no_solution`` (``fallback.initial_collision`` of them: that case) /
+``fallback.peer_error`` / ``fallback.no_reference`` (no route lane under the ego,
 so no reference path; 0/1 each, summed by the benchmark), ``fallback.shifted_plan`` /
 ``fallback.stop`` (which of our fallbacks ran), ``time_ms.scene`` (obstacles -> CommonRoad) and
 ``time_ms.peer`` (the peer's ``reset`` + ``plan``), ``desired_speed``.
@@ -42,7 +45,7 @@ from gcpgp_opt.planners.base import MIN_HORIZON_S, AbstractPlanner, PlannerIniti
 from gcpgp_opt.planners.centerline import CenterlineError, RoutePath, route_centerline
 from gcpgp_opt.planners.peers import require_peer
 from gcpgp_opt.sim.simulator import _shifted_fallback, braking_trajectory
-from gcpgp_opt.types import EgoStates, Trajectory, VehicleParameters, wrap_angle
+from gcpgp_opt.types import EgoStates, FloatArray, Trajectory, VehicleParameters, wrap_angle
 
 CONFIG_OVERRIDES = {
     "planning.time_steps_computation": "80 (peer default 60 = 6 s; our planners must plan >= 8 s)",
@@ -63,6 +66,10 @@ class CRReactiveConfig:
         default_speed_mps: [m/s] desired speed where the lane has no speed limit.
         window_roadblocks: [-] roadblocks of the reference path (route window).
         path_step_m: [m] reference path vertex spacing before the peer's own resampling.
+        path_extension_m: [m] straight extension of the reference path past its end (and a tenth of it before
+            its start), along the end's heading: the peer's samples reach ``v * 8 s`` ahead, and one sample past
+            the end of its curvilinear frame makes ``plan()`` raise (commonroad-clcs 2025.2 raises where the
+            planner expects ``None``), which failed every step of a route that ends within reach.
     """
 
     horizon_steps: int = 80
@@ -70,11 +77,12 @@ class CRReactiveConfig:
     default_speed_mps: float = 10.0
     window_roadblocks: int = 30
     path_step_m: float = 0.5
+    path_extension_m: float = 250.0
 
     def __post_init__(self) -> None:
         if self.horizon_steps * 0.1 < MIN_HORIZON_S - 1e-9:
             raise ValueError(f"CRReactiveConfig.horizon_steps must cover {MIN_HORIZON_S} s, got {self.horizon_steps}")
-        for name in ("obstacle_radius_m", "default_speed_mps", "path_step_m"):
+        for name in ("obstacle_radius_m", "default_speed_mps", "path_step_m", "path_extension_m"):
             v = getattr(self, name)
             if not np.isfinite(v) or v <= 0:
                 raise ValueError(f"CRReactiveConfig.{name} must be positive and finite, got {v}")
@@ -123,6 +131,43 @@ class SliceMemo:
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._checker, name)
+
+
+def extended_path(points: FloatArray, ahead_m: float, behind_m: float, step_m: float) -> FloatArray:
+    """(P', 2) [m] the polyline ``points`` with straight pieces of ``ahead_m`` past its last vertex and
+    ``behind_m`` before its first, along the end segments' directions, vertices ``step_m`` apart."""
+
+    def piece(anchor: FloatArray, toward: FloatArray, length: float) -> FloatArray:
+        u = (anchor - toward) / max(float(np.hypot(*(anchor - toward))), 1e-9)
+        k = np.arange(1, int(np.ceil(length / step_m)) + 1, dtype=np.float64) * (length / np.ceil(length / step_m))
+        return anchor + k[:, None] * u
+
+    return np.concatenate([piece(points[0], points[1], behind_m)[::-1], points, piece(points[-1], points[-2], ahead_m)])
+
+
+PEER_STANDSTILL_MPS = 0.05
+"""[m/s] at or below this initial speed the peer plans a standstill when no sample is feasible (its ``plan()``)."""
+
+
+def starts_in_collision(planner: Any) -> bool:
+    """True when the peer's ``plan()`` cannot return a trajectory because its initial pose already collides.
+
+    Every sample the peer draws starts at its initial state, and its collision check of a sample stops at the
+    first colliding pose; a moving ego (above :data:`PEER_STANDSTILL_MPS`) whose current box (the peer's
+    vehicle box at its rear-axle state) is in collision therefore makes every sample of every level infeasible
+    and ``plan()`` return None, after kinematic checks of all ~12,000 samples (30 s on a recorded highway ego
+    that starts 0.2 m over the mapped road edge). This answers the same without them.
+    """
+    import commonroad_dc.pycrcc as pycrcc
+
+    x0, veh = planner.x_0, planner.vehicle_params
+    if x0.velocity <= PEER_STANDSTILL_MPS:
+        return False
+    h = float(x0.orientation)
+    cx = float(x0.position[0]) + veh.wb_rear_axle * np.cos(h)
+    cy = float(x0.position[1]) + veh.wb_rear_axle * np.sin(h)
+    box = pycrcc.RectOBB(0.5 * veh.length, 0.5 * veh.width, h, cx, cy)
+    return bool(planner.collision_checker.time_slice(x0.time_step).collide(box))
 
 
 def _rp_state(ego: EgoStates) -> Any:
@@ -192,7 +237,8 @@ class CRReactivePlanner(AbstractPlanner):
         traj, outcome = self._plan(scenario, ego, desired)
         t2 = time.perf_counter()
         self._report = {
-            "fallback.no_solution": float(outcome == "no_solution"),
+            "fallback.no_solution": float(outcome in ("no_solution", "initial_collision")),
+            "fallback.initial_collision": float(outcome == "initial_collision"),
             "fallback.peer_error": float(outcome == "peer_error"),
             "fallback.no_reference": float(outcome == "no_reference"),
             "time_ms.scene": (t1 - t0) * 1e3,
@@ -243,7 +289,7 @@ class CRReactivePlanner(AbstractPlanner):
         return float(limit) if limit is not None and limit > 0 else self.config.default_speed_mps
 
     def _plan(self, scenario: Any, ego: EgoStates, desired: float) -> tuple[Trajectory | None, str]:
-        """(trajectory, "ok") or (None, "no_solution" | "peer_error" | "no_reference")."""
+        """(trajectory, "ok") or (None, "no_solution" | "initial_collision" | "peer_error" | "no_reference")."""
         try:
             planner = self._peer(scenario, ego, desired)
             planner.set_collision_checker(scenario, road_boundary_obstacle=self._scene["boundary"])
@@ -253,6 +299,8 @@ class CRReactivePlanner(AbstractPlanner):
                 coordinate_system=planner.coordinate_system,
             )
             planner.set_desired_velocity(desired_velocity=desired, current_speed=max(float(ego.velocity[0]), 0.0))
+            if starts_in_collision(planner):
+                return None, "initial_collision"
             result = planner.plan()
         except CenterlineError:  # no route lane under the ego: no reference path to give the peer
             return None, "no_reference"
@@ -297,7 +345,8 @@ class CRReactivePlanner(AbstractPlanner):
         _, self._scene["boundary"] = create_road_boundary_obstacle(scenario)
         planner = ReactivePlanner(rp_cfg)
         with np.errstate(divide="ignore", invalid="ignore"):  # the peer's curvature division on straight paths
-            co = create_coordinate_system(self._reference.points)
+            ext = cfg.path_extension_m
+            co = create_coordinate_system(extended_path(self._reference.points, ext, 0.1 * ext, cfg.path_step_m))
         planner.set_reference_path(coordinate_system=co)
         self._planner = planner
         return planner
