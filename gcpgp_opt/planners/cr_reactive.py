@@ -41,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from gcpgp_opt.maps.builders import straight
 from gcpgp_opt.planners.base import MIN_HORIZON_S, AbstractPlanner, PlannerInitialization, PlannerInput
 from gcpgp_opt.planners.centerline import CenterlineError, RoutePath, route_centerline
 from gcpgp_opt.planners.peers import require_peer
@@ -139,8 +140,7 @@ def extended_path(points: FloatArray, ahead_m: float, behind_m: float, step_m: f
 
     def piece(anchor: FloatArray, toward: FloatArray, length: float) -> FloatArray:
         u = (anchor - toward) / max(float(np.hypot(*(anchor - toward))), 1e-9)
-        k = np.arange(1, int(np.ceil(length / step_m)) + 1, dtype=np.float64) * (length / np.ceil(length / step_m))
-        return anchor + k[:, None] * u
+        return straight(anchor, anchor + length * u, step_m)[1:]
 
     return np.concatenate([piece(points[0], points[1], behind_m)[::-1], points, piece(points[-1], points[-2], ahead_m)])
 
@@ -156,7 +156,7 @@ def starts_in_collision(planner: Any) -> bool:
     first colliding pose; a moving ego (above :data:`PEER_STANDSTILL_MPS`) whose current box (the peer's
     vehicle box at its rear-axle state) is in collision therefore makes every sample of every level infeasible
     and ``plan()`` return None, after kinematic checks of all ~12,000 samples (30 s on a recorded highway ego
-    that starts 0.2 m over the mapped road edge). This answers the same without them.
+    whose box starts about 0.3 m over the mapped road edge). This answers the same without them.
     """
     import commonroad_dc.pycrcc as pycrcc
 
