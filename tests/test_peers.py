@@ -1,5 +1,5 @@
-"""CommonRoad peer planners (``cr-reactive``): the one-line error without the ``[peers]`` extra (any venv) and
-the adapter on one tiny scenario (skipped unless commonroad-reactive-planner is installed: ``docs/peers.md``)."""
+"""CommonRoad peer planners (``cr-reactive``, ``cr-idm``): the one-line error without the ``[peers]`` extra (any
+venv) and the adapters on tiny scenarios (skipped unless the peer package is installed: ``docs/peers.md``)."""
 
 from __future__ import annotations
 
@@ -19,23 +19,37 @@ HAS_RP = importlib.util.find_spec("commonroad_rp") is not None
 needs_rp = pytest.mark.skipif(
     not HAS_RP, reason="commonroad-reactive-planner not installed (the [peers] extra: scripts/setup_peers.sh)"
 )
+HAS_IDM = importlib.util.find_spec("commonroad_idm_planner") is not None
+needs_idm = pytest.mark.skipif(
+    not HAS_IDM, reason="commonroad-idm-planner not installed (the [peers] extra: scripts/setup_peers.sh)"
+)
 
 
-def test_cr_reactive_is_registered() -> None:
-    assert "cr-reactive" in available_planners()
+@pytest.mark.parametrize("name", ["cr-reactive", "cr-idm"])
+def test_cr_peers_are_registered(name: str) -> None:
+    assert name in available_planners()
 
 
-def test_missing_peer_is_one_line_naming_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:
+@pytest.mark.parametrize(
+    ("name", "module", "package"),
+    [
+        ("cr-reactive", "commonroad_rp", "commonroad-reactive-planner"),
+        ("cr-idm", "commonroad_idm_planner", "commonroad-idm-planner"),
+    ],
+)
+def test_missing_peer_is_one_line_naming_the_extra(
+    monkeypatch: pytest.MonkeyPatch, name: str, module: str, package: str
+) -> None:
     real = importlib.util.find_spec
 
-    def find_spec(name: str, *args: Any, **kwargs: Any) -> Any:
-        return None if name == "commonroad_rp" else real(name, *args, **kwargs)
+    def find_spec(mod: str, *args: Any, **kwargs: Any) -> Any:
+        return None if mod == module else real(mod, *args, **kwargs)
 
     monkeypatch.setattr(importlib.util, "find_spec", find_spec)
     with pytest.raises(PeerMissing) as err:
-        build_planner("cr-reactive")
+        build_planner(name)
     msg = str(err.value)
-    assert "\n" not in msg and PEERS_EXTRA in msg and "commonroad-reactive-planner" in msg
+    assert "\n" not in msg and PEERS_EXTRA in msg and package in msg
     assert isinstance(err.value, ValueError)  # a UserError: the CLI prints it as one line, exit 2
 
 
@@ -168,7 +182,7 @@ def test_cr_reactive_plans_are_the_same_without_the_slice_memo(monkeypatch: pyte
 
 @pytest.mark.parametrize("step_m", [0.5, 0.7])
 def test_extended_path_keeps_the_path_and_adds_straight_ends(step_m: float) -> None:
-    from gcpgp_opt.planners.cr_reactive import extended_path
+    from gcpgp_opt.planners.cr_peer import extended_path
 
     a = np.radians(np.linspace(-90.0, 0.0, 50))
     pts = np.stack([20.0 * np.cos(a), 20.0 + 20.0 * np.sin(a)], axis=-1)  # a quarter circle
@@ -191,7 +205,8 @@ def test_peer_frame_of_the_extended_path_reaches_past_the_route_end() -> None:
     """commonroad-clcs 2025.2 raises for a point past the frame's end; the peer's plan() then fails the step."""
     from commonroad_rp.utility.utils_coordinate_system import create_coordinate_system
 
-    from gcpgp_opt.planners.cr_reactive import CRReactiveConfig, extended_path
+    from gcpgp_opt.planners.cr_peer import extended_path
+    from gcpgp_opt.planners.cr_reactive import CRReactiveConfig
 
     pts = np.stack([np.arange(0.0, 60.5, 0.5), np.zeros(121)], axis=-1)  # a route ending 60 m on
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -226,3 +241,100 @@ def test_starts_in_collision_only_for_a_moving_ego_whose_box_collides(
     veh = SimpleNamespace(length=4.0, width=1.8, wb_rear_axle=1.5)  # box centre 1.5 m ahead of the rear axle
     planner = SimpleNamespace(x_0=x0, vehicle_params=veh, collision_checker=cc)
     assert starts_in_collision(planner) is expected
+
+
+# ------------------------------------------------------------------------------------------------------- cr-idm
+def _standing_car_scenario(x_m: float) -> Any:
+    """The small scenario with a vehicle standing still in the ego's lane at ``x_m`` [m] (and nothing else)."""
+    from dataclasses import replace
+
+    from gcpgp_opt.types import AgentTracks, AgentType
+
+    sc = build_small_scenario(build_small_lane_graph())
+    t = sc.agents.num_steps
+    one = (1, t)
+    car = AgentTracks(
+        track_id=np.array([7], np.int64),
+        agent_type=np.array([int(AgentType.VEHICLE)], np.int64),
+        x=np.full(one, x_m),
+        y=np.zeros(one),
+        heading=np.zeros(one),
+        vx=np.zeros(one),
+        vy=np.zeros(one),
+        length=np.full(one, 4.5),
+        width=np.full(one, 1.9),
+        valid=np.ones(one, bool),
+    )
+    return replace(sc, agents=car)
+
+
+@needs_idm
+def test_cr_idm_tiny_scenario() -> None:
+    sc = build_small_scenario(build_small_lane_graph())
+    hist = simulate(sc, build_planner("cr-idm"), SimulationMode.CLOSED_LOOP_NONREACTIVE, max_iterations=6)
+    assert hist.error is None and hist.failures == []
+    assert all(t.duration_s >= 8.0 - 1e-6 for t in hist.trajectories)  # the peer's 1 s, continued to 8 s
+    for rep in hist.step_reports:
+        assert rep["fallback.no_solution"] + rep["fallback.peer_error"] + rep["fallback.no_reference"] == 0
+    assert float(hist.ego.x[-1]) > float(hist.ego.x[0]) + 3.0  # it drives along the route (8 m/s at the start)
+    assert np.allclose(hist.ego.y, 0.0, atol=0.05)  # on the lane centre
+
+
+@needs_idm
+@pytest.mark.parametrize(("static_speed", "brakes"), [(0.0, True), (0.1, False)])
+def test_cr_idm_stops_for_a_standing_car_given_as_a_dynamic_obstacle(static_speed: float, brakes: bool) -> None:
+    """The adapter gives stopped agents as dynamic obstacles: the peer ignores static ones (its default)."""
+    from gcpgp_opt.planners.cr_idm import CRIDMPlanner
+
+    planner = CRIDMPlanner()
+    planner.static_speed_mps = static_speed  # 0.1 m/s: the car becomes a static obstacle, as for cr-reactive
+    hist = simulate(_standing_car_scenario(60.0), planner, SimulationMode.CLOSED_LOOP_NONREACTIVE, max_iterations=25)
+    assert hist.failures == []
+    slowed = float(hist.ego.velocity[-1]) < float(hist.ego.velocity[0]) - 2.0
+    assert slowed is brakes
+
+
+@needs_idm
+def test_cr_idm_replanned_peer_plans_as_a_new_one() -> None:
+    """Re-planning one peer planner (same scenario object, obstacles replaced) gives a new planner's plans."""
+    import gcpgp_opt.planners.cr_idm as cr_idm
+
+    sc = build_small_scenario(build_small_lane_graph())
+    kept = simulate(sc, cr_idm.CRIDMPlanner(), SimulationMode.CLOSED_LOOP_NONREACTIVE, max_iterations=5)
+
+    class Fresh(cr_idm.CRIDMPlanner):
+        def _peer_plan(self, scenario: Any, pp: Any, cfg: Any, path: Any) -> Any:
+            self._planner = None  # a new peer planner every step
+            return super()._peer_plan(scenario, pp, cfg, path)
+
+    fresh = simulate(sc, Fresh(), SimulationMode.CLOSED_LOOP_NONREACTIVE, max_iterations=5)
+    for a, b in zip(kept.trajectories, fresh.trajectories, strict=True):
+        assert np.array_equal(a.x, b.x) and np.array_equal(a.y, b.y) and np.array_equal(a.velocity, b.velocity)
+
+
+@needs_idm
+def test_cr_idm_keeps_the_root_logger() -> None:
+    import logging
+
+    root = logging.getLogger()
+    handlers, level = list(root.handlers), root.level
+    sc = build_small_scenario(build_small_lane_graph())
+    simulate(sc, build_planner("cr-idm"), SimulationMode.CLOSED_LOOP_NONREACTIVE, max_iterations=2)
+    assert root.handlers == handlers and root.level == level  # the peer calls logging.basicConfig
+
+
+@pytest.mark.parametrize("speed", [0.0, 3.0, 12.0])
+def test_continued_along_follows_the_polyline_at_the_speed_and_stops_at_its_end(speed: float) -> None:
+    from gcpgp_opt.planners.cr_idm import continued_along
+
+    a = np.radians(np.linspace(0.0, 90.0, 200))
+    pts = np.stack([30.0 * np.sin(a), 30.0 - 30.0 * np.cos(a)], axis=-1)  # a quarter circle, 47.1 m
+    start = pts[[10, 20]]  # a trajectory ending on vertex 20
+    xy, heading = continued_along(pts, start, speed, 0.1, 70)
+    r = np.hypot(xy[:, 0], xy[:, 1] - 30.0)
+    assert np.allclose(r, 30.0, atol=0.01)  # on the arc (chords of 0.24 m)
+    arc = 30.0 * (np.arctan2(xy[:, 0], 30.0 - xy[:, 1]))
+    s0 = 30.0 * float(a[20])
+    expected = np.minimum(s0 + speed * 0.1 * np.arange(1, 71), 30.0 * np.pi / 2)
+    assert np.allclose(arc, expected, atol=0.01)  # at the speed, clamped at the end
+    assert np.allclose(heading, np.clip(arc / 30.0, 0.0, np.pi / 2), atol=0.02)  # the tangent

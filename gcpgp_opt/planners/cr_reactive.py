@@ -6,7 +6,7 @@ Every 0.1 s step:
 
 1. (first step) Reference path: our route centreline (:func:`~gcpgp_opt.planners.centerline.route_centerline`,
    the PDM one: successors-only Dijkstra over on-route lanes), extended straight past both ends
-   (:func:`extended_path`, ``path_extension_m``), handed to the peer's own
+   (:func:`~gcpgp_opt.planners.cr_peer.extended_path`, ``path_extension_m``), handed to the peer's own
    ``create_coordinate_system`` (its default spline smoothing and resampling). The CommonRoad scene: the whole
    lane graph as a lanelet network (:mod:`gcpgp_opt.planners.cr_scene`) and the peer's road-boundary obstacle
    built from it once (``commonroad_dc`` ``create_road_boundary_obstacle``).
@@ -22,31 +22,24 @@ Every 0.1 s step:
    follows it like every other planner's.
 
 No solution (``plan()`` returns None, or the peer raises, e.g. the ego is outside its curvilinear frame): our
-fallback is the previous plan shifted by 0.1 s with a 3 m/s^2 braking tail to 8 s (the simulator's own
-fallback), or a 3 m/s^2 straight stop when there is none. The peer's own fallback (a standstill trajectory,
-planned by the peer when the ego is stopped and no sample is feasible) is its normal output. A moving ego whose
-current box already collides (:func:`starts_in_collision`) is a no-solution step found without calling
-``plan()``. Step report: ``fallback.no_solution`` (``fallback.initial_collision`` of them: that case) /
-``fallback.peer_error`` / ``fallback.no_reference`` (no route lane under the ego,
-so no reference path; 0/1 each, summed by the benchmark), ``fallback.shifted_plan`` /
-``fallback.stop`` (which of our fallbacks ran), ``time_ms.scene`` (obstacles -> CommonRoad) and
-``time_ms.peer`` (the peer's ``reset`` + ``plan``), ``desired_speed``.
+fallback and the step report of :class:`~gcpgp_opt.planners.cr_peer.CommonRoadPeer`. The peer's own fallback
+(a standstill trajectory, planned by the peer when the ego is stopped and no sample is feasible) is its normal
+output. A moving ego whose current box already collides (:func:`starts_in_collision`) is a no-solution step
+found without calling ``plan()`` (``fallback.initial_collision``).
 """
 
 from __future__ import annotations
 
-import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from gcpgp_opt.maps.builders import straight
-from gcpgp_opt.planners.base import MIN_HORIZON_S, AbstractPlanner, PlannerInitialization, PlannerInput
-from gcpgp_opt.planners.centerline import CenterlineError, RoutePath, route_centerline
+from gcpgp_opt.planners.base import MIN_HORIZON_S, PlannerInitialization
+from gcpgp_opt.planners.centerline import CenterlineError
+from gcpgp_opt.planners.cr_peer import CommonRoadPeer, PeerAdapterConfig, trajectory_from_states
 from gcpgp_opt.planners.peers import require_peer
-from gcpgp_opt.sim.simulator import _shifted_fallback, braking_trajectory
-from gcpgp_opt.types import EgoStates, FloatArray, Trajectory, VehicleParameters, wrap_angle
+from gcpgp_opt.types import EgoStates, Trajectory, VehicleParameters
 
 CONFIG_OVERRIDES = {
     "planning.time_steps_computation": "80 (peer default 60 = 6 s; our planners must plan >= 8 s)",
@@ -58,35 +51,11 @@ CONFIG_OVERRIDES = {
 
 
 @dataclass(frozen=True)
-class CRReactiveConfig:
-    """Adapter settings (the peer's own settings are its defaults, see :data:`CONFIG_OVERRIDES`).
-
-    Attributes:
-        horizon_steps: [-] peer planning steps of 0.1 s (80 = 8 s).
-        obstacle_radius_m: [m] agents farther than this from the ego centre are not given to the peer.
-        default_speed_mps: [m/s] desired speed where the lane has no speed limit.
-        window_roadblocks: [-] roadblocks of the reference path (route window).
-        path_step_m: [m] reference path vertex spacing before the peer's own resampling.
-        path_extension_m: [m] straight extension of the reference path past its end (and a tenth of it before
-            its start), along the end's heading: the peer's samples reach ``v * 8 s`` ahead, and one sample past
-            the end of its curvilinear frame makes ``plan()`` raise (commonroad-clcs 2025.2 raises where the
-            planner expects ``None``), which failed every step of a route that ends within reach.
-    """
-
-    horizon_steps: int = 80
-    obstacle_radius_m: float = 100.0
-    default_speed_mps: float = 10.0
-    window_roadblocks: int = 30
-    path_step_m: float = 0.5
-    path_extension_m: float = 250.0
-
-    def __post_init__(self) -> None:
-        if self.horizon_steps * 0.1 < MIN_HORIZON_S - 1e-9:
-            raise ValueError(f"CRReactiveConfig.horizon_steps must cover {MIN_HORIZON_S} s, got {self.horizon_steps}")
-        for name in ("obstacle_radius_m", "default_speed_mps", "path_step_m", "path_extension_m"):
-            v = getattr(self, name)
-            if not np.isfinite(v) or v <= 0:
-                raise ValueError(f"CRReactiveConfig.{name} must be positive and finite, got {v}")
+class CRReactiveConfig(PeerAdapterConfig):
+    """``cr-reactive`` adapter settings: :class:`~gcpgp_opt.planners.cr_peer.PeerAdapterConfig` (the peer's own
+    settings are its defaults, see :data:`CONFIG_OVERRIDES`). The reference path's straight extension matters
+    here: one sample past the end of the peer's curvilinear frame makes ``plan()`` raise (commonroad-clcs 2025.2
+    raises where the planner expects ``None``), which failed every step of a route that ends within reach."""
 
 
 def peer_config(params: VehicleParameters, horizon_steps: int) -> Any:
@@ -134,17 +103,6 @@ class SliceMemo:
         return getattr(self._checker, name)
 
 
-def extended_path(points: FloatArray, ahead_m: float, behind_m: float, step_m: float) -> FloatArray:
-    """(P', 2) [m] the polyline ``points`` with straight pieces of ``ahead_m`` past its last vertex and
-    ``behind_m`` before its first, along the end segments' directions, vertices ``step_m`` apart."""
-
-    def piece(anchor: FloatArray, toward: FloatArray, length: float) -> FloatArray:
-        u = (anchor - toward) / max(float(np.hypot(*(anchor - toward))), 1e-9)
-        return straight(anchor, anchor + length * u, step_m)[1:]
-
-    return np.concatenate([piece(points[0], points[1], behind_m)[::-1], points, piece(points[-1], points[-2], ahead_m)])
-
-
 PEER_STANDSTILL_MPS = 0.05
 """[m/s] at or below this initial speed the peer plans a standstill when no sample is feasible (its ``plan()``)."""
 
@@ -185,108 +143,20 @@ def _rp_state(ego: EgoStates) -> Any:
     )
 
 
-def trajectory_from_states(states: list[Any], dt: float) -> Trajectory:
-    """The peer's output states (rear axle, ``dt`` [s] apart, the first = now) as our :class:`Trajectory`."""
-    xy = np.array([np.asarray(s.position, float)[:2] for s in states])
-    return Trajectory(
-        time_s=np.arange(len(states), dtype=np.float64) * dt,
-        x=xy[:, 0],
-        y=xy[:, 1],
-        heading=wrap_angle(np.array([float(s.orientation) for s in states])),
-        velocity=np.array([float(s.velocity) for s in states]),
-        acceleration=np.array([float(getattr(s, "acceleration", 0.0) or 0.0) for s in states]),
-    )
-
-
-class CRReactivePlanner(AbstractPlanner):
+class CRReactivePlanner(CommonRoadPeer):
     """The CommonRoad reactive planner behind our API (module docstring)."""
 
     name = "cr-reactive"
+    config_class = CRReactiveConfig
 
     def __init__(self, config: CRReactiveConfig | None = None, **options: Any) -> None:
         require_peer("cr-reactive", "commonroad_rp", "commonroad-reactive-planner")
-        base = config or CRReactiveConfig()
-        self.config = replace(base, **options) if options else base
-        self._init: PlannerInitialization | None = None
-        self._scene: dict[str, Any] = {}
-        self._reference: RoutePath | None = None
+        super().__init__(config, **options)
         self._planner: Any = None
-        self._previous: Trajectory | None = None
-        self._report: dict[str, float] = {}
 
     def initialize(self, initialization: PlannerInitialization) -> None:
-        from gcpgp_opt.planners.cr_scene import lanelet_network
-
-        self._init = initialization
-        self._scene = {"map": lanelet_network(initialization.map)}
-        self._reference = None
+        super().initialize(initialization)
         self._planner = None
-        self._previous = None
-
-    def step_report(self) -> dict[str, float]:
-        return dict(self._report)
-
-    # ------------------------------------------------------------------------------------------------ step
-    def compute_planner_trajectory(self, current_input: PlannerInput) -> Trajectory:
-        if self._init is None:
-            raise RuntimeError("CRReactivePlanner.initialize must be called before planning")
-        ego = current_input.ego_state
-        t0 = time.perf_counter()
-        scenario, desired = self._step_scenario(current_input)
-        t1 = time.perf_counter()
-        traj, outcome = self._plan(scenario, ego, desired)
-        t2 = time.perf_counter()
-        self._report = {
-            "fallback.no_solution": float(outcome in ("no_solution", "initial_collision")),
-            "fallback.initial_collision": float(outcome == "initial_collision"),
-            "fallback.peer_error": float(outcome == "peer_error"),
-            "fallback.no_reference": float(outcome == "no_reference"),
-            "time_ms.scene": (t1 - t0) * 1e3,
-            "time_ms.peer": (t2 - t1) * 1e3,
-            "desired_speed": desired,
-        }
-        if traj is None:
-            traj = self._fallback(ego)
-        self._previous = traj
-        return traj
-
-    def _step_scenario(self, current_input: PlannerInput) -> tuple[Any, float]:
-        """This step's CommonRoad scenario (lanelets + obstacles) and the desired speed [m/s]."""
-        from commonroad.scenario.scenario import Scenario
-
-        from gcpgp_opt.planners.cr_scene import obstacles
-
-        assert self._init is not None
-        cr_map = self._scene["map"]
-        ego = current_input.ego_state
-        params = self._init.ego_params
-        h = float(ego.heading[0])
-        center = (
-            float(ego.x[0]) + params.rear_axle_to_center * np.cos(h),
-            float(ego.y[0]) + params.rear_axle_to_center * np.sin(h),
-        )
-        scenario = Scenario(self._init.dt)
-        scenario.add_objects(cr_map.network)
-        obs = obstacles(
-            current_input.agent_history,
-            center,
-            self.config.obstacle_radius_m,
-            self.config.horizon_steps,
-            self._init.dt,
-            cr_map.next_free_id + 1,
-        )
-        if obs:
-            scenario.add_objects(obs)
-        return scenario, self._desired_speed(center, h)
-
-    def _desired_speed(self, center: tuple[float, float], heading: float) -> float:
-        assert self._init is not None
-        graph = self._init.map
-        try:
-            limit = graph.speed_limit(graph.nearest_lane(center, heading=heading))
-        except (LookupError, ValueError):
-            limit = None
-        return float(limit) if limit is not None and limit > 0 else self.config.default_speed_mps
 
     def _plan(self, scenario: Any, ego: EgoStates, desired: float) -> tuple[Trajectory | None, str]:
         """(trajectory, "ok") or (None, "no_solution" | "initial_collision" | "peer_error" | "no_reference")."""
@@ -324,45 +194,26 @@ class CRReactivePlanner(AbstractPlanner):
         from gcpgp_opt.planners.cr_scene import planning_problem
 
         assert self._init is not None
-        init, cfg = self._init, self.config
-        x, y, h = float(ego.x[0]), float(ego.y[0]), float(ego.heading[0])
-        if self._reference is None:
-            self._reference = route_centerline(
-                init.map, init.route, (x, y), h, window_roadblocks=cfg.window_roadblocks, step=cfg.path_step_m
-            )
-        d = init.ego_params.rear_axle_to_center
+        init = self._init
+        points = self._reference_points(ego)
         pp = planning_problem(
             self._scene["map"].next_free_id,
-            (x + d * np.cos(h), y + d * np.sin(h)),
-            h,
+            self._center(ego),
+            float(ego.heading[0]),
             float(ego.velocity[0]),
             float(ego.acceleration[0]),
             init.mission_goal,
             desired,
         )
-        rp_cfg = peer_config(init.ego_params, cfg.horizon_steps)
+        rp_cfg = peer_config(init.ego_params, self.config.horizon_steps)
         rp_cfg.update(scenario=scenario, planning_problem=pp)
         _, self._scene["boundary"] = create_road_boundary_obstacle(scenario)
         planner = ReactivePlanner(rp_cfg)
         with np.errstate(divide="ignore", invalid="ignore"):  # the peer's curvature division on straight paths
-            ext = cfg.path_extension_m
-            co = create_coordinate_system(extended_path(self._reference.points, ext, 0.1 * ext, cfg.path_step_m))
+            co = create_coordinate_system(points)
         planner.set_reference_path(coordinate_system=co)
         self._planner = planner
         return planner
-
-    def _fallback(self, ego: EgoStates) -> Trajectory:
-        """Our fallback (module docstring); counts which one ran in the step report."""
-        assert self._init is not None
-        dt = self._init.dt
-        shifted = None if self._previous is None else _shifted_fallback(self._previous, dt, dt, 1.0)
-        self._report["fallback.shifted_plan"] = float(shifted is not None)
-        self._report["fallback.stop"] = float(shifted is None)
-        if shifted is not None:
-            return shifted
-        return braking_trajectory(
-            float(ego.x[0]), float(ego.y[0]), float(ego.heading[0]), float(ego.velocity[0]), dt=dt
-        )
 
 
 def make_cr_reactive(**options: Any) -> CRReactivePlanner:

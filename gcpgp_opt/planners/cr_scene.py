@@ -11,10 +11,10 @@
 * :func:`obstacles`: every valid agent within ``radius_m`` of the ego centre at the current sample -> a
   CommonRoad obstacle at time step 0 with its box; moving agents get a constant-velocity
   ``TrajectoryPrediction`` over time steps ``1..num_steps`` (``dt`` apart), static ones (``AgentType.STATIC``
-  or slower than 0.1 m/s) are static obstacles. Ids start at ``first_id``.
+  or slower than ``static_speed_mps``, default 0.1 m/s) are static obstacles. Ids start at ``first_id``.
 * :func:`planning_problem`: the ego centre state at time step 0 and a goal region (a circle of
-  ``GOAL_RADIUS_M`` around the mission goal, any time, speeds ``[0, 2 v_des]`` so that CommonRoad planners
-  reading the goal speed aim at ``v_des``).
+  ``GOAL_RADIUS_M`` around the mission goal, any time and orientation, speeds ``[0, 2 v_des]`` so that
+  CommonRoad planners reading the goal speed aim at ``v_des``).
 
 Needs commonroad-io (2024.x, the ``[peers]`` extra, or 2026.x): every import is local.
 """
@@ -126,7 +126,7 @@ def _obstacle_type(agent_type: int) -> Any:
     }.get(AgentType(int(agent_type)), ObstacleType.UNKNOWN)
 
 
-def _agent_obstacle(agents: AgentTracks, i: int, oid: int, num_steps: int, dt: float) -> Any:
+def _agent_obstacle(agents: AgentTracks, i: int, oid: int, num_steps: int, dt: float, static_speed: float) -> Any:
     """Agent ``i`` at its last sample as a CommonRoad obstacle (constant velocity when it moves)."""
     from commonroad.prediction.prediction import TrajectoryPrediction
     from commonroad.scenario.obstacle import DynamicObstacle, StaticObstacle
@@ -147,7 +147,7 @@ def _agent_obstacle(agents: AgentTracks, i: int, oid: int, num_steps: int, dt: f
         slip_angle=0.0,
     )
     kind = _obstacle_type(int(agents.agent_type[i]))
-    if int(agents.agent_type[i]) == AgentType.STATIC or speed < STATIC_SPEED_MPS:
+    if int(agents.agent_type[i]) == AgentType.STATIC or speed < static_speed:
         return StaticObstacle(oid, kind, shape, init)
     states = [
         CustomState(time_step=k, position=np.array([x + vx * k * dt, y + vy * k * dt]), orientation=h, velocity=speed)
@@ -164,12 +164,14 @@ def obstacles(
     num_steps: int,
     dt: float,
     first_id: int,
+    static_speed_mps: float = STATIC_SPEED_MPS,
 ) -> list[Any]:
-    """CommonRoad obstacles of the agents valid at the last sample within ``radius_m`` [m] of ``center``."""
+    """CommonRoad obstacles of the agents valid at the last sample within ``radius_m`` [m] of ``center``; those
+    slower than ``static_speed_mps`` [m/s] (0: none) and ``AgentType.STATIC`` ones are static obstacles."""
     valid = agents.valid[:, -1]
     d = np.hypot(agents.x[:, -1] - center[0], agents.y[:, -1] - center[1])
     near = np.flatnonzero(valid & (d <= radius_m))
-    return [_agent_obstacle(agents, int(i), first_id + j, num_steps, dt) for j, i in enumerate(near)]
+    return [_agent_obstacle(agents, int(i), first_id + j, num_steps, dt, static_speed_mps) for j, i in enumerate(near)]
 
 
 def planning_problem(
@@ -182,7 +184,7 @@ def planning_problem(
     desired_speed: float,
 ) -> Any:
     """The ego's planning problem (module docstring); ``center`` [m] is the box centre, speeds [m/s]."""
-    from commonroad.common.util import AngleInterval, Interval
+    from commonroad.common.util import Interval
     from commonroad.geometry.shape import Circle  # goal positions are geometry shapes (commonroad-io 2024.x)
     from commonroad.planning.goal import GoalRegion
     from commonroad.planning.planning_problem import PlanningProblem
@@ -201,6 +203,5 @@ def planning_problem(
         time_step=Interval(0, 100_000),
         position=Circle(GOAL_RADIUS_M, np.array([goal.x, goal.y])),
         velocity=Interval(0.0, 2.0 * max(desired_speed, 0.1)),
-        orientation=AngleInterval(-np.pi, np.pi - 1e-6),
-    )
+    )  # no orientation: an AngleInterval cannot span the circle (commonroad-io asserts in its goal check)
     return PlanningProblem(pp_id, init, GoalRegion([goal_state]))

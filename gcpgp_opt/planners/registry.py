@@ -111,6 +111,7 @@ _BUILTIN: dict[str, str] = {
     "urban-driver-150k": "gcpgp_opt.predict.urban_driver.planner:make_urban_driver_150k",
     # CommonRoad peers (the [peers] extra; a missing package raises PeerMissing when the planner is built)
     "cr-reactive": "gcpgp_opt.planners.cr_reactive:make_cr_reactive",
+    "cr-idm": "gcpgp_opt.planners.cr_idm:make_cr_idm",
 }
 
 
