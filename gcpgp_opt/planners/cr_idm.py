@@ -59,9 +59,9 @@ class CRIDMConfig(PeerAdapterConfig):
     """``cr-idm`` adapter settings (:class:`~gcpgp_opt.planners.cr_peer.PeerAdapterConfig`).
 
     The peer places every planned state on the nearest reference-path vertex, so the vertex spacing
-    ``path_step_m`` is the plan's position resolution: a step of ``v * 0.1 s`` shorter than half of it leaves
-    the state on the same vertex (with 1 m, the route planner's default spacing, a plan from below 5 m/s does
-    not move). 0.1 m keeps that below 0.5 m/s.
+    ``path_step_m`` is the plan's position resolution: a step (``v * 0.11 s``, eleven 0.01 s Euler sub-steps)
+    shorter than half of it leaves the state on the same vertex (with 1 m, the route planner's default spacing,
+    every step below 4.5 m/s). 0.1 m keeps that below 0.45 m/s.
 
     Attributes (beside the shared ones):
         window_behind_m: [m] reference path kept behind the ego centre each step.

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from gcpgp_opt.maps.builders import straight
+from gcpgp_opt.maps.lane_graph import resample_polyline
 from gcpgp_opt.planners.base import MIN_HORIZON_S, AbstractPlanner, PlannerInitialization, PlannerInput
 from gcpgp_opt.planners.centerline import RoutePath, route_centerline
 from gcpgp_opt.planners.cr_scene import STATIC_SPEED_MPS
@@ -80,6 +81,19 @@ def extended_path(points: FloatArray, ahead_m: float, behind_m: float, step_m: f
         return straight(anchor, anchor + length * u, step_m)[1:]
 
     return np.concatenate([piece(points[0], points[1], behind_m)[::-1], points, piece(points[-1], points[-2], ahead_m)])
+
+
+def route_planner_smoothing(points: FloatArray, step_m: float) -> FloatArray:
+    """(P', 2) [m] a polyline processed as ``commonroad-route-planner`` processes its reference paths (its own
+    functions: resampled to 2 m, duplicate points removed, 4 rounds of Chaikin corner cutting), then resampled
+    to vertices ``step_m`` apart. Our route centreline joins lane centrelines as they are, with a heading kink
+    where a merging lane meets its successor; the peers' curvilinear frame narrows its lateral domain to the
+    curvature radius there (module docstring of ``cr_reactive``)."""
+    from commonroad_route_planner.utility.polyline_operations import polyline_operations as pops
+    from commonroad_route_planner.utility.route_util import chaikins_corner_cutting
+
+    path = pops.remove_duplicate_points(pops.sample_polyline(np.asarray(points, np.float64), step=2))
+    return resample_polyline(chaikins_corner_cutting(path), step_m)
 
 
 def trajectory_from_states(states: list[Any], dt: float) -> Trajectory:
@@ -188,7 +202,8 @@ class CommonRoadPeer(AbstractPlanner):
         return float(limit) if limit is not None and limit > 0 else self.config.default_speed_mps
 
     def _reference_points(self, ego: EgoStates) -> FloatArray:
-        """(P, 2) [m] our route centreline from the ego's first pose, extended (:func:`extended_path`).
+        """(P, 2) [m] our route centreline from the ego's first pose, smoothed as the CommonRoad route planner
+        smooths its paths (:func:`route_planner_smoothing`) and extended (:func:`extended_path`).
 
         Raises :class:`~gcpgp_opt.planners.centerline.CenterlineError` when no route lane is under the ego.
         """
@@ -205,7 +220,8 @@ class CommonRoadPeer(AbstractPlanner):
                 step=cfg.path_step_m,
             )
         ext = cfg.path_extension_m
-        return extended_path(self._reference.points, ext, 0.1 * ext, cfg.path_step_m)
+        smooth = route_planner_smoothing(self._reference.points, cfg.path_step_m)
+        return extended_path(smooth, ext, 0.1 * ext, cfg.path_step_m)
 
     def _fallback(self, ego: EgoStates) -> Trajectory:
         """Our fallback (module docstring); counts which one ran in the step report."""
