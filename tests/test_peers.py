@@ -338,3 +338,51 @@ def test_continued_along_follows_the_polyline_at_the_speed_and_stops_at_its_end(
     expected = np.minimum(s0 + speed * 0.1 * np.arange(1, 71), 30.0 * np.pi / 2)
     assert np.allclose(arc, expected, atol=0.01)  # at the speed, clamped at the end
     assert np.allclose(heading, np.clip(arc / 30.0, 0.0, np.pi / 2), atol=0.02)  # the tangent
+
+
+def _corner_path(angle_deg: float) -> Any:
+    """(P, 2) [m] 30 m east, then 40 m turning right by ``angle_deg`` at one vertex; vertices 0.5 m apart."""
+    from gcpgp_opt.maps.builders import straight
+
+    a = np.radians(angle_deg)
+    end = (30.0 + 40.0 * np.cos(a), -40.0 * np.sin(a))
+    return np.concatenate([straight((0.0, 0.0), (30.0, 0.0), 0.5), straight((30.0, 0.0), end, 0.5)[1:]])
+
+
+@needs_rp
+def test_route_planner_smoothing_keeps_the_ends_and_spacing_and_rounds_the_corner() -> None:
+    from gcpgp_opt.planners.cr_peer import route_planner_smoothing
+
+    raw = _corner_path(75.0)
+    out = route_planner_smoothing(raw, 0.5)
+    assert np.allclose(out[0], raw[0]) and np.allclose(out[-1], raw[-1])
+    seg = np.hypot(*np.diff(out, axis=0).T)
+    assert float(seg.max()) <= 0.5 + 1e-9 and float(seg.min()) > 0.4
+    turn = np.abs(np.diff(np.unwrap(np.arctan2(*np.diff(out, axis=0).T[::-1]))))
+    assert float(turn.max()) < 0.5 * np.radians(75.0)  # the corner spread over several vertices
+
+
+@needs_rp
+@pytest.mark.parametrize(("angle_deg", "smoothed_ok"), [(74.0, True), (80.0, False)])
+def test_peer_frame_of_a_sharp_corner_fits_the_3_m_samples_only_when_smoothed(
+    angle_deg: float, smoothed_ok: bool
+) -> None:
+    """The frame's lateral domain inside a turn shrinks with the path's largest curvature, along all of it: a
+    74 deg corner left no 3 m right-hand sample anywhere before smoothing; beyond about 78 deg not even after."""
+    from commonroad_rp.utility.utils_coordinate_system import create_coordinate_system
+
+    from gcpgp_opt.planners.cr_peer import extended_path, route_planner_smoothing
+
+    def right_samples_ok(points: Any) -> bool:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            co = create_coordinate_system(extended_path(points, 250.0, 25.0, 0.5))
+        try:
+            for s in np.arange(10.0, 150.0, 10.0):
+                co.convert_to_cartesian_coords(float(s), -3.0)
+        except Exception:
+            return False
+        return True
+
+    raw = _corner_path(angle_deg)
+    assert not right_samples_ok(raw)
+    assert right_samples_ok(route_planner_smoothing(raw, 0.5)) is smoothed_ok

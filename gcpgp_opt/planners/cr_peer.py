@@ -86,9 +86,11 @@ def extended_path(points: FloatArray, ahead_m: float, behind_m: float, step_m: f
 def route_planner_smoothing(points: FloatArray, step_m: float) -> FloatArray:
     """(P', 2) [m] a polyline processed as ``commonroad-route-planner`` processes its reference paths (its own
     functions: resampled to 2 m, duplicate points removed, 4 rounds of Chaikin corner cutting), then resampled
-    to vertices ``step_m`` apart. Our route centreline joins lane centrelines as they are, with a heading kink
-    where a merging lane meets its successor; the peers' curvilinear frame narrows its lateral domain to the
-    curvature radius there (module docstring of ``cr_reactive``)."""
+    to vertices ``step_m`` apart. Recorded lane centrelines have sharp corners (dev ego USA_Lanker-2_1_T-1_281:
+    about 80 deg within 3 m), and the curvilinear frame the reactive planner builds narrows its lateral domain
+    on the inside of the sharpest turn along the whole path; below its 3 m lateral samples, every ``plan()``
+    raised. Corners sharper than about 76 deg at 0.5 m vertices still do so after this smoothing.
+    """
     from commonroad_route_planner.utility.polyline_operations import polyline_operations as pops
     from commonroad_route_planner.utility.route_util import chaikins_corner_cutting
 
