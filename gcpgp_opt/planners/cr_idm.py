@@ -146,21 +146,11 @@ class CRIDMPlanner(CommonRoadPeer):
 
     def _plan(self, scenario: Any, ego: EgoStates, desired: float) -> tuple[Trajectory | None, str]:
         """(trajectory, "ok") or (None, "no_solution" | "peer_error" | "no_reference")."""
-        from gcpgp_opt.planners.cr_scene import planning_problem
-
         assert self._init is not None
         init = self._init
         try:
             path = self._idm_path(ego, desired)
-            pp = planning_problem(
-                self._scene["map"].next_free_id,
-                self._center(ego),
-                float(ego.heading[0]),
-                float(ego.velocity[0]),
-                float(ego.acceleration[0]),
-                init.mission_goal,
-                desired,
-            )
+            pp = self._planning_problem(ego, desired)
             cfg = idm_config(init.ego_params, desired)
             with warnings.catch_warnings(), np.errstate(all="ignore"):  # its divisions by a zero gap
                 warnings.simplefilter("ignore", RuntimeWarning)

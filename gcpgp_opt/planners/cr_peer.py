@@ -170,6 +170,21 @@ class CommonRoadPeer(AbstractPlanner):
         d, h = self._init.ego_params.rear_axle_to_center, float(ego.heading[0])
         return float(ego.x[0]) + d * np.cos(h), float(ego.y[0]) + d * np.sin(h)
 
+    def _planning_problem(self, ego: EgoStates, desired: float) -> Any:
+        """The ego's CommonRoad planning problem now (:func:`~gcpgp_opt.planners.cr_scene.planning_problem`)."""
+        from gcpgp_opt.planners.cr_scene import planning_problem
+
+        assert self._init is not None
+        return planning_problem(
+            self._scene["map"].next_free_id,
+            self._center(ego),
+            float(ego.heading[0]),
+            float(ego.velocity[0]),
+            float(ego.acceleration[0]),
+            self._init.mission_goal,
+            desired,
+        )
+
     def _step_scenario(self, current_input: PlannerInput) -> tuple[Any, float]:
         """This step's CommonRoad scenario (lanelets + obstacles) and the desired speed [m/s]."""
         from commonroad.scenario.scenario import Scenario

@@ -191,20 +191,10 @@ class CRReactivePlanner(CommonRoadPeer):
         from commonroad_rp.reactive_planner import ReactivePlanner
         from commonroad_rp.utility.utils_coordinate_system import create_coordinate_system
 
-        from gcpgp_opt.planners.cr_scene import planning_problem
-
         assert self._init is not None
         init = self._init
         points = self._reference_points(ego)
-        pp = planning_problem(
-            self._scene["map"].next_free_id,
-            self._center(ego),
-            float(ego.heading[0]),
-            float(ego.velocity[0]),
-            float(ego.acceleration[0]),
-            init.mission_goal,
-            desired,
-        )
+        pp = self._planning_problem(ego, desired)
         rp_cfg = peer_config(init.ego_params, self.config.horizon_steps)
         rp_cfg.update(scenario=scenario, planning_problem=pp)
         _, self._scene["boundary"] = create_road_boundary_obstacle(scenario)
