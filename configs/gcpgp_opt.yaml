@@ -151,6 +151,13 @@ speed_qp:
   crossing_horizon_s: 4.0       # [s] only crossings starting within this are yielded to (CV forecasts)
   corridor_margin_m: 0.0        # [m] lateral margin for "on the path" (margins live in the gates)
   soft_stop_weight: 1000.0      # [1/m] L1 slack weight of the station upper bound (0 = hard)
+  command_window: true          # [bool] keep the controller's first acceleration command near the measured one:
+                                # the LQR commands command_gain x the plan's speed change over its 1 s look-ahead,
+                                # so a plan leaving the measured acceleration at jerk j asks for a step of ~j/2 at once
+  command_lookahead_s: 1.0      # [s] the controller's speed look-ahead
+  command_gain: 0.9090909090909091  # [-] q / (q + r) of its speed loop (10 / 11)
+  command_step_max_mps2: 0.9    # [m/s^2] command - measured acceleration, either way (j_max x (dt + tau_a))
+  command_gap_loss_m: 1.0       # [m] a softened station bound keeps the window if it overruns by at most this more
   osqp_max_iter: 4000           # [-] ADMM iteration cap per solve
   max_violation: 0.01           # [row units] accepted constraint violation
 

@@ -6,9 +6,9 @@ acceleration a [m/s²]; the segment jerk [m/s³] is constant. Cost
     Σ w_s·(s_i − s_ref,i)² + w_v·(v_i − v_ref,i)² + w_a·a_i² + w_j·Σ jerk_i²  (+ ρ·Σ σ_i when softened)
 
 subject to ``s_lo ≤ s ≤ s_hi`` (stop lines, leads, crossing agents; optionally softened with an L1 slack
-σ ≥ 0, ``s − σ ≤ s_hi``), ``0 ≤ v ≤ v_max``, ``a_min ≤ a ≤ a_max``, ``j_min ≤ jerk ≤ j_max`` and the
-initial state (s0, v0, a0) pinned at knot 0 (it overrides the knot-0 bounds). Errors follow
-:mod:`solvers.status`; a hard stop that cannot be reached is reported as INFEASIBLE.
+σ ≥ 0, ``s − σ ≤ s_hi``), ``v_min ≤ v ≤ v_max`` (``v_min`` 0 unless given), ``a_min ≤ a ≤ a_max``,
+``j_min ≤ jerk ≤ j_max`` and the initial state (s0, v0, a0) pinned at knot 0 (it overrides the knot-0
+bounds). Errors follow :mod:`solvers.status`; a hard stop that cannot be reached is reported as INFEASIBLE.
 """
 
 from __future__ import annotations
@@ -182,6 +182,7 @@ class SpeedQPProblem:
         init: Initial state (s0 [m], v0 [m/s], a0 [m/s²]).
         a_min, a_max: Acceleration bounds [m/s²] (a_min < 0).
         j_min, j_max: Jerk bounds [m/s³].
+        v_min: Speed lower bound per knot, (n,) [m/s] (None: 0 everywhere; values below 0 count as 0).
     """
 
     v_max: np.ndarray
@@ -194,12 +195,15 @@ class SpeedQPProblem:
     a_max: float = 2.0
     j_min: float = -4.0
     j_max: float = 4.0
+    v_min: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         shape = np.asarray(self.v_max).shape
         if len(shape) != 1 or shape[0] < 3:
             raise ValueError(f"v_max must be 1-D with >= 3 knots, got shape {shape}")
-        for name in ("v_max", "s_hi", "s_lo", "s_ref", "v_ref"):
+        if self.v_min is None:
+            object.__setattr__(self, "v_min", np.zeros(shape))
+        for name in ("v_max", "s_hi", "s_lo", "s_ref", "v_ref", "v_min"):
             arr = np.asarray(getattr(self, name), dtype=float)
             if arr.shape != shape:
                 raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
@@ -321,7 +325,8 @@ class SpeedQP:
         q_x = np.concatenate([-2.0 * self._w_s * prob.s_ref, -2.0 * w.w_v * prob.v_ref, np.zeros(n)])
         soft = self.soft_stop_weight is not None
         s_hi_box = np.full(n, np.inf) if soft else prob.s_hi
-        lo = np.concatenate([prob.s_lo, np.zeros(n), np.full(n, prob.a_min)])
+        assert prob.v_min is not None  # set in __post_init__
+        lo = np.concatenate([prob.s_lo, np.maximum(prob.v_min, 0.0), np.full(n, prob.a_min)])
         hi = np.concatenate([s_hi_box, prob.v_max, np.full(n, prob.a_max)])
         for k in range(3):  # pin the initial state at knot 0 (overrides the knot-0 bounds)
             lo[k * n] = hi[k * n] = prob.init[k]

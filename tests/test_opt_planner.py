@@ -1173,3 +1173,92 @@ def test_shipped_reference_fit_removes_centimetre_wiggles_of_a_recorded_lane() -
     shipped = fit(pq.reference_max_curvature_rate_1pm2)
     assert 0 < shipped.fit_deviation_m <= pq.reference_rate_max_deviation_m
     assert float(np.abs(shipped.curvature).max()) < 0.35 * float(np.abs(raw.curvature).max())
+
+
+def _command_step(cfg: Any, res: Any, v_m: float, a_m: float) -> float:
+    """[m/s^2] the LQR's acceleration command (``command_gain`` x the speed change to the look-ahead knot) minus
+    the measured acceleration."""
+    sq = cfg.speed_qp
+    k = int(round(sq.command_lookahead_s / cfg.dt_s))
+    return float(sq.command_gain * (res.v[k] - v_m) / sq.command_lookahead_s - a_m)
+
+
+def test_command_window_keeps_the_controllers_command_within_the_step_of_the_measured_acceleration() -> None:
+    # a recorded start at 14 m/s still accelerating at 1.2 m/s^2, a candidate that slows to 10 m/s: the QP's own
+    # jerk-limited profile asks the controller for a 1.5 m/s^2 lower command at once (its 1 s look-ahead), which
+    # the acceleration lag turns into a 5 m/s^3 jerk of the driven ego
+    from gcpgp_opt.opt.smoothing import SpeedPlan
+
+    cfg, sm, _ = _straight_smoother(200.0)
+    t = sm.t
+    inf = np.full(t.shape, np.inf)
+    plan = SpeedPlan(t, np.full(t.shape, 20.0), inf, inf, np.full(t.shape, 10.0), 10.0 * t, None)
+    free, fb_free = sm.speed.plan_speed(plan, (14.0, 1.2))
+    held, fb_held = sm.speed.plan_speed(plan, (14.0, 1.2), measured=(14.0, 1.2))
+    assert not fb_free and not fb_held and free.result is not None and held.result is not None
+    step_max = cfg.speed_qp.command_step_max_mps2
+    assert _command_step(cfg, free.result, 14.0, 1.2) < -step_max - 0.3
+    assert _command_step(cfg, held.result, 14.0, 1.2) >= -step_max - 1e-3
+    assert held.result.v[-1] < 10.5  # it still slows down to the candidate's speed
+    off = dataclasses.replace(cfg, speed_qp=dataclasses.replace(cfg.speed_qp, command_window=False))
+    from gcpgp_opt.opt.smoothing import Smoother
+    from gcpgp_opt.types import VehicleParameters
+
+    plain, _ = Smoother(off, VehicleParameters()).speed.plan_speed(plan, (14.0, 1.2), measured=(14.0, 1.2))
+    assert plain.result is not None and np.allclose(plain.result.v, free.result.v, atol=1e-6)
+
+
+def test_command_window_gives_way_to_a_hard_station_bound() -> None:
+    # a stop 41 m ahead at 14 m/s: reachable at -3 m/s^2, not when the first second may only brake at ~1 m/s^2
+    from gcpgp_opt.opt.smoothing import SpeedPlan
+
+    cfg, sm, _ = _straight_smoother(200.0)
+    sm.speed._speed_qp_soft = None  # the hard bound only
+    t = sm.t
+    s_hi = np.full(t.shape, 41.0)
+    plan = SpeedPlan(t, np.full(t.shape, 20.0), s_hi, s_hi, np.full(t.shape, 14.0), 14.0 * t, None)
+    out, fell_back = sm.speed.plan_speed(plan, (14.0, 0.0), measured=(14.0, 0.0))
+    assert not fell_back and out.result is not None
+    assert float(np.max(out.result.s)) <= 41.0 + 1e-2
+    assert _command_step(cfg, out.result, 14.0, 0.0) < -cfg.speed_qp.command_step_max_mps2  # the window gave way
+
+
+@pytest.mark.parametrize("gap_loss_m, kept", [(0.0, False), (10.0, True)])
+def test_a_softened_station_bound_keeps_the_window_only_within_the_gap_loss(gap_loss_m: float, kept: bool) -> None:
+    # 3 m inside the desired gap of a 14 m/s lead (a recorded close follower): the hard QP is infeasible, the
+    # softened one brakes to open the gap; the window costs some of that gap
+    from gcpgp_opt.opt.smoothing import Smoother, SpeedPlan
+    from gcpgp_opt.types import VehicleParameters
+
+    cfg, _, _ = _straight_smoother(200.0)
+    cfg = dataclasses.replace(cfg, speed_qp=dataclasses.replace(cfg.speed_qp, command_gap_loss_m=gap_loss_m))
+    sm = Smoother(cfg, VehicleParameters())
+    t = sm.t
+    s_hi = -3.0 + 14.0 * t
+    plan = SpeedPlan(t, np.full(t.shape, 20.0), s_hi, s_hi, np.full(t.shape, 14.0), 14.0 * t, None)
+    out, fell_back = sm.speed.plan_speed(plan, (14.0, 0.0), measured=(14.0, 0.0))
+    assert not fell_back and out.result is not None
+    in_window = _command_step(cfg, out.result, 14.0, 0.0) >= -cfg.speed_qp.command_step_max_mps2 - 1e-3
+    assert in_window is kept
+
+
+@pytest.mark.parametrize("a_measured, a_start", [(1.8, 1.8), (2.6, 2.0)])
+def test_a_start_above_the_qp_acceleration_bound_keeps_the_measured_acceleration_up_to_the_limit(
+    a_measured: float, a_start: float
+) -> None:
+    # a recorded ego accelerating at 1.8 m/s^2 (above the speed QP's 1.2): a plan that starts at 1.2 asks the
+    # controller for a step down at once; only the executed-plan limit (2.0) cuts the start
+    from gcpgp_opt.opt.smoothing import SpeedPlan
+
+    cfg, sm, arc = _straight_smoother(200.0)
+    assert cfg.speed_qp.a_max_mps2 < 1.8 < cfg.limits.a_max_mps2 < 2.6
+    t = sm.t
+    inf = np.full(t.shape, np.inf)
+    plan = SpeedPlan(t, np.full(t.shape, 20.0), inf, inf, np.full(t.shape, 12.0), 12.0 * t, None)
+    out, fell_back = sm.speed.plan_speed(plan, (12.0, a_measured), measured=(12.0, a_measured))
+    assert not fell_back and out.result is not None
+    assert out.result.a[0] == pytest.approx(a_start)
+    prof, flags = sm.profile(out, (12.0, a_measured), arc)
+    assert flags["ruckig"] == 0.0
+    assert prof.a[0] == pytest.approx(a_start, abs=1e-6)
+    assert float(np.max(prof.a)) <= cfg.limits.a_max_mps2 + 1e-6

@@ -261,3 +261,26 @@ def test_a_reference_past_a_slow_lead_holds_the_qp_back_and_the_clipped_one_foll
     assert raw.s[4 * one_s] < 0.5 * s_hi[4 * one_s]
     assert clipped.v[one_s] > 1.0 and clipped.s[4 * one_s] > 0.85 * s_hi[4 * one_s]
     assert np.all(clipped.s <= s_hi + TOL)
+
+
+def test_speed_lower_bound_holds_where_given_and_defaults_to_zero():
+    base = _cruise()
+    assert np.array_equal(base.v_min, np.zeros(N))
+    low = SpeedQPProblem(  # a reference that wants to slow to 4 m/s
+        v_max=np.full(N, 15.0),
+        s_hi=np.full(N, np.inf),
+        s_lo=np.full(N, -np.inf),
+        s_ref=4.0 * T,
+        v_ref=np.full(N, 4.0),
+        init=(0.0, 10.0, 0.0),
+    )
+    free = SpeedQP().solve(low)
+    assert free.v[10] < 9.0  # without a lower bound it slows down at once
+    v_min = np.zeros(N)
+    v_min[10] = 9.5
+    held = SpeedQP().solve(SpeedQPProblem(**{**low.__dict__, "v_min": v_min}))
+    assert held.status is SolveStatus.OPTIMAL
+    assert held.v[10] >= 9.5 - TOL
+    assert held.v[-1] < 5.0  # the bound holds at its knot only
+    explicit = SpeedQP().solve(SpeedQPProblem(**{**low.__dict__, "v_min": np.zeros(N)}))
+    assert np.allclose(explicit.v, free.v)

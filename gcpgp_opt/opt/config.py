@@ -318,6 +318,15 @@ class SpeedQPConfig:
     crossing_horizon_s: NonNegative = 4.0  # [s] only crossings that start within this are yielded to
     corridor_margin_m: NonNegative = 0.0  # [m] objects this close laterally to the path count as on it
     soft_stop_weight: NonNegative = 1000.0  # [1/m] L1 slack weight of the station upper bound (0 = hard bound)
+    # the controller's acceleration command (nuPlan's LQR: command_gain x the plan's speed change over its
+    # command_lookahead_s look-ahead from the measured speed) is kept within command_step_max_mps2 of the measured
+    # acceleration: a plan that leaves the measured acceleration at jerk j asks for a command step of ~j x
+    # lookahead / 2 at once (the comfort metric's start-up jerk); false = no such bound
+    command_window: bool = True
+    command_lookahead_s: Positive = 1.0  # [s]
+    command_gain: Positive = 10.0 / 11.0  # [-] q / (q + r) of the LQR's speed loop
+    command_step_max_mps2: Positive = 0.9  # [m/s^2] j_max x (dt + tau_a): the lagged command's jerk stays at j_max
+    command_gap_loss_m: NonNegative = 1.0  # [m] the window may cost a softened station bound this much more
     osqp_max_iter: MaxIter = 4000  # [-] ADMM iteration cap per solve (a non-converged solve is a fallback)
     max_violation: Positive = 1e-2  # [row units] accept INACCURATE solutions up to this violation
 

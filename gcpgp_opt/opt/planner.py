@@ -34,7 +34,10 @@ Recipe, every 0.1 s step (numbers are ``configs/gcpgp_opt.yaml`` defaults):
 7. **Speed QP** — s(t) under speed and curvature limits, lead / crossing / red-light / path-end station
    bounds, towards the candidate's s(t), v(t); re-solved (up to 3 passes) with the curvature limit at the
    stations the solution reaches; a solve at the iteration cap is retried cold with relaxed tolerances;
-   failure -> ruckig cruise / stop, capped by the curve limits it may reach (``fallback.speed_qp``).
+   failure -> ruckig cruise / stop, capped by the curve limits it may reach (``fallback.speed_qp``). The
+   **command window** (``speed_qp.command_*``) bounds the speed 1 s ahead so that the LQR's first command stays
+   within 0.9 m/s^2 of the measured acceleration (a plan that leaves it at jerk j asks the 1 s look-ahead for a
+   step of ~j/2 at once: a recorded start's comfort failure); a hard station bound outranks it.
    **CasADi** (optional, ``casadi.enabled``, between the speed QP and ruckig) refines the QP plan with a
    kinematic-bicycle NLP; ruckig then tracks the refined stations along the refined path; failure keeps the
    QP result (``fallback.casadi``).

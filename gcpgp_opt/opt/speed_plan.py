@@ -5,6 +5,8 @@
 objects (behind them at the lead gap from their entry on), RED connectors on the path (stop before the stop line
 when that is still possible) and the route end; ``s_ref`` / ``v_ref`` from the candidate, lowered to the station
 bound where it runs past it. Failure -> ruckig cruise / stop (counted, :class:`~gcpgp_opt.opt.smoothing.Smoother`).
+The command window bounds the speed at the controller's look-ahead so that its first command stays near the
+measured acceleration (``speed_qp.command_*``, :meth:`SpeedPlanner._command_window`).
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from solvers.speed_qp import (
 from solvers.status import SolveStatus
 
 _LIMIT_PASSES = 3  # [-] speed-QP re-solves with the limits at the reached stations
+_WINDOW_MIN_WIDTH_MPS = 0.1  # [m/s] a command window squeezed by the speed bound keeps this width (no equality row)
 _RETRY_TOLERANCE_SCALE = 10.0  # [-] OSQP eps_abs / eps_rel factor of a retry after the iteration cap
 
 
@@ -315,23 +318,31 @@ class SpeedPlanner:
         plan: SpeedPlan,
         init: tuple[float, float],
         tail: bool = False,
+        measured: tuple[float, float] | None = None,
     ) -> tuple[SpeedPlan, bool]:
         """Solve the speed QP on ``plan``'s bounds (returns (plan with result, fell_back)).
 
         ``tail``: the reference carries the learned tail; its QP twin (``tail.station_weight``) is used when
-        configured (an infeasible twin falls back to the hard, then the softened QP).
+        configured (an infeasible twin falls back to the hard, then the softened QP). ``measured``: the ego's
+        measured (speed [m/s], acceleration [m/s^2]) in station rates, for the command window (``command_*``).
         """
         sq = self.cfg.speed_qp
         if not sq.enabled:
             return plan, False
         v0 = max(float(init[0]), 0.0)
         a_max = min(sq.a_max_mps2, plan.a_max)
-        a0 = float(np.clip(init[1], sq.a_min_mps2, sq.a_max_mps2))
+        # the measured acceleration up to the executed-plan limit (a start above the QP's a_max is not cut to it:
+        # a plan that begins below the ego's acceleration asks the controller for a step down)
+        a0 = float(np.clip(init[1], sq.a_min_mps2, max(sq.a_max_mps2, self.cfg.limits.a_max_mps2)))
         if a0 < 0.0:  # a state that must undershoot v = 0 (v0 < a0^2 / 2j) makes v >= 0 infeasible: soften a0
             a0 = max(a0, -math.sqrt(2.0 * sq.j_max_mps3 * v0))
         # the slowest profile the QP can reach from (v0, a0): jerk down to a_min, then brake; a speed limit below it
         # (an ego already too fast for the next curve, or still accelerating) would make the QP infeasible
-        a_fast = np.maximum(a0 - sq.j_max_mps3 * plan.t, sq.a_min_mps2)
+        # (with the command window: the slowest one whose command stays in the window, jerk 2 x step / look-ahead)
+        j_floor = sq.j_max_mps3
+        if sq.command_window and measured is not None:
+            j_floor = min(j_floor, 2.0 * sq.command_step_max_mps2 / sq.command_lookahead_s)
+        a_fast = np.maximum(a0 - j_floor * plan.t, sq.a_min_mps2)
         v_floor = v0 + np.concatenate([[0.0], np.cumsum(0.5 * (a_fast[1:] + a_fast[:-1]) * np.diff(plan.t))])
         v_floor = np.maximum(v_floor + 0.05, 0.0)
         if np.any(plan.v_max < v_floor):
@@ -348,14 +359,9 @@ class SpeedPlanner:
             j_min=-sq.j_max_mps3,
             j_max=sq.j_max_mps3,
         )
-        qp = self._speed_qp_tail if tail and self._speed_qp_tail is not None else self._speed_qp
-        res = _solve_retry(qp, prob)
-        if not res.status.has_solution and qp is not self._speed_qp:
-            qp = self._speed_qp
-            res = _solve_retry(qp, prob)
-        if not res.status.has_solution and self._speed_qp_soft is not None:
-            qp = self._speed_qp_soft
-            res = _solve_retry(qp, prob)
+        window = self._command_window(prob, measured, v_floor)
+        windowed = None if window is None else dataclasses.replace(prob, v_min=window[0], v_max=window[1])
+        qp, res, prob = self._solve_chain(prob, windowed, tail)
         # further passes: the curvature / legal limit at the stations the QP actually reaches (v_max is indexed
         # by time through the reference's stations; a slower or faster solution meets the curves at other
         # times). Each pass only lowers v_max, so a few passes settle it; a pass without a solution is a
@@ -368,7 +374,10 @@ class SpeedPlanner:
             if not np.any(res.v > v_at + 0.05):
                 break
             vmax2 = np.minimum(prob.v_max, v_at)
-            prob = dataclasses.replace(prob, v_max=vmax2, v_ref=np.minimum(prob.v_ref, vmax2))
+            assert prob.v_min is not None
+            prob = dataclasses.replace(
+                prob, v_max=vmax2, v_min=np.minimum(prob.v_min, vmax2), v_ref=np.minimum(prob.v_ref, vmax2)
+            )
             res = _solve_retry(qp, prob)
             plan = dataclasses.replace(plan, v_max=vmax2, v_ref=prob.v_ref)
         ok = (
@@ -380,5 +389,65 @@ class SpeedPlanner:
         if not ok:
             return plan, True
         return dataclasses.replace(plan, result=res), False
+
+    def _solve_chain(
+        self, prob: SpeedQPProblem, windowed: SpeedQPProblem | None, tail: bool
+    ) -> tuple[SpeedQP, SpeedQPResult, SpeedQPProblem]:
+        """(the QP that answered, its result, the problem it solved): the tail twin (if ``tail``), the hard QP,
+        then the softened one; each with the command window first. A hard station bound outranks the window;
+        a softened solution keeps the window only if it overruns the station bound by at most
+        ``command_gap_loss_m`` more than without."""
+        first = self._speed_qp_tail if tail and self._speed_qp_tail is not None else self._speed_qp
+        hard = [first] if first is self._speed_qp else [first, self._speed_qp]
+        res: SpeedQPResult | None = None
+        for qp in hard:
+            for p in (windowed, prob):
+                if p is None:
+                    continue
+                res = _solve_retry(qp, p)
+                if self._accepted(res) if p is windowed else res.status.has_solution:
+                    return qp, res, p
+        soft = self._speed_qp_soft
+        if soft is None:
+            assert res is not None
+            return hard[-1], res, prob
+        plain = _solve_retry(soft, prob)
+        if windowed is not None:
+            res_w = _solve_retry(soft, windowed)
+            if self._accepted(res_w) and (
+                not plain.status.has_solution
+                or res_w.s_hi_violation <= max(plain.s_hi_violation, 0.0) + self.cfg.speed_qp.command_gap_loss_m
+            ):
+                return soft, res_w, windowed
+        return soft, plain, prob
+
+    def _accepted(self, res: SpeedQPResult) -> bool:
+        """A solution within ``speed_qp.max_violation`` of the QP's own rows."""
+        return res.status.has_solution and res.max_violation <= self.cfg.speed_qp.max_violation
+
+    def _command_window(
+        self, prob: SpeedQPProblem, measured: tuple[float, float] | None, v_floor: FloatArray
+    ) -> tuple[FloatArray, FloatArray] | None:
+        """(v_min, v_max) (T,) [m/s]: ``prob``'s speed bounds with the knot at ``command_lookahead_s`` kept where
+        the controller's command stays within ``command_step_max_mps2`` of the measured acceleration (None: off,
+        no measurement, or a window that the bounds or the reachable speeds leave empty)."""
+        sq = self.cfg.speed_qp
+        if not sq.command_window or measured is None:
+            return None
+        k = int(round(sq.command_lookahead_s / self.cfg.dt_s))
+        if not 0 < k < prob.n:
+            return None
+        v_m, a_m = measured
+        t_l = k * self.cfg.dt_s
+        lo = v_m + t_l * (a_m - sq.command_step_max_mps2) / sq.command_gain
+        hi = v_m + t_l * (a_m + sq.command_step_max_mps2) / sq.command_gain
+        hi = min(hi, float(prob.v_max[k]))  # the speed bound first: the window shrinks towards it
+        lo = min(max(lo, float(v_floor[k]), 0.0), hi - _WINDOW_MIN_WIDTH_MPS)
+        if hi < 0.0:
+            return None
+        assert prob.v_min is not None
+        v_min, v_max = prob.v_min.copy(), prob.v_max.copy()
+        v_min[k], v_max[k] = max(v_min[k], lo), hi
+        return v_min, v_max
 
     # -------------------------------------------------------------------------------------------- 3. profile

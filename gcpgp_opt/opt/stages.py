@@ -344,7 +344,8 @@ class SmoothingStage:
             init_st = (init[0] / f0, init[1] / f0)  # the QPs work in station rates ds/dt
             speed = self.smoother.speed
             bounds = speed.speed_bounds(frame, path, s0, init_st[0], cs, cand_v, f.objects, f.red_lights, arc)
-            splan, fb_speed = speed.plan_speed(bounds, init_st, tail=tail_s is not None)
+            measured = (f.speed / f0, float(f.ego.acceleration[0]) / f0)
+            splan, fb_speed = speed.plan_speed(bounds, init_st, tail=tail_s is not None, measured=measured)
             qp_result = splan.result
             reference = None
             if self.refine:
