@@ -1262,3 +1262,22 @@ def test_a_start_above_the_qp_acceleration_bound_keeps_the_measured_acceleration
     assert flags["ruckig"] == 0.0
     assert prof.a[0] == pytest.approx(a_start, abs=1e-6)
     assert float(np.max(prof.a)) <= cfg.limits.a_max_mps2 + 1e-6
+
+
+@pytest.mark.parametrize("window, comfortable", [(True, True), (False, False)])
+def test_a_start_that_must_slow_down_from_a_recorded_acceleration_stays_comfortable_with_the_window(
+    window: bool, comfortable: bool
+) -> None:
+    # closed loop: 14 m/s on an 11 m/s road, the recorded start still accelerating at 1.4 m/s^2 (dev egos such as
+    # NGSIM_US101_16_607); without the window the LQR's first commands drop by ~1.5 m/s^2 at once
+    from gcpgp_opt.metrics.comfort import COMFORT_BOUNDS, comfort_signals
+
+    sc = toy_scenario(ego_speed=14.0, lead_gap_m=None, speed_limit=11.0, num_iterations=30)
+    ego = dataclasses.replace(sc.ego, acceleration=np.full(sc.ego.acceleration.shape, 1.4))
+    sc = dataclasses.replace(sc, ego=ego)
+    planner = build_planner("gcpgp-opt", **{**NO_PRED, "speed_qp.command_window": window})
+    h = simulate(sc, planner, SimulationMode.CLOSED_LOOP_NONREACTIVE)
+    lon_jerk = comfort_signals(h.ego, sc.ego_params)["lon_jerk"]
+    lo, hi = COMFORT_BOUNDS["lon_jerk"]
+    assert bool(np.all((lon_jerk > lo) & (lon_jerk < hi))) is comfortable
+    assert h.ego.velocity[-1] < 13.0  # it slows down towards the limit either way
