@@ -1275,7 +1275,7 @@ def test_a_start_that_must_slow_down_from_a_recorded_acceleration_stays_comforta
     sc = toy_scenario(ego_speed=14.0, lead_gap_m=None, speed_limit=11.0, num_iterations=30)
     ego = dataclasses.replace(sc.ego, acceleration=np.full(sc.ego.acceleration.shape, 1.4))
     sc = dataclasses.replace(sc, ego=ego)
-    planner = build_planner("gcpgp-opt", **{**NO_PRED, "speed_qp.command_window": window})
+    planner = build_planner("gcpgp-opt", overrides={**NO_PRED, "speed_qp.command_window": window})
     h = simulate(sc, planner, SimulationMode.CLOSED_LOOP_NONREACTIVE)
     lon_jerk = comfort_signals(h.ego, sc.ego_params)["lon_jerk"]
     lo, hi = COMFORT_BOUNDS["lon_jerk"]
