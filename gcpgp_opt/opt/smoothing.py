@@ -170,7 +170,7 @@ class Smoother:
         c = self.cfg
         rk = c.ruckig_limits()
         v0 = max(float(init[0]), 0.0)
-        a0 = float(np.clip(init[1], rk["a_min"], max(rk["a_max"], c.limits.a_max_mps2)))
+        a0 = float(np.clip(init[1], rk["a_min"], c.limits.a_max_mps2))  # the measured start, as in the speed QP
         if a0 < 0.0:  # as in the speed QP: a deceleration that must overshoot v = 0 (v0 < a0^2 / 2j) is softened
             a0 = max(a0, -math.sqrt(2.0 * rk["j_max"] * v0))
         v_cap = float(max(np.max(plan.v_max) * float(np.max(arc.factor)), 0.5))

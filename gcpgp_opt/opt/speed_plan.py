@@ -429,8 +429,9 @@ class SpeedPlanner:
         self, prob: SpeedQPProblem, measured: tuple[float, float] | None, v_floor: FloatArray
     ) -> tuple[FloatArray, FloatArray] | None:
         """(v_min, v_max) (T,) [m/s]: ``prob``'s speed bounds with the knot at ``command_lookahead_s`` kept where
-        the controller's command stays within ``command_step_max_mps2`` of the measured acceleration (None: off,
-        no measurement, or a window that the bounds or the reachable speeds leave empty)."""
+        the controller's command stays within ``command_step_max_mps2`` of the measured acceleration, squeezed
+        towards the speed bound and the slowest reachable speed where they leave no room (None: off, no
+        measurement, or a window wholly below standstill)."""
         sq = self.cfg.speed_qp
         if not sq.command_window or measured is None:
             return None
