@@ -1,5 +1,5 @@
 """Where a closed-loop run breaks the comfort bounds: per signal, the sample indices and values outside
-(nuPlan's filtered signals), plus the driven speed and acceleration of the first 4 s.
+(nuPlan's filtered signals), plus the driven and the recorded driver's speed and acceleration (every 0.2 s).
 Usage: PYTHONPATH=<worktree> python comfort_trace.py PLANNER '{"dotted.key": value}' SCENARIO_ID ...
 (scene pickles: /tmp/d13/dev)"""
 
@@ -29,3 +29,6 @@ for sid in sys.argv[3:]:
             print(f"  {k}: samples {bad[:20].tolist()} values {np.round(sig[k][bad][:8], 2).tolist()}")
     print("  v", np.round(h.ego.velocity[:40:2], 2).tolist())
     print("  a", np.round(h.ego.acceleration[:40:2], 2).tolist())
+    rec = slice(scene.num_history, scene.num_history + min(40, len(h.ego.velocity)), 2)
+    print("  recorded v", np.round(scene.ego.velocity[rec], 2).tolist())
+    print("  recorded a", np.round(scene.ego.acceleration[rec], 2).tolist())
