@@ -3,6 +3,7 @@ LocalCluster shares the study and writes the outputs (tiny: 2 synthetic scenario
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -32,6 +33,21 @@ def _finished(db: Path) -> dict[int, tuple[tuple[float, ...], dict[str, object]]
     return {t.number: (tuple(t.values), dict(t.params)) for t in done}
 
 
+def _any_complete(db: Path) -> bool:
+    """Whether a trial has finished, read through a read-only SQLite connection: while the tune process creates
+    its storage, an optuna reader can race its schema set-up (the writer then fails on the alembic version row)."""
+    import sqlite3
+
+    if not db.is_file():
+        return False
+    try:
+        with contextlib.closing(sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=1.0)) as con:
+            row = con.execute("SELECT COUNT(*) FROM trials WHERE state = 'COMPLETE'").fetchone()
+    except sqlite3.Error:  # the tables are not created yet, or the file is locked for a moment
+        return False
+    return bool(row and row[0] > 0)
+
+
 def test_killed_run_resumes_without_losing_a_finished_trial(tmp_path: Path) -> None:
     out = tmp_path / "tune"
     cmd = [
@@ -51,7 +67,7 @@ def test_killed_run_resumes_without_losing_a_finished_trial(tmp_path: Path) -> N
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
     try:
         deadline = time.monotonic() + 240
-        while not _finished(out / "study.db") and proc.poll() is None and time.monotonic() < deadline:
+        while not _any_complete(out / "study.db") and proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.3)
     finally:
         if proc.poll() is None:
