@@ -77,7 +77,7 @@ cost:
   progress_reference: predictor       # best: 1 - progress / best gated progress (PDM) | predictor: / the
                                       # modes' probability-weighted progress (the learned stand-in for the
                                       # expert nuPlan's progress metric divides by), floored at ...
-  progress_reference_min_fraction: 0.9  # [-] ... this x the best gated progress
+  progress_reference_min_fraction: 0.95  # [-] ... this x the best gated progress
 
 selector:
   rollout_steps: 40             # [-] 0.1 s steps of the controller rollout that is scored (4 s)

@@ -216,7 +216,7 @@ class CostConfig:
     consistency_horizon_s: Positive = 8.0  # [s] compared part of the previous plan (time-weighted)
     # "best": best gated progress; "predictor": expected progress of the modes
     progress_reference: ProgressReference = "predictor"
-    progress_reference_min_fraction: OpenFraction = 0.9  # [-] the predictor reference is at least this x the best
+    progress_reference_min_fraction: OpenFraction = 0.95  # [-] the predictor reference is at least this x the best
 
 
 @dataclass(frozen=True, config=VALIDATION)
