@@ -20,10 +20,6 @@ def hook(*a, **k):
             t = {n: round(float(v[j]), 3) for n, v in s.terms.items() if v[j] > 1e-3}
             ti = lambda ts: int(np.searchsorted(c.time_s, ts))
             print(f"  #{j} k{c.kind[j]} sc={s.score[j]:.3f} off={c.offset_m[j]:.1f} vt={c.target_speed_mps[j]:.1f} prog={s.progress_m[j]:.1f} v1/2/4/8={[round(float(c.velocity[j, min(ti(x), c.velocity.shape[1]-1)]), 2) for x in (1, 2, 4, 8)]} g={g} t={t}")
-        try:
-            st = out.get_sampled_trajectory() if hasattr(out, "get_sampled_trajectory") else None
-        except Exception:
-            st = None
         v = getattr(out, "velocity", None)
         if v is not None:
             print("  plan v[0:30:5]", np.round(np.asarray(v)[0:30:5], 2).tolist())

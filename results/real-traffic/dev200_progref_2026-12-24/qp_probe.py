@@ -3,15 +3,11 @@ upper bound, the QP's v and the composed plan's v at 0 / 0.5 / 1 / 2 s. Usage: q
 import json, pickle, sys
 from pathlib import Path
 import numpy as np, torch
-from gcpgp_opt.opt import stages
 from gcpgp_opt.planners.registry import build_planner
 from gcpgp_opt.sim.simulator import SimulationMode, simulate
 torch.set_num_threads(1)
 over, nsteps, sid = json.loads(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
 sc = pickle.loads(Path(f"/tmp/d13/dev/{sid}.bin").read_bytes())
-pl = build_planner("gcpgp-opt", **over)
-speed_cls = None
-orig_smooth = stages.SmoothingStage.smooth if hasattr(stages, "SmoothingStage") else None
 calls = [0]
 def idx(t, ts): return [int(np.argmin(np.abs(t - x))) for x in ts]
 def wrap_plan_speed(orig):

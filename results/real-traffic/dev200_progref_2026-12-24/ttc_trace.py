@@ -3,8 +3,7 @@ along the ego heading, ego / agent speed). Usage: ttc_trace.py '{over}' ID"""
 import json, pickle, sys
 from pathlib import Path
 import numpy as np, torch
-from gcpgp_opt.metrics.aggregate import build_closed_loop_inputs, score_closed_loop
-from gcpgp_opt.metrics.ttc import compute_ttc
+from gcpgp_opt.metrics.aggregate import score_closed_loop
 from gcpgp_opt.planners.registry import build_planner
 from gcpgp_opt.sim.simulator import SimulationMode, simulate
 import gcpgp_opt.metrics.ttc as ttcmod
