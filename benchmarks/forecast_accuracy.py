@@ -144,7 +144,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--suite", default="synthetic-intersections")
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--num-scenarios", type=int, default=20)
-    ap.add_argument("--scenario-dir", default=None, help="CommonRoad file or directory instead of --suite")
+    ap.add_argument("--scenario-dir", nargs="+", default=None, help="CommonRoad files / directories instead of --suite")
+    ap.add_argument("--split", default="dev", choices=("all", "dev", "eval"), help="with --scenario-dir")
     ap.add_argument("--stride", type=int, default=5, help="every N-th iteration is scored")
     ap.add_argument("--config", default=None, help="gcpgp-opt YAML (default: the shipped one)")
     ap.add_argument("--variant", action="append", default=[], help="NAME:KEY=VALUE,... of the forecast section")
@@ -159,7 +160,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             planners=("log-replay",),
             num_scenarios=args.num_scenarios,
             seed=args.seed,
-            scenario_dir=Path(args.scenario_dir),
+            scenario_dir=tuple(Path(d) for d in args.scenario_dir),
+            split=args.split,
             progress=False,
         )
         scenarios = load_scenarios(bc)[0]
@@ -172,7 +174,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for v in args.variant:
         name, sets = _parse_variant(v)
         variants.append((name, dataclasses.replace(cfg.forecast, **sets), "lane_following"))
-    source = args.scenario_dir or args.suite
+    source = f"{' '.join(args.scenario_dir)} ({args.split})" if args.scenario_dir else args.suite
     print(f"{source} seed {args.seed}, {len(scenarios)} scenarios, every {args.stride}th iteration")
     for name, fc, mode in variants:
         r = evaluate(scenarios, fc, mode, args.stride)

@@ -141,7 +141,7 @@ speed_qp:
   yaw_rate_max_radps: 0.7       # [rad/s] curve speed limit omega / |kappa| (centre accel adds d omega^2)
   centre_accel_max_mps2: 1.8    # [m/s^2] a_max lowered so that a + d (omega^2 + alpha) stays below this
   standstill_gap_m: 1.0         # [m] gap to a stopped lead
-  time_gap_s: 1.0               # [s] gap per lead speed
+  time_gap_s: 0.7               # [s] gap per lead speed
   gap_recovery_s: 4.0           # [s] a lead closer than the gap: its current gap opens to the full one over this (0 = at once)
   stop_margin_m: 1.0            # [m] before red-light stop lines / path end
   route_end_decel_mps2: 2.0     # [m/s^2] the stop before the route end is planned once it needs this deceleration;

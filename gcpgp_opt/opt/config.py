@@ -308,7 +308,7 @@ class SpeedQPConfig:
     yaw_rate_max_radps: Positive = 0.7  # [rad/s] curve speed limit omega / |kappa| (the centre adds d omega^2 in turns)
     centre_accel_max_mps2: Positive = 1.8  # [m/s^2] a_max is lowered so that a + d (omega^2 + alpha) stays below this
     standstill_gap_m: NonNegative = 1.0  # [m] bumper gap to a stopped lead
-    time_gap_s: NonNegative = 1.0  # [s] extra gap per lead speed
+    time_gap_s: NonNegative = 0.7  # [s] extra gap per lead speed
     gap_recovery_s: NonNegative = 4.0  # [s] a lead closer than the gap: its current gap opens to the full one over this
     stop_margin_m: NonNegative = 1.0  # [m] stop this far before a red-light stop line / path end
     route_end_decel_mps2: NonNegative = 2.0  # [m/s^2] the stop before the route end is planned once it needs this
