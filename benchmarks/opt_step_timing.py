@@ -7,7 +7,8 @@ are pinned to one thread before anything numeric is imported. ``--toy`` times th
 of the tests (``tests/handbuilt.py::toy_scenario``) instead of the suite. ``--scenario-dir`` times recorded
 CommonRoad scenes instead (loaded and balanced over files as ``gcpgp-opt benchmark --scenario-dir`` does, with
 ``--split``, dev by default). ``--profile FILE`` runs the whole simulation under cProfile, writes the stats to
-FILE and prints the top functions by cumulative time.
+FILE and prints the top functions by cumulative time. ``--set KEY=VALUE`` overrides a planner setting (dotted key,
+a YAML value), e.g. ``--set tail.enabled=false``.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--split", default="dev", choices=("all", "dev", "eval"), help="with --scenario-dir")
     parser.add_argument("--profile", type=Path, default=None, metavar="FILE", help="cProfile stats to FILE")
     parser.add_argument("--profile-top", type=int, default=40, help="with --profile: functions printed")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override")
     return parser
 
 
@@ -61,7 +63,9 @@ def _scenarios(args: argparse.Namespace) -> list[Any]:
     return list(load_suite(args.suite, args.num_scenarios, args.seed))
 
 
-def _simulate(scenarios: Sequence[Any], iterations: int) -> tuple[list[dict[str, float]], int]:
+def _simulate(
+    scenarios: Sequence[Any], iterations: int, overrides: dict[str, Any]
+) -> tuple[list[dict[str, float]], int]:
     from gcpgp_opt.planners.registry import build_planner
     from gcpgp_opt.sim.history import SimulationMode
     from gcpgp_opt.sim.simulator import simulate
@@ -71,7 +75,7 @@ def _simulate(scenarios: Sequence[Any], iterations: int) -> tuple[list[dict[str,
     for sc in scenarios:
         if iterations < sc.num_iterations:
             sc = sc.with_iterations(max(iterations, 2))
-        planner = build_planner("gcpgp-opt")
+        planner = build_planner("gcpgp-opt", **overrides)
         hist = simulate(sc, planner, SimulationMode.CLOSED_LOOP_NONREACTIVE)
         failures += len(hist.failures) + int(hist.error is not None)
         reports.extend(hist.step_reports[1:])  # the first step builds the solvers and the route frame
@@ -108,15 +112,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         torch.set_num_threads(1)
     except ImportError:  # torch is optional for the planner (only the predictor needs it)
         pass
+    from gcpgp_opt.opt.config import parse_overrides
+
+    overrides = parse_overrides(args.set)
     scenarios = _scenarios(args)
     if args.profile is None:
-        reports, failures = _simulate(scenarios, args.iterations)
+        reports, failures = _simulate(scenarios, args.iterations, overrides)
     else:
         import cProfile
         import pstats
 
         prof = cProfile.Profile()
-        reports, failures = prof.runcall(_simulate, scenarios, args.iterations)
+        reports, failures = prof.runcall(_simulate, scenarios, args.iterations, overrides)
         prof.dump_stats(str(args.profile))
         pstats.Stats(prof).sort_stats("cumulative").print_stats(args.profile_top)
     if not reports:

@@ -54,6 +54,26 @@ def test_tpi_breakdown_prints_the_split(monkeypatch: pytest.MonkeyPatch, capsys:
     assert "plan pairs; TPI" in out and "kind kept" in out
 
 
+def test_opt_step_timing_prints_every_stage_with_an_override(capsys: pytest.CaptureFixture[str]) -> None:
+    main = runpy.run_path(str(BENCHMARKS / "opt_step_timing.py"))["main"]
+    assert main(["--toy", "--iterations", "5", "--set", "tail.enabled=false"]) == 0
+    out = capsys.readouterr().out
+    assert "1 scenario(s), 4 steps" in out and "WHOLE STEP" in out and "predictor" in out
+    assert "fallback steps:" in out and "violations steps:" in out
+
+
+def test_run_scaling_prints_wall_time_beside_the_single_worker_sum(capsys: pytest.CaptureFixture[str]) -> None:
+    main = runpy.run_path(str(BENCHMARKS / "run_scaling.py"))["main"]
+    argv = ["--planners", "idm", "--num-scenarios", "2", "--single", "1", "--max-iterations", "6", "--workers", "2"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "parallel run (--workers 2) on 2 scenarios, serial on 1" in out
+    assert "single-worker sum s" in out and "(ideal 2)" in out
+    idm = next(line for line in out.splitlines() if line.startswith("idm "))
+    assert len(idm.split()) == 9  # name, sum, median 1w / Nw, ratio, p95 1w / Nw
+    assert "scores of the 1 (planner, scenario) pairs of the serial run equal the parallel run's" in out
+
+
 def test_suite_generation_prints_speed_cpu_time_and_rejections(capsys: pytest.CaptureFixture[str]) -> None:
     main = runpy.run_path(str(BENCHMARKS / "suite_generation.py"))["main"]
     assert main(["--num", "2", "--workers", "1"]) == 0
