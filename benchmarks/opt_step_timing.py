@@ -112,9 +112,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         torch.set_num_threads(1)
     except ImportError:  # torch is optional for the planner (only the predictor needs it)
         pass
-    from gcpgp_opt.opt.config import parse_overrides
+    from gcpgp_opt.config import ConfigError
+    from gcpgp_opt.opt.config import load_opt_config, parse_overrides
 
-    overrides = parse_overrides(args.set)
+    try:  # a bad override is refused in one line before anything runs
+        overrides = parse_overrides(args.set)
+        load_opt_config(overrides=overrides)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     scenarios = _scenarios(args)
     if args.profile is None:
         reports, failures = _simulate(scenarios, args.iterations, overrides)

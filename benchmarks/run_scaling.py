@@ -117,18 +117,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     import torch
 
     torch.set_num_threads(1)
-    from gcpgp_opt.benchmark.runner import run_benchmark
+    from gcpgp_opt.benchmark.runner import BenchmarkError, run_benchmark
 
-    scenarios, load_s = _load(args)
-    if not scenarios:
-        print("no scenarios were loaded", file=sys.stderr)
-        return 1
-    m = min(args.single, len(scenarios))
-    serial = run_benchmark(_config(args, num_scenarios=m, workers=1), scenarios=scenarios[:m])
-    parallel = run_benchmark(
-        _config(args, num_scenarios=len(scenarios), workers=args.workers, dask_scheduler=args.dask_scheduler),
-        scenarios=scenarios,
-    )
+    try:  # a bad request (planner name, scenario directory, ...) is refused in one line
+        scenarios, load_s = _load(args)
+        if not scenarios:
+            raise BenchmarkError("no scenarios were loaded")
+        m = min(args.single, len(scenarios))
+        serial = run_benchmark(_config(args, num_scenarios=m, workers=1), scenarios=scenarios[:m])
+        parallel = run_benchmark(
+            _config(args, num_scenarios=len(scenarios), workers=args.workers, dask_scheduler=args.dask_scheduler),
+            scenarios=scenarios,
+        )
+    except ValueError as exc:  # BenchmarkError and the config checks
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     return _report(args, serial, parallel, load_s)
 
 

@@ -60,6 +60,8 @@ def test_opt_step_timing_prints_every_stage_with_an_override(capsys: pytest.Capt
     out = capsys.readouterr().out
     assert "1 scenario(s), 4 steps" in out and "WHOLE STEP" in out and "predictor" in out
     assert "fallback steps:" in out and "violations steps:" in out
+    assert main(["--toy", "--set", "tail.bogus=1"]) == 2
+    assert "unknown key(s) bogus" in capsys.readouterr().err
 
 
 def test_run_scaling_prints_wall_time_beside_the_single_worker_sum(capsys: pytest.CaptureFixture[str]) -> None:
@@ -72,6 +74,8 @@ def test_run_scaling_prints_wall_time_beside_the_single_worker_sum(capsys: pytes
     idm = next(line for line in out.splitlines() if line.startswith("idm "))
     assert len(idm.split()) == 9  # name, sum, median 1w / Nw, ratio, p95 1w / Nw
     assert "scores of the 1 (planner, scenario) pairs of the serial run equal the parallel run's" in out
+    assert main(["--planners", "no-such-planner", "--num-scenarios", "1"]) == 2
+    assert "unknown planner(s) ['no-such-planner']" in capsys.readouterr().err
 
 
 def test_suite_generation_prints_speed_cpu_time_and_rejections(capsys: pytest.CaptureFixture[str]) -> None:
