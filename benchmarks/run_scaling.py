@@ -22,8 +22,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
-
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python benchmarks/run_scaling.py", description=__doc__.splitlines()[0])
@@ -98,7 +96,8 @@ def _report(args: argparse.Namespace, serial: Any, parallel: Any, load_s: float)
         print(
             f"{p:14s} {single_sum:20.1f} {'':>9s} {med1:11.2f} / {medn:10.2f} {medn / med1:6.2f} {p1:8.1f} / {pn:6.1f}"
         )
-    print(f"{'all':14s} {total:20.1f} {total / parallel.wall_time_s:9.2f}  (ideal {args.workers})")
+    ideal = str(args.workers) if args.dask_scheduler is None else "the cluster's worker count"
+    print(f"{'all':14s} {total:20.1f} {total / parallel.wall_time_s:9.2f}  (ideal {ideal})")
     scores_1 = {(r.planner, r.index): r.score for r in serial.results}
     scores_n = {(r.planner, r.index): r.score for r in parallel.results}
     differ = [k for k, v in scores_1.items() if k not in scores_n or scores_n[k] != v]
@@ -111,7 +110,9 @@ def _report(args: argparse.Namespace, serial: Any, parallel: Any, load_s: float)
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the benchmark (see the module docstring); returns the exit status."""
-    for var in _THREAD_VARS:
+    from gcpgp_opt.benchmark.cluster import THREAD_VARS  # (imports neither numpy nor torch)
+
+    for var in THREAD_VARS:
         os.environ[var] = "1"
     args = _parser().parse_args(argv)
     import torch
