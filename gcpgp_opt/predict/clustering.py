@@ -1,4 +1,4 @@
-"""Batched k-means (Lloyd) and Ward-style cluster ranking in torch (PGP's decoder-side clustering).
+"""Batched k-means (Lloyd, torch) and Ward-style cluster ranking (PGP's decoder-side clustering).
 
 PGP clusters its K = 1000 sampled trajectories into 10 modes with scikit-learn ``KMeans`` (``init='random'``,
 ``n_init=1``), one batch element at a time, and ranks the clusters with a greedy Ward merge
@@ -6,9 +6,10 @@ PGP clusters its K = 1000 sampled trajectories into 10 modes with scikit-learn `
 
 * :func:`batched_kmeans`: Lloyd iterations on ``(B, S, D)`` points. Initial centroids are ``C`` distinct
   random samples per element drawn with an explicit :class:`torch.Generator`; each iteration is one
-  ``cdist`` / ``argmin`` / ``scatter_add``; an empty cluster is moved to the point farthest from its
-  centroid; iteration stops when no label changes anywhere in the batch (or after ``max_iter``).
-* :func:`ward_ranks`: ``C - 1`` batched merge steps on ``(B, C, C)`` distance matrices with PGP's
+  squared-distance product (``cdist``'s own) / ``argmin`` / ``scatter_add``; an empty cluster is moved to the
+  point farthest from its centroid; iteration stops when no label changes anywhere in the batch (or after
+  ``max_iter``).
+* :func:`ward_ranks`: ``C - 1`` batched merge steps (numpy) on ``(B, C, C)`` distance matrices with PGP's
   (non-squared) Ward distance ``n1 n2 / (n1 + n2) * ||c1 - c2||``: the smaller cluster of the closest pair
   gets the current (worst remaining) rank (ties: the lower index, as the reference ``c1 if n1 <= n2``), and
   is merged into the other (count-weighted centroid). The last survivor gets rank 1.
@@ -22,6 +23,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 
@@ -82,10 +84,17 @@ def batched_kmeans(
     centroids = torch.gather(x, 1, perm.unsqueeze(-1).expand(-1, -1, x.shape[2]))
     labels = torch.full((b, s), -1, dtype=torch.int64, device=x.device)
     counts = x.new_zeros(b, num_clusters)
+    # torch.cdist's matrix-product path (the one it takes for more than 25 points) computes the squared distance
+    # as [-2 x, |x|^2, 1] . [c, 1, |c|^2]; the points' half of that product is built once here, and the square
+    # root (monotonic) is taken only where a distance itself is needed: with more than 25 points, labels and
+    # centroids are bit-identical to cdist + min.
+    xn = x.pow(2).sum(dim=-1, keepdim=True)
+    x_op = torch.cat([-2.0 * x, xn, torch.ones_like(xn)], dim=-1)  # (B, S, D + 2)
     it = 0
     for it in range(1, max_iter + 1):  # noqa: B007 (the count is returned)
-        dist = torch.cdist(x, centroids)  # (B, S, C)
-        min_d, new_labels = dist.min(dim=2)
+        cn = centroids.pow(2).sum(dim=-1, keepdim=True)
+        sq = x_op.matmul(torch.cat([centroids, torch.ones_like(cn), cn], dim=-1).mT)  # (B, S, C) squared
+        new_labels = sq.argmin(dim=2)
         if torch.equal(new_labels, labels):
             break
         labels = new_labels
@@ -93,6 +102,7 @@ def batched_kmeans(
         empty = counts == 0
         if bool(empty.any()):
             # Move each empty cluster to one of the points farthest from their centroids (distinct points).
+            min_d = sq.gather(2, labels.unsqueeze(-1)).squeeze(-1).clamp_min(1e-30).sqrt()
             far = min_d.topk(num_clusters, dim=1).indices  # (B, C)
             slot = (empty.long().cumsum(dim=1) - 1).clamp(min=0)
             cand = torch.gather(far, 1, slot)
@@ -106,41 +116,42 @@ def batched_kmeans(
 def ward_ranks(centroids: torch.Tensor, counts: torch.Tensor) -> torch.Tensor:
     """PGP's greedy Ward ranking of C clusters, batched.
 
+    Ranks are not differentiable, so the C - 1 merge steps run in numpy (float64) on a copy: the (B, C, C)
+    matrices are tiny and a torch operator's dispatch costs more than its arithmetic here.
+
     Args:
         centroids: (B, C, D) cluster centres.
         counts: (B, C) cluster sizes (>= 0; empty clusters merge first at distance 0).
 
     Returns:
-        (B, C) int64 ranks, a permutation of 1..C per row (1 = best).
+        (B, C) int64 ranks, a permutation of 1..C per row (1 = best), on the device of ``centroids``.
     """
-    b, c, _ = centroids.shape
-    cen = centroids.detach().clone().double()
-    cnt = counts.detach().clone().double()
-    alive = torch.ones(b, c, dtype=torch.bool, device=centroids.device)
-    ranks = torch.ones(b, c, dtype=torch.int64, device=centroids.device)
-    rows = torch.arange(b, device=centroids.device)
-    eye = torch.eye(c, dtype=torch.bool, device=centroids.device)
+    cen = centroids.detach().cpu().double().numpy().copy()
+    cnt = counts.detach().cpu().double().numpy().copy()
+    b, c, _ = cen.shape
+    alive = np.ones((b, c), dtype=bool)
+    ranks = np.ones((b, c), dtype=np.int64)
+    rows = np.arange(b)
+    eye = np.eye(c, dtype=bool)
     for rank in range(c, 1, -1):
-        d = torch.cdist(cen, cen)
-        n1 = cnt.unsqueeze(2)
-        n2 = cnt.unsqueeze(1)
-        w = d * n1 * n2 / (n1 + n2).clamp(min=1e-12)
-        invalid = eye.unsqueeze(0) | ~alive.unsqueeze(2) | ~alive.unsqueeze(1)
-        w = w.masked_fill(invalid, float("inf"))
-        flat = w.reshape(b, c * c).argmin(dim=1)
+        diff = cen[:, :, None, :] - cen[:, None, :, :]
+        d = np.sqrt((diff * diff).sum(axis=-1))
+        n1 = cnt[:, :, None]
+        n2 = cnt[:, None, :]
+        w = d * n1 * n2 / np.maximum(n1 + n2, 1e-12)
+        w[eye[None] | ~alive[:, :, None] | ~alive[:, None, :]] = np.inf
+        flat = w.reshape(b, c * c).argmin(axis=1)
         i, j = flat // c, flat % c
-        ni, nj = cnt[rows, i], cnt[rows, j]
-        take_i = ni <= nj
-        loser = torch.where(take_i, i, j)
-        keeper = torch.where(take_i, j, i)
+        take_i = cnt[rows, i] <= cnt[rows, j]
+        loser = np.where(take_i, i, j)
+        keeper = np.where(take_i, j, i)
         ranks[rows, loser] = rank
         nl, nk = cnt[rows, loser], cnt[rows, keeper]
-        tot = (nl + nk).clamp(min=1e-12)
-        merged = (nk.unsqueeze(1) * cen[rows, keeper] + nl.unsqueeze(1) * cen[rows, loser]) / tot.unsqueeze(1)
-        cen[rows, keeper] = merged
+        tot = np.maximum(nl + nk, 1e-12)
+        cen[rows, keeper] = (nk[:, None] * cen[rows, keeper] + nl[:, None] * cen[rows, loser]) / tot[:, None]
         cnt[rows, keeper] = nl + nk
         alive[rows, loser] = False
-    return ranks
+    return torch.from_numpy(ranks).to(centroids.device)
 
 
 def rank_probabilities(ranks: torch.Tensor) -> torch.Tensor:
