@@ -72,7 +72,7 @@ def test_stages_run_one_by_one_on_a_toy_scene() -> None:
     assert set(sel.timings) == {"rollout", "scoring"}
     smoothed = p._smoothing.smooth(f, cands, sel.index, False, (f.speed, 0.0))
     assert smoothed.plan.t.shape == (81,) and smoothed.flags["path_qp"] == 0.0
-    assert p._execution.check([smoothed.plan], f, 1.0) == [True]  # a free road keeps every gate
+    assert p._execution.check([smoothed.plan], f) == [True]  # a free road keeps every gate
     ex = p._execution.run(f, cands, sel, (f.speed, 0.0))
     assert isinstance(ex, Executed) and ex.index == sel.index and not ex.stopped and not ex.final_check_failed
     # the emergency stop stage alone: a braking profile to standstill

@@ -15,7 +15,7 @@ from gcpgp_opt.planners.base import PlannerInitialization, PlannerInput
 from gcpgp_opt.planners.centerline import RoutePath
 from gcpgp_opt.planners.forecast import ObjectForecast
 from gcpgp_opt.planners.pdm_closed import PDMClosedConfig, PDMClosedPlanner, braking_trajectory
-from gcpgp_opt.planners.pdm_scorer import PDMScorerConfig, ScoringContext, score_proposals
+from gcpgp_opt.planners.pdm_scorer import PDMScorerConfig, ScoringContext, proposal_gates, score_proposals
 from gcpgp_opt.sim.controller import BicycleRollout
 from gcpgp_opt.types import AgentTracks, AgentType, EgoStates, MissionGoal, VehicleParameters
 
@@ -128,6 +128,22 @@ def test_scorer_ttc_flags_closing_in_without_collision() -> None:
     assert sc.no_collision[0] == 1.0 and sc.ttc[0] == 0.0
     far = objects([(1, int(AgentType.VEHICLE), x_front_end + 20.0, 0.0, 0.0, 0.0)])
     assert score_proposals(rollout_line([0.0], [8.0]), far, context(g)).ttc[0] == 1.0
+
+
+def test_proposal_gates_equal_the_scorers_gates() -> None:
+    """The gates-only path gives the scorer's gates: a collision (with its time), a static hit (0.5), an
+    off-road and a wrong-way proposal, and a clear one, in one batch."""
+    g = road()
+    roll = rollout_line([0.0, 0.0, -4.0, W, 0.0], [8.0, 1.0, 5.0, 6.0, 3.0])
+    f = objects([(1, int(AgentType.VEHICLE), 45.0, 0.0, 0.0, 0.0), (2, int(AgentType.STATIC), 40.0, W, 0.0, 0.0)])
+    cfg = PDMScorerConfig()
+    sc = score_proposals(roll, f, context(g), cfg, frozenset({7}))
+    gates = proposal_gates(roll, f, context(g), cfg, frozenset({7}))
+    for name in ("no_collision", "drivable_area", "driving_direction", "time_to_collision_s"):
+        np.testing.assert_array_equal(getattr(gates, name), getattr(sc, name))
+    assert gates.no_collision[0] == 0.0 and gates.drivable_area[2] == 0.0 and gates.driving_direction[3] == 0.0
+    assert gates.no_collision[3] == 0.5  # the static object in the oncoming lane
+    assert np.isinf(gates.time_to_collision_s[1]) and gates.no_collision[1] == 1.0
 
 
 def test_scorer_ttc_counts_an_object_until_the_proposal_collides_with_it() -> None:

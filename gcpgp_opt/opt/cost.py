@@ -44,7 +44,14 @@ from gcpgp_opt.metrics.boxes import FL, FR, box_corners, boxes_overlap, segment_
 from gcpgp_opt.metrics.collisions import REAR_ANGLE_THRESHOLD_RAD, STOPPED_SPEED_THRESHOLD_MPS
 from gcpgp_opt.opt.config import CostConfig, GateConfig, PredictorConfig
 from gcpgp_opt.planners.forecast import ObjectForecast
-from gcpgp_opt.planners.pdm_scorer import PDMScorerConfig, ScoringContext, in_multiple_lanes, score_proposals
+from gcpgp_opt.planners.pdm_scorer import (
+    PDMScorerConfig,
+    ProposalGates,
+    ScoringContext,
+    in_multiple_lanes,
+    proposal_gates,
+    score_proposals,
+)
 from gcpgp_opt.sim.controller import BicycleRollout
 from gcpgp_opt.types import BoolArray, FloatArray, IntArray, VehicleParameters, wrap_angle
 
@@ -385,6 +392,37 @@ class CandidateInputs:
         return self.candidate_x, self.candidate_y
 
 
+def _pdm_config(gates_cfg: GateConfig, cost_cfg: CostConfig) -> PDMScorerConfig:
+    """The benchmark-metric scorer's settings of :func:`score_candidates` (its own weights are not used)."""
+    return PDMScorerConfig(
+        weight_progress=1.0,
+        weight_ttc=1.0,
+        weight_comfort=1.0,
+        static_collision_score=gates_cfg.static_collision_score,
+        direction_compliant_m=gates_cfg.direction_compliant_m,
+        direction_partial_m=gates_cfg.direction_partial_m,
+        progress_min_m=cost_cfg.progress_min_m,
+        ttc_shifts_s=cost_cfg.ttc_shifts_s,
+        # an object at a shifted sample is checked at its forecast pose and at nuPlan's TTC projection (its pose
+        # now carried on at its heading and speed): a car cutting in that the lane-following forecast returns to
+        # its lane still counts, as it does in the metric
+        ttc_projection="both",
+    )
+
+
+def candidate_gates(
+    rollout: BicycleRollout,
+    forecast: ObjectForecast,
+    context: ScoringContext,
+    gates_cfg: GateConfig,
+    cost_cfg: CostConfig,
+    ignore_track_ids: frozenset[int] = frozenset(),
+) -> ProposalGates:
+    """The benchmark's own gates of :func:`score_candidates` (at-fault collision with its time, drivable area,
+    driving direction) alone, from the same code: what a check that reads no soft term needs."""
+    return proposal_gates(rollout, forecast, context, _pdm_config(gates_cfg, cost_cfg), ignore_track_ids)
+
+
 def score_candidates(
     rollout: BicycleRollout,
     inputs: CandidateInputs,
@@ -405,21 +443,7 @@ def score_candidates(
         gates_cfg, cost_cfg, predictor_cfg: configuration.
         ignore_track_ids: objects excluded (already collided).
     """
-    pdm_cfg = PDMScorerConfig(
-        weight_progress=1.0,
-        weight_ttc=1.0,
-        weight_comfort=1.0,
-        static_collision_score=gates_cfg.static_collision_score,
-        direction_compliant_m=gates_cfg.direction_compliant_m,
-        direction_partial_m=gates_cfg.direction_partial_m,
-        progress_min_m=cost_cfg.progress_min_m,
-        ttc_shifts_s=cost_cfg.ttc_shifts_s,
-        # an object at a shifted sample is checked at its forecast pose and at nuPlan's TTC projection (its pose
-        # now carried on at its heading and speed): a car cutting in that the lane-following forecast returns to
-        # its lane still counts, as it does in the metric
-        ttc_projection="both",
-    )
-    base = score_proposals(rollout, forecast, context, pdm_cfg, ignore_track_ids)
+    base = score_proposals(rollout, forecast, context, _pdm_config(gates_cfg, cost_cfg), ignore_track_ids)
     dt = float(rollout.time_s[1] - rollout.time_s[0])
     margin_gate = _margin_gate(rollout, forecast, context, gates_cfg, ignore_track_ids)
     if not np.any(margin_gate * base.no_collision * base.drivable_area * base.driving_direction > 0):

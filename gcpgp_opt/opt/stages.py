@@ -20,7 +20,13 @@ import shapely
 from gcpgp_opt.metrics.boxes import box_corners
 from gcpgp_opt.opt.candidates import CandidateKind, CandidateSet
 from gcpgp_opt.opt.config import GCPGPOptConfig
-from gcpgp_opt.opt.cost import CandidateInputs, CandidateScores, score_candidates, with_progress_reference
+from gcpgp_opt.opt.cost import (
+    CandidateInputs,
+    CandidateScores,
+    candidate_gates,
+    score_candidates,
+    with_progress_reference,
+)
 from gcpgp_opt.opt.selector import Selection, select_candidate
 from gcpgp_opt.opt.smoothing import (
     ArcLength,
@@ -423,15 +429,14 @@ class FinalCheck:
         self.cfg = cfg
         self.controller = controller
 
-    def __call__(self, plans: list[ComposedPlan], f: Features, probability: float) -> list[bool]:
+    def __call__(self, plans: list[ComposedPlan], f: Features) -> list[bool]:
         """Per plan: whether it keeps every hard gate.
 
-        The plans are rolled out and scored in one batch; each verdict is the product of the benchmark's own
-        gates (at-fault collision, drivable area, direction) — exactly what a one-plan check gives, whose margin
-        gate is lifted whenever it alone fails (the lexicographic margin of :func:`score_candidates`).
+        The plans are rolled out and gated in one batch (:func:`~gcpgp_opt.opt.cost.candidate_gates`: no soft
+        term is computed); each verdict is the product of the benchmark's own gates (at-fault collision,
+        drivable area, direction), not the margin gate, so it is what a one-plan check gives.
         """
         cfg = self.cfg
-        k = len(plans)
         roll = self.controller.simulate_batch(
             BicycleState.from_ego_states(f.ego),
             f.t_grid,
@@ -441,18 +446,16 @@ class FinalCheck:
             cfg.selector.rollout_steps,
             cfg.dt_s,
         )
-        n = roll.x.shape[1]
-        inputs = CandidateInputs(np.full(k, probability), np.full((k, n), np.inf), np.zeros((k, n)))
-        sc = score_candidates(roll, inputs, f.forecast, f.context, cfg.gates, cfg.cost, cfg.predictor, f.collided)
+        gates = candidate_gates(roll, f.forecast, f.context, cfg.gates, cfg.cost, f.collided)
         # an at-fault collision of the forecast, or a corner off the drivable area, beyond the horizon is left to
         # the next steps' re-planning (the selected candidate kept both gates over the whole roll-out)
-        late = sc.time_to_collision_s > cfg.selector.final_check_horizon_s + 1e-9
-        at_fault = np.where(late, 1.0, sc.gates["at_fault"])
-        drivable = sc.gates["drivable"]
+        late = gates.time_to_collision_s > cfg.selector.final_check_horizon_s + 1e-9
+        at_fault = np.where(late, 1.0, gates.no_collision)
+        drivable = gates.drivable_area
         if np.any(drivable <= 0):  # (re-checked only for a plan that failed over the whole roll-out)
             near = int(round(cfg.selector.final_check_horizon_s / cfg.dt_s)) + 1
             drivable = np.where(drivable > 0, 1.0, corners_on_drivable(roll, f.context, near))
-        g = at_fault * drivable * sc.gates["direction"]
+        g = at_fault * drivable * gates.driving_direction
         return [bool(v > 0) for v in g]
 
 
@@ -564,7 +567,7 @@ class ExecutionStage:
             tst = self._timed(f, cands, j, False, init, sel.tail_s, timings)
             checked.append(tst.plan)
         tc = time.perf_counter()
-        gates_ok = self.check(checked, f, float(cands.probability[j]))
+        gates_ok = self.check(checked, f)
         timings["final_check"] += time.perf_counter() - tc
         return st, tst, gates_ok
 

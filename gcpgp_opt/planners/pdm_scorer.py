@@ -496,6 +496,70 @@ def _progress(
 
 
 # ------------------------------------------------------------------------------------------------ scorer
+@dataclass(frozen=True)
+class ProposalGates:
+    """The multiplier gates of B proposals (all (B,) arrays; the fields of :class:`ProposalScores` of the same
+    names, computed by the same code).
+
+    Attributes:
+        no_collision, drivable_area, driving_direction: gate values in {0, 0.5, 1}.
+        time_to_collision_s: [s] time of the first at-fault collision (inf: none).
+    """
+
+    no_collision: FloatArray
+    drivable_area: FloatArray
+    driving_direction: FloatArray
+    time_to_collision_s: FloatArray
+
+
+@dataclass(frozen=True)
+class _Scene:
+    """What the gates and the weighted terms share: the proposals' and objects' boxes, the area masks and the
+    collisions."""
+
+    t: FloatArray
+    dt: float
+    ego: _EgoBoxes
+    objs: _ObjectBoxes
+    loose: BoolArray
+    gates: ProposalGates
+    coll: _Collisions
+
+
+def _scene(
+    rollout: BicycleRollout,
+    forecast: ObjectForecast,
+    context: ScoringContext,
+    cfg: PDMScorerConfig,
+    ignore_track_ids: frozenset[int],
+) -> _Scene:
+    k = rollout.x.shape[1]
+    t = rollout.time_s - rollout.time_s[0]
+    dt = float(t[1] - t[0]) if k > 1 else 0.1
+    kf = forecast.time_s.shape[0]
+    if kf < k:
+        raise ValueError(f"forecast has {kf} samples, the rollout needs {k}")
+    ego = _EgoBoxes.of(rollout, context.ego_params)
+    objs = _ObjectBoxes.of(forecast, ignore_track_ids)
+    drivable_gate, on_route, loose = _area_masks(ego, context)
+    direction_gate = _direction_gate(ego, on_route, cfg)
+    coll = _collisions(ego, forecast, objs, context, t, cfg)
+    gates = ProposalGates(coll.gate, drivable_gate, direction_gate, coll.time_s)
+    return _Scene(t, dt, ego, objs, loose, gates, coll)
+
+
+def proposal_gates(
+    rollout: BicycleRollout,
+    forecast: ObjectForecast,
+    context: ScoringContext,
+    config: PDMScorerConfig | None = None,
+    ignore_track_ids: frozenset[int] = frozenset(),
+) -> ProposalGates:
+    """The gates of :func:`score_proposals` alone (same arguments), without the TTC, progress and comfort
+    terms: for a check that reads only the gates."""
+    return _scene(rollout, forecast, context, config or PDMScorerConfig(), ignore_track_ids).gates
+
+
 def score_proposals(
     rollout: BicycleRollout,
     forecast: ObjectForecast,
@@ -513,36 +577,27 @@ def score_proposals(
         ignore_track_ids: objects excluded from collision and TTC checks (already collided).
     """
     cfg = config or PDMScorerConfig()
-    k = rollout.x.shape[1]
-    t = rollout.time_s - rollout.time_s[0]
-    dt = float(t[1] - t[0]) if k > 1 else 0.1
-    kf = forecast.time_s.shape[0]
-    if kf < k:
-        raise ValueError(f"forecast has {kf} samples, the rollout needs {k}")
-    ego = _EgoBoxes.of(rollout, context.ego_params)
-    objs = _ObjectBoxes.of(forecast, ignore_track_ids)
-    drivable_gate, on_route, loose = _area_masks(ego, context)
-    direction_gate = _direction_gate(ego, on_route, cfg)
-    coll = _collisions(ego, forecast, objs, context, t, cfg)
-    ttc_any, ttc_k = _first_true(_ttc_infractions(ego, forecast, objs, coll, loose, dt, cfg), axis=1)
+    sc = _scene(rollout, forecast, context, cfg, ignore_track_ids)
+    g = sc.gates
+    ttc_any, ttc_k = _first_true(_ttc_infractions(sc.ego, forecast, sc.objs, sc.coll, sc.loose, sc.dt, cfg), axis=1)
     ttc_term = np.where(ttc_any, 0.0, 1.0)
-    gates = coll.gate * drivable_gate * direction_gate
-    progress_m, progress = _progress(ego, context, gates, cfg)
+    gates = g.no_collision * g.drivable_area * g.driving_direction
+    progress_m, progress = _progress(sc.ego, context, gates, cfg)
     comfort = _comfortable(rollout, context.ego_params)
     weighted = (cfg.weight_progress * progress + cfg.weight_ttc * ttc_term + cfg.weight_comfort * comfort) / (
         cfg.weight_progress + cfg.weight_ttc + cfg.weight_comfort
     )
     return ProposalScores(
         total=gates * weighted,
-        no_collision=coll.gate,
-        drivable_area=drivable_gate,
-        driving_direction=direction_gate,
+        no_collision=g.no_collision,
+        drivable_area=g.drivable_area,
+        driving_direction=g.driving_direction,
         progress_m=progress_m,
         progress=progress,
         ttc=ttc_term,
         comfort=comfort,
-        time_to_collision_s=coll.time_s,
-        time_to_ttc_infraction_s=np.where(ttc_any, t[ttc_k], np.inf),
+        time_to_collision_s=g.time_to_collision_s,
+        time_to_ttc_infraction_s=np.where(ttc_any, sc.t[ttc_k], np.inf),
     )
 
 
