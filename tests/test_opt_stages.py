@@ -59,6 +59,27 @@ def test_step_report_validates_its_keys() -> None:
         StepReport(dict.fromkeys(FALLBACK_STAGES, False), None, {"total": float("nan")})
 
 
+def test_tail_twin_reuses_the_path_qp(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The same candidate smoothed again with the learned tail takes the first smoothing's path (the tail changes
+    only the speed reference): no second path QP, the same lateral plan, a different speed profile."""
+    sc = toy_scenario(lead_gap_m=None)
+    p = _planner(sc, **NO_PRED)
+    f = p._features(_input(sc))
+    cands = p._candidates(f, None)
+    sel = p._selection.run(f, cands, None)
+    first = p._smoothing.smooth(f, cands, sel.index, False, (f.speed, 0.0))
+    path_qp = p._smoothing.smoother.path
+    calls: list[int] = []
+    orig = path_qp.plan_path
+    monkeypatch.setattr(path_qp, "plan_path", lambda *a, **k: calls.append(1) or orig(*a, **k))
+    tail_s = f.s0 + 0.5 * f.speed * f.t_grid  # a slower tail
+    twin = p._smoothing.smooth(f, cands, sel.index, False, (f.speed, 0.0), tail_s, first.path)
+    assert not calls and twin.path is first.path
+    assert not np.allclose(twin.plan.velocity, first.plan.velocity)
+    p._smoothing.smooth(f, cands, sel.index, False, (f.speed, 0.0), tail_s)
+    assert calls == [1]  # without the path given, it is solved
+
+
 def test_stages_run_one_by_one_on_a_toy_scene() -> None:
     sc = toy_scenario(lead_gap_m=None)
     p = _planner(sc, **NO_PRED)

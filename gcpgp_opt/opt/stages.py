@@ -139,12 +139,15 @@ class Smoothed:
         flags: 1.0 per stage that fell back (``path_qp``, ``speed_qp``, ``casadi``, ``ruckig``, ``ruckig_st``).
         qp_result: the speed QP's solution (None: emergency profile or QP fallback).
         timings: [s] per stage of :data:`SMOOTHING_STAGES` (without ``final_check``).
+        path: the path QP's lateral plan and whether it fell back (before any refinement): the same candidate
+            smoothed again with the learned tail reuses it (the tail changes only the speed reference).
     """
 
     plan: ComposedPlan
     flags: Mapping[str, float]
     qp_result: SpeedQPResult | None
     timings: Mapping[str, float]
+    path: tuple[PathPlan, bool]
 
 
 @dataclass(frozen=True)
@@ -322,15 +325,20 @@ class SmoothingStage:
         emergency: bool,
         init: tuple[float, float],
         tail_s: FloatArray | None = None,
+        path_plan: tuple[PathPlan, bool] | None = None,
     ) -> Smoothed:
         """Candidate ``j`` from the initial (v [m/s], a [m/s^2]) ``init``; ``tail_s`` (T,) [m]: the tail's
-        stations, the speed reference from ``tail.start_s`` on; ``emergency``: the emergency profile."""
+        stations, the speed reference from ``tail.start_s`` on; ``emergency``: the emergency profile;
+        ``path_plan``: the path QP's result for this candidate and ``init`` (:attr:`Smoothed.path`) instead of
+        solving it again."""
         cfg, frame, s0 = self.cfg, f.frame, f.s0
         t0 = time.perf_counter()
         cs, cl = frame.ref.project(np.stack([cands.x[j], cands.y[j]], axis=-1))
         cs = np.maximum.accumulate(cs)
-        dl0 = float(np.tan(wrap_angle(f.pose[2] - frame.ref.interpolate(np.array([s0]))[2][0])))
-        path, fb_path = self.smoother.path.plan_path(frame, s0, (f.l0, dl0, 0.0), cs, cl, f.objects, init[0])
+        if path_plan is None:
+            dl0 = float(np.tan(wrap_angle(f.pose[2] - frame.ref.interpolate(np.array([s0]))[2][0])))
+            path_plan = self.smoother.path.plan_path(frame, s0, (f.l0, dl0, 0.0), cs, cl, f.objects, init[0])
+        path, fb_path = path_plan
         t1 = time.perf_counter()
         # arc length of the planned path: ruckig's profile (and so the executed plan's v, a, jerk) lives in it
         reach = max(
@@ -373,7 +381,7 @@ class SmoothingStage:
             "compose": time.perf_counter() - t3,
         }
         all_flags = {"path_qp": float(fb_path), "speed_qp": float(fb_speed), "casadi": float(fb_casadi), **flags}
-        return Smoothed(plan, all_flags, qp_result, tm)
+        return Smoothed(plan, all_flags, qp_result, tm, path_plan)
 
     def blend_tail(self, cs: FloatArray, tail_s: FloatArray | None) -> FloatArray:
         """Stations (T,) [m] that follow ``cs`` (T,) until ``tail.start_s`` and ``tail_s`` (T,) after the ramp.
@@ -512,7 +520,7 @@ class ExecutionStage:
         tail_used = sel.tail_s is not None and idx == order[0]
         if tail_used and want_tail:
             if not self.cfg.selector.final_check:
-                tail_st, tail_ok = self._timed(f, cands, idx, False, init, sel.tail_s, timings), True
+                tail_st, tail_ok = self._timed(f, cands, idx, False, init, sel.tail_s, timings, chosen.path), True
             if tail_st is not None and tail_ok:
                 if chosen.plan is not tail_st.plan:  # (else the tail plan is driven as well)
                     returned = tail_st.plan
@@ -541,8 +549,9 @@ class ExecutionStage:
         init: tuple[float, float],
         tail_s: FloatArray | None,
         timings: dict[str, float],
+        path_plan: tuple[PathPlan, bool] | None = None,
     ) -> Smoothed:
-        st = self.smoothing.smooth(f, cands, j, emergency, init, tail_s)
+        st = self.smoothing.smooth(f, cands, j, emergency, init, tail_s, path_plan)
         for k, val in st.timings.items():
             timings[k] += val
         return st
@@ -564,7 +573,7 @@ class ExecutionStage:
             return st, None, []
         checked, tst = [st.plan], None
         if with_tail:
-            tst = self._timed(f, cands, j, False, init, sel.tail_s, timings)
+            tst = self._timed(f, cands, j, False, init, sel.tail_s, timings, st.path)
             checked.append(tst.plan)
         tc = time.perf_counter()
         gates_ok = self.check(checked, f)

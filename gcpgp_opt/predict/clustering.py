@@ -1,14 +1,13 @@
-"""Batched k-means (Lloyd, torch) and Ward-style cluster ranking (PGP's decoder-side clustering).
+"""Batched k-means (Lloyd) and Ward-style cluster ranking (PGP's decoder-side clustering).
 
 PGP clusters its K = 1000 sampled trajectories into 10 modes with scikit-learn ``KMeans`` (``init='random'``,
 ``n_init=1``), one batch element at a time, and ranks the clusters with a greedy Ward merge
 (``pgp_gcpgp.md`` §4). Here both run on the whole batch at once:
 
-* :func:`batched_kmeans`: Lloyd iterations on ``(B, S, D)`` points. Initial centroids are ``C`` distinct
-  random samples per element drawn with an explicit :class:`torch.Generator`; each iteration is one
-  squared-distance product (``cdist``'s own) / ``argmin`` / ``scatter_add``; an empty cluster is moved to the
-  point farthest from its centroid; iteration stops when no label changes anywhere in the batch (or after
-  ``max_iter``).
+* :func:`batched_kmeans`: Lloyd iterations on ``(B, S, D)`` points (numpy). Initial centroids are ``C``
+  distinct random samples per element drawn with an explicit :class:`torch.Generator`; each iteration is one
+  squared-distance product / ``argmin`` / one-hot sum; an empty cluster is moved to the point farthest from
+  its centroid; iteration stops when no label changes anywhere in the batch (or after ``max_iter``).
 * :func:`ward_ranks`: ``C - 1`` batched merge steps (numpy) on ``(B, C, C)`` distance matrices with PGP's
   (non-squared) Ward distance ``n1 n2 / (n1 + n2) * ||c1 - c2||``: the smaller cluster of the closest pair
   gets the current (worst remaining) rank (ties: the lower index, as the reference ``c1 if n1 <= n2``), and
@@ -22,8 +21,10 @@ Everything is deterministic for a given generator state; no global RNG is touche
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import torch
 
 
@@ -44,12 +45,41 @@ class KMeansResult:
     iterations: int
 
 
-def _cluster_means(x: torch.Tensor, labels: torch.Tensor, num_clusters: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """(B, C, D) sums / counts and (B, C) counts of the points of every cluster."""
-    b, _, d = x.shape
-    sums = x.new_zeros(b, num_clusters, d).scatter_add_(1, labels.unsqueeze(-1).expand(-1, -1, d), x)
-    counts = x.new_zeros(b, num_clusters).scatter_add_(1, labels, torch.ones_like(labels, dtype=x.dtype))
-    return sums / counts.clamp(min=1.0).unsqueeze(-1), counts
+def _lloyd(
+    x: npt.NDArray[Any], centroids: npt.NDArray[Any], max_iter: int
+) -> tuple[npt.NDArray[np.int64], npt.NDArray[Any], npt.NDArray[Any], int]:
+    """Lloyd iterations in numpy on (B, S, D) points from (B, C, D) initial centroids: ((B, S) labels, (B, C, D)
+    centroids, (B, C) counts, iterations). The points are few and low-dimensional, so a torch operator's dispatch
+    would cost more than its arithmetic: each iteration is one matrix product for the squared distances
+    ([-2 x, |x|^2, 1] . [c, 1, |c|^2]), an argmin and one product of the one-hot labels for the sums."""
+    b, s, _ = x.shape
+    nc = centroids.shape[1]
+    x_op = np.concatenate([-2.0 * x, (x * x).sum(axis=-1, keepdims=True), np.ones((b, s, 1), x.dtype)], axis=-1)
+    ones = np.ones((b, nc, 1), x.dtype)
+    clusters = np.arange(nc)
+    labels = np.full((b, s), -1, dtype=np.int64)
+    counts = np.zeros((b, nc), x.dtype)
+    it = 0
+    for it in range(1, max_iter + 1):  # noqa: B007 (the count is returned)
+        c_op = np.concatenate([centroids, ones, (centroids * centroids).sum(axis=-1, keepdims=True)], axis=-1)
+        sq = np.matmul(x_op, c_op.transpose(0, 2, 1))  # (B, S, C) squared distances
+        new_labels = sq.argmin(axis=2)
+        if np.array_equal(new_labels, labels):
+            break
+        labels = new_labels
+        onehot = (labels[..., None] == clusters).astype(x.dtype)  # (B, S, C)
+        counts = onehot.sum(axis=1)
+        means = np.matmul(onehot.transpose(0, 2, 1), x) / np.maximum(counts, 1.0)[..., None]
+        empty = counts == 0
+        if empty.any():
+            # Move each empty cluster to one of the points farthest from their centroids (distinct points).
+            min_d = np.sqrt(np.maximum(np.take_along_axis(sq, labels[..., None], 2)[..., 0], 1e-30))
+            far = np.argsort(-min_d, axis=1, kind="stable")[:, :nc]  # (B, C)
+            slot = np.maximum(np.cumsum(empty, axis=1) - 1, 0)
+            moved = np.take_along_axis(x, np.take_along_axis(far, slot, 1)[..., None], 1)
+            means = np.where(empty[..., None], moved, means)
+        centroids = means
+    return labels, centroids, counts, it
 
 
 def batched_kmeans(
@@ -81,35 +111,12 @@ def batched_kmeans(
     x = x.detach()
     # C distinct random samples per element (sklearn init='random').
     perm = torch.rand(b, s, generator=generator, device=x.device).argsort(dim=1)[:, :num_clusters]
-    centroids = torch.gather(x, 1, perm.unsqueeze(-1).expand(-1, -1, x.shape[2]))
-    labels = torch.full((b, s), -1, dtype=torch.int64, device=x.device)
-    counts = x.new_zeros(b, num_clusters)
-    # torch.cdist's matrix-product path (the one it takes for more than 25 points) computes the squared distance
-    # as [-2 x, |x|^2, 1] . [c, 1, |c|^2]; the points' half of that product is built once here, and the square
-    # root (monotonic) is taken only where a distance itself is needed: with more than 25 points, labels and
-    # centroids are bit-identical to cdist + min.
-    xn = x.pow(2).sum(dim=-1, keepdim=True)
-    x_op = torch.cat([-2.0 * x, xn, torch.ones_like(xn)], dim=-1)  # (B, S, D + 2)
-    it = 0
-    for it in range(1, max_iter + 1):  # noqa: B007 (the count is returned)
-        cn = centroids.pow(2).sum(dim=-1, keepdim=True)
-        sq = x_op.matmul(torch.cat([centroids, torch.ones_like(cn), cn], dim=-1).mT)  # (B, S, C) squared
-        new_labels = sq.argmin(dim=2)
-        if torch.equal(new_labels, labels):
-            break
-        labels = new_labels
-        means, counts = _cluster_means(x, labels, num_clusters)
-        empty = counts == 0
-        if bool(empty.any()):
-            # Move each empty cluster to one of the points farthest from their centroids (distinct points).
-            min_d = sq.gather(2, labels.unsqueeze(-1)).squeeze(-1).clamp_min(1e-30).sqrt()
-            far = min_d.topk(num_clusters, dim=1).indices  # (B, C)
-            slot = (empty.long().cumsum(dim=1) - 1).clamp(min=0)
-            cand = torch.gather(far, 1, slot)
-            moved = torch.gather(x, 1, cand.unsqueeze(-1).expand(-1, -1, x.shape[2]))
-            means = torch.where(empty.unsqueeze(-1), moved, means)
-        centroids = means
-    _, counts = _cluster_means(x, labels, num_clusters)
+    points = x.cpu().numpy()
+    init = np.take_along_axis(points, perm.cpu().numpy()[..., None], 1)
+    labels_np, centroids_np, counts_np, it = _lloyd(points, init, max_iter)
+    labels = torch.from_numpy(labels_np).to(x.device)
+    centroids = torch.from_numpy(centroids_np).to(device=x.device, dtype=x.dtype)
+    counts = torch.from_numpy(counts_np).to(device=x.device, dtype=x.dtype)
     return KMeansResult(labels=labels, centroids=centroids, counts=counts, iterations=it)
 
 
