@@ -535,6 +535,22 @@ def test_ctrl_c_saves_finished_scenarios_and_resume_completes_the_run(
     assert main(_bench(fresh, num=3, planners="idm,log-replay")) == 0
     assert deterministic_view(done) == deterministic_view(json.loads((fresh / "summary.json").read_text()))
     assert (out / "scenarios.csv").read_text() == (fresh / "scenarios.csv").read_text()
+    # both parts ran in this environment: one entry, with the versions the run used
+    import numpy
+
+    from gcpgp_opt.provenance import environment
+
+    envs = json.loads((out / "run.json").read_text())["environments"]
+    assert envs == [environment()] and envs[0]["numpy"] == numpy.__version__
+
+
+def test_environment_names_missing_packages(monkeypatch: pytest.MonkeyPatch) -> None:
+    import gcpgp_opt.provenance as prov
+
+    monkeypatch.setattr(prov, "ENVIRONMENT_PACKAGES", ("numpy", "no-such-distribution-gcpgp"))
+    env = prov.environment()
+    assert env["no-such-distribution-gcpgp"] == "missing" and env["numpy"] != "missing"
+    assert env["python"].count(".") == 2 and env["platform"]
 
 
 def test_interrupted_run_needs_resume_or_overwrite(

@@ -75,7 +75,7 @@ from gcpgp_opt.benchmark.results import (  # noqa: F401  (the run types stay imp
     finite_mean,
     min_max_iterations,
 )
-from gcpgp_opt.provenance import git_commit
+from gcpgp_opt.provenance import environment, git_commit
 from gcpgp_opt.scenarios.scenario import Scenario
 from gcpgp_opt.sim.history import SimulationHistory, SimulationMode
 
@@ -956,6 +956,7 @@ class RunOutput:
         self._ids: list[str] = []
         self.previous_wall_time_s = float(doc.get("wall_time_s", 0.0)) if isinstance(doc, dict) and resume else 0.0
         self.commits: list[str] = list(doc.get("git_commits", [])) if isinstance(doc, dict) and resume else []
+        self.environments: list[Any] = list(doc.get("environments", [])) if isinstance(doc, dict) and resume else []
 
     def discard(self) -> None:
         """Remove the directories :func:`prepare_output` created, while they are empty (a refused request)."""
@@ -992,6 +993,7 @@ class RunOutput:
             "num_saved": saved,
             "wall_time_s": wall_time_s,
             "git_commits": self.commits,
+            "environments": self.environments,
         }
         _write_atomic(self.path / RUN_FILE, json.dumps(doc, indent=1, allow_nan=False) + "\n")
 
@@ -1032,6 +1034,9 @@ class RunOutput:
             commit = git_commit()
             if not self.commits or self.commits[-1] != commit:
                 self.commits.append(commit)
+            env = environment()
+            if not self.environments or self.environments[-1] != env:
+                self.environments.append(env)
             self._write_run("running", self.previous_wall_time_s, len(saved))
             _write_atomic(
                 self.path / RESULTS_FILE,
