@@ -17,6 +17,7 @@ from gcpgp_opt.benchmark.compare import (
     _open_loop_score,
     compare_runs,
     comparisons_block,
+    environment_notes,
     paired_bootstrap,
 )
 from gcpgp_opt.benchmark.report import deterministic_view, format_table, summarize, write_outputs
@@ -331,3 +332,31 @@ def test_cli_compare_end_to_end(run_dir: Path, tmp_path: Path, capsys: pytest.Ca
     text = capsys.readouterr().out
     assert "idm (A) vs log-replay (B): 3 paired scenarios" in text and "B better" in text
     assert "3 flipped scenario(s), largest |delta| first (showing 1)" in text
+
+
+def test_environment_notes() -> None:
+    env = {"python": "3.11.9", "numpy": "2.4.6", "osqp": "1.1.3"}
+    assert environment_notes([env], [dict(env)]) == ()
+    assert environment_notes([env], [{**env, "numpy": "2.3.5"}]) == ("environments differ: numpy 2.4.6 -> 2.3.5",)
+    other = {"python": "3.11.9", "numpy": "2.4.6"}
+    assert environment_notes([env], [other]) == ("environments differ: osqp 1.1.3 -> missing",)
+    assert environment_notes(None, [env]) == ("run A does not record its environment",)
+    # a resumed run that changed environment: only its last part is compared
+    assert environment_notes([{**env, "numpy": "2.3.5"}, env], [env]) == ("run A ran in 2 environments",)
+
+
+def test_compare_says_when_the_environments_differ(
+    run_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from gcpgp_opt.provenance import environment
+
+    a, b = _edit_run(run_dir, tmp_path / "a", {}), _edit_run(run_dir, tmp_path / "b", {})
+    for d, env in ((a, environment()), (b, {**environment(), "numpy": "0.0-other"})):
+        (d / "run.json").write_text(json.dumps({"environments": [env]}))
+    assert compare_runs(a, a).environment_notes == ()
+    res = compare_runs(a, b, "idm")
+    assert res.environment_notes == (f"environments differ: numpy {environment()['numpy']} -> 0.0-other",)
+    assert res.to_dict()["environment_notes"] == list(res.environment_notes)
+    assert main(["compare", str(a), str(b), "--planner", "idm"]) == 0
+    assert "note: environments differ: numpy" in capsys.readouterr().out
+    assert compare_runs(run_dir, a).environment_notes == ("run A does not record its environment",)

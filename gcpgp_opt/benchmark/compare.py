@@ -282,6 +282,9 @@ class RunComparison:
         dropped_a, dropped_b: scenario ids only in run A / only in run B (not compared), in file order.
         planners: one comparison per compared planner (pair).
         method: :func:`method_description` of the bootstrap.
+        environment_notes: :func:`environment_notes` of the two runs' ``run.json`` (the same commit can score
+            differently in another numerical environment, so a difference between environments is not only the
+            change under test).
     """
 
     run_a: str
@@ -295,6 +298,7 @@ class RunComparison:
     dropped_b: tuple[str, ...]
     planners: tuple[PlannerComparison, ...]
     method: dict[str, Any]
+    environment_notes: tuple[str, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         """JSON document of ``gcpgp-opt compare --json`` (``docs/results_schema.md``); NaN -> None."""
@@ -310,6 +314,7 @@ class RunComparison:
                 "dropped_a": list(self.dropped_a),
                 "dropped_b": list(self.dropped_b),
                 "method": {**self.method, "statistic": "mean over scenarios of score(run B) - score(run A)"},
+                "environment_notes": list(self.environment_notes),
                 "planners": [
                     {
                         "planner_a": p.planner_a,
@@ -360,6 +365,36 @@ class _SavedRun:
     path: Path
     mode: str | None
     planners: dict[str, dict[str, _ScenarioRow]]  # planner -> scenario_id -> row, in file order
+    environments: list[dict[str, str]] | None  # run.json "environments" (None: not recorded)
+
+
+def _environments(path: Path) -> list[dict[str, str]] | None:
+    """The ``environments`` of a run's ``run.json`` (None when the file or the key is missing or unreadable)."""
+    try:
+        envs = json.loads((path / "run.json").read_text()).get("environments")
+    except (OSError, json.JSONDecodeError, AttributeError):
+        return None
+    if not isinstance(envs, list) or not envs or not all(isinstance(e, dict) for e in envs):
+        return None
+    return [{str(k): str(v) for k, v in e.items()} for e in envs]
+
+
+def environment_notes(a: list[dict[str, str]] | None, b: list[dict[str, str]] | None) -> tuple[str, ...]:
+    """What the two runs' software environments say about comparing them: one note per run that does not record
+    its environment or ran in several, and one listing every entry that differs between the environments of
+    their last parts (``key A -> B``); empty when both ran in the same environment."""
+    notes = []
+    for label, envs in (("A", a), ("B", b)):
+        if envs is None:
+            notes.append(f"run {label} does not record its environment")
+        elif len(envs) > 1:
+            notes.append(f"run {label} ran in {len(envs)} environments")
+    if a is not None and b is not None:
+        ea, eb = a[-1], b[-1]
+        diff = [f"{k} {ea.get(k, 'missing')} -> {eb.get(k, 'missing')}" for k in {**ea, **eb} if ea.get(k) != eb.get(k)]
+        if diff:
+            notes.append("environments differ: " + ", ".join(diff))
+    return tuple(notes)
 
 
 _CSV_COLUMNS = ("planner", "scenario_id", "scenario_type", "metric", "value")
@@ -401,7 +436,7 @@ def _read_run(run_dir: str | os.PathLike[str], label: str) -> _SavedRun:
         for sid, r in rows.items():
             if "score" not in r.values or not math.isfinite(r.values["score"]):
                 raise CompareError(f"run {label} {csv_path}: {planner} / {sid} has no finite score row")
-    return _SavedRun(path, mode, planners)
+    return _SavedRun(path, mode, planners, _environments(path))
 
 
 def _closed_loop_scorer() -> Callable[[Mapping[str, float]], float]:
@@ -572,4 +607,5 @@ def compare_runs(
         dropped_b=tuple(s for s in ids_b if s not in ids_a),
         planners=tuple(comparisons),
         method=method_description(num_resamples, seed, confidence),
+        environment_notes=environment_notes(run_a.environments, run_b.environments),
     )

@@ -45,6 +45,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"A: {res.run_a} ({res.num_scenarios_a} scenarios{', ' + res.mode_a if res.mode_a else ''})")
     print(f"B: {res.run_b} ({res.num_scenarios_b} scenarios{', ' + res.mode_b if res.mode_b else ''})")
     print(f"{res.num_common} scenarios in both; dropped {len(res.dropped_a)} only in A, {len(res.dropped_b)} only in B")
+    for note in res.environment_notes:
+        print(f"note: {note} (the same code can plan differently in another numerical environment)")
     for p in res.planners:
         d = p.difference
         print(
