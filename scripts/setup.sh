@@ -10,5 +10,6 @@ fi
 . .venv/bin/activate
 python -m pip install -q --upgrade pip
 python -m pip install -q "torch==2.13.0"
-python -m pip install -q -e ".[dev,distributed]"
+# the numerical packages at the versions the recorded results were measured with (constraints.txt)
+python -m pip install -q -c constraints.txt -e ".[dev,distributed]"
 python -c "import torch, gcpgp_opt, solvers; print('gcpgp-opt environment ready: torch', torch.__version__)"
