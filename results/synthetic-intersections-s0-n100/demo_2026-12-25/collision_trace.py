@@ -1,3 +1,5 @@
+"""At-fault collisions of gcpgp-opt in one scenario of synthetic-intersections (first 8 of SEED): the track, the
+iteration and its pose; the selected kind, fallbacks and plan speeds. Usage: PYTHONPATH=<tree> python collision_trace.py INDEX SEED"""
 import sys, os, json
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np, torch; torch.set_num_threads(1)
