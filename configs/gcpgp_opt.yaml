@@ -47,6 +47,7 @@ candidates:
   idm_exponent: 10.0                           # [-] IDM delta (PDM)
   rule_based: true                             # [bool] PDM proposals as candidates (false: gcpgp-opt-learned-only)
   previous_plan: true                          # [bool] previous executed plan shifted to now
+  mode_centerline: true                        # [bool] GC-PGP modes' speed profiles also along the route centreline
   previous_blend_s: 2.0                        # [s] pose offset of the shifted plan decays over this
   emergency_decel_mps2: 3.5                    # [m/s^2] emergency-stop candidate deceleration
   window_roadblocks: 30                        # [-] centreline search window

@@ -116,9 +116,17 @@ def test_predictor_modes_become_candidates() -> None:
     p = _planner(sc, predictor=pred)
     traj = p.compute_planner_trajectory(_input(sc))
     assert pred.initialized and p.step_report()["fallback.predictor"] == 0.0
-    assert p.last_candidates is not None
-    assert int(np.sum(p.last_candidates.kind == int(CandidateKind.PREDICTOR))) == 2
+    c = p.last_candidates
+    assert c is not None
+    # the two modes and their centreline twins (candidates.mode_centerline, shipped on)
+    modes = np.flatnonzero(c.kind == int(CandidateKind.PREDICTOR))
+    assert modes.size == 4 and np.allclose(c.probability[modes], [0.8, 0.2, 0.8, 0.2])
+    assert np.all(np.isnan(c.offset_m[modes[:2]])) and np.allclose(c.offset_m[modes[2:]], 0.0)
     _check_trajectory(traj, sc, p)
+    off = _planner(sc, predictor=_Predictor(), **{"candidates.mode_centerline": False})
+    off.compute_planner_trajectory(_input(sc))
+    assert off.last_candidates is not None
+    assert int(np.sum(off.last_candidates.kind == int(CandidateKind.PREDICTOR))) == 2
 
 
 def test_predictor_failure_falls_back_to_rule_based_proposals() -> None:
@@ -336,7 +344,7 @@ def test_only_the_most_probable_modes_are_kept() -> None:
     p.compute_planner_trajectory(_input(sc))
     assert p.last_candidates is not None
     pred = p.last_candidates.kind == int(CandidateKind.PREDICTOR)
-    assert int(pred.sum()) == 1 and p.last_candidates.probability[pred][0] == pytest.approx(0.8)
+    assert int(pred.sum()) == 2 and np.allclose(p.last_candidates.probability[pred], 0.8)  # the mode + its twin
 
 
 def test_failed_final_check_tries_the_next_candidates_then_stops(monkeypatch: pytest.MonkeyPatch) -> None:

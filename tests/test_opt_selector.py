@@ -9,6 +9,7 @@ from gcpgp_opt.opt.candidates import (
     CandidateError,
     CandidateKind,
     CandidateSet,
+    centerline_mode_candidates,
     emergency_candidate,
     headings_from_xy,
     predictor_candidates,
@@ -88,6 +89,25 @@ def test_predictor_candidates_interpolate_and_extrapolate() -> None:
     bad[0, 3, 0] = np.nan
     with pytest.raises(CandidateError, match="non-finite"):
         predictor_candidates(bad, np.array([0.5, 0.5]), times, (0, 0, 0), 1.0, T_GRID)
+
+
+def test_centerline_mode_candidates_keep_the_mode_travel_on_the_centreline() -> None:
+    path = RoutePath(points=np.stack([np.linspace(0, 200, 401), np.zeros(401)], -1))
+    times = np.arange(1, 17) * 0.5
+    # a mode weaving +-1 m around the centreline at 8 m/s along x, and a stopping one
+    weave = np.stack([10.0 + 8.0 * times, np.sin(times)], -1)
+    stop = np.stack([10.0 + np.minimum(4.0 * times, 6.0), np.zeros(16)], -1)
+    modes = predictor_candidates(np.stack([weave, stop]), np.array([0.6, 0.4]), times, (10.0, 0.3, 0.0), 8.0, T_GRID)
+    c = centerline_mode_candidates(modes, path, (10.0, 0.3))
+    assert c.num == 2 and np.all(c.kind == int(CandidateKind.PREDICTOR))
+    assert np.allclose(c.probability, [0.6, 0.4]) and np.allclose(c.offset_m, 0.0)
+    assert np.allclose(c.y, 0.0) and np.allclose(c.heading, 0.0)  # on the centreline, no lateral jitter
+    travel = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(modes.x[0]), np.diff(modes.y[0])))])
+    assert np.allclose(c.x[0], 10.0 + travel)  # the mode's own travel from the ego's station
+    assert c.x[0, 40] > 10.0 + 8.0 * 4.0  # the weave is longer than its x progress
+    assert c.x[1, -1] == pytest.approx(16.0, abs=0.05)  # the stopping mode stops where it does (6 m on)
+    assert np.array_equal(c.velocity, modes.velocity)
+    assert centerline_mode_candidates(CandidateSet.empty(T_GRID), path, (0.0, 0.0)).num == 0
 
 
 def test_previous_plan_shift_and_blend() -> None:

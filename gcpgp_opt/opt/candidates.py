@@ -4,7 +4,8 @@ Four sources, all sampled on the planner's output grid (T = num_steps + 1 sample
 rear-axle poses in the map frame):
 
 * **predictor** — GC-PGP's ego modes (hard route mask, so route compliant), linearly interpolated from the
-  predictor's time grid and extrapolated at the last velocity;
+  predictor's time grid and extrapolated at the last velocity; with ``candidates.mode_centerline`` also each
+  mode's speed profile driven along the route centreline (:func:`centerline_mode_candidates`);
 * **previous** — the previously executed plan shifted to the current time; the pose offset between the plan
   and the measured pose at now decays to 0 over ``previous_blend_s`` (quintic), so the candidate starts at
   the ego and ends where the old plan did (temporal consistency);
@@ -374,4 +375,35 @@ def predictor_candidates(
         probability=np.clip(p, 0.0, 1.0),
         offset_m=np.full(m, np.nan),
         target_speed_mps=np.full(m, np.nan),
+    )
+
+
+def centerline_mode_candidates(
+    modes: CandidateSet, centerline: RoutePath, rear_xy: tuple[float, float]
+) -> CandidateSet:
+    """Each predictor mode's speed profile on the route centreline (kind PREDICTOR, the mode's probability).
+
+    The mode's own travel (cumulative distance along its positions, (K, T) [m]) is laid out along the centreline
+    from the ego's projection, as PDM's proposals lay out their IDM stations: the learned longitudinal motion
+    without the mode's lateral jitter, which the controller roll-out and the smoothers then treat like any
+    proposal on the centreline path.
+    """
+    k = modes.num
+    if k == 0:
+        return CandidateSet.empty(modes.time_s)
+    s0 = float(centerline.project(np.asarray(rear_xy, np.float64))[0])
+    step = np.hypot(np.diff(modes.x, axis=1), np.diff(modes.y, axis=1))
+    s = s0 + np.concatenate([np.zeros((k, 1)), np.cumsum(step, axis=1)], axis=1)
+    xy, heading = centerline.interpolate(s)
+    return CandidateSet(
+        time_s=modes.time_s,
+        x=xy[..., 0],
+        y=xy[..., 1],
+        heading=heading,
+        velocity=modes.velocity.copy(),
+        acceleration=modes.acceleration.copy(),
+        kind=np.full(k, int(CandidateKind.PREDICTOR), np.int64),
+        probability=modes.probability.copy(),
+        offset_m=np.zeros(k),
+        target_speed_mps=np.full(k, np.nan),
     )

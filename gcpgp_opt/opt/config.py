@@ -161,6 +161,7 @@ class CandidateConfig:
     idm_exponent: Positive = 10.0  # [-]
     rule_based: bool = True  # add PDM's proposals (off: the learned-only ablation, gcpgp-opt-learned-only)
     previous_plan: bool = True  # add the previous executed plan, shifted to now
+    mode_centerline: bool = True  # add each predictor mode's speed profile driven along the route centreline
     previous_blend_s: Positive = 2.0  # [s] the offset of the shifted plan to the current pose decays over this
     emergency_decel_mps2: Positive = 3.5  # [m/s^2] emergency-stop candidate deceleration (positive)
     window_roadblocks: AtLeastOne = 30  # [-] route centreline search window

@@ -13,8 +13,9 @@ Recipe, every 0.1 s step (numbers are ``configs/gcpgp_opt.yaml`` defaults):
    ``allow_predictor_fallback=True``: then it runs on rule-based candidates only, counted every step as
    ``fallback.predictor = 1`` and ``fallback.predictor_unavailable = 1``. A predictor failing at run time
    (exception, bad output) -> rule-based candidates for that step, ``fallback.predictor = 1``.
-3. **Candidates** — modes + the previous executed plan shifted to now + PDM proposals (centreline ±1 m × IDM
-   speed targets; ``candidates.rule_based``) + an emergency stop (:mod:`gcpgp_opt.opt.candidates`). The
+3. **Candidates** — modes (and each mode's speed profile along the route centreline,
+   ``candidates.mode_centerline``) + the previous executed plan shifted to now + PDM proposals (centreline ±1 m
+   × IDM speed targets; ``candidates.rule_based``) + an emergency stop (:mod:`gcpgp_opt.opt.candidates`). The
    ablations ``gcpgp-opt-rules-only`` (``predictor.enabled`` off: no modes, so the progress term is normalised
    by the best gated progress and there is no tail) and ``gcpgp-opt-learned-only`` (``candidates.rule_based``
    off) are the same pipeline without one source.
@@ -80,6 +81,7 @@ from gcpgp_opt.opt.candidates import (
     CandidateKind,
     CandidateSet,
     OutputGrid,
+    centerline_mode_candidates,
     emergency_candidate,
     predictor_candidates,
     previous_plan_candidate,
@@ -388,7 +390,7 @@ class GCPGPOptPlanner(AbstractPlanner):
         # 2. proposals: the predictor's modes (None: rule-based candidates only this step, counted)
         modes = self._predict(current_input, f)
         t2 = time.perf_counter()
-        # 3. candidates: modes + previous plan + PDM proposals + emergency stop
+        # 3. candidates: modes (+ their centreline twins) + previous plan + PDM proposals + emergency stop
         cands = self._candidates(f, modes)
         t3 = time.perf_counter()
         times.update(features=t1 - t0, predictor=t2 - t1, candidates=t3 - t2)
@@ -482,14 +484,16 @@ class GCPGPOptPlanner(AbstractPlanner):
         )
 
     def _candidates(self, f: Features, modes: CandidateSet | None) -> CandidateSet:
-        """Step 3: the modes, the previous plan shifted to now, PDM's proposals (unless ``candidates.rule_based``
-        is off) and the emergency stop."""
+        """Step 3: the modes and their centreline twins (``candidates.mode_centerline``), the previous plan
+        shifted to now, PDM's proposals (unless ``candidates.rule_based`` is off) and the emergency stop."""
         assert self._init is not None and self._centerline is not None
         cfg = self.config
         x, y, h = f.pose
         v = f.speed
         prob = cfg.predictor.rule_based_probability
         parts = [] if modes is None else [modes]
+        if modes is not None and cfg.candidates.mode_centerline:
+            parts.append(centerline_mode_candidates(modes, self._centerline, (x, y)))
         if cfg.candidates.previous_plan and self._prev_traj is not None:
             dt = f.now - self._prev_time
             blend = cfg.candidates.previous_blend_s
