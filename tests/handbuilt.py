@@ -353,5 +353,3 @@ def toy_scenario(
         traffic_lights=TrafficLights.none(n_t),
         num_iterations=num_iterations,
     )
-
-

@@ -87,9 +87,7 @@ def write_synthetic_commonroad(path: Path) -> Path:
         time_offset=0,
     )
     net.add_traffic_light(TrafficLight(100, np.array([50.0, -2.0]), cycle), {1})
-    net.add_intersection(
-        Intersection(200, [make_incoming(201, {1, 11}, straight={2, 12}, right={3})])
-    )
+    net.add_intersection(Intersection(200, [make_incoming(201, {1, 11}, straight={2, 12}, right={3})]))
     sc = Scenario(0.1)
     sc.add_objects(net)
 
@@ -108,9 +106,7 @@ def write_synthetic_commonroad(path: Path) -> Path:
         return DynamicObstacle(oid, kind, shape, init(t0, tuple(xy[0]), h, v), pred)  # type: ignore[arg-type]
 
     k = np.arange(81)[:, None]
-    sc.add_objects(
-        dyn(EGO_ID, ObstacleType.CAR, rect_shape(4.5, 1.8), 0, np.hstack([5.0 + k, 0 * k]), 0.0, 10.0)
-    )
+    sc.add_objects(dyn(EGO_ID, ObstacleType.CAR, rect_shape(4.5, 1.8), 0, np.hstack([5.0 + k, 0 * k]), 0.0, 10.0))
     k = np.arange(31)[:, None]
     sc.add_objects(
         dyn(
@@ -136,9 +132,7 @@ def write_synthetic_commonroad(path: Path) -> Path:
         )
     )
     sc.add_objects(
-        StaticObstacle(
-            CONE_ID, ObstacleType.CONSTRUCTION_ZONE, rect_shape(2.0, 1.0), init(0, (100.0, 3.5), 0.0, 0.0)
-        )
+        StaticObstacle(CONE_ID, ObstacleType.CONSTRUCTION_ZONE, rect_shape(2.0, 1.0), init(0, (100.0, 3.5), 0.0, 0.0))
     )
     writer = CommonRoadFileWriter(sc, PlanningProblemSet(), author="t", affiliation="t", source="t", tags=set(),
                                   file_format=FileFormat.XML)  # fmt: skip

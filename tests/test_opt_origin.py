@@ -124,9 +124,7 @@ def test_ablations_are_registered_configs_over_the_shipped_pipeline() -> None:
     rules = build_planner("gcpgp-opt-rules-only")
     learned = build_planner("gcpgp-opt-learned-only", **{"cost.weights.progress": 2.0})
     assert isinstance(rules, GCPGPOptPlanner) and isinstance(learned, GCPGPOptPlanner)
-    assert rules.config == dataclasses.replace(
-        shipped, predictor=dataclasses.replace(shipped.predictor, enabled=False)
-    )
+    assert rules.config == dataclasses.replace(shipped, predictor=dataclasses.replace(shipped.predictor, enabled=False))
     assert not learned.config.candidates.rule_based and learned.config.cost.weights.progress == 2.0
     obj = build_planner("gcpgp-opt-learned-only", config=load_opt_config())
     assert isinstance(obj, GCPGPOptPlanner) and not obj.config.candidates.rule_based

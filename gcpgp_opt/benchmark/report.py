@@ -188,8 +188,6 @@ def deterministic_view(summary: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-
-
 def _write_json(path: Path, doc: Mapping[str, Any]) -> None:
     tmp = path.with_suffix(path.suffix + ".tmp")
     tmp.write_text(json.dumps(_json_safe(doc), indent=2, allow_nan=False) + "\n")
