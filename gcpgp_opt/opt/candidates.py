@@ -74,7 +74,8 @@ class CandidateSet:
         acceleration: (K, T) [m/s^2].
         kind: (K,) int64 :class:`CandidateKind` codes.
         probability: (K,) [-] predictor mode probability (rule-based value for the others).
-        offset_m: (K,) [m] lateral path offset of rule-based candidates (nan for the others).
+        offset_m: (K,) [m] lateral offset of the centreline path a candidate is laid out on (rule-based proposals and
+            yield stops; 0 for the modes' centreline twins), nan for the others.
         target_speed_mps: (K,) [m/s] IDM target speed of rule-based candidates (nan for the others).
     """
 
