@@ -43,7 +43,9 @@ DEFAULT_OSQP_SETTINGS: dict[str, Any] = {
     # Relative tolerance is taken against the largest row value (stations reach ~100 m), so keep it small
     # enough that a SOLVED result violates no row by more than ~1e-3 in physical units.
     "eps_rel": 1e-5,
-    "eps_prim_inf": 1e-5,
+    # Infeasibility certificates: OSQP's default tightness. At 1e-5 most infeasible speed QPs (a command
+    # window against a hard station bound) ran to the iteration cap; the solutions of feasible ones are the same.
+    "eps_prim_inf": 1e-3,
     "eps_dual_inf": 1e-5,
     "max_iter": 4000,
     "polishing": False,
@@ -364,6 +366,33 @@ class PiecewiseJerkQP:
             )
             return PiecewiseJerkSolution(**{**sol.__dict__, "iterations": int(res.info.iter), "solve_time_ms": t_ms})
         return self._unpack(status, np.asarray(res.x), int(res.info.iter), t_ms, lo, hi, res.info.status)
+
+    def is_feasible(self, lo: np.ndarray, hi: np.ndarray) -> bool:
+        """Whether any point satisfies ``lo <= A z <= hi`` (the cost plays no part): an exact LP (HiGHS through
+        :func:`scipy.optimize.linprog`) for a solve that stopped at the iteration cap, where OSQP certifies
+        neither a solution nor infeasibility. ``lo`` / ``hi`` as for :meth:`solve`, (n_rows,)."""
+        from scipy.optimize import linprog
+
+        bad = self._check(np.zeros(self.n_vars), lo, hi)
+        if bad is not None:
+            return False
+        nv = self.n_vars  # rows [0, nv) are the identity on the physical variables: their bounds
+        bounds = np.column_stack([lo[:nv], hi[:nv]])
+        rest = self._A_x.tocsr()[nv:]
+        lo_r, hi_r = lo[nv:], hi[nv:]
+        eq = lo_r == hi_r
+        up = ~eq & np.isfinite(hi_r)
+        dn = ~eq & np.isfinite(lo_r)
+        res = linprog(
+            np.zeros(nv),
+            A_ub=sp.vstack([rest[up], -rest[dn]], format="csr"),
+            b_ub=np.concatenate([hi_r[up], -lo_r[dn]]),
+            A_eq=rest[eq],
+            b_eq=lo_r[eq],
+            bounds=[(a if np.isfinite(a) else None, b if np.isfinite(b) else None) for a, b in bounds],
+            method="highs",
+        )
+        return bool(res.status == 0)
 
     def reset_warm_start(self) -> None:
         """Reset the persistent solver's primal/dual iterate to zeros (no-op before the first setup)."""

@@ -367,6 +367,11 @@ class SpeedQP:
         q, lo, hi = self.vectors(prob)
         return self._result(self._core.solve(q, lo, hi, tolerance_scale), prob)
 
+    def is_feasible(self, prob: SpeedQPProblem) -> bool:
+        """Whether ``prob``'s constraints admit any solution (an exact LP, :meth:`PiecewiseJerkQP.is_feasible`)."""
+        _, lo, hi = self.vectors(prob)
+        return self._core.is_feasible(lo, hi)
+
     def solve_qpsolvers(self, prob: SpeedQPProblem, **osqp_kw: Any) -> SpeedQPResult:
         """Solve the same problem via ``qpsolvers.solve_problem(solver="osqp")`` (fresh solver)."""
         q, lo, hi = self.vectors(prob)

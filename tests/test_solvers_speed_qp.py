@@ -284,3 +284,25 @@ def test_speed_lower_bound_holds_where_given_and_defaults_to_zero():
     assert held.v[-1] < 5.0  # the bound holds at its knot only
     explicit = SpeedQP().solve(SpeedQPProblem(**{**low.__dict__, "v_min": np.zeros(N)}))
     assert np.allclose(explicit.v, free.v)
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(feasible_problems())
+def test_feasibility_lp_accepts_every_feasible_problem(prob):
+    assert SpeedQP().is_feasible(prob)
+
+
+@pytest.mark.parametrize(("stop_m", "feasible"), [(10.0, False), (200.0, True)])
+def test_feasibility_lp_on_both_sides_of_the_braking_distance(stop_m, feasible):
+    p = _hard_stop()
+    prob = SpeedQPProblem(
+        v_max=p.v_max,
+        s_hi=stop_line_upper_bound(T, stop_m, 0.0),
+        s_lo=p.s_lo,
+        s_ref=p.s_ref,
+        v_ref=p.v_ref,
+        init=p.init,
+    )
+    qp = SpeedQP()
+    assert qp.is_feasible(prob) is feasible
+    assert qp.solve(prob).status.has_solution is feasible

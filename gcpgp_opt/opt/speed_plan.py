@@ -37,13 +37,17 @@ _RETRY_TOLERANCE_SCALE = 10.0  # [-] OSQP eps_abs / eps_rel factor of a retry af
 
 
 def _solve_retry(qp: SpeedQP, prob: SpeedQPProblem) -> SpeedQPResult:
-    """One solve; at the iteration cap, one more from a cold start (the failed solve reset the warm start) with
-    OSQP's tolerances x ``_RETRY_TOLERANCE_SCALE``: the ADMM iterate of a nearly active speed limit can creep
-    for thousands of iterations at 1e-5 relative accuracy. The caller still checks the measured violation."""
+    """One solve; at the iteration cap, an exact feasibility LP first: an infeasible problem is answered
+    INFEASIBLE at once, a feasible one gets one more solve from a cold start (the failed solve reset the warm
+    start) with OSQP's tolerances x ``_RETRY_TOLERANCE_SCALE``: the ADMM iterate of a nearly active speed limit
+    can creep for thousands of iterations at 1e-5 relative accuracy. The caller still checks the measured
+    violation."""
     res = qp.solve(prob)
-    if res.status is SolveStatus.MAX_ITER:
-        res = qp.solve(prob, tolerance_scale=_RETRY_TOLERANCE_SCALE)
-    return res
+    if res.status is not SolveStatus.MAX_ITER:
+        return res
+    if not qp.is_feasible(prob):
+        return dataclasses.replace(res, status=SolveStatus.INFEASIBLE, message=f"{res.message}; infeasible (LP)")
+    return qp.solve(prob, tolerance_scale=_RETRY_TOLERANCE_SCALE)
 
 
 @dataclass(frozen=True)
