@@ -111,6 +111,19 @@ def evaluate_piecewise_jerk(
     return val, d1, d2
 
 
+def _general_rows(
+    a: sp.spmatrix, lo: np.ndarray, hi: np.ndarray
+) -> tuple[sp.csc_matrix, np.ndarray, sp.csc_matrix, np.ndarray]:
+    """Rows ``lo <= a z <= hi`` as ``G z <= h`` (every finite side; a lower side negated) and ``A z = b`` (rows
+    with lo = hi), the form of :func:`scipy.optimize.linprog` and ``qpsolvers.Problem``."""
+    eq = lo == hi
+    up = np.flatnonzero(~eq & np.isfinite(hi))
+    dn = np.flatnonzero(~eq & np.isfinite(lo))
+    a = sp.csc_matrix(a)
+    g = sp.vstack([a[up], -a[dn]], format="csc")
+    return g, np.concatenate([hi[up], -lo[dn]]), sp.csc_matrix(a[np.flatnonzero(eq)]), lo[eq]
+
+
 def _nan_solution(status: SolveStatus, n: int, n_slack: int, message: str) -> PiecewiseJerkSolution:
     nan = np.full(n, np.nan)
     return PiecewiseJerkSolution(
@@ -377,19 +390,17 @@ class PiecewiseJerkQP:
         if bad is not None:
             return False
         nv = self.n_vars  # rows [0, nv) are the identity on the physical variables: their bounds
-        bounds = np.column_stack([lo[:nv], hi[:nv]])
-        rest = self._A_x.tocsr()[nv:]
-        lo_r, hi_r = lo[nv:], hi[nv:]
-        eq = lo_r == hi_r
-        up = ~eq & np.isfinite(hi_r)
-        dn = ~eq & np.isfinite(lo_r)
+        g, h, a_eq, b_eq = _general_rows(self._A_x[nv:], lo[nv:], hi[nv:])
         res = linprog(
             np.zeros(nv),
-            A_ub=sp.vstack([rest[up], -rest[dn]], format="csr"),
-            b_ub=np.concatenate([hi_r[up], -lo_r[dn]]),
-            A_eq=rest[eq],
-            b_eq=lo_r[eq],
-            bounds=[(a if np.isfinite(a) else None, b if np.isfinite(b) else None) for a, b in bounds],
+            A_ub=g,
+            b_ub=h,
+            A_eq=a_eq,
+            b_eq=b_eq,
+            bounds=[
+                (a if np.isfinite(a) else None, b if np.isfinite(b) else None)
+                for a, b in zip(lo[:nv], hi[:nv], strict=True)
+            ],
             method="highs",
         )
         return bool(res.status == 0)
@@ -411,21 +422,15 @@ class PiecewiseJerkQP:
         if bad is not None:
             return _nan_solution(bad[0], self.n, self.n_slack, bad[1])
         nb = 3 * self.n + self.n_slack
-        a_gen = self._A[nb:]
-        lg, ug = lo[nb:], hi[nb:]
-        eq = lg == ug
-        up = ~eq & np.isfinite(ug)
-        dn = ~eq & np.isfinite(lg)
-        g = sp.vstack([a_gen[np.flatnonzero(up)], -a_gen[np.flatnonzero(dn)]], format="csc")
-        h = np.concatenate([ug[up], -lg[dn]])
+        g, h, a_eq, b_eq = _general_rows(self._A[nb:], lo[nb:], hi[nb:])
         p_full = sp.csc_matrix(self._P + sp.triu(self._P, k=1).T)
         problem = qpsolvers.Problem(
             p_full,
             q,
             G=g,
             h=h,
-            A=sp.csc_matrix(a_gen[np.flatnonzero(eq)]),
-            b=lg[eq],
+            A=a_eq,
+            b=b_eq,
             lb=lo[:nb] * self._z_scale,
             ub=hi[:nb] * self._z_scale,
         )
