@@ -144,6 +144,10 @@ speed_qp:
   standstill_gap_m: 1.0         # [m] gap to a stopped lead
   time_gap_s: 0.7               # [s] gap per lead speed
   gap_recovery_s: 4.0           # [s] a lead closer than the gap: its current gap opens to the full one over this (0 = at once)
+  lead_braking: true            # [bool] a close lead measured braking brakes on in its bound (see lead_brake_*)
+  lead_brake_min_mps2: 1.0      # [m/s^2] measured braking (its speed's least-squares slope over forecast.accel_window_s)
+  lead_brake_headway_s: 1.5     # [s] ... counts while the gap is below standstill_gap_m + this x the ego speed
+  lead_brake_horizon_s: 1.5     # [s] ... and is taken to go on this long (or to a stop), constant speed after
   stop_margin_m: 1.0            # [m] before red-light stop lines / path end
   route_end_decel_mps2: 2.0     # [m/s^2] the stop before the route end is planned once it needs this deceleration;
                                 # until then the road is taken to go on (a recorded map ends where the recording does)

@@ -16,6 +16,7 @@ from gcpgp_opt.planners.forecast import (
     ObjectForecast,
     constant_velocity_forecast,
     lane_following_forecast,
+    measured_accelerations,
     step_forecast,
 )
 from gcpgp_opt.types import AgentTracks, AgentType
@@ -221,3 +222,14 @@ def test_lane_hold_keeps_last_steps_lane_while_it_matches(junction: LaneGraph) -
     # memory of the approach lane "a" (no longer matching): a successor of it that matches is taken, nearest first
     _, _, mem4 = lane_following_forecast_tracked(junction, agents, cv, held_cfg, ForecastMemory({7: "a"}))
     assert mem4.lanes[7] in ("s", "l")
+
+
+def test_measured_acceleration_is_the_speed_slope_and_0_without_a_whole_window() -> None:
+    agents = _accelerating_track(0.0, 10.0, -2.0)
+    ids = np.array([7, 99])  # 99: not tracked (e.g. a red-light pseudo-object)
+    np.testing.assert_allclose(measured_accelerations(agents, ids, 2.0, 0.1), [-2.0, 0.0], atol=1e-9)
+    gap = AgentTracks(**{**{f: getattr(agents, f) for f in agents.__dataclass_fields__}, "valid": agents.valid.copy()})
+    gap.valid[0, 5] = False  # 1.5 s ago: inside a 2 s window, outside a 1 s one
+    assert measured_accelerations(gap, ids[:1], 2.0, 0.1)[0] == 0.0
+    assert measured_accelerations(gap, ids[:1], 1.0, 0.1)[0] == pytest.approx(-2.0)
+    assert measured_accelerations(agents, ids[:1], 3.0, 0.1)[0] == 0.0  # a window longer than the history

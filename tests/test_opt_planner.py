@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from types import SimpleNamespace
 from typing import Any
 
@@ -607,7 +608,7 @@ def test_path_approaches_an_offset_candidate_without_a_swerve(speed: float) -> N
         ref=ref, corridor_at=lambda s: (np.full(np.shape(s), -3.5), np.full(np.shape(s), 3.5))
     )  # plan_path only uses the reference and the corridor
     e = np.zeros((0, 81))
-    none = ObjectsInFrame(e, e, e, e, e, e, np.zeros(0, bool), np.zeros(0, bool))
+    none = ObjectsInFrame(e, e, e, e, e, e, np.zeros(0), np.zeros(0, bool), np.zeros(0, bool))
     cand_s = 10.0 + np.linspace(0.0, max(speed, 2.0) * 8.0, 81)
     path, fell_back = sm.path.plan_path(frame, 10.0, (0.0, 0.0, 0.0), cand_s, np.ones(81), none, speed)  # type: ignore[arg-type]
     assert not fell_back
@@ -658,7 +659,7 @@ def test_unsolvable_candidate_path_falls_back_to_the_centreline_not_to_its_raw_o
     cfg = load_opt_config()
     sm = Smoother(cfg, VehicleParameters())
     e = np.zeros((0, 81))
-    none = ObjectsInFrame(e, e, e, e, e, e, np.zeros(0, bool), np.zeros(0, bool))
+    none = ObjectsInFrame(e, e, e, e, e, e, np.zeros(0), np.zeros(0, bool), np.zeros(0, bool))
     ref = ReferencePath.from_polyline(np.array([[0.0, 0.0], [400.0, 0.0]]), ds=0.5)
     frame = SimpleNamespace(ref=ref, corridor_at=lambda s: (np.full(np.shape(s), -3.5), np.full(np.shape(s), 3.5)))
     v = 5.0
@@ -683,7 +684,7 @@ def test_path_curvature_keeps_lateral_acceleration_at_speed_but_follows_the_road
     cfg = load_opt_config()
     sm = Smoother(cfg, VehicleParameters())
     e = np.zeros((0, 81))
-    none = ObjectsInFrame(e, e, e, e, e, e, np.zeros(0, bool), np.zeros(0, bool))
+    none = ObjectsInFrame(e, e, e, e, e, e, np.zeros(0), np.zeros(0, bool), np.zeros(0, bool))
     corridor = lambda s: (np.full(np.shape(s), -3.5), np.full(np.shape(s), 3.5))  # noqa: E731
     v = 12.0
     cand_s = np.asarray(5.0 + v * np.arange(81) * 0.1, dtype=np.float64)
@@ -900,7 +901,7 @@ def _no_objects() -> Any:
     from gcpgp_opt.opt.smoothing import ObjectsInFrame
 
     e = np.zeros((0, 81))
-    return ObjectsInFrame(e, e, e, e, e, e, np.zeros(0, bool), np.zeros(0, bool))
+    return ObjectsInFrame(e, e, e, e, e, e, np.zeros(0), np.zeros(0, bool), np.zeros(0, bool))
 
 
 def _centreline_path(sm: Any, frame: Any, s0: float, cand_s: np.ndarray, v0: float) -> Any:
@@ -940,7 +941,7 @@ def _merging_object(s_start: float, speed: float, t_merge: float) -> Any:
     lat = np.where(t < t_merge, 3.5, 0.0)[None]
     return ObjectsInFrame(
         (s_start + speed * t)[None], lat, 2.3 * one, one, speed * one, 0.0 * one,
-        np.zeros(1, bool), np.zeros(1, bool),
+        np.zeros(1), np.zeros(1, bool), np.zeros(1, bool),
     )  # fmt: skip
 
 
@@ -989,15 +990,16 @@ def test_speed_bounds_yield_before_a_fast_merging_object_that_cannot_be_followed
     assert float(np.min(b.s_hi)) == pytest.approx(stop, abs=1e-6)
 
 
-def _lane_object(s_start: float, speed: float) -> Any:
-    """A car on the path (l = 0) driving along it at ``speed`` from station ``s_start`` (half length 2.3 m)."""
+def _lane_object(s_start: float, speed: float, accel: float = 0.0) -> Any:
+    """A car on the path (l = 0) forecast along it at ``speed`` from station ``s_start`` (half length 2.3 m),
+    measured accelerating at ``accel`` [m/s^2] now."""
     from gcpgp_opt.opt.smoothing import ObjectsInFrame
 
     t = np.arange(81) * 0.1
     one = np.ones((1, 81))
     return ObjectsInFrame(
         (s_start + speed * t)[None], 0.0 * one, 2.3 * one, one, speed * one, 0.0 * one,
-        np.zeros(1, bool), np.zeros(1, bool),
+        np.full(1, accel), np.zeros(1, bool), np.zeros(1, bool),
     )  # fmt: skip
 
 
@@ -1017,6 +1019,49 @@ def test_speed_bounds_a_close_lead_keeps_its_current_gap(recovery: float) -> Non
     want = gap_now + 10.0 * t - gap  # the lead's rear bumper gap now, driving on, minus the gap kept
     np.testing.assert_allclose(b.s_hi, np.maximum(want, 0.0), atol=1e-9)  # (never behind the ego's station)
     assert bool(np.all(want >= -1e-9)) == (recovery > 0)  # no braking to restore the gap at once
+
+
+@pytest.mark.parametrize(
+    ("accel", "gap_now", "on", "braking"),
+    [(-0.5, 10.0, True, False), (-2.0, 10.0, True, True), (-2.0, 20.0, True, False), (-2.0, 10.0, False, False)],
+)
+def test_speed_bounds_a_close_lead_measured_braking_past_the_threshold_brakes_on_for_the_horizon(
+    accel: float, gap_now: float, on: bool, braking: bool
+) -> None:
+    cfg, prm, sm, frame = _straight_frame_and_smoother(**{"speed_qp.lead_braking": on, "speed_qp.gap_recovery_s": 0.0})
+    sq = cfg.speed_qp
+    s0, v = 20.0, 10.0
+    # -0.5 is below the threshold, -2.0 past it; a 10 m gap is inside the braking headway at 10 m/s, 20 m outside
+    assert sq.lead_brake_min_mps2 == 1.0
+    assert 10.0 < sq.standstill_gap_m + sq.lead_brake_headway_s * v < 20.0
+    t = np.arange(81) * 0.1
+    cand_s = s0 + v * t
+    path = _centreline_path(sm, frame, s0, cand_s, v)
+    lead = _lane_object(s0 + prm.front_length + gap_now + 2.3, 10.0, accel)
+    b = sm.speed.speed_bounds(frame, path, s0, v, cand_s, np.full(81, v), lead, set())
+    if braking:  # brakes at 2 m/s^2 for the horizon, then keeps the speed it reached
+        tb = np.minimum(t, sq.lead_brake_horizon_s)
+        v_lead = 10.0 - 2.0 * tb
+        travel = 10.0 * tb - tb**2 + v_lead * (t - tb)
+        want = gap_now + travel - (sq.standstill_gap_m + sq.time_gap_s * v_lead)
+    else:  # constant speed
+        want = gap_now + 10.0 * t - (sq.standstill_gap_m + sq.time_gap_s * 10.0)
+    np.testing.assert_allclose(b.s_hi, np.maximum(want, 0.0), atol=1e-9)
+
+
+@pytest.mark.parametrize(("v0", "horizon", "t_brake"), [(10.0, 1.5, 1.5), (2.0, 1.5, 1.0), (10.0, math.inf, 5.0)])
+def test_braking_shortfall_brakes_for_the_horizon_or_to_a_stop_whichever_is_first(
+    v0: float, horizon: float, t_brake: float
+) -> None:
+    from gcpgp_opt.opt.speed_plan import _braking_shortfall
+
+    t = np.linspace(0.0, 8.0, 81)
+    lost, v = _braking_shortfall(t, v0, -2.0, horizon)
+    v_end = v0 - 2.0 * t_brake
+    np.testing.assert_allclose(v, np.where(t < t_brake, v0 - 2.0 * t, v_end), atol=1e-9)
+    tb = np.minimum(t, t_brake)
+    np.testing.assert_allclose(lost, v0 * t - (v0 * tb - tb**2 + v_end * (t - tb)), atol=1e-9)
+    assert np.all(np.diff(lost) >= -1e-12)  # the lead only ever falls further behind its constant-speed forecast
 
 
 def _route_end_frame(extension_m: float) -> Any:
@@ -1082,7 +1127,7 @@ def _path_setup(half_width_m: float) -> tuple[object, object, object, object]:
     cfg = load_opt_config()
     sm = Smoother(cfg, VehicleParameters())
     e = np.zeros((0, 81))
-    none = ObjectsInFrame(e, e, e, e, e, e, np.zeros(0, bool), np.zeros(0, bool))
+    none = ObjectsInFrame(e, e, e, e, e, e, np.zeros(0), np.zeros(0, bool), np.zeros(0, bool))
     ref = ReferencePath.from_polyline(np.array([[0.0, 0.0], [400.0, 0.0]]), ds=0.5)
     w = half_width_m
     frame = SimpleNamespace(ref=ref, corridor_at=lambda s: (np.full(np.shape(s), -w), np.full(np.shape(s), w)))

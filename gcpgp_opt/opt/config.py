@@ -311,6 +311,16 @@ class SpeedQPConfig:
     standstill_gap_m: NonNegative = 1.0  # [m] bumper gap to a stopped lead
     time_gap_s: NonNegative = 0.7  # [s] extra gap per lead speed
     gap_recovery_s: NonNegative = 4.0  # [s] a lead closer than the gap: its current gap opens to the full one over this
+    # A lead measured braking harder than lead_brake_min_mps2 (the least-squares slope of its speed over
+    # forecast.accel_window_s) while the ego follows it closer than standstill_gap_m + lead_brake_headway_s x the
+    # ego speed is taken, in its station bound, to brake on at that rate for lead_brake_horizon_s (or to a stop)
+    # and to keep the speed it reached after; the object forecast the scorer sees keeps constant speed. Behind a
+    # close lead the tracker's lag leaves too little room to react a step later; at a longer gap the next step
+    # can, so the plan is not bent by every braking a lead measures. false = constant speed here too.
+    lead_braking: bool = True
+    lead_brake_min_mps2: Positive = 1.0  # [m/s^2]
+    lead_brake_headway_s: Positive = 1.5  # [s]
+    lead_brake_horizon_s: Positive = 1.5  # [s]
     stop_margin_m: NonNegative = 1.0  # [m] stop this far before a red-light stop line / path end
     route_end_decel_mps2: NonNegative = 2.0  # [m/s^2] the stop before the route end is planned once it needs this
     # deceleration (v^2 / 2a + v a / j); until then the road is taken to go on (0 = planned at any distance)

@@ -106,7 +106,13 @@ from gcpgp_opt.opt.stages import (
 )
 from gcpgp_opt.planners.base import AbstractPlanner, PlannerInitialization, PlannerInput
 from gcpgp_opt.planners.centerline import CenterlineError, RoutePath, route_centerline
-from gcpgp_opt.planners.forecast import EgoBox, ForecastMemory, ObjectForecast, step_forecast_tracked
+from gcpgp_opt.planners.forecast import (
+    EgoBox,
+    ForecastMemory,
+    ObjectForecast,
+    measured_accelerations,
+    step_forecast_tracked,
+)
 from gcpgp_opt.planners.pdm_closed import PDMClosedConfig, braking_trajectory
 from gcpgp_opt.planners.pdm_scorer import ScoringContext
 from gcpgp_opt.resources import resolve_checkpoint
@@ -468,7 +474,13 @@ class GCPGPOptPlanner(AbstractPlanner):
         assert self._context is not None
         forecast = self._forecast(current_input, (x + d * np.cos(h), y + d * np.sin(h)), h, t_grid)
         s0, l0 = (float(q[0]) for q in frame.ref.project(np.array([[x, y]])))
-        objects = ObjectsInFrame.build(frame.ref, forecast, cfg.num_steps + 1)
+        lf = cfg.forecast.lane_following()
+        accel = np.clip(
+            measured_accelerations(current_input.agent_history, forecast.track_id, lf.accel_window_s, cfg.dt_s),
+            lf.accel_min_mps2,
+            lf.accel_max_mps2,
+        )
+        objects = ObjectsInFrame.build(frame.ref, forecast, cfg.num_steps + 1, accel)
         return Features(
             now=float(current_input.time_s),
             ego=ego,

@@ -211,7 +211,8 @@ class PathPlan:
 @dataclass(frozen=True)
 class ObjectsInFrame:
     """Forecast objects in the reference frame, (O, T) arrays: station, lateral offset, half extents along /
-    across the path, speed along the path [m/s]; ``is_red_light`` / ``is_static`` (O,)."""
+    across the path, speed along the path [m/s]; ``a_along`` (O,) [m/s^2] the measured acceleration along the
+    path now (0 where not measured); ``is_red_light`` / ``is_static`` (O,)."""
 
     s: FloatArray
     l: FloatArray
@@ -219,16 +220,25 @@ class ObjectsInFrame:
     half_lat: FloatArray
     v_along: FloatArray
     dheading: FloatArray
+    a_along: FloatArray
     is_red_light: np.ndarray
     is_static: np.ndarray
 
+    def __post_init__(self) -> None:
+        o = self.is_static.shape[0]
+        if self.a_along.shape != (o,) or self.is_red_light.shape != (o,):
+            raise ValueError(f"ObjectsInFrame: a_along / is_red_light must be ({o},)")
+
     @classmethod
-    def build(cls, ref: ReferencePath, forecast: ObjectForecast, num_samples: int) -> ObjectsInFrame:
+    def build(
+        cls, ref: ReferencePath, forecast: ObjectForecast, num_samples: int, accel: FloatArray | None = None
+    ) -> ObjectsInFrame:
+        """``accel``: (O,) [m/s^2] the objects' measured accelerations along their heading (None: 0)."""
         o = forecast.num_objects
         n = min(num_samples, forecast.time_s.shape[0])
         if o == 0:
             z = np.zeros((0, n))
-            return cls(z, z, z, z, z, z, np.zeros(0, bool), np.zeros(0, bool))
+            return cls(z, z, z, z, z, z, np.zeros(0), np.zeros(0, bool), np.zeros(0, bool))
         xy = np.stack([forecast.x[:, :n], forecast.y[:, :n]], axis=-1).reshape(-1, 2)
         s, l = ref.project(xy)
         s, l = s.reshape(o, n), l.reshape(o, n)
@@ -239,7 +249,11 @@ class ObjectsInFrame:
         half_lon = 0.5 * ln * c + 0.5 * wd * sn
         half_lat = 0.5 * ln * sn + 0.5 * wd * c
         v_along = np.where(forecast.is_static[:, None], 0.0, forecast.speed[:, None] * np.cos(dh))
-        return cls(s, l, half_lon, half_lat, v_along, dh, forecast.is_red_light.copy(), forecast.is_static.copy())
+        a = np.zeros(o) if accel is None else np.asarray(accel, np.float64)
+        a_along = np.where(forecast.is_static, 0.0, a * np.cos(dh[:, 0]))
+        return cls(
+            s, l, half_lon, half_lat, v_along, dh, a_along, forecast.is_red_light.copy(), forecast.is_static.copy()
+        )
 
 
 # ------------------------------------------------------------------------------------------------ arc length

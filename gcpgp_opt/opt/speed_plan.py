@@ -1,10 +1,11 @@
 """Step 7 of the planner, the speed: the piecewise-jerk QP s(t) on the output grid.
 
 ``v <= min(speed limit, sqrt(a_lat / |kappa|))`` along the smoothed path, station upper bounds from lead objects
-(gap + time gap), crossing objects (yield windows, unless the candidate clears the conflict before), merging
-objects (behind them at the lead gap from their entry on), RED connectors on the path (stop before the stop line
-when that is still possible) and the route end; ``s_ref`` / ``v_ref`` from the candidate, lowered to the station
-bound where it runs past it. Failure -> ruckig cruise / stop (counted, :class:`~gcpgp_opt.opt.smoothing.Smoother`).
+(gap + time gap; a close lead measured braking brakes on for a while, ``speed_qp.lead_brake_*``), crossing objects
+(yield windows, unless the candidate clears the conflict before), merging objects (behind them at the lead gap from
+their entry on), RED connectors on the path (stop before the stop line when that is still possible) and the route
+end; ``s_ref`` / ``v_ref`` from the candidate, lowered to the station bound where it runs past it. Failure -> ruckig
+cruise / stop (counted, :class:`~gcpgp_opt.opt.smoothing.Smoother`).
 The command window bounds the speed at the controller's look-ahead so that its first command stays near the
 measured acceleration (``speed_qp.command_*``, :meth:`SpeedPlanner._command_window`).
 """
@@ -74,6 +75,17 @@ class SpeedPlan:
     limit_s: FloatArray = field(default_factory=lambda: np.zeros(0))
     limit_v: FloatArray = field(default_factory=lambda: np.zeros(0))
     a_max: float = math.inf
+
+
+def _braking_shortfall(t: FloatArray, v0: float, a: float, horizon: float = math.inf) -> tuple[FloatArray, FloatArray]:
+    """A lead at speed ``v0`` [m/s] braking at ``a`` < 0 [m/s^2] for ``horizon`` [s] (or down to a stop) and at
+    constant speed after: ((T,) [m] how far it falls behind its constant-speed forecast, (T,) [m/s] its speed)."""
+    v0 = max(v0, 0.0)
+    t_stop = min(v0 / -a, horizon)
+    tb = np.minimum(t, t_stop)
+    v = v0 + a * tb
+    travel = v0 * tb + 0.5 * a * tb**2 + v * (t - tb)
+    return v0 * t - travel, np.maximum(v, 0.0)
 
 
 def _lead_gap(sq: SpeedQPConfig, v_lead: FloatArray, gap_now: float, t: FloatArray) -> FloatArray:
@@ -276,8 +288,14 @@ class SpeedPlanner:
         for o, kind in zip(objs[order], kind_of[order], strict=True):
             mask = relevant[o]
             if kind == 0:
-                gap = _lead_gap(sq, va[o], rear[o, 0] - prm.front_length, t[:n])
-                bound = np.where(mask, rear[o] - prm.front_length - gap, np.inf)
+                rear_o, v_lead = rear[o], va[o]
+                a_lead = float(obj.a_along[o])
+                close = rear_o[0] - prm.front_length < sq.standstill_gap_m + sq.lead_brake_headway_s * max(v0, 0.0)
+                if sq.lead_braking and a_lead < -sq.lead_brake_min_mps2 and close:
+                    lost, v_lead = _braking_shortfall(t[:n], float(va[o, 0]), a_lead, sq.lead_brake_horizon_s)
+                    rear_o = rear_o - lost
+                gap = _lead_gap(sq, v_lead, rear_o[0] - prm.front_length, t[:n])
+                bound = np.where(mask, rear_o - prm.front_length - gap, np.inf)
                 out[:n] = np.minimum(out[:n], bound)
                 continue
             # crossing / merging object: yield over its occupancy window unless the candidate clears it first

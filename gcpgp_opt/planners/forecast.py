@@ -310,6 +310,35 @@ def _travel(speed: float, accel: float, t: FloatArray, tau: float) -> FloatArray
     return np.asarray(np.maximum.accumulate(np.maximum(d, 0.0)), np.float64)
 
 
+def measured_accelerations(agents: AgentTracks, track_id: IntArray, window_s: float, dt: float) -> FloatArray:
+    """(O,) [m/s^2] each track's current acceleration: the least-squares slope of its speed over the last
+    ``window_s`` (recorded speeds are noisy: a two-point difference over half a second turns NGSIM's speed
+    noise into metres of forecast error). 0 for an id that is not tracked or a window not wholly observed.
+
+    Args:
+        agents: the tracks observed so far (their last sample is now).
+        track_id: (O,) ids to measure (e.g. a forecast's objects; red-light pseudo-objects give 0).
+        window_s: [s] speed history fitted (> 0).
+        dt: [s] sample spacing of ``agents``.
+    """
+    out = np.zeros(track_id.shape[0])
+    k = agents.num_steps - 1
+    back = max(1, int(round(window_s / dt)))
+    if k - back < 0 or agents.num_agents == 0:
+        return out
+    row = {int(tid): i for i, tid in enumerate(agents.track_id)}
+    tw = np.arange(back + 1) * dt
+    weights = (tw - tw.mean()) / float(np.sum((tw - tw.mean()) ** 2))  # slope weights of a least-squares line
+    rows = np.array([row.get(int(tid), -1) for tid in track_id], np.int64)
+    known = rows >= 0
+    known[known] = agents.valid[rows[known], k - back : k + 1].all(axis=1)
+    if known.any():
+        r = rows[known]
+        speed = np.hypot(agents.vx[r, k - back : k + 1], agents.vy[r, k - back : k + 1])
+        out[known] = speed @ weights
+    return out
+
+
 def _pick_lane(graph: LaneGraph, matches: Sequence[str], previous: str | None) -> str:
     """The matched lane to follow: the previous one, else a successor of it, else the nearest (matches[0])."""
     if previous is not None:
@@ -370,10 +399,15 @@ def lane_following_forecast_tracked(
     moved = 0
     movable = (~base.is_static) & np.isin(base.agent_type, (int(AgentType.VEHICLE), int(AgentType.BICYCLE)))
     tau = cfg.accel_decay_s
-    track_speed = agents.speed if tau > 0 else None  # (N, T) [m/s]
-    a_back = max(1, int(round(cfg.accel_window_s / dt)))
-    tw = np.arange(a_back + 1) * dt
-    a_w = (tw - tw.mean()) / float(np.sum((tw - tw.mean()) ** 2))  # slope weights of a least-squares line
+    accels = (
+        np.clip(
+            measured_accelerations(agents, base.track_id, cfg.accel_window_s, dt),
+            cfg.accel_min_mps2,
+            cfg.accel_max_mps2,
+        )
+        if tau > 0
+        else np.zeros(base.num_objects)
+    )
     objs = np.flatnonzero(movable if tau > 0 else movable & (base.speed >= cfg.min_speed_mps))
     laned = base.speed[objs] >= cfg.min_speed_mps
     inside = np.zeros(objs.shape, bool)
@@ -385,13 +419,7 @@ def lane_following_forecast_tracked(
         tid = int(base.track_id[o])
         r = row.get(tid)
         speed = float(base.speed[o])
-        accel = 0.0
-        if track_speed is not None and r is not None and k - a_back >= 0 and agents.valid[r, k - a_back : k + 1].all():
-            # least-squares slope of the speed over the window (recorded speeds are noisy: a two-point difference
-            # over half a second turns NGSIM's speed noise into metres of forecast error)
-            sl = track_speed[r, k - a_back : k + 1]
-            accel = float(np.clip(np.dot(a_w, sl), cfg.accel_min_mps2, cfg.accel_max_mps2))
-        dist = _travel(speed, accel, t, tau)
+        dist = _travel(speed, float(accels[o]), t, tau)
         along_lane = False
         if try_lane:
             match = [
