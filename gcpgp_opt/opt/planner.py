@@ -474,12 +474,14 @@ class GCPGPOptPlanner(AbstractPlanner):
         assert self._context is not None
         forecast = self._forecast(current_input, (x + d * np.cos(h), y + d * np.sin(h)), h, t_grid)
         s0, l0 = (float(q[0]) for q in frame.ref.project(np.array([[x, y]])))
-        lf = cfg.forecast.lane_following()
-        accel = np.clip(
-            measured_accelerations(current_input.agent_history, forecast.track_id, lf.accel_window_s, cfg.dt_s),
-            lf.accel_min_mps2,
-            lf.accel_max_mps2,
-        )
+        accel = None  # (only the speed QP's braking leads read the measured accelerations)
+        if cfg.speed_qp.lead_braking:
+            lf = cfg.forecast.lane_following()
+            accel = np.clip(
+                measured_accelerations(current_input.agent_history, forecast.track_id, lf.accel_window_s, cfg.dt_s),
+                lf.accel_min_mps2,
+                lf.accel_max_mps2,
+            )
         objects = ObjectsInFrame.build(frame.ref, forecast, cfg.num_steps + 1, accel)
         return Features(
             now=float(current_input.time_s),
